@@ -1,0 +1,211 @@
+"""Station configuration: cameras, extrinsics, picker geometry, container and planning defaults.
+
+Loaded from ``station.toml`` into frozen dataclasses. Every quantity is SI (metres, radians) and
+its key carries the unit (``z_picker_m``). Unknown keys, missing keys, wrong types and
+non-positive sizes fail at load with a message naming the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from smartpack.geometry import Intrinsics, check_transform, make_T
+
+# A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
+# pixels off the image centre (values of this order are read from real units' factory calibration).
+D435_INTRINSICS_1280 = Intrinsics(width=1280, height=720, fx=642.6, fy=642.6, ppx=637.4, ppy=361.8)
+
+
+def _default_T_container_camera() -> tuple[tuple[float, ...], ...]:
+    # Camera 1.0 m above the floor centre of the default crate, looking straight down:
+    # camera x = container x, camera y = -container y, camera z = -container z.
+    R = np.diag([1.0, -1.0, -1.0])
+    return tuple(tuple(row) for row in make_T(R, np.array([0.30, 0.20, 1.00])).tolist())
+
+
+@dataclass(frozen=True)
+class IntrinsicsConfig:
+    width: int = D435_INTRINSICS_1280.width  # D435 depth stream at 1280x720 (paper section 5.1)
+    height: int = D435_INTRINSICS_1280.height
+    fx: float = D435_INTRINSICS_1280.fx  # typical D435 factory calibration at 1280x720
+    fy: float = D435_INTRINSICS_1280.fy
+    ppx: float = D435_INTRINSICS_1280.ppx
+    ppy: float = D435_INTRINSICS_1280.ppy
+
+    def to_intrinsics(self) -> Intrinsics:
+        return Intrinsics(self.width, self.height, self.fx, self.fy, self.ppx, self.ppy)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    serial: str = ""  # empty: any camera (simulator / single recording)
+    depth_scale_m: float = 0.001  # D435 default depth unit, 1 mm per z16 count
+    baseline_m: float = 0.050  # D435 stereo baseline, 50 mm (datasheet)
+    subpixel_rms_px: float = 0.08  # D435 subpixel RMS of the disparity (datasheet, 0.08 px)
+    intrinsics: IntrinsicsConfig = field(default_factory=IntrinsicsConfig)
+
+
+@dataclass(frozen=True)
+class ContainerCameraConfig(CameraConfig):
+    T_container_camera: tuple[tuple[float, ...], ...] = field(default_factory=_default_T_container_camera)
+    """4x4 rigid transform, camera frame -> container frame, metres (docs/conventions.md)."""
+
+    @property
+    def T(self) -> np.ndarray:
+        return np.array(self.T_container_camera, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class PickerConfig:
+    z_picker_m: float = 1.0  # Z_picker: lowest point of the picker from the lens (ARCHITECTURE.md)
+    d_obj_m: float = 0.3  # D_obj: the deepest object the station handles (ARCHITECTURE.md)
+    a_min_m2: float = 0.0004  # A_min: 20 x 20 mm, the smallest cross-section worth a contour
+    edge_bias_m: float = 0.0  # systematic growth of each side seen by the sensor; set by calibration
+
+
+@dataclass(frozen=True)
+class ContainerConfig:
+    inner_size_m: tuple[float, float, float] = (0.600, 0.400, 0.300)  # crate L x W x H (ARCHITECTURE.md)
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    planner: str = "smart"  # the project's own planner (docs/planning.md)
+    margin_m: float = 0.005  # object boundary margin, 5 mm (issue 3, paper section 5.2 used 1-5 mm)
+    resolution_m: float = 0.002  # height-map cell size (the paper used 1 mm)
+    h_quantum_m: float = 0.010  # h_thres quantisation, 10 mm (paper section 5.2)
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    picker_camera: CameraConfig = field(default_factory=CameraConfig)
+    container_camera: ContainerCameraConfig = field(default_factory=ContainerCameraConfig)
+    picker: PickerConfig = field(default_factory=PickerConfig)
+    container: ContainerConfig = field(default_factory=ContainerConfig)
+    planning: PlanningConfig = field(default_factory=PlanningConfig)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(dataclasses.asdict(self))
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(self.to_toml())
+
+
+# Keys that must be strictly positive (sizes, scales, focal lengths).
+_POSITIVE = {
+    "depth_scale_m", "baseline_m", "fx", "fy", "width", "height", "z_picker_m", "d_obj_m",
+    "a_min_m2", "inner_size_m", "resolution_m", "h_quantum_m",
+}
+_NON_NEGATIVE = {"margin_m", "subpixel_rms_px"}
+
+
+def _validate(cfg: StationConfig) -> None:
+    def walk(obj: Any, path: str) -> None:
+        for f in dataclasses.fields(obj):
+            value, key = getattr(obj, f.name), f"{path}{f.name}"
+            if dataclasses.is_dataclass(value):
+                walk(value, key + ".")
+                continue
+            values = value if isinstance(value, tuple) else (value,)
+            if f.name in _POSITIVE and not all(isinstance(v, int | float) and v > 0 for v in values):
+                raise ValueError(f"station config: {key} must be positive, got {value!r}")
+            if f.name in _NON_NEGATIVE and not all(v >= 0 for v in values):
+                raise ValueError(f"station config: {key} must be >= 0, got {value!r}")
+
+    walk(cfg, "")
+    try:
+        check_transform(cfg.container_camera.T, "container_camera.T_container_camera")
+    except ValueError as exc:
+        raise ValueError(f"station config: {exc}") from None
+    p = cfg.picker
+    if p.d_obj_m >= p.z_picker_m:
+        raise ValueError(f"station config: picker.d_obj_m ({p.d_obj_m}) must be below picker.z_picker_m ({p.z_picker_m})")
+    if cfg.planning.resolution_m > 0.005 or cfg.planning.resolution_m < 0.001:
+        raise ValueError(f"station config: planning.resolution_m must be 0.001-0.005, got {cfg.planning.resolution_m}")
+    if not all(math.isfinite(v) for v in cfg.container.inner_size_m):
+        raise ValueError("station config: container.inner_size_m must be finite")
+
+
+def _convert(tp: Any, value: Any, key: str) -> Any:
+    """Check ``value`` against the annotation ``tp`` and convert lists to tuples."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ValueError(f"station config: {key} must be a table, got {type(value).__name__}")
+        return _build(tp, value, key + ".")
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"station config: {key} must be a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"station config: {key} must be an integer, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ValueError(f"station config: {key} must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise ValueError(f"station config: {key} must be an array, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ValueError(f"station config: {key} must have {len(args)} elements, got {len(value)}")
+        return tuple(_convert(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if origin in (typing.Union, types.UnionType):
+        raise TypeError(f"unsupported annotation for {key}")  # pragma: no cover - design guard
+    raise TypeError(f"unsupported annotation {tp!r} for {key}")  # pragma: no cover
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    missing = sorted(names - set(data))
+    if missing:
+        raise ValueError(f"station config: missing key {prefix}{missing[0]}")
+    if unknown:
+        raise ValueError(f"station config: unknown key {prefix}{unknown[0]} (expected one of: {', '.join(sorted(names))})")
+    kwargs = {name: _convert(hints[name], value, prefix + name) for name, value in data.items()}
+    return cls(**kwargs)
+
+
+def loads_config(text: str, source: str = "station.toml") -> StationConfig:
+    """Parse a complete station TOML document (every key present, as ``StationConfig.to_toml`` writes)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{source}: not valid TOML ({exc})") from None
+    try:
+        return _build(StationConfig, data)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {str(exc).removeprefix('station config: ')}") from None
+
+
+def load_config(path: str | Path | None) -> StationConfig:
+    """Load ``station.toml``; ``None`` gives the default station."""
+    if path is None:
+        return StationConfig()
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such configuration file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read ({exc})") from None
+    return loads_config(text, str(path))
