@@ -1,0 +1,1 @@
+"""Subcommands of the ``smartpack`` command, one module each."""
