@@ -70,7 +70,9 @@ class PickerConfig:
     z_picker_m: float = 1.0  # Z_picker: lowest point of the picker from the lens (ARCHITECTURE.md)
     d_obj_m: float = 0.3  # D_obj: the deepest object the station handles (ARCHITECTURE.md)
     a_min_m2: float = 0.0004  # A_min: 20 x 20 mm, the smallest cross-section worth a contour
-    edge_bias_m: float = 0.0  # systematic growth of each side seen by the sensor; set by calibration
+    # Stereo matching grows a foreground edge by 0-1 px (mean 0.5 px) into the background; the
+    # measurement removes this much from every side. `smartpack calibrate picker` refines it.
+    edge_bias_px: float = 0.5
 
 
 @dataclass(frozen=True)

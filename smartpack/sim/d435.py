@@ -40,7 +40,7 @@ class D435Model:
     depth_scale_m: float = 0.001  # z16 unit, D435 default
 
     @property
-    def ideal(self) -> "D435Model":
+    def ideal(self) -> D435Model:
         """The same sensor with no noise or artefacts besides visibility and the z16 unit."""
         return D435Model(
             baseline_m=self.baseline_m, subpixel_rms_px=0.0, subpixel_steps=0, fattening_prob=0.0,
