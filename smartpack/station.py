@@ -134,7 +134,9 @@ def _validate(cfg: StationConfig) -> None:
         raise ValueError(f"station config: {exc}") from None
     p = cfg.picker
     if p.d_obj_m >= p.z_picker_m:
-        raise ValueError(f"station config: picker.d_obj_m ({p.d_obj_m}) must be below picker.z_picker_m ({p.z_picker_m})")
+        raise ValueError(
+            f"station config: picker.d_obj_m ({p.d_obj_m}) must be below picker.z_picker_m ({p.z_picker_m})"
+        )
     if cfg.planning.resolution_m > 0.005 or cfg.planning.resolution_m < 0.001:
         raise ValueError(f"station config: planning.resolution_m must be 0.001-0.005, got {cfg.planning.resolution_m}")
     if not all(math.isfinite(v) for v in cfg.container.inner_size_m):
@@ -182,7 +184,8 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     if missing:
         raise ValueError(f"station config: missing key {prefix}{missing[0]}")
     if unknown:
-        raise ValueError(f"station config: unknown key {prefix}{unknown[0]} (expected one of: {', '.join(sorted(names))})")
+        expected = ", ".join(sorted(names))
+        raise ValueError(f"station config: unknown key {prefix}{unknown[0]} (expected one of: {expected})")
     kwargs = {name: _convert(hints[name], value, prefix + name) for name, value in data.items()}
     return cls(**kwargs)
 
