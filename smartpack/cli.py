@@ -13,6 +13,7 @@ import sys
 # Modules that register subcommands, in the order ``smartpack --help`` lists them.
 COMMAND_MODULES = [
     "smartpack.commands.measure",
+    "smartpack.commands.bench",
 ]
 
 

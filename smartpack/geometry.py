@@ -25,6 +25,10 @@ class Intrinsics:
     ppy: float
 
     def __post_init__(self) -> None:
+        # The RealSense SDK stores intrinsics as float32: keep exactly what a recording holds, so
+        # frames from the simulator, a recording and a camera compare equal.
+        for name in ("fx", "fy", "ppx", "ppy"):
+            object.__setattr__(self, name, float(np.float32(getattr(self, name))))
         if self.width <= 0 or self.height <= 0:
             raise ValueError(f"intrinsics: expected positive width and height, got {self.width}x{self.height}")
         if not (self.fx > 0 and self.fy > 0):
@@ -57,6 +61,7 @@ class DepthFrame:
     frame_number: int = 0
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "depth_scale_m", float(np.float32(self.depth_scale_m)))  # SDK float32
         raw = self.depth_raw
         if not isinstance(raw, np.ndarray) or raw.dtype != np.uint16 or raw.ndim != 2:
             got = f"{raw.dtype} array of shape {raw.shape}" if isinstance(raw, np.ndarray) else type(raw).__name__

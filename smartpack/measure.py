@@ -79,13 +79,13 @@ def pick_point_in_object(center_x_m: float, center_y_m: float, phi_rad: float) -
     return -(center_x_m * c + center_y_m * s), -(-center_x_m * s + center_y_m * c)
 
 
-def _result(w, h, phi, cx, cy, z_bottom, picker: PickerConfig, round_=False) -> ObjectMeasurement:
+def _result(w, h, phi, cx, cy, z_bottom, d, round_=False) -> ObjectMeasurement:
     if h > w:
         w, h, phi = h, w, phi + math.pi / 2
     phi = wrap_half_turn(phi)
     px, py = pick_point_in_object(cx, cy, phi)
     return ObjectMeasurement(
-        code=OK, w_m=float(w), h_m=float(h), d_m=float(picker.z_picker_m - z_bottom), phi_rad=float(phi),
+        code=OK, w_m=float(w), h_m=float(h), d_m=float(d), phi_rad=float(phi),
         px_m=float(px), py_m=float(py), center_x_m=float(cx), center_y_m=float(cy),
         z_bottom_m=float(z_bottom), round=round_,
     )
@@ -160,7 +160,7 @@ def measure_object_paper(frame: DepthFrame | None, config: StationConfig) -> Obj
     H, W = frame.depth_raw.shape
     # The paper takes the image centre (W/2, H/2) as the optical axis.
     cx, cy = (c[0] - W / 2) * S, (c[1] - H / 2) * S
-    return _result(np.linalg.norm(e1) * S, np.linalg.norm(e2) * S, phi, cx, cy, z_avg, picker)
+    return _result(np.linalg.norm(e1) * S, np.linalg.norm(e2) * S, phi, cx, cy, z_avg, picker.z_picker_m - z_avg)
 
 
 def _depth_rms_m(z_m: float, fx: float, camera: CameraConfig) -> float:
@@ -238,7 +238,8 @@ def measure_object(frame: DepthFrame | None, config: StationConfig) -> ObjectMea
         cx, cy, r = circle
         # Boundary pixel centres lie inside the true outline by max(|cos|,|sin|)/2 px, 0.45 px on average.
         r = r + (2 * math.sqrt(2) / math.pi / 2) * S - bias_m
-        return _result(2 * r, 2 * r, 0.0, cx, cy, z_at(cx, cy), picker, round_=True)
+        z_b = z_at(cx, cy)
+        return _result(2 * r, 2 * r, 0.0, cx, cy, z_b, picker.z_picker_m - z_b, round_=True)
 
     theta = _rectangle_angle(P, S)
     cu, su = math.cos(theta), math.sin(theta)
@@ -252,7 +253,8 @@ def measure_object(frame: DepthFrame | None, config: StationConfig) -> ObjectMea
     h = v_hi - v_lo + 2 * (half - bias_m)
     mu, mv = (u_hi + u_lo) / 2, (v_hi + v_lo) / 2
     cx, cy = mu * cu - mv * su, mu * su + mv * cu
-    return _result(w, h, theta, cx, cy, z_at(cx, cy), picker)
+    z_b = z_at(cx, cy)
+    return _result(w, h, theta, cx, cy, z_b, picker.z_picker_m - z_b)
 
 
 # A round footprint's boundary stays within this share of its radius from a fitted circle; a
@@ -316,3 +318,24 @@ def _side(p: np.ndarray, S: float, sign: int) -> float:
     q = sign * p
     outer = q > _upper(q, 0.01) - 2.0 * S
     return sign * float(q[outer].mean())
+
+
+def fuse_measurements(measurements: list[ObjectMeasurement]) -> ObjectMeasurement:
+    """The per-field median of several successful measurements of the same held object.
+
+    Angles are taken relative to the first measurement's, so the +/-90 deg wrap does not split them.
+    """
+    good = [m for m in measurements if m]
+    if not good:
+        return ObjectMeasurement.failure(NO_OBJECT, "no successful measurement to fuse")
+    phi0 = good[0].phi_rad
+    period = math.pi / 2 if all(m.round or abs(m.w_m - m.h_m) < 0.002 for m in good) else math.pi
+    phis = [phi0 + math.remainder(m.phi_rad - phi0, period) for m in good]
+    phi = float(np.median(phis))
+    cx = float(np.median([m.center_x_m for m in good]))
+    cy = float(np.median([m.center_y_m for m in good]))
+    w = float(np.median([m.w_m for m in good]))
+    h = float(np.median([m.h_m for m in good]))
+    z_bottom = float(np.median([m.z_bottom_m for m in good]))
+    d = float(np.median([m.d_m for m in good]))
+    return _result(w, h, phi, cx, cy, z_bottom, d, round_=good[0].round)

@@ -1,0 +1,23 @@
+"""Loading pyrealsense2 with a one-line hint when the system library it needs is missing."""
+
+from __future__ import annotations
+
+import functools
+
+
+class RealSenseUnavailable(RuntimeError):
+    """pyrealsense2 cannot be imported on this machine."""
+
+
+@functools.cache
+def rs():
+    """The ``pyrealsense2`` module; raises RealSenseUnavailable with an install hint."""
+    try:
+        import pyrealsense2
+    except ImportError as exc:
+        if "libusb" in str(exc):
+            hint = "the system library libusb-1.0 is missing: sudo apt-get install libusb-1.0-0"
+        else:
+            hint = "pip install pyrealsense2 (Linux x86_64/aarch64, Windows)"
+        raise RealSenseUnavailable(f"pyrealsense2 cannot be imported ({exc}); {hint}") from None
+    return pyrealsense2

@@ -1,0 +1,1 @@
+"""Frame sources: every source delivers the same ``DepthFrame``s."""
