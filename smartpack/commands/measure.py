@@ -84,9 +84,10 @@ def run(args: argparse.Namespace) -> int:
         json.dump({"frames": records, "summary": summary}, sys.stdout)
         sys.stdout.write("\n")
         return 0
-    print(f"{'frame':>5} {'code':>4} {'w_mm':>7} {'h_mm':>7} {'d_mm':>7} {'phi_deg':>8} {'px_mm':>7} {'py_mm':>7} {'ms':>6}")
+    header = ("w_mm", "h_mm", "d_mm", "phi_deg", "px_mm", "py_mm")
+    print(f"{'frame':>5} {'code':>4} " + " ".join(f"{k:>7}" for k in header) + f" {'ms':>6}")
     for r in records:
-        cells = [r[k] for k in ("w_mm", "h_mm", "d_mm", "phi_deg", "px_mm", "py_mm")]
+        cells = [r[k] for k in header]
         shown = " ".join(f"{'-' if c is None else c:>7}" for c in cells)
         print(f"{r['frame']:>5} {r['code']:>4} {shown} {r['time_ms']:>6.2f}")
     print(f"{len(good)} of {len(records)} frames measured; median {summary['time_ms_median']} ms per frame")

@@ -54,7 +54,8 @@ def read_depth_frames(path: str | Path) -> Iterator[DepthFrame]:
         depth_profiles = [s for s in profile.get_streams() if s.stream_type() == lib.stream.depth]
         if not depth_profiles:
             raise RecordingError(f"{path}: the recording has no depth stream")
-        serial = device.get_info(lib.camera_info.serial_number) if device.supports(lib.camera_info.serial_number) else ""
+        has_serial = device.supports(lib.camera_info.serial_number)
+        serial = device.get_info(lib.camera_info.serial_number) if has_serial else ""
         try:
             depth_scale_m = device.first_depth_sensor().get_depth_scale()
         except RuntimeError:
