@@ -79,15 +79,30 @@ def pick_point_in_object(center_x_m: float, center_y_m: float, phi_rad: float) -
     return -(center_x_m * c + center_y_m * s), -(-center_x_m * s + center_y_m * c)
 
 
-def _result(w, h, phi, cx, cy, z_bottom, d, round_=False) -> ObjectMeasurement:
+def _result(
+    w: float, h: float, phi: float, bottom_center: np.ndarray, z_picker_m: float,
+    normal: np.ndarray = np.array([0.0, 0.0, 1.0]), round_: bool = False,
+) -> ObjectMeasurement:
+    """The measurement of a footprint ``w x h`` at ``phi`` whose bottom face centre is ``bottom_center``.
+
+    ``normal`` is the bottom face's unit normal (camera frame, pointing away from the lens); a
+    swinging object tips it. The picker holds the top face at (0, 0, Z_picker), so ``d`` is the
+    distance from the bottom face to that point along the normal, and the pick point is that point
+    in the object's own axes.
+    """
     if h > w:
         w, h, phi = h, w, phi + math.pi / 2
     phi = wrap_half_turn(phi)
-    px, py = pick_point_in_object(cx, cy, phi)
+    to_picker = np.array([0.0, 0.0, z_picker_m]) - bottom_center
+    e_u = np.array([math.cos(phi), math.sin(phi), 0.0])
+    e_u -= normal * (e_u @ normal)  # the w axis, lifted onto the tipped face
+    e_u /= np.linalg.norm(e_u)
+    e_v = np.cross(normal, e_u)
     return ObjectMeasurement(
-        code=OK, w_m=float(w), h_m=float(h), d_m=float(d), phi_rad=float(phi),
-        px_m=float(px), py_m=float(py), center_x_m=float(cx), center_y_m=float(cy),
-        z_bottom_m=float(z_bottom), round=round_,
+        code=OK, w_m=float(w), h_m=float(h), d_m=float(to_picker @ normal), phi_rad=float(phi),
+        px_m=float(to_picker @ e_u), py_m=float(to_picker @ e_v),
+        center_x_m=float(bottom_center[0]), center_y_m=float(bottom_center[1]),
+        z_bottom_m=float(bottom_center[2]), round=round_,
     )
 
 
@@ -97,7 +112,9 @@ class _Extraction:
     band: np.ndarray  # (H, W) uint8 mask of the depth band, 255 inside
 
 
-def _extract(frame: DepthFrame | None, picker: PickerConfig, band_aware: bool) -> _Extraction | ObjectMeasurement:
+def _extract(
+    frame: DepthFrame | None, picker: PickerConfig, camera: CameraConfig, band_aware: bool
+) -> _Extraction | ObjectMeasurement:
     """Steps (1)-(2): the largest in-band contour above A_min, or a failure."""
     if frame is None:
         return ObjectMeasurement.failure(NO_FRAME, "no depth frame")
@@ -107,8 +124,13 @@ def _extract(frame: DepthFrame | None, picker: PickerConfig, band_aware: bool) -
         return ObjectMeasurement.failure(NO_FRAME, f"depth frame has {n_valid} valid pixels of {raw.size}")
     scale = frame.depth_scale_m
     # Strict band Z_picker - D_obj < d < Z_picker, in z16 counts.
+    z_hi = picker.z_picker_m
+    if band_aware:
+        # The picker's own face sits at Z_picker: its noise (3 sigma) would spill into the band
+        # around small objects. Objects thinner than that cannot be told from the picker anyway.
+        z_hi -= 3.0 * _depth_rms_m(z_hi, frame.intrinsics.fx, camera)
     lo = math.floor((picker.z_picker_m - picker.d_obj_m) / scale + 1e-9) + 1
-    hi = math.ceil(picker.z_picker_m / scale - 1e-9) - 1
+    hi = math.ceil(z_hi / scale - 1e-9) - 1
     band = cv2.inRange(raw, lo, hi)
     contours, _ = cv2.findContours(band, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     K = frame.intrinsics
@@ -132,7 +154,7 @@ def _extract(frame: DepthFrame | None, picker: PickerConfig, band_aware: bool) -
         if band_aware:
             # The D435's left-imager reference gives no depth in a band f*B/z wide on the left:
             # an object reaching into it is cut off just as at the border.
-            band_px = K.fx * 0.050 / z_med
+            band_px = K.fx * camera.baseline_m / z_med
             if x <= band_px + 1:
                 return ObjectMeasurement.failure(
                     OUT_OF_FRAME, "the object reaches the sensor's invalid band on the left edge"
@@ -144,7 +166,7 @@ def _extract(frame: DepthFrame | None, picker: PickerConfig, band_aware: bool) -
 def measure_object_paper(frame: DepthFrame | None, config: StationConfig) -> ObjectMeasurement:
     """Algorithm 1 as the paper writes it (pixel rectangle, one scale factor, image centre as axis)."""
     picker = config.picker
-    ext = _extract(frame, picker, band_aware=False)
+    ext = _extract(frame, picker, config.picker_camera, band_aware=False)
     if isinstance(ext, ObjectMeasurement):
         return ext
     x, y, w, h = cv2.boundingRect(ext.contour)
@@ -160,7 +182,7 @@ def measure_object_paper(frame: DepthFrame | None, config: StationConfig) -> Obj
     H, W = frame.depth_raw.shape
     # The paper takes the image centre (W/2, H/2) as the optical axis.
     cx, cy = (c[0] - W / 2) * S, (c[1] - H / 2) * S
-    return _result(np.linalg.norm(e1) * S, np.linalg.norm(e2) * S, phi, cx, cy, z_avg, picker.z_picker_m - z_avg)
+    return _result(np.linalg.norm(e1) * S, np.linalg.norm(e2) * S, phi, np.array([cx, cy, z_avg]), picker.z_picker_m)
 
 
 def _depth_rms_m(z_m: float, fx: float, camera: CameraConfig) -> float:
@@ -171,7 +193,7 @@ def _depth_rms_m(z_m: float, fx: float, camera: CameraConfig) -> float:
 def measure_object(frame: DepthFrame | None, config: StationConfig) -> ObjectMeasurement:
     """Algorithm 1 with a metric, sub-pixel fit of the bottom face (module docstring)."""
     picker = config.picker
-    ext = _extract(frame, picker, band_aware=True)
+    ext = _extract(frame, picker, config.picker_camera, band_aware=True)
     if isinstance(ext, ObjectMeasurement):
         return ext
     K = frame.intrinsics
@@ -227,19 +249,21 @@ def measure_object(frame: DepthFrame | None, config: StationConfig) -> ObjectMea
     S = float(np.median(zb)) / K.fx  # metres per pixel on the face
     bias_m = picker.edge_bias_px * S
 
-    def z_at(cx: float, cy: float) -> float:
-        # Depth of the face plane at the camera-frame point (cx, cy): from 1/z = a*u + b*v + c
-        # with u = fx*x/z + ppx, v = fy*y/z + ppy.
-        a, b, c = coef
-        return (1.0 - a * K.fx * cx - b * K.fy * cy) / (a * K.ppx + b * K.ppy + c)
+    # The face plane in the camera frame: 1/z = a*u + b*v + c with u = fx*x/z + ppx, v = fy*y/z + ppy
+    # is n . p = 1 with n = (a*fx, b*fy, a*ppx + b*ppy + c).
+    a, b, c = coef
+    n_plane = np.array([a * K.fx, b * K.fy, a * K.ppx + b * K.ppy + c])
+    normal = n_plane / np.linalg.norm(n_plane)
+
+    def bottom_center(cx: float, cy: float) -> np.ndarray:
+        return np.array([cx, cy, (1.0 - n_plane[0] * cx - n_plane[1] * cy) / n_plane[2]])
 
     circle = _fit_circle(P)
     if circle is not None:
         cx, cy, r = circle
         # Boundary pixel centres lie inside the true outline by max(|cos|,|sin|)/2 px, 0.45 px on average.
         r = r + (2 * math.sqrt(2) / math.pi / 2) * S - bias_m
-        z_b = z_at(cx, cy)
-        return _result(2 * r, 2 * r, 0.0, cx, cy, z_b, picker.z_picker_m - z_b, round_=True)
+        return _result(2 * r, 2 * r, 0.0, bottom_center(cx, cy), picker.z_picker_m, normal, round_=True)
 
     theta = _rectangle_angle(P, S)
     cu, su = math.cos(theta), math.sin(theta)
@@ -253,8 +277,7 @@ def measure_object(frame: DepthFrame | None, config: StationConfig) -> ObjectMea
     h = v_hi - v_lo + 2 * (half - bias_m)
     mu, mv = (u_hi + u_lo) / 2, (v_hi + v_lo) / 2
     cx, cy = mu * cu - mv * su, mu * su + mv * cu
-    z_b = z_at(cx, cy)
-    return _result(w, h, theta, cx, cy, z_b, picker.z_picker_m - z_b)
+    return _result(w, h, theta, bottom_center(cx, cy), picker.z_picker_m, normal)
 
 
 # A round footprint's boundary stays within this share of its radius from a fitted circle; a
@@ -323,19 +346,36 @@ def _side(p: np.ndarray, S: float, sign: int) -> float:
 def fuse_measurements(measurements: list[ObjectMeasurement]) -> ObjectMeasurement:
     """The per-field median of several successful measurements of the same held object.
 
-    Angles are taken relative to the first measurement's, so the +/-90 deg wrap does not split them.
+    Each measurement is first re-expressed in the orientation nearest the first one's (the frame
+    flips at +/-90 deg, a square's every 90 deg), so that angles and pick points agree.
     """
     good = [m for m in measurements if m]
     if not good:
         return ObjectMeasurement.failure(NO_OBJECT, "no successful measurement to fuse")
     phi0 = good[0].phi_rad
-    period = math.pi / 2 if all(m.round or abs(m.w_m - m.h_m) < 0.002 for m in good) else math.pi
-    phis = [phi0 + math.remainder(m.phi_rad - phi0, period) for m in good]
-    phi = float(np.median(phis))
-    cx = float(np.median([m.center_x_m for m in good]))
-    cy = float(np.median([m.center_y_m for m in good]))
-    w = float(np.median([m.w_m for m in good]))
-    h = float(np.median([m.h_m for m in good]))
-    z_bottom = float(np.median([m.z_bottom_m for m in good]))
-    d = float(np.median([m.d_m for m in good]))
-    return _result(w, h, phi, cx, cy, z_bottom, d, round_=good[0].round)
+    square = all(m.round or abs(m.w_m - m.h_m) < 0.002 for m in good)
+    period = math.pi / 2 if square else math.pi
+    fields = {k: [] for k in ("phi", "px", "py", "w", "h", "d", "cx", "cy", "zb")}
+    for m in good:
+        phi = phi0 + math.remainder(m.phi_rad - phi0, period)
+        turn = phi - m.phi_rad  # a multiple of 90 deg: the object axes turn with it
+        c, s = math.cos(turn), math.sin(turn)
+        fields["phi"].append(phi)
+        fields["px"].append(c * m.px_m + s * m.py_m)
+        fields["py"].append(-s * m.px_m + c * m.py_m)
+        quarter_turns = round(turn / (math.pi / 2)) % 2
+        fields["w"].append(m.h_m if quarter_turns else m.w_m)
+        fields["h"].append(m.w_m if quarter_turns else m.h_m)
+        for key, value in (("d", m.d_m), ("cx", m.center_x_m), ("cy", m.center_y_m), ("zb", m.z_bottom_m)):
+            fields[key].append(value)
+    med = {k: float(np.median(v)) for k, v in fields.items()}
+    w, h, phi, px, py = med["w"], med["h"], med["phi"], med["px"], med["py"]
+    if h > w:  # keep w >= h: turn the axes a quarter
+        w, h, phi, px, py = h, w, phi + math.pi / 2, py, -px
+    wrapped = wrap_half_turn(phi)
+    if not math.isclose(wrapped, phi):  # half a turn: both axes flip
+        phi, px, py = wrapped, -px, -py
+    return ObjectMeasurement(
+        code=OK, w_m=w, h_m=h, d_m=med["d"], phi_rad=phi, px_m=px, py_m=py,
+        center_x_m=med["cx"], center_y_m=med["cy"], z_bottom_m=med["zb"], round=good[0].round,
+    )

@@ -1,0 +1,63 @@
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from smartpack.station import StationConfig, load_config, loads_config
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_TOML = StationConfig().to_toml()
+
+
+def test_shipped_station_toml_is_the_default_station():
+    assert load_config(REPO / "station.toml") == StationConfig()
+
+
+def test_round_trip(tmp_path):
+    cfg = dataclasses.replace(StationConfig(), picker=dataclasses.replace(StationConfig().picker, z_picker_m=0.95))
+    cfg.save(tmp_path / "s.toml")
+    assert load_config(tmp_path / "s.toml") == cfg
+
+
+def test_defaults_match_the_paper_and_architecture():
+    cfg = StationConfig()
+    assert cfg.picker.z_picker_m == 1.0 and cfg.picker.d_obj_m == 0.3
+    assert cfg.container.inner_size_m == (0.6, 0.4, 0.3)
+    intr = cfg.picker_camera.intrinsics
+    assert (intr.width, intr.height) == (1280, 720)
+    assert (intr.ppx, intr.ppy) != (640, 360)  # real D435 principal points are off-centre
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "match"),
+    [
+        ("z_picker_m = 1.0\n", "", "missing key picker.z_picker_m"),
+        ("[container]\n", "[box]\n", "missing key container"),
+        ("z_picker_m = 1.0", 'z_picker_m = "one"', "picker.z_picker_m must be a number"),
+        ("width = 1280", "width = 1280.5", r"picker_camera.intrinsics.width must be an integer"),
+        ("serial = \"\"", "serial = 12", "picker_camera.serial must be a string"),
+        ("d_obj_m = 0.3", "d_obj_m = -0.3", "picker.d_obj_m must be positive"),
+        ("d_obj_m = 0.3", "d_obj_m = 0.3\nextra = 1", "unknown key picker.extra"),
+        ("[planning]", "[planning]\nspeed = 1", "unknown key planning.speed"),
+        ("margin_m = 0.005", "margin_m = -0.001", "planning.margin_m must be >= 0"),
+        ("resolution_m = 0.002", "resolution_m = 0.01", "planning.resolution_m must be 0.001-0.005"),
+        ("z_picker_m = 1.0", "z_picker_m = true", "picker.z_picker_m must be a number"),
+        ("[picker]", "[picker", "not valid TOML"),
+    ],
+)
+def test_bad_config_names_the_key(old, new, match):
+    assert old in DEFAULT_TOML
+    with pytest.raises(ValueError, match=match):
+        loads_config(DEFAULT_TOML.replace(old, new, 1))
+
+
+def test_bad_transform_is_refused():
+    text = DEFAULT_TOML.replace("-1.0,\n        0.0,\n        0.2,", "1.0,\n        0.0,\n        0.2,", 1)
+    assert text != DEFAULT_TOML
+    with pytest.raises(ValueError, match="T_container_camera.*rotation"):
+        loads_config(text)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ValueError, match="no such configuration file"):
+        load_config(tmp_path / "nope.toml")
