@@ -79,9 +79,12 @@ def pick_point_in_object(center_x_m: float, center_y_m: float, phi_rad: float) -
     return -(center_x_m * c + center_y_m * s), -(-center_x_m * s + center_y_m * c)
 
 
+_OPTICAL_AXIS = np.array([0.0, 0.0, 1.0])
+
+
 def _result(
     w: float, h: float, phi: float, bottom_center: np.ndarray, z_picker_m: float,
-    normal: np.ndarray = np.array([0.0, 0.0, 1.0]), round_: bool = False,
+    normal: np.ndarray = _OPTICAL_AXIS, round_: bool = False,
 ) -> ObjectMeasurement:
     """The measurement of a footprint ``w x h`` at ``phi`` whose bottom face centre is ``bottom_center``.
 
