@@ -14,6 +14,7 @@ import sys
 COMMAND_MODULES = [
     "smartpack.commands.measure",
     "smartpack.commands.bench",
+    "smartpack.commands.demo",
 ]
 
 

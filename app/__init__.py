@@ -1,0 +1,1 @@
+"""The Smart Pack dashboard (viser): draws the station and sends operator commands."""
