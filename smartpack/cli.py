@@ -15,6 +15,7 @@ COMMAND_MODULES = [
     "smartpack.commands.measure",
     "smartpack.commands.bench",
     "smartpack.commands.demo",
+    "smartpack.commands.simulate",
 ]
 
 

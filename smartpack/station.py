@@ -86,6 +86,11 @@ class PlanningConfig:
     margin_m: float = 0.005  # object boundary margin, 5 mm (issue 3, paper section 5.2 used 1-5 mm)
     resolution_m: float = 0.002  # height-map cell size (the paper used 1 mm)
     h_quantum_m: float = 0.010  # h_thres quantisation, 10 mm (paper section 5.2)
+    k1: float = 1000.0  # K1 of eq. (1), per mm of h_thres (paper section 4.1)
+    k2: float = 1.0  # K2 of eq. (1), per mm of distance (paper section 4.1)
+    eq1_walls: str = "corner"  # "corner": walls x=0, y=0 count as segments; "none": literal (docs/planning.md)
+    yaws: str = "axis"  # "axis": 0/90 deg in the container; "zero": w along x only (docs/planning.md)
+    de_runs: int = 3  # DE runs, best kept (paper section 4.2.4)
 
 
 @dataclass(frozen=True)
@@ -109,9 +114,10 @@ class StationConfig:
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {
     "depth_scale_m", "baseline_m", "fx", "fy", "width", "height", "z_picker_m", "d_obj_m",
-    "a_min_m2", "inner_size_m", "resolution_m", "h_quantum_m",
+    "a_min_m2", "inner_size_m", "resolution_m", "h_quantum_m", "de_runs",
 }
-_NON_NEGATIVE = {"margin_m", "subpixel_rms_px"}
+_NON_NEGATIVE = {"margin_m", "subpixel_rms_px", "k1", "k2"}
+_CHOICES = {"eq1_walls": ("corner", "none"), "yaws": ("axis", "zero")}
 
 
 def _validate(cfg: StationConfig) -> None:
@@ -126,6 +132,8 @@ def _validate(cfg: StationConfig) -> None:
                 raise ValueError(f"station config: {key} must be positive, got {value!r}")
             if f.name in _NON_NEGATIVE and not all(v >= 0 for v in values):
                 raise ValueError(f"station config: {key} must be >= 0, got {value!r}")
+            if f.name in _CHOICES and value not in _CHOICES[f.name]:
+                raise ValueError(f"station config: {key} must be one of {', '.join(_CHOICES[f.name])}, got {value!r}")
 
     walk(cfg, "")
     try:

@@ -1,0 +1,172 @@
+"""``smartpack simulate``: pack simulated containers with a planner and report occupancy and time."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Iterator
+
+import numpy as np
+
+from smartpack.cli import CliError
+from smartpack.items import fits_container, load_catalog, read_items_csv
+from smartpack.planning import PLANNERS
+from smartpack.planning.cost import Item
+from smartpack.sim.packing import SENSING, pack_container, station_for, summarise
+from smartpack.sim.world import SimulatedOperator
+from smartpack.station import load_config
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        help="pack simulated containers and report occupancy and decision time",
+        description=(
+            "Pack containers in simulation: each item is planned on the container's height map, put "
+            "down by a simulated operator with a uniform placement error, and the container is "
+            "re-sensed. A container closes at the first item with no feasible placement."
+        ),
+    )
+    add = p.add_argument
+    add("--items", metavar="FILE.csv", help="items CSV (seq,name,w_mm,h_mm,d_mm); default: random catalog items")
+    add("--containers", metavar="N", default=None, help="containers to pack (default 10; with --items: all)")
+    add("--seed", metavar="S", default="0", help="seed of items, placement errors and sensor noise (default 0)")
+    add("--planner", metavar="NAME", default=None, help=f"one of {', '.join(PLANNERS)} (default: the config's)")
+    add("--container", metavar="LxWxH", default=None, help="inner size in mm (default: the config's, 600x400x300)")
+    add("--margin-mm", metavar="M", default=None, help="object boundary margin in mm (default: the config's, 5)")
+    add("--error-mm", metavar="E", default="3", help="placement error, uniform in +-E mm (default 3, the paper)")
+    add("--error-deg", metavar="A", default="3", help="placement error, uniform in +-A deg (default 3, the paper)")
+    add("--sensing", metavar="rendered|ideal", default="rendered",
+        help="rendered: D435-simulated container frames (default); ideal: the exact height map")
+    add("--resolution-mm", metavar="R", default=None, help="height-map cell in mm, 1-5 (default: the config's, 2)")
+    p.add_argument("--config", metavar="station.toml", default=None, help="station configuration (default: built-in)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=run)
+
+
+def _number(text: str, flag: str, minimum: float = 0.0, strict: bool = False) -> float:
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise CliError(f"{flag} expects a number, got {text!r}") from None
+    if not math.isfinite(v) or v < minimum or (strict and v <= minimum):
+        raise CliError(f"{flag} expects a {'positive' if strict else 'non-negative'} number, got {text!r}")
+    return v
+
+
+def _integer(text: str, flag: str, minimum: int) -> int:
+    try:
+        v = int(text)
+    except (TypeError, ValueError):
+        raise CliError(f"{flag} expects an integer, got {text!r}") from None
+    if v < minimum:
+        raise CliError(f"{flag} expects an integer >= {minimum}, got {text!r}")
+    return v
+
+
+def parse_container(text: str) -> tuple[float, float, float]:
+    """``"600x400x300"`` (mm) -> (0.6, 0.4, 0.3) metres."""
+    parts = text.lower().replace("*", "x").split("x")
+    if len(parts) != 3:
+        raise CliError(f"--container expects LxWxH in mm (e.g. 600x400x300), got {text!r}")
+    size = tuple(_number(p, "--container", strict=True) / 1000.0 for p in parts)
+    return size  # type: ignore[return-value]
+
+
+def catalog_stream(rng: np.random.Generator, container_size_m, chunk: int = 64) -> Iterator[Item]:
+    """An endless stream of catalog items with a random measured phi (the paper's virtual objects).
+
+    Drawn in fixed chunks, so the sequence does not depend on how much of it a planner uses.
+    """
+    catalog = load_catalog(container_size_m)
+    if not catalog:
+        raise CliError("no catalog item fits the container")
+    while True:
+        picks = rng.integers(0, len(catalog), chunk)
+        phis = rng.uniform(-math.pi / 2, math.pi / 2, chunk)
+        for k, phi in zip(picks, phis):
+            name, w, h, d = catalog[k]
+            yield Item(w, h, d, float(phi), name)
+
+
+def run(args) -> int:
+    config = load_config(args.config)
+    planner = args.planner or config.planning.planner
+    if planner not in PLANNERS:
+        raise CliError(f"--planner: unknown planner {planner!r} (expected one of: {', '.join(PLANNERS)})")
+    if args.sensing not in SENSING:
+        raise CliError(f"--sensing expects one of {', '.join(SENSING)}, got {args.sensing!r}")
+    size = parse_container(args.container) if args.container else tuple(config.container.inner_size_m)
+    margin = None if args.margin_mm is None else _number(args.margin_mm, "--margin-mm") / 1000.0
+    error_m = _number(args.error_mm, "--error-mm") / 1000.0
+    error_rad = math.radians(_number(args.error_deg, "--error-deg"))
+    seed = _integer(args.seed, "--seed", 0)
+    config = station_for(config, size, margin)
+    if args.resolution_mm is not None:
+        import dataclasses
+
+        res = _number(args.resolution_mm, "--resolution-mm", strict=True) / 1000.0
+        if not 0.001 <= res <= 0.005:
+            raise CliError(f"--resolution-mm expects 1-5, got {args.resolution_mm!r}")
+        config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, resolution_m=res))
+
+    root = np.random.SeedSequence(seed)
+    if args.items:
+        rows = read_items_csv(args.items, size)
+        seqs = [int(s) if s.lstrip("-").isdigit() else s for s, _ in rows]
+        containers = [items for _, items in rows]
+        if args.containers is not None:
+            n = _integer(args.containers, "--containers", 1)
+            containers, seqs = containers[:n], seqs[:n]
+    else:
+        n = 10 if args.containers is None else _integer(args.containers, "--containers", 1)
+        if not any(fits_container(w, h, d, size) for _, w, h, d in load_catalog()):
+            raise CliError("no catalog item fits the container")
+        containers, seqs = None, list(range(n))
+    streams = root.spawn(len(seqs))
+    operator = SimulatedOperator(error_m, error_rad)
+    results = []
+    for c, (seq, ss) in enumerate(zip(seqs, streams)):
+        items_ss, run_ss = ss.spawn(2)
+        items = containers[c] if containers is not None else catalog_stream(np.random.default_rng(items_ss), size)
+        r = pack_container(
+            items, config, planner, operator=operator, sensing=args.sensing,
+            rng=np.random.default_rng(run_ss), seq=str(seq),
+        )
+        results.append((seq, r))
+        if not args.quiet:
+            print(
+                f"simulate: container {c + 1}/{len(seqs)} (seq {seq}): {r.items_placed} items, "
+                f"occupancy {100 * r.occupancy:.1f}%, closed: {r.closed_reason}",
+                file=sys.stderr, flush=True,
+            )
+    summary = summarise([r for _, r in results])
+    out = {
+        "planner": planner,
+        "containers": [
+            {
+                "seq": seq,
+                "occupancy": r.occupancy,
+                "items_placed": r.items_placed,
+                "decision_ms": [1e3 * d for d in r.decision_s],
+            }
+            for seq, r in results
+        ],
+        "summary": summary,
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for seq, r in results:
+            print(f"seq {seq}: {r.items_placed} items, occupancy {100 * r.occupancy:.1f}%")
+        s = summary
+        print(
+            f"{planner}: occupancy {100 * s['occupancy_mean']:.1f}% (std {100 * s['occupancy_std']:.1f}, "
+            f"min {100 * s['occupancy_min']:.1f}, max {100 * s['occupancy_max']:.1f}); decision "
+            f"{s['decision_ms_mean']:.1f} ms mean, {s['decision_ms_median']:.1f} median, "
+            f"{s['decision_ms_max']:.1f} max"
+        )
+    return 0
+

@@ -1,0 +1,116 @@
+"""Item sequences: the Items CSV (``seq,name,w_mm,h_mm,d_mm``) and the simulator's catalog.
+
+Sizes are millimetres in the files and metres in ``Item``. One container per ``seq``, items in
+arrival order.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from smartpack.planning.cost import Item
+
+ITEMS_COLUMNS = ("seq", "name", "w_mm", "h_mm", "d_mm")
+
+
+def _size(row: dict, key: str, where: str) -> float:
+    text = (row.get(key) or "").strip()
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{where}: {key} must be a number in mm, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{where}: {key} must be positive, got {text!r}")
+    return v
+
+
+def fits_container(w_m: float, h_m: float, d_m: float, container_size_m) -> bool:
+    """True when a ``w x h`` footprint fits the floor at 0 or 90 deg and ``d`` fits under H_max."""
+    L, W, H = container_size_m
+    a, b = max(w_m, h_m), min(w_m, h_m)
+    return a <= max(L, W) + 1e-9 and b <= min(L, W) + 1e-9 and d_m <= H + 1e-9
+
+
+def read_items_csv(path: str | Path, container_size_m=None) -> list[tuple[str, list[Item]]]:
+    """(seq, items) per container from an Items CSV, in order of first appearance.
+
+    Raises ValueError naming the file, the row and the field for: a missing file, an empty file,
+    missing columns, a non-numeric or non-positive size, an empty ``seq``, or (with
+    ``container_size_m``) an item that fits the container in no orientation.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such items file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read ({exc})") from None
+    if not text.strip():
+        raise ValueError(f"{path}: empty items file (expected a header {','.join(ITEMS_COLUMNS)})")
+    reader = csv.DictReader(text.splitlines())
+    header = [c.strip() for c in (reader.fieldnames or [])]
+    missing = [c for c in ITEMS_COLUMNS if c not in header]
+    if missing:
+        raise ValueError(
+            f"{path}: missing column {missing[0]} (expected header {','.join(ITEMS_COLUMNS)}, got {','.join(header)})"
+        )
+    reader.fieldnames = header
+    containers: dict[str, list[Item]] = {}
+    for n, row in enumerate(reader, start=2):
+        where = f"{path}: row {n}"
+        if None in row:
+            raise ValueError(f"{where}: more fields than the header has")
+        seq = (row["seq"] or "").strip()
+        if not seq:
+            raise ValueError(f"{where}: seq is empty")
+        w, h, d = (_size(row, k, where) / 1000.0 for k in ("w_mm", "h_mm", "d_mm"))
+        name = (row["name"] or "").strip()
+        if container_size_m is not None and not fits_container(w, h, d, container_size_m):
+            L, W, H = (v * 1000 for v in container_size_m)
+            raise ValueError(
+                f"{where}: item {name!r} ({w * 1e3:g} x {h * 1e3:g} x {d * 1e3:g} mm) is larger than the "
+                f"container ({L:g} x {W:g} x {H:g} mm)"
+            )
+        containers.setdefault(seq, []).append(Item(max(w, h), min(w, h), d, 0.0, name))
+    if not containers:
+        raise ValueError(f"{path}: no items (only a header)")
+    return list(containers.items())
+
+
+def load_catalog(container_size_m=None) -> list[tuple[str, float, float, float]]:
+    """The simulator's catalog of chilled retail goods: (name, w, h, d) in metres.
+
+    With ``container_size_m``, only the goods that fit that container.
+    """
+    text = resources.files("smartpack.sim").joinpath("catalog.csv").read_text()
+    rows = []
+    for row in csv.DictReader(text.splitlines()):
+        w, h, d = (float(row[k]) / 1000.0 for k in ("w_mm", "h_mm", "d_mm"))
+        if container_size_m is None or fits_container(w, h, d, container_size_m):
+            rows.append((row["name"], max(w, h), min(w, h), d))
+    return rows
+
+
+def random_items(
+    n: int, rng: np.random.Generator | int | None, container_size_m=None
+) -> list[Item]:
+    """``n`` items drawn uniformly from the catalog, each with a random measured phi (as the paper)."""
+    rng = np.random.default_rng(rng)
+    catalog = load_catalog(container_size_m)
+    if not catalog:
+        raise ValueError("catalog: no item fits the container")
+    picks = rng.integers(0, len(catalog), n)
+    phis = rng.uniform(-math.pi / 2, math.pi / 2, n)
+    return [Item(catalog[k][1], catalog[k][2], catalog[k][3], float(p), catalog[k][0]) for k, p in zip(picks, phis)]
+
+
+def random_cube_items(n: int, rng: np.random.Generator | int | None, sides_m=(0.08, 0.12, 0.16, 0.20)) -> list[Item]:
+    """``n`` boxes with every side drawn from ``sides_m`` (the RS-like benchmark setting)."""
+    rng = np.random.default_rng(rng)
+    s = rng.choice(np.asarray(sides_m), size=(n, 3))
+    return [Item(float(max(a, b)), float(min(a, b)), float(c), 0.0, "box") for a, b, c in s]

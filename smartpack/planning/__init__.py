@@ -1,0 +1,33 @@
+"""Placement planners on the container's height map (paper section 4), selectable by name.
+
+Every planner is ``plan(hm, item, config, rng=None) -> Placement`` with ``config`` a
+``PlanningConfig``; a falsy ``Placement`` (with a reason) means no feasible placement.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from smartpack.planning.baselines import plan_dbl, plan_hm
+from smartpack.planning.cost import Item, Placement
+from smartpack.planning.de import plan_de
+from smartpack.planning.exact import plan_exact
+from smartpack.planning.smart import plan_smart
+
+PLANNERS: dict[str, Callable[..., Placement]] = {
+    "smart": plan_smart,  # the project's default (docs/planning.md)
+    "exact": plan_exact,  # global minimum of eq. (1)
+    "de": plan_de,  # the paper: differential evolution on eq. (1)
+    "dbl": plan_dbl,  # deepest-bottom-left baseline
+    "hm": plan_hm,  # height-map minimisation baseline (Wang & Hauser 2019)
+}
+
+
+def get_planner(name: str) -> Callable[..., Placement]:
+    try:
+        return PLANNERS[name]
+    except KeyError:
+        raise ValueError(f"unknown planner {name!r} (expected one of: {', '.join(PLANNERS)})") from None
+
+
+__all__ = ["PLANNERS", "get_planner", "Item", "Placement"]

@@ -1,0 +1,216 @@
+"""The paper's feasibility (A_f), segments (B_i, b_i) and cost (eq. 1) on a height map.
+
+A footprint of ``w x h`` metres at yaw 0 (``w`` along container x) or 90 deg (``w`` along y),
+grown by the margin on every side, covers ``kx x ky`` whole cells. Window ``(i, j)`` is the
+footprint whose grown extent starts at the low corner of cell ``(i, j)``; its sliding-window
+maximum ``M[i, j]`` is the lowest height above which the grown footprint is clear of everything,
+so ``A_f(h_thres) = {(i, j) : M[i, j] <= h_thres}``. Windows reaching past a wall do not exist:
+cells outside the container are walls.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from smartpack.heightmap import HeightMap
+
+INFEASIBLE_COST = 1_000_000.0  # eq. (1): the cost when A_f is empty
+
+
+@dataclass(frozen=True)
+class Item:
+    """What the planner knows about the incoming item (from ``ObjectMeasurement``)."""
+
+    w_m: float
+    """Longer footprint side, metres."""
+    h_m: float
+    """Shorter footprint side, metres."""
+    d_m: float
+    """Vertical extent as held, metres."""
+    phi_rad: float = 0.0
+    """Measured orientation of the ``w`` side (picker camera frame), radians."""
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        for key in ("w_m", "h_m", "d_m"):
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"item {self.name!r}: expected a positive finite {key}, got {v!r}")
+
+    @classmethod
+    def from_measurement(cls, m, name: str = "") -> Item:
+        if not m:
+            raise ValueError(f"item: cannot plan for a failed measurement (code {m.code}: {m.reason})")
+        return cls(max(m.w_m, m.h_m), min(m.w_m, m.h_m), m.d_m, m.phi_rad, name)
+
+
+@dataclass(frozen=True)
+class Placement:
+    """A proposed placement, or no feasible placement (falsy, with a reason)."""
+
+    x_m: float = float("nan")
+    """Footprint centre, container frame, metres."""
+    y_m: float = float("nan")
+    yaw_rad: float = float("nan")
+    """Angle from container +x to the item's ``w`` side."""
+    h_thres_m: float = float("nan")
+    """The height the item is planned to rest above (quantised for eq. 1 planners)."""
+    cost: float = INFEASIBLE_COST
+    w_m: float = float("nan")
+    h_m: float = float("nan")
+    d_m: float = float("nan")
+    reason: str = ""
+    decision_s: float = 0.0
+    planner: str = ""
+
+    def __bool__(self) -> bool:
+        return not self.reason
+
+    @property
+    def footprint_m(self) -> tuple[float, float]:
+        """(along x, along y) sides of the footprint, metres."""
+        if abs(math.sin(self.yaw_rad)) > 0.5:
+            return self.h_m, self.w_m
+        return self.w_m, self.h_m
+
+    @classmethod
+    def none(cls, reason: str, item: Item | None = None, planner: str = "") -> Placement:
+        if item is None:
+            return cls(reason=reason, planner=planner)
+        return cls(reason=reason, w_m=item.w_m, h_m=item.h_m, d_m=item.d_m, planner=planner)
+
+
+@dataclass(frozen=True)
+class Eq1:
+    """Parameters of eq. (1); defaults say where they come from."""
+
+    k1: float = 1000.0  # K1 = 1000 (paper eq. 1), per mm of h_thres
+    k2: float = 1.0  # K2 = 1 (paper eq. 1), per mm of distance
+    h_quantum_m: float = 0.010  # h_thres quantised to 10 mm (paper section 5.2)
+    walls: bool = True  # the home corner's walls x=0, y=0 count as segments (docs/planning.md); False: literal
+    segment_min_m: float = 0.010  # cells higher than this are placed objects (one h quantum)
+
+
+def quantise_up(h_m: np.ndarray | float, quantum_m: float) -> np.ndarray:
+    """Smallest multiple of the quantum at or above ``h_m`` (a 0.5 mm tolerance absorbs float noise)."""
+    return np.ceil((np.asarray(h_m, dtype=np.float64) - 0.0005) / quantum_m) * quantum_m + 0.0
+
+
+def footprint_cells(side_m: float, margin_m: float, resolution_m: float) -> int:
+    """Whole cells covered by a side grown by the margin at both ends."""
+    return max(int(math.ceil((side_m + 2 * margin_m) / resolution_m - 1e-6)), 1)
+
+
+def window_max(heights_m: np.ndarray, kx: int, ky: int) -> np.ndarray:
+    """(rows - ky + 1, cols - kx + 1) maximum of every ``ky x kx`` window, indexed by its low corner.
+
+    Empty (0-size) when the window does not fit. Uses a morphological dilation (van Herk/Gil-Werman
+    in OpenCV: cost independent of the window size).
+    """
+    rows, cols = heights_m.shape
+    if kx > cols or ky > rows:
+        return np.zeros((max(rows - ky + 1, 0), max(cols - kx + 1, 0)), np.float32)
+    kernel = np.ones((ky, kx), np.uint8)
+    dil = cv2.dilate(heights_m.astype(np.float32), kernel, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+    return dil[: rows - ky + 1, : cols - kx + 1]
+
+
+def window_sum(values: np.ndarray, kx: int, ky: int) -> np.ndarray:
+    """(rows - ky + 1, cols - kx + 1) sum of every ``ky x kx`` window, indexed by its low corner."""
+    rows, cols = values.shape
+    S = np.zeros((rows + 1, cols + 1), np.float64)
+    S[1:, 1:] = np.cumsum(np.cumsum(values, axis=0, dtype=np.float64), axis=1)
+    return S[ky:, kx:] - S[:-ky, kx:] - S[ky:, :-kx] + S[:-ky, :-kx]
+
+
+@dataclass(frozen=True)
+class Orientation:
+    """One yaw of the item on the grid: footprint cells and where windows put the item's centre."""
+
+    yaw_rad: float
+    sx_m: float
+    """Item side along container x, metres (without margin)."""
+    sy_m: float
+    kx: int
+    ky: int
+    M: np.ndarray
+    """(rows - ky + 1, cols - kx + 1) window maxima, metres."""
+
+    def centres(self, hm: HeightMap, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Item centres (x per column (cols - kx + 1,), y per row) of the windows, metres.
+
+        The grown footprint starts at the window's low edge; a window touching the far wall is
+        pushed against that wall instead, so an item fits snugly on both sides of the container.
+        """
+        r = hm.resolution_m
+        L, W, _ = hm.container_size_m
+        gx, gy = self.sx_m + 2 * margin_m, self.sy_m + 2 * margin_m
+        nx, ny = self.M.shape[1], self.M.shape[0]
+        x = np.arange(nx) * r + gx / 2
+        y = np.arange(ny) * r + gy / 2
+        if nx:
+            x[-1] = min(L, hm.shape[1] * r) - gx / 2
+        if ny:
+            y[-1] = min(W, hm.shape[0] * r) - gy / 2
+        return x, y
+
+
+def orientations(hm: HeightMap, item: Item, margin_m: float, yaws: str = "axis") -> list[Orientation]:
+    """The item's footprints on the grid.
+
+    ``yaws="axis"``: 0 and 90 deg in the container frame (the operator turns the item);
+    ``"zero"``: only 0 deg. A square footprint is tried once.
+    """
+    r = hm.resolution_m
+    out = []
+    options = [(0.0, item.w_m, item.h_m)]
+    if yaws == "axis" and abs(item.w_m - item.h_m) > 1e-9:
+        options.append((math.pi / 2, item.h_m, item.w_m))
+    elif yaws not in ("axis", "zero"):
+        raise ValueError(f"planner: unknown yaw set {yaws!r} (expected 'axis' or 'zero')")
+    for yaw, sx, sy in options:
+        kx, ky = footprint_cells(sx, margin_m, r), footprint_cells(sy, margin_m, r)
+        out.append(Orientation(yaw, sx, sy, kx, ky, window_max(hm.heights_m, kx, ky)))
+    return out
+
+
+@dataclass(frozen=True)
+class Segments:
+    """The segments B_i of placed objects and their centres of mass b_i."""
+
+    centres_m: np.ndarray
+    """(n, 2) b_i (x, y), container frame, metres."""
+    labels: np.ndarray
+    """(rows, cols) int32 segment index + 1 per cell, 0 on the empty floor."""
+
+
+def segments(hm: HeightMap, min_height_m: float = 0.010) -> Segments:
+    """B_i: 8-connected regions of cells higher than ``min_height_m`` (placed objects)."""
+    mask = (hm.heights_m > min_height_m).astype(np.uint8)
+    n, labels, _, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    centres = (centroids[1:] + 0.5) * hm.resolution_m  # cell (col, row) -> (x, y)
+    return Segments(centres.reshape(-1, 2), labels)
+
+
+def distance_term_m(x_m: np.ndarray, y_m: np.ndarray, segs: Segments, walls: bool) -> np.ndarray:
+    """sum_i dist(p, b_i) in metres, broadcast over ``x_m`` and ``y_m``.
+
+    With ``walls``, the walls at x = 0 and y = 0 (the home corner) are two more segments, their
+    distance the distance to the wall.
+    """
+    x, y = np.asarray(x_m, dtype=np.float64), np.asarray(y_m, dtype=np.float64)
+    total = np.zeros(np.broadcast(x, y).shape)
+    for bx, by in segs.centres_m:
+        total = total + np.hypot(x - bx, y - by)
+    if walls:
+        total = total + x + y
+    return total
+
+
+def eq1_cost(h_thres_m, x_m, y_m, segs: Segments, eq: Eq1) -> np.ndarray:
+    """eq. (1) for feasible candidates: K1 * h_thres + K2 * sum dist(p, b_i), lengths in mm."""
+    return eq.k1 * np.asarray(h_thres_m) * 1e3 + eq.k2 * distance_term_m(x_m, y_m, segs, eq.walls) * 1e3

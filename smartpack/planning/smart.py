@@ -1,0 +1,157 @@
+"""The project's planner: exhaustive search with a support check and packing-quality terms.
+
+Every window of both yaws (0 and 90 deg in the container) is a position; the item rests at the
+window maximum ``M`` (the lowest height its footprint, grown by the margin, clears). Positions
+that could slide toward -x/+x and -y/+y without dropping are dominated by the position they
+slide to, so only positions blocked on an x side and on a y side (by a wall or something higher)
+are scored. The score (lower is better) prefers, in order of weight: a low top, little empty
+volume trapped under the item, a large share of the item's side area against walls or
+neighbours, tops level with the neighbours, and one corner of the container. A position is kept
+only when the item rests stably: supported (within ``support_tol_m`` of its rest height) in each
+of the four quadrants of its footprint, which puts its centre of mass inside the convex hull
+of the support.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from smartpack.heightmap import HeightMap
+from smartpack.planning.cost import Item, Placement, orientations, window_sum
+
+
+@dataclass(frozen=True)
+class SmartParams:
+    """Weights and tolerances of the smart planner; defaults say where they come from."""
+
+    w_top: float = 1.0  # the item's top height / H_max: pack low first (paper criterion 1)
+    w_waste: float = 2.0  # mean empty gap under the item / H_max (ARCHITECTURE.md, planning notes)
+    w_contact: float = 0.3  # share of side area against walls or neighbours (planning notes)
+    w_level: float = 0.1  # share of the border whose height matches the item's top (planning notes)
+    w_corner: float = 0.05  # (x + y) / (L + W): a mild preference for the origin corner (planning notes)
+    justify_tol_m: float = 0.003  # a side is blocked when the neighbour window is this much higher
+    support_tol_m: float = 0.010  # a cell supports the item when this close below its rest height
+    quadrant_min: float = 0.05  # share of a footprint quadrant that must be supported
+    level_tol_m: float = 0.005  # a neighbour cell is level with the item's top within this
+    batch: int = 128  # candidates scored in full at a time, best cheap score first
+    split_d_frac: float = 0.0  # items up to this share of H_max pack from the far corner (0: off)
+    w_rest_short: float = 1.0  # weight of the rest height for items packed from the far corner
+
+
+_WALL_M = 10.0  # height standing in for the walls around the grid
+
+
+def _integral(a: np.ndarray) -> np.ndarray:
+    S = np.zeros((a.shape[0] + 1, a.shape[1] + 1), np.float64)
+    S[1:, 1:] = np.cumsum(np.cumsum(a, axis=0, dtype=np.float64), axis=1)
+    return S
+
+
+def _rect(S: np.ndarray, i0, j0, i1, j1) -> np.ndarray:
+    """Sums of rectangles [i0, i1) x [j0, j1) from an integral image (vectorised)."""
+    return S[i1, j1] - S[i0, j1] - S[i1, j0] + S[i0, j0]
+
+
+def plan_smart(
+    hm: HeightMap, item: Item, config, rng=None, params: SmartParams | None = None
+) -> Placement:
+    """Plan one item (see the module docstring)."""
+    t0 = time.perf_counter()
+    P = params or SmartParams()
+    r = hm.resolution_m
+    L, W, H = hm.container_size_m
+    heights = hm.heights_m
+    padded = np.pad(heights, 1, constant_values=_WALL_M)
+    best = None
+    for o in orientations(hm, item, config.margin_m, config.yaws):
+        M = o.M
+        if M.size == 0:
+            continue
+        feasible = M + item.d_m <= H + 1e-9
+        if not feasible.any():
+            continue
+        Mp = np.pad(M, 1, constant_values=_WALL_M)
+        top = M + P.justify_tol_m
+        jx = (Mp[1:-1, :-2] > top) | (Mp[1:-1, 2:] > top)
+        jy = (Mp[:-2, 1:-1] > top) | (Mp[2:, 1:-1] > top)
+        cand = feasible & jx & jy
+        if not cand.any():
+            cand = feasible
+        ii, jj = np.nonzero(cand)
+        xs, ys = o.centres(hm, config.margin_m)
+        x, y, ell = xs[jj], ys[ii], M[ii, jj].astype(np.float64)
+        # Inner footprint (the item without its margin) in cells, relative to the window.
+        mx = min(int(round(config.margin_m / r)), (o.kx - 1) // 2)
+        my = min(int(round(config.margin_m / r)), (o.ky - 1) // 2)
+        ax, ay = o.kx - 2 * mx, o.ky - 2 * my
+        S = window_sum(heights, ax, ay)
+        gap = ell - S[ii + my, jj + mx] / (ax * ay)
+        if P.split_d_frac > 0 and item.d_m <= P.split_d_frac * H:
+            corner = (L - x + W - y) / (L + W)
+            w_top = P.w_rest_short
+        else:
+            corner = (x + y) / (L + W)
+            w_top = P.w_top
+        cheap = w_top * (ell + item.d_m) / H + P.w_waste * gap / H + P.w_corner * corner
+        order = np.argsort(cheap, kind="stable")
+        for start in range(0, len(order), P.batch):
+            sel = order[start : start + P.batch]
+            found = _score_batch(
+                padded, o, item, P, ii[sel], jj[sel], ell[sel], cheap[sel], mx, my, x[sel], y[sel]
+            )
+            if found is not None:
+                score, k = found
+                if best is None or score < best[0]:
+                    best = (score, o, float(x[sel][k]), float(y[sel][k]), float(ell[sel][k]))
+                break
+    dt = time.perf_counter() - t0
+    if best is None:
+        return Placement(
+            reason="no feasible placement: no stable position under H_max",
+            w_m=item.w_m, h_m=item.h_m, d_m=item.d_m, decision_s=dt, planner="smart",
+        )
+    score, o, x, y, ell = best
+    return Placement(x, y, o.yaw_rad, ell, score, item.w_m, item.h_m, item.d_m, "", dt, "smart")
+
+
+def _score_batch(padded, o, item, P: SmartParams, ii, jj, ell, cheap, mx, my, x, y):
+    """(best score, index) among the batch's stable positions, or None if none is stable."""
+    kx, ky = o.kx, o.ky
+    score = np.full(len(ii), np.inf)
+    d = item.d_m
+    levels = np.round(ell / 0.002).astype(np.int64)
+    for lv in np.unique(levels):
+        g = np.nonzero(levels == lv)[0]
+        e = float(ell[g].max())
+        # Padded coordinates: window (i, j) starts at padded (i + 1, j + 1).
+        i0, j0 = ii[g] + 1, jj[g] + 1
+        sup = _integral(padded >= e - P.support_tol_m)
+        qi0, qj0 = i0 + my, j0 + mx
+        qi1, qj1 = i0 + ky - my, j0 + kx - mx
+        ci, cj = (qi0 + qi1) // 2, (qj0 + qj1) // 2
+        ci_hi, cj_hi = (qi0 + qi1 + 1) // 2, (qj0 + qj1 + 1) // 2  # odd sides share the centre line
+        stable = np.ones(len(g), bool)
+        for a0, a1 in ((qi0, ci_hi), (ci, qi1)):
+            for b0, b1 in ((qj0, cj_hi), (cj, qj1)):
+                area = (a1 - a0) * (b1 - b0)
+                stable &= _rect(sup, a0, b0, a1, b1) >= np.maximum(P.quadrant_min * area, 1)
+        if not stable.any():
+            continue
+        g, i0, j0 = g[stable], i0[stable], j0[stable]
+        contact = _integral(np.clip((padded - e) / d, 0.0, 1.0))
+        level = _integral(np.abs(padded - (e + d)) <= P.level_tol_m)
+        # Border strips one cell outside the window: left, right (length ky), bottom, top (kx).
+        sides = [
+            (i0, j0 - 1, i0 + ky, j0), (i0, j0 + kx, i0 + ky, j0 + kx + 1),
+            (i0 - 1, j0, i0, j0 + kx), (i0 + ky, j0, i0 + ky + 1, j0 + kx),
+        ]
+        c = sum(_rect(contact, *s) for s in sides) / (2 * (kx + ky))
+        lvl = sum(_rect(level, *s) for s in sides) / (2 * (kx + ky))
+        score[g] = cheap[g] - P.w_contact * c - P.w_level * lvl
+    if not np.isfinite(score).any():
+        return None
+    k = int(np.argmin(score))
+    return float(score[k]), k

@@ -1,0 +1,148 @@
+"""Simulated packing: plan, place with the operator's error, re-sense, until the container closes."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from smartpack.geometry import make_T
+from smartpack.heightmap import HeightMap, build_heightmap
+from smartpack.planning import get_planner
+from smartpack.planning.cost import Item, Placement
+from smartpack.sim.world import PlacedBox, SimulatedOperator, World
+from smartpack.station import ContainerCameraConfig, ContainerConfig, StationConfig
+
+SENSING = ("rendered", "ideal")
+
+
+@dataclass(frozen=True)
+class ContainerResult:
+    """One packed container."""
+
+    seq: str
+    occupancy: float
+    """Placed item volume / (L x W x H_max)."""
+    items_placed: int
+    decision_s: tuple[float, ...]
+    """Planner time of every decision, including the one that closed the container."""
+    heightmap_s: tuple[float, ...]
+    """Time to build each height map (rendered sensing: from the frame; ideal: exact)."""
+    closed_reason: str
+    boxes: tuple[PlacedBox, ...]
+
+
+def station_for(config: StationConfig, container_size_m=None, margin_m=None) -> StationConfig:
+    """``config`` with another container (camera 1.0 m above its floor centre, looking down) or margin."""
+    if container_size_m is not None and tuple(container_size_m) != tuple(config.container.inner_size_m):
+        L, W, _ = container_size_m
+        R = np.diag([1.0, -1.0, -1.0])
+        T = make_T(R, np.array([L / 2, W / 2, 1.0]))
+        cam = dataclasses.replace(
+            config.container_camera, T_container_camera=tuple(tuple(row) for row in T.tolist())
+        )
+        config = dataclasses.replace(
+            config, container=ContainerConfig(tuple(float(v) for v in container_size_m)), container_camera=cam
+        )
+    if margin_m is not None:
+        config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, margin_m=margin_m))
+    return config
+
+
+def pack_container(
+    items: Iterable[Item],
+    config: StationConfig,
+    planner: str | None = None,
+    *,
+    operator: SimulatedOperator | None = None,
+    sensing: str = "rendered",
+    rng: np.random.Generator | int | None = None,
+    seq: str = "0",
+    max_items: int = 10_000,
+    on_heightmap: Callable[[HeightMap, Placement | None], None] | None = None,
+) -> ContainerResult:
+    """Pack ``items`` in arrival order until one has no feasible placement (no skipping).
+
+    An item whose resting pose would rise above H_max (the operator's error put it on a
+    neighbour's edge) also closes the container and is not counted.
+
+    Args:
+        items: the arrival sequence (an iterable may be longer than what fits).
+        config: the station; ``container.inner_size_m``, ``planning`` and the container camera.
+        planner: a name from ``smartpack.planning.PLANNERS``; default ``config.planning.planner``.
+        operator: placement error model; default no error.
+        sensing: ``"rendered"`` (the D435 simulator renders the container and the planner sees the
+            height map built from that frame) or ``"ideal"`` (the exact height map).
+        rng: seeds the operator, the camera's noise and DE, in that order.
+    """
+    if sensing not in SENSING:
+        raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
+    plan = get_planner(planner or config.planning.planner)
+    operator = operator or SimulatedOperator(0.0, 0.0)
+    op_rng, cam_rng, plan_rng = np.random.default_rng(rng).spawn(3)
+    size = tuple(config.container.inner_size_m)
+    H = size[2]
+    world = World(size)
+    camera = None
+    if sensing == "rendered":
+        from smartpack.sim.d435 import SimulatedD435
+
+        cc: ContainerCameraConfig = config.container_camera
+        camera = SimulatedD435(cc.intrinsics.to_intrinsics(), cc.T, serial="SIMCONTAINER", rng=cam_rng)
+    res = config.planning.resolution_m
+    decisions: list[float] = []
+    hm_times: list[float] = []
+    reason = "no more items"
+    for n, item in enumerate(items):
+        if n >= max_items:
+            reason = f"stopped after {max_items} items"
+            break
+        t0 = time.perf_counter()
+        if camera is None:
+            hm = world.heightmap(res)
+        else:
+            hm = build_heightmap(camera.render(world.shapes()), config)
+        t1 = time.perf_counter()
+        p = plan(hm, item, config.planning, rng=plan_rng)
+        t2 = time.perf_counter()
+        hm_times.append(t1 - t0)
+        decisions.append(t2 - t1)
+        if on_heightmap is not None:
+            on_heightmap(hm, p)
+        if not p:
+            reason = f"item {n + 1} ({item.name or 'unnamed'}): {p.reason}"
+            break
+        box = operator.place(world, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.yaw_rad, op_rng, item.name)
+        if box.z_top_m > H + 1e-6:
+            reason = (
+                f"item {n + 1} ({item.name or 'unnamed'}) came to rest {1e3 * (box.z_top_m - H):.1f} mm "
+                "above H_max"
+            )
+            break
+        world.add(box)
+    return ContainerResult(
+        seq, world.occupancy(), len(world.boxes), tuple(decisions), tuple(hm_times), reason, tuple(world.boxes)
+    )
+
+
+def summarise(results: list[ContainerResult]) -> dict:
+    """The summary keys of ``smartpack simulate --json``."""
+    occ = np.array([r.occupancy for r in results], dtype=np.float64)
+    dec = np.array([d for r in results for d in r.decision_s], dtype=np.float64) * 1e3
+
+    def stat(f, a: np.ndarray) -> float:
+        return float(f(a)) if a.size else math.nan
+
+    return {
+        "occupancy_mean": stat(np.mean, occ),
+        "occupancy_std": stat(np.std, occ),
+        "occupancy_min": stat(np.min, occ),
+        "occupancy_max": stat(np.max, occ),
+        "decision_ms_mean": stat(np.mean, dec),
+        "decision_ms_median": stat(np.median, dec),
+        "decision_ms_max": stat(np.max, dec),
+    }

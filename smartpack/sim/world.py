@@ -1,0 +1,165 @@
+"""A simulated container with the boxes placed in it, and a simulated operator who places them.
+
+All poses are in the container frame (origin at a floor corner, x along L, y along W, z up).
+Items are boxes; a cylinder is packed as its bounding box.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from smartpack.geometry import make_T, rot_z
+from smartpack.heightmap import HeightMap, grid_shape
+from smartpack.sim.scene import Box
+
+_EPS = 1e-9  # boxes that only touch do not overlap
+
+
+@dataclass(frozen=True)
+class PlacedBox:
+    """A box resting in the container: footprint ``sx x sy`` rotated by ``yaw_rad`` about z."""
+
+    sx_m: float
+    """Side along the box's own x (at yaw 0, along container x), metres."""
+    sy_m: float
+    sz_m: float
+    """Vertical extent, metres."""
+    x_m: float
+    """Footprint centre, container frame, metres."""
+    y_m: float
+    z_bottom_m: float
+    yaw_rad: float = 0.0
+    name: str = ""
+
+    @property
+    def z_top_m(self) -> float:
+        return self.z_bottom_m + self.sz_m
+
+    @property
+    def volume_m3(self) -> float:
+        return self.sx_m * self.sy_m * self.sz_m
+
+    def corners_xy(self) -> np.ndarray:
+        """(4, 2) footprint corners, container frame, metres."""
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        hx, hy = self.sx_m / 2, self.sy_m / 2
+        local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        return local @ np.array([[c, s], [-s, c]]) + [self.x_m, self.y_m]
+
+    def half_extents_xy(self) -> tuple[float, float]:
+        """Half sides of the footprint's axis-aligned bounding box, metres."""
+        c, s = abs(math.cos(self.yaw_rad)), abs(math.sin(self.yaw_rad))
+        return (self.sx_m * c + self.sy_m * s) / 2, (self.sx_m * s + self.sy_m * c) / 2
+
+    def to_shape(self) -> Box:
+        T = make_T(rot_z(self.yaw_rad), np.array([self.x_m, self.y_m, self.z_bottom_m + self.sz_m / 2]))
+        return Box((self.sx_m, self.sy_m, self.sz_m), T)
+
+
+def footprints_overlap(a: PlacedBox, b: PlacedBox) -> bool:
+    """True when the two footprints share interior area (separating-axis test)."""
+    ca, cb = a.corners_xy(), b.corners_xy()
+    for yaw in (a.yaw_rad, b.yaw_rad):
+        for axis in (np.array([math.cos(yaw), math.sin(yaw)]), np.array([-math.sin(yaw), math.cos(yaw)])):
+            pa, pb = ca @ axis, cb @ axis
+            if pa.max() <= pb.min() + _EPS or pb.max() <= pa.min() + _EPS:
+                return False
+    return True
+
+
+def crate_shapes(container_size_m: tuple[float, float, float], wall_m: float = 0.01) -> list[Box]:
+    """Floor and four walls of a crate whose inside is ``container_size_m``, as thin boxes."""
+    L, W, H = container_size_m
+    I = np.eye(3)
+    return [
+        Box((L + 2 * wall_m, W + 2 * wall_m, wall_m), make_T(I, np.array([L / 2, W / 2, -wall_m / 2]))),
+        Box((wall_m, W + 2 * wall_m, H), make_T(I, np.array([-wall_m / 2, W / 2, H / 2]))),
+        Box((wall_m, W + 2 * wall_m, H), make_T(I, np.array([L + wall_m / 2, W / 2, H / 2]))),
+        Box((L, wall_m, H), make_T(I, np.array([L / 2, -wall_m / 2, H / 2]))),
+        Box((L, wall_m, H), make_T(I, np.array([L / 2, W + wall_m / 2, H / 2]))),
+    ]
+
+
+@dataclass
+class World:
+    """The container and the boxes in it, in placement order."""
+
+    container_size_m: tuple[float, float, float]
+    boxes: list[PlacedBox] = field(default_factory=list)
+
+    def rest_height(self, box: PlacedBox) -> float:
+        """Height the box comes to rest at: the highest top under its footprint, or the floor."""
+        z = 0.0
+        for other in self.boxes:
+            if other.z_top_m > z and footprints_overlap(box, other):
+                z = other.z_top_m
+        return z
+
+    def add(self, box: PlacedBox) -> None:
+        self.boxes.append(box)
+
+    @property
+    def volume_m3(self) -> float:
+        return sum(b.volume_m3 for b in self.boxes)
+
+    def occupancy(self) -> float:
+        L, W, H = self.container_size_m
+        return self.volume_m3 / (L * W * H)
+
+    def shapes(self) -> list[Box]:
+        """The crate and every box, for the D435 simulator (world frame = container frame)."""
+        return crate_shapes(self.container_size_m) + [b.to_shape() for b in self.boxes]
+
+    def heightmap(self, resolution_m: float) -> HeightMap:
+        """The exact height map: each cell the highest top of any box that touches the cell's inside."""
+        rows, cols = grid_shape(self.container_size_m, resolution_m)
+        heights = np.zeros((rows, cols), np.float32)
+        r = resolution_m
+        for b in self.boxes:
+            hx, hy = b.half_extents_xy()
+            j0, j1 = max(int((b.x_m - hx) / r) - 1, 0), min(int((b.x_m + hx) / r) + 2, cols)
+            i0, i1 = max(int((b.y_m - hy) / r) - 1, 0), min(int((b.y_m + hy) / r) + 2, rows)
+            if j0 >= j1 or i0 >= i1:
+                continue
+            xc = (np.arange(j0, j1) + 0.5) * r - b.x_m
+            yc = (np.arange(i0, i1) + 0.5) * r - b.y_m
+            X, Y = np.meshgrid(xc, yc)
+            c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
+            grow = r / 2 * (abs(c) + abs(s))  # the cell square's half extent along the box's axes
+            u, v = X * c + Y * s, -X * s + Y * c
+            cover = (
+                (np.abs(X) < hx + r / 2 - _EPS) & (np.abs(Y) < hy + r / 2 - _EPS)
+                & (np.abs(u) < b.sx_m / 2 + grow - _EPS) & (np.abs(v) < b.sy_m / 2 + grow - _EPS)
+            )
+            window = heights[i0:i1, j0:j1]
+            window[cover] = np.maximum(window[cover], b.z_top_m)
+        return HeightMap(heights, resolution_m, tuple(self.container_size_m))
+
+
+@dataclass(frozen=True)
+class SimulatedOperator:
+    """Places an item at the proposed pose plus a uniform error, as a person (or robot) would.
+
+    The item drops onto whatever is highest under its footprint; the walls push it back inside.
+    """
+
+    error_m: float = 0.003  # +-3 mm, the paper's manipulation error (section 5.2)
+    error_rad: float = math.radians(3.0)  # +-3 deg (paper section 5.2)
+
+    def place(
+        self, world: World, sx_m: float, sy_m: float, sz_m: float, x_m: float, y_m: float, yaw_rad: float,
+        rng: np.random.Generator, name: str = "",
+    ) -> PlacedBox:
+        """The box as it ends up, not yet added to ``world``."""
+        dx, dy = rng.uniform(-self.error_m, self.error_m, 2) if self.error_m > 0 else (0.0, 0.0)
+        dyaw = rng.uniform(-self.error_rad, self.error_rad) if self.error_rad > 0 else 0.0
+        box = PlacedBox(sx_m, sy_m, sz_m, x_m + dx, y_m + dy, 0.0, yaw_rad + dyaw, name)
+        hx, hy = box.half_extents_xy()
+        L, W, _ = world.container_size_m
+        x = min(max(box.x_m, hx), L - hx) if 2 * hx <= L else L / 2
+        y = min(max(box.y_m, hy), W - hy) if 2 * hy <= W else W / 2
+        box = PlacedBox(sx_m, sy_m, sz_m, x, y, 0.0, box.yaw_rad, name)
+        return PlacedBox(sx_m, sy_m, sz_m, x, y, world.rest_height(box), box.yaw_rad, name)
