@@ -1,0 +1,29 @@
+"""The frame-source interface: every source (simulator, recordings, live D435s) delivers DepthFrames."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+from smartpack.geometry import DepthFrame
+
+
+class SourceError(RuntimeError):
+    """A camera or recording that stopped delivering frames, with a one-line reason."""
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """The station's two cameras: the picker camera (looking up) and the container camera (looking down)."""
+
+    name: str
+    """"sim", "playback" or "realsense"."""
+
+    def picker_frame(self) -> DepthFrame:
+        """The picker camera's next depth frame; raises SourceError when none can be had."""
+        ...
+
+    def container_frame(self) -> DepthFrame:
+        """The container camera's next depth frame; raises SourceError when none can be had."""
+        ...
+
+    def close(self) -> None: ...

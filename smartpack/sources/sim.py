@@ -1,0 +1,128 @@
+"""The simulated station: two simulated D435s, a world of placed items and a simulated operator.
+
+The picker camera renders the item currently held (drawn from the catalog or an items list, at a
+random yaw and pick offset, as in the paper's section 5.2); the container camera renders the crate
+and what the operator has put in it. The operator places the item's true box at the proposed pose
+plus a uniform manipulation error, so real placement errors reach the next decision.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from smartpack.geometry import DepthFrame
+from smartpack.items import load_catalog
+from smartpack.planning.cost import Placement
+from smartpack.sim.d435 import SimulatedD435
+from smartpack.sim.picker import HeldObject
+from smartpack.sim.world import PlacedBox, SimulatedOperator, World
+from smartpack.station import StationConfig
+
+# Catalog kinds that are round: held upright they show a disc to the picker camera.
+ROUND_KINDS = ("bottle", "can", "cup", "tub")
+
+
+@dataclass(frozen=True)
+class CatalogItem:
+    name: str
+    w_m: float
+    h_m: float
+    d_m: float
+    round: bool = False
+
+
+def catalog_items(config: StationConfig) -> list[CatalogItem]:
+    """The simulator's catalog (smartpack/sim/catalog.csv), the goods that fit this container."""
+    import csv
+    from importlib import resources
+
+    kinds = {
+        row["name"]: row["kind"]
+        for row in csv.DictReader(resources.files("smartpack.sim").joinpath("catalog.csv").read_text().splitlines())
+    }
+    return [
+        CatalogItem(name, w, h, d, kinds.get(name, "") in ROUND_KINDS and math.isclose(w, h))
+        for name, w, h, d in load_catalog(config.container.inner_size_m)
+    ]
+
+
+class SimSource:
+    """Frame source of the simulated station (see module docstring)."""
+
+    name = "sim"
+
+    def __init__(
+        self,
+        config: StationConfig,
+        rng: np.random.Generator | int | None = None,
+        operator: SimulatedOperator | None = None,
+        items: list[CatalogItem] | None = None,
+        max_offset_m: float = 0.030,
+    ):
+        self.config = config
+        cam_rng, self._item_rng, self._op_rng = np.random.default_rng(rng).spawn(3)
+        pc, cc = config.picker_camera, config.container_camera
+        self.picker_camera = SimulatedD435(pc.intrinsics.to_intrinsics(), np.eye(4), serial=pc.serial or "SIMPICKER",
+                                           rng=cam_rng)
+        self.container_camera = SimulatedD435(cc.intrinsics.to_intrinsics(), cc.T, serial=cc.serial or "SIMCONTAINER",
+                                              rng=cam_rng)
+        self.operator = operator or SimulatedOperator()
+        self.world = World(tuple(config.container.inner_size_m))
+        self._catalog = items or catalog_items(config)
+        if not self._catalog:
+            raise ValueError("simulated station: no catalog item fits the container")
+        self._max_offset_m = max_offset_m
+        self.held: HeldObject | None = None
+        self._held_item: CatalogItem | None = None
+        self._sequence: Iterator[CatalogItem] | None = None
+
+    # -- the picker -------------------------------------------------------------------------
+    def present_item(self) -> str:
+        """The picker takes the next item and holds it over the camera; returns its name."""
+        rng = self._item_rng
+        item = self._catalog[int(rng.integers(len(self._catalog)))]
+        r = self._max_offset_m * math.sqrt(rng.uniform())
+        a = rng.uniform(-math.pi, math.pi)
+        self._held_item = item
+        self.held = HeldObject(
+            kind=item.name, shape="cylinder" if item.round else "box", w_m=item.w_m, h_m=item.h_m, d_m=item.d_m,
+            yaw_rad=float(rng.uniform(-math.pi / 2, math.pi / 2)), center_x_m=r * math.cos(a), center_y_m=r * math.sin(a),
+        )
+        return item.name
+
+    def picker_frame(self) -> DepthFrame:
+        shapes = self.held.shapes(self.config.picker.z_picker_m) if self.held else []
+        return self.picker_camera.render(shapes)
+
+    # -- the container ----------------------------------------------------------------------
+    def container_frame(self) -> DepthFrame:
+        return self.container_camera.render(self.world.shapes())
+
+    def place(self, placement: Placement) -> PlacedBox:
+        """The operator puts the held item's true box where ``placement`` says (with error)."""
+        if self._held_item is None:
+            raise ValueError("simulated operator: no item is held")
+        it = self._held_item
+        # The plan's w side is the measured longer side; the true box's longer side goes there.
+        box = self.operator.place(
+            self.world, max(it.w_m, it.h_m), min(it.w_m, it.h_m), it.d_m, placement.x_m, placement.y_m,
+            placement.yaw_rad, self._op_rng, it.name,
+        )
+        self.world.add(box)
+        self.held, self._held_item = None, None
+        return box
+
+    def remove_last(self) -> PlacedBox | None:
+        """The operator takes the last placed item out again (undo)."""
+        return self.world.boxes.pop() if self.world.boxes else None
+
+    def new_container(self) -> None:
+        """A fresh, empty crate."""
+        self.world = World(tuple(self.config.container.inner_size_m))
+
+    def close(self) -> None:
+        pass
