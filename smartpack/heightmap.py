@@ -93,7 +93,7 @@ def heightmap_from_points(
     points_container: np.ndarray,
     container_size_m: tuple[float, float, float],
     resolution_m: float,
-    wall_band_m: float = 0.003,
+    wall_band_m: float = 0.010,
 ) -> HeightMap:
     """Project container-frame points onto the grid (Algorithm 2, step 2).
 

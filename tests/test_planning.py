@@ -1,0 +1,197 @@
+"""A_f, eq. (1) and the planners on hand-made height maps."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from smartpack.heightmap import HeightMap
+from smartpack.planning import PLANNERS, get_planner
+from smartpack.planning.cost import Item, footprint_cells, segments, window_max
+from smartpack.planning.smart import plan_smart
+from smartpack.station import PlanningConfig
+
+CRATE = (0.6, 0.4, 0.3)
+R = 0.002
+
+
+def flat(value: float = 0.0, size=CRATE, r: float = R) -> np.ndarray:
+    return np.full((int(round(size[1] / r)), int(round(size[0] / r))), value, np.float32)
+
+
+def cells(a_m: float, b_m: float, r: float = R) -> slice:
+    return slice(int(round(a_m / r)), int(round(b_m / r)))
+
+
+def random_scene(seed: int, r: float = R) -> np.ndarray:
+    """A crate with a few axis-aligned blocks of random size and height."""
+    rng = np.random.default_rng(seed)
+    h = flat(r=r)
+    for _ in range(rng.integers(2, 7)):
+        w, d = rng.uniform(0.05, 0.25, 2)
+        x, y = rng.uniform(0, CRATE[0] - w), rng.uniform(0, CRATE[1] - d)
+        top = rng.uniform(0.02, 0.2)
+        win = h[cells(y, y + d, r), cells(x, x + w, r)]
+        win[...] = np.maximum(win, top)
+    return h
+
+
+def grown_window(hm: HeightMap, p, margin_m: float) -> tuple[slice, slice]:
+    """The cells the placement's footprint, grown by the margin, touches."""
+    sx, sy = p.footprint_m
+    r = hm.resolution_m
+    x0, x1 = p.x_m - sx / 2 - margin_m, p.x_m + sx / 2 + margin_m
+    y0, y1 = p.y_m - sy / 2 - margin_m, p.y_m + sy / 2 + margin_m
+    return (
+        slice(math.floor(y0 / r + 1e-6), math.ceil(y1 / r - 1e-6)),
+        slice(math.floor(x0 / r + 1e-6), math.ceil(x1 / r - 1e-6)),
+    )
+
+
+@pytest.mark.parametrize("kx, ky", [(1, 1), (3, 2), (7, 5), (12, 20)])
+def test_window_max_is_the_brute_force_maximum(kx, ky):
+    h = np.random.default_rng(kx * 31 + ky).random((23, 29)).astype(np.float32)
+    M = window_max(h, kx, ky)
+    assert M.shape == (23 - ky + 1, 29 - kx + 1)
+    brute = np.array([[h[i : i + ky, j : j + kx].max() for j in range(M.shape[1])] for i in range(M.shape[0])])
+    np.testing.assert_array_equal(M, brute)
+
+
+def test_footprint_cells_round_up_and_grow_by_the_margin():
+    assert footprint_cells(0.100, 0.0, 0.002) == 50
+    assert footprint_cells(0.100, 0.005, 0.002) == 55
+    assert footprint_cells(0.1001, 0.0, 0.002) == 51
+
+
+def test_A_f_empty_means_no_placement():
+    # Every position is covered at 0.25 m: an item 0.1 m deep would rise to 0.35 m > H_max.
+    hm = HeightMap(flat(0.25), R, CRATE)
+    for name, plan in PLANNERS.items():
+        p = plan(hm, Item(0.1, 0.1, 0.1), PlanningConfig(), rng=0)
+        assert not p and "no feasible placement" in p.reason, name
+
+
+def test_exact_finds_the_lowest_quantised_h_thres_and_the_eq1_cost():
+    # A floor at 34 mm with a 100 mm block in one corner; literal eq. (1): no walls.
+    h = flat(0.034)
+    h[cells(0.0, 0.1), cells(0.0, 0.1)] = 0.100
+    hm = HeightMap(h, R, CRATE)
+    config = PlanningConfig(eq1_walls="none", margin_m=0.0)
+    p = get_planner("exact")(hm, Item(0.2, 0.1, 0.05), config)
+    assert p and p.h_thres_m == pytest.approx(0.040)  # 34 mm -> the next 10 mm step
+    segs = segments(hm)
+    assert len(segs.centres_m) == 1  # the whole floor above 10 mm is one segment B_1
+    b = segs.centres_m[0]
+    expected = 1000 * 40 + 1 * 1e3 * math.hypot(p.x_m - b[0], p.y_m - b[1])
+    assert p.cost == pytest.approx(expected, rel=1e-9)
+    # The distance term pulls the item onto the segment's centre of mass, as far as the grid allows.
+    assert math.hypot(p.x_m - b[0], p.y_m - b[1]) < R
+
+
+def test_eq1_walls_pull_toward_the_home_corner():
+    hm = HeightMap(flat(), R, CRATE)
+    p = get_planner("exact")(hm, Item(0.2, 0.1, 0.05), PlanningConfig(margin_m=0.0, eq1_walls="corner"))
+    sx, sy = p.footprint_m
+    assert p.h_thres_m == 0 and (p.x_m, p.y_m) == pytest.approx((sx / 2, sy / 2))  # in the corner
+    assert p.cost == pytest.approx(1e3 * (0.1 + 0.05))  # K2 * (x + y) in mm, either yaw
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("walls", ["corner", "none"])
+def test_exact_is_never_worse_than_de(seed, walls):
+    """cost(exact) <= cost(de) + K2 * (sqrt(2) * n_segments + 2 * walls) * r  (lengths in mm).
+
+    DE's p is continuous; the lattice window at the cell where DE's grown footprint starts is
+    inside the cells DE's footprint touches, so its h_thres is no higher, and p moves by less than
+    one cell along x and y: each distance term changes by less than sqrt(2) r, the wall term by 2 r.
+    """
+    hm = HeightMap(random_scene(seed), R, CRATE)
+    config = PlanningConfig(eq1_walls=walls)
+    item = Item(0.16, 0.11, 0.08)
+    de = get_planner("de")(hm, item, config, rng=seed)
+    ex = get_planner("exact")(hm, item, config)
+    assert ex and de
+    n = len(segments(hm).centres_m)
+    bound = config.k2 * (math.sqrt(2) * n + (2 if walls == "corner" else 0)) * R * 1e3
+    assert ex.cost <= de.cost + bound + 1e-6
+    assert ex.h_thres_m <= de.h_thres_m + 1e-9
+
+
+@pytest.mark.parametrize("name", list(PLANNERS))
+@pytest.mark.parametrize("seed", range(3))
+def test_planners_never_overlap_objects_or_walls_nor_exceed_H_max(name, seed):
+    hm = HeightMap(random_scene(seed + 10), R, CRATE)
+    config = PlanningConfig()
+    rng = np.random.default_rng(seed)
+    for _ in range(3):
+        item = Item(*sorted(rng.uniform(0.05, 0.25, 2), reverse=True), rng.uniform(0.02, 0.2))
+        p = get_planner(name)(hm, item, config, rng=seed)
+        assert p, p.reason
+        sx, sy = p.footprint_m
+        m = config.margin_m
+        assert sx / 2 + m - 1e-9 <= p.x_m <= CRATE[0] - sx / 2 - m + 1e-9
+        assert sy / 2 + m - 1e-9 <= p.y_m <= CRATE[1] - sy / 2 - m + 1e-9
+        rows, cols = grown_window(hm, p, m)
+        assert hm.heights_m[rows, cols].max() <= p.h_thres_m + 1e-6  # clear of everything, margin included
+        assert p.h_thres_m + item.d_m <= CRATE[2] + 1e-9
+        assert p.decision_s > 0 and p.planner == name
+
+
+def pit_with_pillar(pillar: bool) -> HeightMap:
+    """Everything at 0.25 m except a 140 mm square pit; optionally a 20 mm pillar in the pit's corner."""
+    h = flat(0.25)
+    h[cells(0.1, 0.24), cells(0.2, 0.34)] = 0.0
+    if pillar:
+        h[cells(0.11, 0.13), cells(0.21, 0.23)] = 0.10
+    return HeightMap(h, R, CRATE)
+
+
+def test_support_check_rejects_an_item_resting_on_one_corner():
+    item, config = Item(0.12, 0.12, 0.10), PlanningConfig()
+    p = plan_smart(pit_with_pillar(True), item, config)
+    assert not p and "stable" in p.reason
+    assert get_planner("dbl")(pit_with_pillar(True), item, config)  # the baseline would balance it on the pillar
+    q = plan_smart(pit_with_pillar(False), item, config)
+    assert q and q.h_thres_m == 0.0
+
+
+def test_support_check_accepts_a_bridge_over_two_supports():
+    # Two 30 mm rails 0.1 m high under opposite edges of the only place the item fits.
+    h = pit_with_pillar(False).heights_m.copy()
+    h[cells(0.1, 0.24), cells(0.2, 0.23)] = 0.10
+    h[cells(0.1, 0.24), cells(0.31, 0.34)] = 0.10
+    p = plan_smart(HeightMap(h, R, CRATE), Item(0.12, 0.12, 0.10), PlanningConfig())
+    assert p and p.h_thres_m == pytest.approx(0.10)
+
+
+def test_smart_starts_in_the_corner_on_the_floor():
+    p = plan_smart(HeightMap(flat(), R, CRATE), Item(0.2, 0.1, 0.05), PlanningConfig())
+    assert p and p.h_thres_m == 0.0
+    sx, sy = p.footprint_m
+    assert p.x_m - sx / 2 == pytest.approx(0.005) and p.y_m - sy / 2 == pytest.approx(0.005)
+
+
+def test_de_is_reproducible_with_a_seed():
+    hm = HeightMap(random_scene(3), R, CRATE)
+    config = dataclasses.replace(PlanningConfig(), de_runs=1)
+    a = get_planner("de")(hm, Item(0.1, 0.1, 0.1), config, rng=5)
+    b = get_planner("de")(hm, Item(0.1, 0.1, 0.1), config, rng=5)
+    assert (a.x_m, a.y_m, a.h_thres_m, a.cost) == (b.x_m, b.y_m, b.h_thres_m, b.cost)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [(dict(w_m=0.0, h_m=0.1, d_m=0.1), "w_m"), (dict(w_m=0.1, h_m=float("nan"), d_m=0.1), "h_m"),
+     (dict(w_m=0.1, h_m=0.1, d_m=-1.0), "d_m")],
+)
+def test_bad_items_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        Item(**kwargs)
+
+
+def test_unknown_planner():
+    with pytest.raises(ValueError, match="unknown planner 'nope'"):
+        get_planner("nope")

@@ -1,0 +1,206 @@
+"""Simulated packing, the items CSV and the ``smartpack simulate`` contract."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+
+from smartpack.cli import main
+from smartpack.commands.simulate import catalog_stream
+from smartpack.items import load_catalog, random_cube_items, read_items_csv
+from smartpack.planning import PLANNERS
+from smartpack.planning.cost import Item
+from smartpack.sim.packing import pack_container, station_for
+from smartpack.sim.world import PlacedBox, SimulatedOperator, World, footprints_overlap
+
+CRATE = (0.6, 0.4, 0.3)
+
+
+def assert_physical(boxes, size) -> None:
+    """Inside the container, under H_max, and no two boxes share volume."""
+    L, W, H = size
+    for b in boxes:
+        hx, hy = b.half_extents_xy()
+        assert hx - 1e-9 <= b.x_m <= L - hx + 1e-9 and hy - 1e-9 <= b.y_m <= W - hy + 1e-9
+        assert b.z_bottom_m >= 0 and b.z_top_m <= H + 1e-6
+    for a, b in itertools.combinations(boxes, 2):
+        if footprints_overlap(a, b):
+            assert a.z_top_m <= b.z_bottom_m + 1e-9 or b.z_top_m <= a.z_bottom_m + 1e-9
+
+
+def test_world_rest_height_and_exact_height_map():
+    w = World(CRATE)
+    w.add(PlacedBox(0.2, 0.1, 0.05, 0.1, 0.05, 0.0))
+    on_top = PlacedBox(0.1, 0.1, 0.05, 0.15, 0.05, 0.0)
+    assert w.rest_height(on_top) == pytest.approx(0.05)
+    beside = PlacedBox(0.1, 0.1, 0.05, 0.25, 0.05, 0.0)  # touches the first box's side: no overlap
+    assert w.rest_height(beside) == 0.0
+    hm = w.heightmap(0.002)
+    assert hm.heights_m[:50, :100].min() == pytest.approx(0.05) and hm.heights_m[:, 100:].max() == 0
+    assert hm.heights_m[50:, :].max() == 0
+
+
+def test_operator_error_is_bounded_and_walls_push_back():
+    op = SimulatedOperator(0.003, math.radians(3))
+    rng = np.random.default_rng(0)
+    w = World(CRATE)
+    for _ in range(200):
+        b = op.place(w, 0.2, 0.1, 0.05, 0.30, 0.20, 0.0, rng)
+        assert abs(b.x_m - 0.30) <= 0.003 and abs(b.y_m - 0.20) <= 0.003 and abs(b.yaw_rad) <= math.radians(3)
+        c = op.place(w, 0.2, 0.1, 0.05, 0.10, 0.05, 0.0, rng)  # against the corner: pushed inside
+        hx, hy = c.half_extents_xy()
+        assert c.x_m >= hx - 1e-12 and c.y_m >= hy - 1e-12
+
+
+@pytest.mark.parametrize("name", list(PLANNERS))
+@pytest.mark.parametrize("error", [False, True], ids=["exact-placement", "3mm-3deg"])
+def test_packing_is_physical_for_every_planner(name, error):
+    config = station_for(station_for_default(), margin_m=0.005 if error else 0.0)
+    op = SimulatedOperator(0.003, math.radians(3)) if error else SimulatedOperator(0.0, 0.0)
+    items = catalog_stream(np.random.default_rng(3), CRATE)
+    r = pack_container(items, config, name, operator=op, sensing="ideal", rng=1, max_items=60)
+    assert r.items_placed >= 5
+    assert_physical(r.boxes, CRATE)
+    L, W, H = CRATE
+    assert r.occupancy == pytest.approx(sum(b.volume_m3 for b in r.boxes) / (L * W * H))
+    assert len(r.decision_s) == min(r.items_placed + 1, 60)
+
+
+def station_for_default():
+    from smartpack.station import StationConfig
+
+    return StationConfig()
+
+
+def test_rs_like_cubes_pack_perfectly_without_error():
+    # 200 mm cubes in a 400 mm cube: eight fit exactly, with no margin and no error.
+    config = station_for(station_for_default(), (0.4, 0.4, 0.4), margin_m=0.0)
+    r = pack_container([Item(0.2, 0.2, 0.2)] * 9, config, "smart", sensing="ideal")
+    assert r.items_placed == 8 and r.occupancy == pytest.approx(1.0)
+    assert "item 9" in r.closed_reason
+
+
+@pytest.mark.slow
+def test_rendered_sensing_packs_physically():
+    config = station_for(station_for_default(), margin_m=0.005)
+    items = list(itertools.islice(catalog_stream(np.random.default_rng(4), CRATE), 6))
+    seen = []
+    r = pack_container(
+        items, config, "smart", operator=SimulatedOperator(0.003, math.radians(3)), sensing="rendered", rng=2,
+        on_heightmap=lambda hm, p: seen.append(hm),
+    )
+    assert r.items_placed == 6 and len(seen) == 6
+    assert_physical(r.boxes, CRATE)
+    # The planner saw the placed items: the last height map is high where the first box is.
+    b = r.boxes[0]
+    rr = seen[-1].resolution_m
+    assert seen[-1].heights_m[int(b.y_m / rr), int(b.x_m / rr)] == pytest.approx(b.z_top_m, abs=0.006)
+
+
+def test_catalog_is_realistic_and_streams_are_reproducible():
+    cat = load_catalog()
+    assert len(cat) >= 30
+    assert all(0.02 <= h <= w <= 0.35 and 0.015 <= d <= 0.30 for _, w, h, d in cat)
+    a = [i.name for i in itertools.islice(catalog_stream(np.random.default_rng(9), CRATE), 100)]
+    b = [i.name for i in itertools.islice(catalog_stream(np.random.default_rng(9), CRATE), 100)]
+    assert a == b and len(set(a)) > 10
+    cubes = random_cube_items(50, 0)
+    assert {round(v, 3) for c in cubes for v in (c.w_m, c.h_m, c.d_m)} <= {0.08, 0.12, 0.16, 0.2}
+
+
+def write(tmp_path, text: str):
+    p = tmp_path / "items.csv"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("", "empty items file"),
+        ("seq,name,w_mm,h_mm,d_mm\n", "no items"),
+        ("seq,name,w_mm,h_mm\n1,a,10,10\n", "missing column d_mm"),
+        ("seq,name,w_mm,h_mm,d_mm\n1,a,100,abc,50\n", "row 2: h_mm must be a number in mm, got 'abc'"),
+        ("seq,name,w_mm,h_mm,d_mm\n1,a,100,80,50\n1,b,100,80,0\n", "row 3: d_mm must be positive"),
+        ("seq,name,w_mm,h_mm,d_mm\n1,a,100,80,-5\n", "row 2: d_mm must be positive"),
+        ("seq,name,w_mm,h_mm,d_mm\n1,a,100,,50\n", "row 2: h_mm must be a number"),
+        ("seq,name,w_mm,h_mm,d_mm\n1,a,100,nan,50\n", "row 2: h_mm must be positive"),
+        ("seq,name,w_mm,h_mm,d_mm\n1,big,700,100,50\n", "row 2: item 'big' .* is larger than the container"),
+        ("seq,name,w_mm,h_mm,d_mm\n1,tall,100,100,301\n", "row 2: item 'tall' .* larger than the container"),
+        ("seq,name,w_mm,h_mm,d_mm\n,a,100,80,50\n", "row 2: seq is empty"),
+        ("seq,name,w_mm,h_mm,d_mm\n1,a,100,80,50,7\n", "row 2: more fields"),
+    ],
+    ids=["empty", "header-only", "missing-column", "non-numeric", "zero", "negative", "blank", "nan",
+         "too-wide", "too-tall", "no-seq", "extra-field"],
+)
+def test_items_csv_errors_name_the_row_and_field(tmp_path, text, match):
+    with pytest.raises(ValueError, match=match):
+        read_items_csv(write(tmp_path, text), CRATE)
+
+
+def test_items_csv_groups_containers_in_order(tmp_path):
+    p = write(tmp_path, "seq,name,w_mm,h_mm,d_mm\n7,a,80,100,50\n3,b,100,80,40\n7,c,60,60,60\n")
+    rows = read_items_csv(p, CRATE)
+    assert [s for s, _ in rows] == ["7", "3"]
+    assert [i.name for i in rows[0][1]] == ["a", "c"]
+    assert rows[0][1][0].w_m == pytest.approx(0.1) and rows[0][1][0].h_m == pytest.approx(0.08)  # w >= h
+
+
+def test_simulate_json_contract(capsys):
+    rc = main(["simulate", "--sensing", "ideal", "--containers", "2", "--seed", "1", "--planner", "dbl", "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0
+    data = json.loads(out)
+    assert set(data) == {"planner", "containers", "summary"} and data["planner"] == "dbl"
+    assert [set(c) for c in data["containers"]] == [{"seq", "occupancy", "items_placed", "decision_ms"}] * 2
+    assert set(data["summary"]) == {
+        "occupancy_mean", "occupancy_std", "occupancy_min", "occupancy_max",
+        "decision_ms_mean", "decision_ms_median", "decision_ms_max",
+    }
+    occ = [c["occupancy"] for c in data["containers"]]
+    assert data["summary"]["occupancy_mean"] == pytest.approx(np.mean(occ))
+    assert all(len(c["decision_ms"]) == c["items_placed"] + 1 for c in data["containers"])
+    assert "container 2/2" in err  # progress goes to stderr
+
+
+def test_simulate_items_file(tmp_path, capsys):
+    p = write(tmp_path, "seq,name,w_mm,h_mm,d_mm\nA,a,200,200,200\nA,b,200,200,200\nB,c,100,100,100\n")
+    rc = main(["simulate", "--items", str(p), "--container", "400x400x400", "--margin-mm", "0",
+               "--error-mm", "0", "--error-deg", "0", "--sensing", "ideal", "--json", "--quiet"])
+    out, err = capsys.readouterr()
+    data = json.loads(out)
+    assert rc == 0 and err == ""
+    assert [(c["seq"], c["items_placed"]) for c in data["containers"]] == [("A", 2), ("B", 1)]
+    assert data["containers"][0]["occupancy"] == pytest.approx(0.25)
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["--planner", "magic"], "unknown planner 'magic'"),
+        (["--container", "600x400"], "--container expects LxWxH"),
+        (["--container", "600x-1x300"], "--container expects a positive number"),
+        (["--margin-mm", "x"], "--margin-mm expects a number"),
+        (["--error-deg", "-3"], "--error-deg expects a non-negative number"),
+        (["--sensing", "lidar"], "--sensing expects one of rendered, ideal"),
+        (["--containers", "0"], "--containers expects an integer >= 1"),
+        (["--resolution-mm", "10"], "--resolution-mm expects 1-5"),
+        (["--items", "/nonexistent/items.csv"], "no such items file"),
+    ],
+)
+def test_simulate_bad_input_is_one_line(args, match, capsys):
+    rc = main(["simulate", "--sensing", "ideal", *args]) if "--sensing" not in args else main(["simulate", *args])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == ""
+    assert err.count("\n") == 1 and match in err and "Traceback" not in err
+
+
+def test_simulate_bad_items_file_is_one_line(tmp_path, capsys):
+    p = write(tmp_path, "seq,name,w_mm,h_mm,d_mm\n1,a,100,80,50\n1,b,100,zero,50\n")
+    assert main(["simulate", "--items", str(p), "--sensing", "ideal"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "row 3: h_mm must be a number" in err
