@@ -15,6 +15,7 @@ COMMAND_MODULES = [
     "smartpack.commands.measure",
     "smartpack.commands.bench",
     "smartpack.commands.demo",
+    "app.commands",
     "smartpack.commands.simulate",
 ]
 

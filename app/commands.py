@@ -1,0 +1,110 @@
+"""The dashboard's subcommands of ``smartpack``: ``serve`` (live station) and ``review`` (recorded session).
+
+They live in ``app/`` because they start viser; ``smartpack.cli`` lists this module by name and
+imports it only to register the commands, and viser only when one of them runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import signal
+import sys
+import threading
+from pathlib import Path
+
+SOURCES = ("sim", "playback", "realsense")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("serve", help="start the station dashboard (viser) in the browser")
+    p.add_argument("--source", choices=SOURCES, default="sim", help="sim (default), playback or realsense")
+    p.add_argument("--config", type=Path, default=None, help="station.toml (default: the built-in station)")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this PC only)")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--token", default=None, help="access token (generated when --host is not loopback)")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                   help="another origin allowed to open the websocket, e.g. https://cell-pc.example:8443")
+    p.add_argument("--planner", default=None, help="planner name (default: the configuration's)")
+    p.add_argument("--picker-recording", type=Path, help="--source playback: the picker camera's recording")
+    p.add_argument("--container-recording", type=Path, help="--source playback: the container camera's recording")
+    p.add_argument("--recordings", type=Path, default=Path("recordings"), help="where sessions are recorded")
+    p.add_argument("--session", default=None, help="session name (default: the start time)")
+    p.add_argument("--seed", type=int, default=None, help="--source sim: seed of the simulated station")
+    p.add_argument("--no-record", action="store_true", help="do not record this session")
+    p.set_defaults(handler=run_serve)
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _open_source(args, config):
+    if args.source == "sim":
+        from smartpack.sources.sim import SimSource
+
+        return SimSource(config, rng=args.seed)
+    if args.source == "playback":
+        from smartpack.sources import playback
+
+        if not hasattr(playback, "PlaybackSource"):
+            raise ValueError("--source playback: not available in this build")
+        if not (args.picker_recording and args.container_recording):
+            raise ValueError("--source playback needs --picker-recording and --container-recording")
+        return playback.PlaybackSource(config, args.picker_recording, args.container_recording)
+    try:
+        from smartpack.sources.realsense import RealSenseSource
+    except ImportError:
+        raise ValueError("--source realsense: not available in this build") from None
+    return RealSenseSource(config)
+
+
+def _open_recorder(args, config):
+    if args.no_record:
+        return None
+    from smartpack import recording
+
+    if not hasattr(recording, "SessionRecorder"):
+        print("smartpack serve: warning: session recording is not available in this build", file=sys.stderr)
+        return None
+    return recording.SessionRecorder(args.recordings, args.session, config)
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    from smartpack.session import Station
+    from smartpack.station import load_config
+
+    config = load_config(args.config)
+    if not _is_loopback(args.host):
+        print(f"smartpack serve: warning: listening on {args.host}: anyone who can reach this machine and holds "
+              "the token can operate the station", file=sys.stderr)
+    source = _open_source(args, config)
+    recorder = _open_recorder(args, config)
+    station = Station(config, source, recorder, planner=args.planner)
+
+    from app.dashboard import Dashboard
+
+    dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
+                     allowed_origins=tuple(args.allow_origin))
+    print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
+    if dash.port != args.port:
+        print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    dash.start()
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        dash.stop()
+        source.close()
+        if recorder is not None:
+            recorder.close()
+    return 0

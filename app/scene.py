@@ -1,0 +1,134 @@
+"""What the dashboard draws, as plain arrays: clouds colored by height, outlines, the height map.
+
+Pure numpy/OpenCV (no viser), so it is tested without a browser. World frame of the 3D scene =
+the container frame (metres, z up); the picker station stands beside the container.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from smartpack.geometry import DepthFrame, depth_to_points, make_T, transform_points
+from smartpack.heightmap import HeightMap
+from smartpack.measure import ObjectMeasurement
+from smartpack.station import StationConfig
+
+# Where the upward-looking picker camera stands in the scene: beside the container's +x end.
+PICKER_OFFSET_M = 0.45
+MAX_POINTS = 150_000  # per camera: keeps viser's float16 stream at 15-30 Hz on loopback
+
+
+def T_world_picker(config: StationConfig) -> np.ndarray:
+    """(4, 4) pose of the picker camera in the scene: looking up (+z), beside the container."""
+    L, W, _ = config.container.inner_size_m
+    return make_T(np.eye(3), np.array([L + PICKER_OFFSET_M, W / 2, 0.0]))
+
+
+def colors_by_height(z_m: np.ndarray, lo_m: float, hi_m: float) -> np.ndarray:
+    """(N, 3) uint8 TURBO colors of heights ``z_m`` scaled from ``lo_m`` (blue) to ``hi_m`` (red)."""
+    t = np.clip((np.asarray(z_m, np.float32) - lo_m) / max(hi_m - lo_m, 1e-6), 0, 1)
+    lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_TURBO)[:, 0, ::-1]
+    return lut[(t * 255).astype(np.uint8)]
+
+
+def _thin(points: np.ndarray, max_points: int) -> np.ndarray:
+    if len(points) <= max_points:
+        return points
+    step = math.ceil(len(points) / max_points)
+    return points[::step]
+
+
+def container_cloud(frame: DepthFrame, config: StationConfig, max_points: int = MAX_POINTS):
+    """(N, 3) points in the container frame around the container, and (N, 3) colors by height."""
+    L, W, H = config.container.inner_size_m
+    pts = transform_points(config.container_camera.T, depth_to_points(frame))
+    keep = (pts[:, 0] > -0.05) & (pts[:, 0] < L + 0.05) & (pts[:, 1] > -0.05) & (pts[:, 1] < W + 0.05)
+    keep &= (pts[:, 2] > -0.03) & (pts[:, 2] < H + 0.15)
+    pts = _thin(pts[keep], max_points).astype(np.float32)
+    return pts, colors_by_height(pts[:, 2], 0.0, H)
+
+
+def picker_cloud(frame: DepthFrame, config: StationConfig, max_points: int = MAX_POINTS):
+    """(N, 3) scene points of what the picker camera sees up to the picker, and colors by depth band."""
+    pts = depth_to_points(frame)
+    z_picker = config.picker.z_picker_m
+    pts = _thin(pts[pts[:, 2] < z_picker + 0.3], max_points)
+    world = transform_points(T_world_picker(config), pts).astype(np.float32)
+    return world, colors_by_height(pts[:, 2], z_picker - config.picker.d_obj_m, z_picker)
+
+
+def rectangle_corners_camera(m: ObjectMeasurement) -> np.ndarray:
+    """(4, 3) corners of the fitted footprint at the object's bottom face, picker camera frame."""
+    c, s = math.cos(m.phi_rad), math.sin(m.phi_rad)
+    eu, ev = np.array([c, s]), np.array([-s, c])
+    centre = np.array([m.center_x_m, m.center_y_m])
+    corners = [centre + a * m.w_m / 2 * eu + b * m.h_m / 2 * ev for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    return np.array([[x, y, m.z_bottom_m] for x, y in corners])
+
+
+def closed_polyline_segments(corners: np.ndarray) -> np.ndarray:
+    """(N, 2, 3) segments joining N corners in a loop."""
+    return np.stack([corners, np.roll(corners, -1, axis=0)], axis=1)
+
+
+def container_outline_segments(config: StationConfig) -> np.ndarray:
+    """(12, 2, 3) edges of the container's inside."""
+    L, W, H = config.container.inner_size_m
+    floor = np.array([[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0]], float)
+    top = floor + [0, 0, H]
+    verticals = np.stack([floor, top], axis=1)
+    return np.concatenate([closed_polyline_segments(floor), closed_polyline_segments(top), verticals])
+
+
+def heightmap_surface(hm: HeightMap, cell_m: float = 0.01):
+    """Vertices (V, 3), faces (F, 3) and vertex colors (V, 3) of the height map as a surface."""
+    step = max(1, round(cell_m / hm.resolution_m))
+    h = hm.heights_m[::step, ::step]
+    rows, cols = h.shape
+    r = hm.resolution_m * step
+    ys, xs = (np.arange(rows) + 0.5) * r, (np.arange(cols) + 0.5) * r
+    X, Y = np.meshgrid(xs, ys)
+    vertices = np.stack([X.ravel(), Y.ravel(), h.ravel() + 0.002], axis=1).astype(np.float32)
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.int32)
+    return vertices, faces, colors_by_height(vertices[:, 2], 0.0, hm.H_max_m)
+
+
+def heightmap_image(hm: HeightMap, placement=None, scale: int = 2) -> np.ndarray:
+    """(H, W, 3) uint8 image of the height map seen from above (x right, y up), proposal outlined."""
+    rgb = colors_by_height(hm.heights_m.ravel(), 0.0, hm.H_max_m).reshape(*hm.shape, 3)
+    img = cv2.resize(np.ascontiguousarray(rgb[::-1]), None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    if placement:
+        rows = hm.shape[0]
+        from smartpack.session import placement_box_corners
+
+        px = [(x / hm.resolution_m * scale, (rows - y / hm.resolution_m) * scale) for x, y in
+              placement_box_corners(placement)]
+        cv2.polylines(img, [np.round(px).astype(np.int32)], True, (255, 0, 255), 2)
+    return img
+
+
+def picker_image(frame: DepthFrame, config: StationConfig, m: ObjectMeasurement | None, width: int = 480):
+    """(h, w, 3) uint8 image of the picker depth frame in the depth band, with the fitted rectangle."""
+    z = frame.depth_m
+    zp, dobj = config.picker.z_picker_m, config.picker.d_obj_m
+    rgb = colors_by_height(z.ravel(), zp - dobj, zp).reshape(*z.shape, 3)
+    rgb[(z <= 0) | (z >= zp) | (z <= zp - dobj)] = (30, 30, 30)
+    if m:
+        K = frame.intrinsics
+        corners = rectangle_corners_camera(m)
+        uv = np.stack([corners[:, 0] / corners[:, 2] * K.fx + K.ppx, corners[:, 1] / corners[:, 2] * K.fy + K.ppy], 1)
+        rgb = np.ascontiguousarray(rgb)
+        cv2.polylines(rgb, [np.round(uv).astype(np.int32)], True, (255, 255, 255), 3)
+        cv2.drawMarker(rgb, (round(K.ppx), round(K.ppy)), (255, 0, 255), cv2.MARKER_CROSS, 30, 3)
+    scale = width / frame.intrinsics.width
+    return cv2.resize(rgb, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+
+
+def yaw_quaternion(yaw_rad: float) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of a rotation by ``yaw_rad`` about +z."""
+    return (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
