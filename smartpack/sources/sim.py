@@ -90,7 +90,8 @@ class SimSource:
         self._held_item = item
         self.held = HeldObject(
             kind=item.name, shape="cylinder" if item.round else "box", w_m=item.w_m, h_m=item.h_m, d_m=item.d_m,
-            yaw_rad=float(rng.uniform(-math.pi / 2, math.pi / 2)), center_x_m=r * math.cos(a), center_y_m=r * math.sin(a),
+            yaw_rad=float(rng.uniform(-math.pi / 2, math.pi / 2)),
+            center_x_m=r * math.cos(a), center_y_m=r * math.sin(a),
         )
         return item.name
 
