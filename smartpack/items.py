@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
 
@@ -96,17 +97,21 @@ def load_catalog(container_size_m=None) -> list[tuple[str, float, float, float]]
     return rows
 
 
-def random_items(
-    n: int, rng: np.random.Generator | int | None, container_size_m=None
-) -> list[Item]:
-    """``n`` items drawn uniformly from the catalog, each with a random measured phi (as the paper)."""
+def catalog_stream(rng: np.random.Generator | int | None, container_size_m=None, chunk: int = 64) -> Iterator[Item]:
+    """An endless stream of catalog items, each with a random measured phi (the paper's virtual objects).
+
+    Drawn in fixed chunks, so the sequence does not depend on how much of it a planner uses.
+    """
     rng = np.random.default_rng(rng)
     catalog = load_catalog(container_size_m)
     if not catalog:
         raise ValueError("catalog: no item fits the container")
-    picks = rng.integers(0, len(catalog), n)
-    phis = rng.uniform(-math.pi / 2, math.pi / 2, n)
-    return [Item(catalog[k][1], catalog[k][2], catalog[k][3], float(p), catalog[k][0]) for k, p in zip(picks, phis)]
+    while True:
+        picks = rng.integers(0, len(catalog), chunk)
+        phis = rng.uniform(-math.pi / 2, math.pi / 2, chunk)
+        for k, phi in zip(picks, phis):
+            name, w, h, d = catalog[k]
+            yield Item(w, h, d, float(phi), name)
 
 
 def random_cube_items(n: int, rng: np.random.Generator | int | None, sides_m=(0.08, 0.12, 0.16, 0.20)) -> list[Item]:

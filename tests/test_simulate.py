@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from smartpack.cli import main
-from smartpack.commands.simulate import catalog_stream
-from smartpack.items import load_catalog, random_cube_items, read_items_csv
+from smartpack.items import catalog_stream, load_catalog, random_cube_items, read_items_csv
 from smartpack.planning import PLANNERS
 from smartpack.planning.cost import Item
 from smartpack.sim.packing import pack_container, station_for

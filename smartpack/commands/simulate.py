@@ -5,14 +5,12 @@ from __future__ import annotations
 import json
 import math
 import sys
-from collections.abc import Iterator
 
 import numpy as np
 
 from smartpack.cli import CliError
-from smartpack.items import fits_container, load_catalog, read_items_csv
+from smartpack.items import catalog_stream, fits_container, load_catalog, read_items_csv
 from smartpack.planning import PLANNERS
-from smartpack.planning.cost import Item
 from smartpack.sim.packing import SENSING, pack_container, station_for, summarise
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import load_config
@@ -73,22 +71,6 @@ def parse_container(text: str) -> tuple[float, float, float]:
         raise CliError(f"--container expects LxWxH in mm (e.g. 600x400x300), got {text!r}")
     size = tuple(_number(p, "--container", strict=True) / 1000.0 for p in parts)
     return size  # type: ignore[return-value]
-
-
-def catalog_stream(rng: np.random.Generator, container_size_m, chunk: int = 64) -> Iterator[Item]:
-    """An endless stream of catalog items with a random measured phi (the paper's virtual objects).
-
-    Drawn in fixed chunks, so the sequence does not depend on how much of it a planner uses.
-    """
-    catalog = load_catalog(container_size_m)
-    if not catalog:
-        raise CliError("no catalog item fits the container")
-    while True:
-        picks = rng.integers(0, len(catalog), chunk)
-        phis = rng.uniform(-math.pi / 2, math.pi / 2, chunk)
-        for k, phi in zip(picks, phis):
-            name, w, h, d = catalog[k]
-            yield Item(w, h, d, float(phi), name)
 
 
 def run(args) -> int:

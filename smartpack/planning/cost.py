@@ -121,9 +121,7 @@ def window_max(heights_m: np.ndarray, kx: int, ky: int) -> np.ndarray:
 
 def window_sum(values: np.ndarray, kx: int, ky: int) -> np.ndarray:
     """(rows - ky + 1, cols - kx + 1) sum of every ``ky x kx`` window, indexed by its low corner."""
-    rows, cols = values.shape
-    S = np.zeros((rows + 1, cols + 1), np.float64)
-    S[1:, 1:] = np.cumsum(np.cumsum(values, axis=0, dtype=np.float64), axis=1)
+    S = cv2.integral(np.ascontiguousarray(values, dtype=np.float64), sdepth=cv2.CV_64F)
     return S[ky:, kx:] - S[:-ky, kx:] - S[ky:, :-kx] + S[:-ky, :-kx]
 
 

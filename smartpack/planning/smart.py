@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from smartpack.heightmap import HeightMap
@@ -42,12 +43,7 @@ class SmartParams:
 
 
 _WALL_M = 10.0  # height standing in for the walls around the grid
-
-
-def _integral(a: np.ndarray) -> np.ndarray:
-    S = np.zeros((a.shape[0] + 1, a.shape[1] + 1), np.float64)
-    S[1:, 1:] = np.cumsum(np.cumsum(a, axis=0, dtype=np.float64), axis=1)
-    return S
+_LEVEL_M = 0.004  # rest heights this close share one support test
 
 
 def _rect(S: np.ndarray, i0, j0, i1, j1) -> np.ndarray:
@@ -122,36 +118,38 @@ def _score_batch(padded, o, item, P: SmartParams, ii, jj, ell, cheap, mx, my, x,
     kx, ky = o.kx, o.ky
     score = np.full(len(ii), np.inf)
     d = item.d_m
-    levels = np.round(ell / 0.002).astype(np.int64)
+    # Padded coordinates: window (i, j) starts at padded (i + 1, j + 1).
+    I0, J0 = ii + 1, jj + 1
+    stable = np.zeros(len(ii), bool)
+    levels = np.floor(ell / _LEVEL_M).astype(np.int64)
     for lv in np.unique(levels):
         g = np.nonzero(levels == lv)[0]
-        e = float(ell[g].max())
-        # Padded coordinates: window (i, j) starts at padded (i + 1, j + 1).
-        i0, j0 = ii[g] + 1, jj[g] + 1
-        sup = _integral(padded >= e - P.support_tol_m)
-        qi0, qj0 = i0 + my, j0 + mx
-        qi1, qj1 = i0 + ky - my, j0 + kx - mx
+        e = float(ell[g].min())  # the lowest rest height of the group: the strictest support test
+        sup = cv2.integral((padded >= e - P.support_tol_m).astype(np.uint8))
+        qi0, qj0 = I0[g] + my, J0[g] + mx
+        qi1, qj1 = I0[g] + ky - my, J0[g] + kx - mx
         ci, cj = (qi0 + qi1) // 2, (qj0 + qj1) // 2
         ci_hi, cj_hi = (qi0 + qi1 + 1) // 2, (qj0 + qj1 + 1) // 2  # odd sides share the centre line
-        stable = np.ones(len(g), bool)
+        ok = np.ones(len(g), bool)
         for a0, a1 in ((qi0, ci_hi), (ci, qi1)):
             for b0, b1 in ((qj0, cj_hi), (cj, qj1)):
                 area = (a1 - a0) * (b1 - b0)
-                stable &= _rect(sup, a0, b0, a1, b1) >= np.maximum(P.quadrant_min * area, 1)
-        if not stable.any():
-            continue
-        g, i0, j0 = g[stable], i0[stable], j0[stable]
-        contact = _integral(np.clip((padded - e) / d, 0.0, 1.0))
-        level = _integral(np.abs(padded - (e + d)) <= P.level_tol_m)
-        # Border strips one cell outside the window: left, right (length ky), bottom, top (kx).
-        sides = [
-            (i0, j0 - 1, i0 + ky, j0), (i0, j0 + kx, i0 + ky, j0 + kx + 1),
-            (i0 - 1, j0, i0, j0 + kx), (i0 + ky, j0, i0 + ky + 1, j0 + kx),
-        ]
-        c = sum(_rect(contact, *s) for s in sides) / (2 * (kx + ky))
-        lvl = sum(_rect(level, *s) for s in sides) / (2 * (kx + ky))
-        score[g] = cheap[g] - P.w_contact * c - P.w_level * lvl
-    if not np.isfinite(score).any():
+                ok &= _rect(sup, a0, b0, a1, b1) >= np.maximum(P.quadrant_min * area, 1)
+        stable[g] = ok
+    if not stable.any():
         return None
+    g = np.nonzero(stable)[0]
+    i0, j0, e = I0[g], J0[g], ell[g][:, None]
+    ar_y, ar_x = np.arange(ky), np.arange(kx)
+    # Border cells one cell outside the window: left and right columns, bottom and top rows.
+    border = np.concatenate([
+        padded[i0[:, None] + ar_y, (j0 - 1)[:, None]],
+        padded[i0[:, None] + ar_y, (j0 + kx)[:, None]],
+        padded[(i0 - 1)[:, None], j0[:, None] + ar_x],
+        padded[(i0 + ky)[:, None], j0[:, None] + ar_x],
+    ], axis=1)
+    contact = np.clip((border - e) / d, 0.0, 1.0).mean(axis=1)
+    level = (np.abs(border - (e + d)) <= P.level_tol_m).mean(axis=1)
+    score[g] = cheap[g] - P.w_contact * contact - P.w_level * level
     k = int(np.argmin(score))
     return float(score[k]), k

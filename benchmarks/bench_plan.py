@@ -1,0 +1,168 @@
+"""Planning benchmark: every planner side by side on the same item sequences.
+
+Workloads (docs/benchmarks.md, "Planning"):
+
+- catalog: the paper's Table 2 setting. Containers of random catalog goods (600 x 400 x 300 mm
+  crate), margin 5 mm, placement error +-3 mm / +-3 deg, rendered sensing (the planner sees the
+  height map built from a simulated D435 frame of the container).
+- rs: the RS-like setting. A 400 mm cube, item sides drawn from {80, 120, 160, 200} mm, ideal
+  sensing, no placement error, margin 0.
+
+Every planner packs the same item sequences with the same operator-error and sensor-noise draws.
+
+    .venv/bin/python benchmarks/bench_plan.py --catalog-containers 10 --rs-sequences 100 --out bench_plan.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from smartpack.items import catalog_stream, random_cube_items
+from smartpack.planning import PLANNERS
+from smartpack.sim.packing import pack_container, station_for
+from smartpack.sim.world import SimulatedOperator
+from smartpack.station import StationConfig
+
+PAPER = {"occupancy_mean": 0.632, "decision_ms_mean": 293.5, "decision_ms_max": 346.7}  # Table 2
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def stats(values) -> dict:
+    a = np.asarray(values, dtype=np.float64)
+    if a.size == 0:
+        return {k: math.nan for k in ("min", "max", "mean", "std", "median")}
+    return {"min": float(a.min()), "max": float(a.max()), "mean": float(a.mean()), "std": float(a.std()),
+            "median": float(np.median(a))}
+
+
+def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool) -> dict:
+    base = StationConfig()
+    base = station_for(base)
+    if name == "catalog":
+        config = station_for(base, (0.6, 0.4, 0.3), margin_m=0.005)
+        operator, sensing = SimulatedOperator(0.003, math.radians(3.0)), "rendered"
+    else:
+        config = station_for(base, (0.4, 0.4, 0.4), margin_m=0.0)
+        operator, sensing = SimulatedOperator(0.0, 0.0), "ideal"
+    import dataclasses
+
+    config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, resolution_m=resolution_m))
+    size = config.container.inner_size_m
+    streams = np.random.SeedSequence([seed, 0 if name == "catalog" else 1]).spawn(n)
+    out = {}
+    for planner in planners:
+        t0 = time.perf_counter()
+        occ, dec, hmt, placed, reasons = [], [], [], [], []
+        for c, ss in enumerate(streams):
+            items_ss, run_ss = ss.spawn(2)
+            if name == "catalog":
+                items = catalog_stream(np.random.default_rng(items_ss), size)
+            else:
+                items = random_cube_items(200, np.random.default_rng(items_ss))
+            r = pack_container(items, config, planner, operator=operator, sensing=sensing,
+                               rng=np.random.default_rng(run_ss), seq=str(c))
+            occ.append(r.occupancy)
+            dec.extend(r.decision_s)
+            hmt.extend(r.heightmap_s)
+            placed.append(r.items_placed)
+            reasons.append(r.closed_reason)
+            if progress:
+                print(f"bench_plan: {name} {planner} {c + 1}/{n}: occupancy {100 * r.occupancy:.1f}%",
+                      file=sys.stderr, flush=True)
+        out[planner] = {
+            "occupancy": stats(occ),
+            "decision_ms": stats(np.asarray(dec) * 1e3),
+            "heightmap_ms": stats(np.asarray(hmt) * 1e3),
+            "items_placed": stats(placed),
+            "decisions": len(dec),
+            "wall_s": time.perf_counter() - t0,
+            "occupancy_per_container": occ,
+            "closed": reasons,
+        }
+    return {"containers": n, "sensing": sensing, "container_mm": [round(v * 1e3) for v in size],
+            "margin_mm": config.planning.margin_m * 1e3, "error_mm": operator.error_m * 1e3,
+            "error_deg": math.degrees(operator.error_rad), "resolution_mm": resolution_m * 1e3,
+            "planners": out}
+
+
+def markdown(results: dict) -> str:
+    lines = []
+    for name, w in results["workloads"].items():
+        lines.append(f"### {name}: {w['containers']} containers, {'x'.join(map(str, w['container_mm']))} mm, "
+                     f"margin {w['margin_mm']:g} mm, error +-{w['error_mm']:g} mm / +-{w['error_deg']:g} deg, "
+                     f"{w['sensing']} sensing, {w['resolution_mm']:g} mm cells")
+        lines.append("")
+        lines.append("| planner | occupancy mean | std | min | max | decision ms mean | std | min | max | median |"
+                     " items/container |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
+        for planner, r in w["planners"].items():
+            o, d = r["occupancy"], r["decision_ms"]
+            lines.append(
+                f"| {planner} | {100 * o['mean']:.1f}% | {100 * o['std']:.1f} | {100 * o['min']:.1f} | "
+                f"{100 * o['max']:.1f} | {d['mean']:.1f} | {d['std']:.1f} | {d['min']:.1f} | {d['max']:.1f} | "
+                f"{d['median']:.1f} | {r['items_placed']['mean']:.1f} |"
+            )
+        if name == "catalog":
+            lines.append(f"| paper (DE, Table 2) | {100 * PAPER['occupancy_mean']:.1f}% | | | | "
+                         f"{PAPER['decision_ms_mean']:.1f} | | | {PAPER['decision_ms_max']:.1f} | | |")
+            hm = next(iter(w["planners"].values()))["heightmap_ms"]
+            lines.append("")
+            lines.append(f"Height map from the rendered frame (not in the decision time): "
+                         f"{hm['mean']:.1f} ms mean, {hm['max']:.1f} ms max.")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--planners", default=",".join(PLANNERS), help="comma-separated (default: all)")
+    parser.add_argument("--catalog-containers", type=int, default=10, help="0 skips the catalog workload")
+    parser.add_argument("--rs-sequences", type=int, default=100, help="0 skips the RS-like workload")
+    parser.add_argument("--resolution-mm", type=float, default=2.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None, help="write all results as JSON here")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    unknown = [p for p in planners if p not in PLANNERS]
+    if unknown:
+        print(f"bench_plan: unknown planner {unknown[0]!r} (expected: {', '.join(PLANNERS)})", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    results = {"machine": {"cpu": cpu_model(), "cores": __import__("os").cpu_count(),
+                           "python": platform.python_version()},
+               "seed": args.seed, "workloads": {}}
+    if args.catalog_containers > 0:
+        results["workloads"]["catalog"] = run_workload(
+            "catalog", planners, args.catalog_containers, args.seed, args.resolution_mm / 1e3, not args.quiet)
+    if args.rs_sequences > 0:
+        results["workloads"]["rs"] = run_workload(
+            "rs", planners, args.rs_sequences, args.seed, args.resolution_mm / 1e3, not args.quiet)
+    results["wall_s"] = time.perf_counter() - t0
+    if args.out:
+        Path(args.out).write_text(json.dumps(results, indent=1))
+    print(markdown(results))
+    print(f"machine: {results['machine']['cpu']}, {results['machine']['cores']} cores; "
+          f"total {results['wall_s'] / 60:.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
