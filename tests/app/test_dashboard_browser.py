@@ -1,0 +1,94 @@
+"""The dashboard in a real browser: scene content, the operator's confirmation, two clients, origins."""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+import websockets.sync.client
+from websockets.exceptions import InvalidStatus
+
+from app.dashboard import PROPOSAL_RGB
+from smartpack.session import PLANNED
+
+
+def wait_for(predicate, timeout_s: float = 60.0, what: str = "condition"):
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def journal(dash) -> list[dict]:
+    path = dash.station.recorder.path / "journal.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def open_page(browser, dash):
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    page.goto(dash.url)
+    page.wait_for_selector("canvas", timeout=60_000)
+    return page
+
+
+def magenta_pixels(png: bytes) -> int:
+    import cv2
+
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
+    return int((np.abs(img - np.array(PROPOSAL_RGB)).sum(axis=2) < 60).sum())
+
+
+def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard, artifacts):
+    dash = dashboard
+    wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
+    page = open_page(browser, dash)
+    page.get_by_text("Step 0").first.wait_for(timeout=60_000)
+    # The scene holds both clouds, the height map, the fitted rectangle and the proposed box.
+    for key in ("picker_cloud", "container_cloud", "heightmap", "rectangle", "proposal", "outline"):
+        assert key in dash.nodes, key
+    assert len(dash.nodes["picker_cloud"].points) > 1000
+    assert len(dash.nodes["container_cloud"].points) > 10_000
+    time.sleep(3)  # let the software renderer draw the streamed scene
+    shot = page.screenshot(path=str(artifacts / "dashboard.png"))
+    assert magenta_pixels(shot) > 200  # the proposed placement box is drawn on the canvas
+    page.get_by_role("button", name="Confirm placed").click()
+    page.get_by_text("Step 1", exact=False).first.wait_for(timeout=60_000)
+    confirms = [e for e in journal(dash) if e["event"] == "confirm"]
+    assert [e["step"] for e in confirms] == [0]
+    page.screenshot(path=str(artifacts / "dashboard-after-confirm.png"))
+    page.close()
+
+
+def test_two_clients_confirming_at_once_confirm_one_step(browser, dashboard):
+    dash = dashboard
+    wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
+    pages = [open_page(browser, dash) for _ in range(2)]
+    for page in pages:
+        page.get_by_text("Step 0").first.wait_for(timeout=60_000)
+    buttons = [page.get_by_role("button", name="Confirm placed") for page in pages]
+    with ThreadPoolExecutor(2) as pool:  # both clicks leave before either is processed
+        list(pool.map(lambda b: b.dispatch_event("click"), buttons))
+    for page in pages:
+        page.get_by_text("Step 1").first.wait_for(timeout=60_000)
+    time.sleep(2)  # any second confirmation would have been processed by now
+    assert dash.station.state().step == 1
+    assert [e["step"] for e in journal(dash) if e["event"] == "confirm"] == [0]
+    for page in pages:
+        page.close()
+
+
+def test_foreign_origin_websocket_is_refused(dashboard):
+    url = f"ws://127.0.0.1:{dashboard.port}/"
+    with pytest.raises(InvalidStatus) as info:
+        websockets.sync.client.connect(url, origin="http://evil.example", subprotocols=["viser-v1"], open_timeout=10)
+    assert info.value.response.status_code == 403
+    # A page served by the dashboard itself may connect.
+    with websockets.sync.client.connect(url, origin=f"http://127.0.0.1:{dashboard.port}",
+                                        subprotocols=["viser-v1"], open_timeout=10) as ws:
+        assert ws.protocol.state.name == "OPEN"
