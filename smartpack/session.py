@@ -184,8 +184,9 @@ class Station:
         with self._lock:
             if self._s.phase != AWAIT_ITEM:
                 return None
-            before = (self._s.measurement.code if self._s.measurement else None)
-            self._measure_and_plan()
+            before = self._s.measurement.code if self._s.measurement else None
+            # An empty look is recorded only when its outcome changes: waiting must not flood the journal.
+            self._measure_and_plan(record_failure=False, failure_changed_from=before)
             if self._s.phase == AWAIT_ITEM and self._s.measurement and self._s.measurement.code == before:
                 return None
             return self._changed()
@@ -276,7 +277,7 @@ class Station:
                   occupancy=self._occupancy())
         return True
 
-    def _measure_and_plan(self) -> None:
+    def _measure_and_plan(self, record_failure: bool = True, failure_changed_from: int | None = None) -> None:
         s = self._s
         try:
             frame = self.source.picker_frame()
@@ -288,6 +289,8 @@ class Station:
         m = measure_object(frame, self.config)
         measure_s = time.perf_counter() - t0
         s.picker_frame, s.measurement = frame, m
+        if not m and not record_failure and m.code == failure_changed_from:
+            return
         s.picker_index = self._record("picker", frame)
         self._log("measurement", step=s.step, picker_frame=s.picker_index, code=m.code, reason=m.reason,
                   **_measurement_fields(m), time_s=measure_s)

@@ -1,0 +1,179 @@
+"""Drawing a ``StationState`` in a viser server: the 3D scene and the information panels.
+
+Shared by the live dashboard (``app.dashboard``) and the review of recorded sessions
+(``app.review``); neither the view nor its callers hold packing logic.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import trimesh
+import viser
+
+from app import scene
+from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, StationState
+from smartpack.station import StationConfig
+
+PROPOSAL_RGB = (255, 0, 255)  # magenta: nothing else in the scene has it
+PLACED_RGB = (150, 160, 175)
+RECT_RGB = (255, 255, 255)
+PHASE_TEXT = {
+    AWAIT_ITEM: "waiting for an item",
+    PLANNED: "place the item and confirm",
+    NO_PLACEMENT: "no feasible placement",
+    CAMERA_LOST: "camera lost",
+}
+
+
+def configure(server: viser.ViserServer) -> None:
+    # No share button: viser's share tunnel would expose the station beyond this network.
+    server.gui.configure_theme(control_width="large", dark_mode=False, brand_color=(40, 110, 190),
+                               show_share_button=False)
+
+
+class StationView:
+    """The scene nodes and panels for one station configuration; ``draw`` updates them."""
+
+    def __init__(self, server: viser.ViserServer, config: StationConfig):
+        self.server, self.config = server, config
+        self.nodes: dict[str, object] = {}
+        gui = server.gui
+        self.status_md = gui.add_markdown("**Step 0** · starting…", order=0)
+        self.controls = gui.add_folder("Operator", order=1)  # callers fill it
+        with gui.add_folder("Measurement", order=2):
+            self.measure_md = gui.add_markdown("–")
+            self.picker_img = gui.add_image(np.zeros((270, 480, 3), np.uint8), label="picker camera (depth band)")
+        with gui.add_folder("Plan", order=3):
+            self.plan_md = gui.add_markdown("–")
+            self.hm_img = gui.add_image(np.zeros((200, 300, 3), np.uint8), label="height map (top view)")
+        with gui.add_folder("History", order=4):
+            self.plot = gui.add_uplot(
+                data=(np.zeros(1), np.zeros(1), np.zeros(1)),
+                series=(
+                    {"label": "step"},
+                    {"label": "occupancy %", "stroke": "#2a6fbe", "scale": "pct"},
+                    {"label": "decision ms", "stroke": "#d0309a", "scale": "ms"},
+                ),
+                scales={"x": {"time": False}, "pct": {"auto": True}, "ms": {"auto": True}},
+                axes=({}, {"scale": "pct", "label": "occupancy %"}, {"scale": "ms", "side": 1, "label": "ms"}),
+                aspect=1.6,
+            )
+        gui.add_markdown("[Operator help](/static/help.html)", order=10)
+        self._draw_static()
+        server.on_client_connect(self._on_connect)
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        L, W, H = self.config.container.inner_size_m
+        # From the operator's side, high enough to see into the crate and the held item beside it.
+        client.camera.position = (L / 2 + 0.25, -0.75, 1.75)
+        client.camera.look_at = (L / 2 + 0.25, W / 2, 0.25)
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+
+    def _draw_static(self) -> None:
+        s, cfg = self.server.scene, self.config
+        s.set_up_direction("+z")
+        s.add_grid("/ground", width=3.0, height=2.0, position=(0.6, 0.2, -0.001), cell_size=0.1)
+        self.nodes["outline"] = s.add_line_segments(
+            "/container/outline", scene.container_outline_segments(cfg), (40, 40, 40), thickness=0.004
+        )
+        cc = cfg.container_camera
+        T, K = cc.T, cc.intrinsics
+        s.add_camera_frustum(
+            "/container_camera", 2 * math.atan(K.height / 2 / K.fy), K.width / K.height, scale=0.06,
+            wxyz=viser.transforms.SO3.from_matrix(T[:3, :3]).wxyz, position=T[:3, 3], color=(60, 60, 60),
+            thickness=0.003,
+        )
+        Tp, Kp = scene.T_world_picker(cfg), cfg.picker_camera.intrinsics
+        s.add_camera_frustum(
+            "/picker_camera", 2 * math.atan(Kp.height / 2 / Kp.fy), Kp.width / Kp.height, scale=0.06,
+            position=Tp[:3, 3], color=(60, 60, 60), thickness=0.003,
+        )
+        s.add_label("/picker_camera/label", "picker camera", position=(0, 0.06, 0))
+        s.add_label("/container_camera/label", "container camera", position=(0, 0.06, 0))
+
+    def _remove(self, *keys: str) -> None:
+        for key in keys:
+            node = self.nodes.pop(key, None)
+            if node is not None:
+                node.remove()
+
+    def draw(self, st: StationState, prev: StationState | None, title: str | None = None) -> None:
+        """Update everything that changed from ``prev`` to ``st``."""
+        s, cfg = self.server.scene, self.config
+        self.status_md.content = title or (
+            f"**Step {st.step}** · container {st.container} · occupancy {100 * st.occupancy:.1f}%\n\n"
+            f"**{PHASE_TEXT.get(st.phase, st.phase)}** — {st.message}"
+        )
+        m = st.measurement
+        if st.picker_frame is not None and (prev is None or st.picker_frame is not prev.picker_frame):
+            pts, rgb = scene.picker_cloud(st.picker_frame, cfg)
+            self.nodes["picker_cloud"] = s.add_point_cloud("/picker/cloud", pts, rgb, point_size=0.003)
+            self.picker_img.image = scene.picker_image(st.picker_frame, cfg, m)
+        if m:
+            world = scene.rectangle_corners_camera(m) + scene.T_world_picker(cfg)[:3, 3]
+            self.nodes["rectangle"] = s.add_line_segments(
+                "/picker/rectangle", scene.closed_polyline_segments(world), RECT_RGB, thickness=0.004
+            )
+            self.nodes["rectangle_label"] = s.add_label(
+                "/picker/rectangle/label", f"{m.w_m * 1e3:.0f} x {m.h_m * 1e3:.0f} x {m.d_m * 1e3:.0f} mm",
+                position=tuple(world.mean(axis=0) - [0, 0, 0.02]),
+            )
+            self.measure_md.content = (
+                f"**{st.item_name or 'item'}**\n\n"
+                f"w {m.w_m * 1e3:.1f} mm · h {m.h_m * 1e3:.1f} mm · d {m.d_m * 1e3:.1f} mm\n\n"
+                f"φ {math.degrees(m.phi_rad):.1f}° · px {m.px_m * 1e3:.1f} mm · py {m.py_m * 1e3:.1f} mm"
+                + (" · round" if m.round else "")
+            )
+        else:
+            self._remove("rectangle", "rectangle_label")
+            self.measure_md.content = f"code {m.code}: {m.reason}" if m is not None else "–"
+        if prev is None or st.container_frame is not prev.container_frame:
+            if st.container_frame is not None:
+                pts, rgb = scene.container_cloud(st.container_frame, cfg)
+                self.nodes["container_cloud"] = s.add_point_cloud("/container/cloud", pts, rgb, point_size=0.003)
+            if st.heightmap is not None:
+                v, f, c = scene.heightmap_surface(st.heightmap)
+                rgba = np.c_[c, np.full(len(c), 255, np.uint8)]
+                self.nodes["heightmap"] = s.add_mesh_trimesh(
+                    "/container/heightmap", trimesh.Trimesh(v, f, vertex_colors=rgba, process=False)
+                )
+        if st.heightmap is not None:
+            self.hm_img.image = scene.heightmap_image(st.heightmap, st.placement)
+        self._draw_placed(st)
+        p = st.placement
+        if p:
+            pose = {"wxyz": scene.yaw_quaternion(p.yaw_rad), "position": (p.x_m, p.y_m, p.h_thres_m + p.d_m / 2)}
+            dims = (p.w_m, p.h_m, p.d_m)
+            self.nodes["proposal"] = s.add_box("/container/proposal", PROPOSAL_RGB, dims, wireframe=True, **pose)
+            self.nodes["proposal_fill"] = s.add_box(
+                "/container/proposal_fill", PROPOSAL_RGB, dims, opacity=0.25, cast_shadow=False, **pose
+            )
+            self.plan_md.content = (
+                f"x {p.x_m * 1e3:.0f} mm · y {p.y_m * 1e3:.0f} mm · yaw {math.degrees(p.yaw_rad):.0f}°\n\n"
+                f"h_thres {p.h_thres_m * 1e3:.0f} mm · cost {p.cost:.1f} · decision {p.decision_s * 1e3:.1f} ms "
+                f"({p.planner})\n\noccupancy so far {100 * st.occupancy:.1f}%"
+            )
+        else:
+            self._remove("proposal", "proposal_fill")
+            self.plan_md.content = f"no placement: {p.reason}" if p is not None else "–"
+        if prev is None or st.history != prev.history:
+            if st.history:
+                steps = np.array([h.step + 1 for h in st.history], float)
+                self.plot.data = (steps, np.array([100 * h.occupancy for h in st.history]),
+                                  np.array([1e3 * h.decision_s for h in st.history]))
+            else:
+                self.plot.data = (np.zeros(1), np.zeros(1), np.zeros(1))
+
+    def _draw_placed(self, st: StationState) -> None:
+        s = self.server.scene
+        wanted = {f"/container/placed/{p.step}": p for p in st.placed}
+        for name in [n for n in self.nodes if n.startswith("/container/placed/") and n not in wanted]:
+            self._remove(name)
+        for name, p in wanted.items():
+            if name not in self.nodes:
+                self.nodes[name] = s.add_box(
+                    name, PLACED_RGB, (p.w_m, p.h_m, p.d_m), opacity=0.55, wxyz=scene.yaw_quaternion(p.yaw_rad),
+                    position=(p.x_m, p.y_m, p.z_bottom_m + p.d_m / 2),
+                )
