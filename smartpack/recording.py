@@ -1,40 +1,59 @@
-"""RealSense recordings (.db3 rosbag2, readable by the RealSense SDK and Viewer) of depth frames.
+"""RealSense recordings (.db3 rosbag2, readable by the RealSense SDK and Viewer) and session recordings.
 
 Writing goes through ``rs.recorder`` on an ``rs.software_device`` that presents itself as the
 camera that took the frames (its serial, intrinsics and depth unit), so a recording of simulated
 frames plays back exactly like a recording of a live D435.
+
+``rs.recorder`` is not crash-safe: it writes from a background thread, with SQLite's journal off
+and no fsync, so a process killed with ``kill -9`` loses the frames the writer had not reached yet
+(about half of them at 30 fps in our test) and a kill inside a write can tear the file. A session
+recording therefore writes every frame through its own short-lived ``rs.recorder`` into a
+one-frame segment, closes it (the SDK finalises the file synchronously), and appends the segment's
+messages to the camera's ``.db3`` in one SQLite transaction with a rollback journal and full
+fsync. The camera's ``.db3`` is an ordinary SDK recording after every frame; a kill during an
+append leaves a hot journal, which ``sources.playback`` rolls back on a private copy
+(docs/recordings.md).
 """
 
 from __future__ import annotations
 
+import datetime as _dt
+import json
+import math
+import os
+import re
+import shutil
+import sqlite3
+import time
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.realsense import rs
 
+JOURNAL_FORMAT = 1  # version of the journal schema (docs/recordings.md)
+CAMERAS = ("picker", "container")
+# A session name is one plain path component: no separators, no "..", no hidden names.
+_SESSION_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+# Topics of the per-frame messages in the SDK's rosbag2 layout; everything else is the device
+# description, written once at the start of a recording.
+_FRAME_TOPIC = "%/image/%"
 
-class DepthRecorder:
-    """Writes ``DepthFrame``s of one camera to a RealSense recording.
 
-    Every frame must have the intrinsics, depth scale and serial given here. Close (or use as a
-    context manager) to finish the file.
-    """
+class _SoftwareCamera:
+    """An ``rs.software_device`` with one z16 depth stream that presents itself as ``serial``."""
 
-    def __init__(self, path: str | Path, intrinsics: Intrinsics, depth_scale_m: float, serial: str, fps: int = 30):
+    def __init__(self, intrinsics: Intrinsics, depth_scale_m: float, serial: str, fps: int = 30):
         lib = rs()
-        self.path = Path(path)
-        if self.path.suffix != ".db3":
-            raise ValueError(f"{self.path}: recordings are written as .db3 (rosbag2), got '{self.path.suffix}'")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.intrinsics, self.depth_scale_m, self.serial = intrinsics, depth_scale_m, serial
-        self._device = lib.software_device()
-        self._device.register_info(lib.camera_info.name, "Intel RealSense D435")
-        self._device.register_info(lib.camera_info.serial_number, serial or "0")
-        self._device.register_info(lib.camera_info.product_line, "D400")
-        self._sensor = self._device.add_sensor("Stereo Module")
+        self.intrinsics, self.depth_scale_m, self.serial = intrinsics, float(depth_scale_m), serial
+        self.device = lib.software_device()
+        self.device.register_info(lib.camera_info.name, "Intel RealSense D435")
+        self.device.register_info(lib.camera_info.serial_number, serial or "0")
+        self.device.register_info(lib.camera_info.product_line, "D400")
+        self.sensor = self.device.add_sensor("Stereo Module")
         rs_intr = lib.intrinsics()
         rs_intr.width, rs_intr.height = intrinsics.width, intrinsics.height
         rs_intr.fx, rs_intr.fy, rs_intr.ppx, rs_intr.ppy = intrinsics.fx, intrinsics.fy, intrinsics.ppx, intrinsics.ppy
@@ -44,32 +63,66 @@ class DepthRecorder:
         stream.type, stream.index, stream.uid = lib.stream.depth, 0, 0
         stream.width, stream.height, stream.fps, stream.bpp = intrinsics.width, intrinsics.height, fps, 2
         stream.fmt, stream.intrinsics = lib.format.z16, rs_intr
-        self._profile = self._sensor.add_video_stream(stream).as_video_stream_profile()
-        self._sensor.add_read_only_option(lib.option.depth_units, float(depth_scale_m))
-        self._recorder = lib.recorder(str(self.path), self._device)
-        self._queue = lib.frame_queue(4)
-        self._sensor.open(self._profile)
-        self._sensor.start(self._queue)
-        self._count = 0
-        self._closed = False
+        self.profile = self.sensor.add_video_stream(stream).as_video_stream_profile()
+        self.sensor.add_read_only_option(lib.option.depth_units, float(depth_scale_m))
+        self.queue = lib.frame_queue(4)
+        self.streaming = False
 
-    def write(self, frame: DepthFrame) -> None:
-        if self._closed:
-            raise ValueError(f"{self.path}: recorder is closed")
+    def check(self, frame: DepthFrame, where: Path) -> None:
         if frame.intrinsics != self.intrinsics or frame.serial != self.serial:
-            raise ValueError(f"{self.path}: frame from another camera ({frame.serial}) than the recording's")
+            raise ValueError(f"{where}: frame from another camera ({frame.serial}) than the recording's")
         if not np.isclose(frame.depth_scale_m, self.depth_scale_m):
-            raise ValueError(f"{self.path}: frame depth scale {frame.depth_scale_m} != {self.depth_scale_m}")
+            raise ValueError(f"{where}: frame depth scale {frame.depth_scale_m} != {self.depth_scale_m}")
+
+    def start(self) -> None:
+        self.sensor.open(self.profile)
+        self.sensor.start(self.queue)
+        self.streaming = True
+
+    def stop(self) -> None:
+        if self.streaming:
+            self.streaming = False
+            self.sensor.stop()
+            self.sensor.close()
+
+    def send(self, frame: DepthFrame, frame_number: int) -> None:
         lib = rs()
         sw = lib.software_video_frame()  # a new one every frame: reusing one crashes the SDK
         sw.pixels = np.ascontiguousarray(frame.depth_raw)
         sw.bpp, sw.stride = 2, 2 * self.intrinsics.width
         sw.timestamp = frame.timestamp_s * 1000.0
         sw.domain = lib.timestamp_domain.hardware_clock
-        sw.frame_number = frame.frame_number or self._count + 1
-        sw.profile = self._profile
-        self._sensor.on_video_frame(sw)
-        self._queue.wait_for_frame(5000)  # the recorder has taken the frame once it is delivered
+        sw.frame_number = frame_number
+        sw.profile = self.profile
+        self.sensor.on_video_frame(sw)
+        self.queue.wait_for_frame(5000)  # the recorder has taken the frame once it is delivered
+
+
+class DepthRecorder:
+    """Writes ``DepthFrame``s of one camera to a RealSense recording.
+
+    Every frame must have the intrinsics, depth scale and serial given here. Close (or use as a
+    context manager) to finish the file. Not crash-safe (see the module docstring): for a
+    recording that survives a kill, use ``DurableRecording``.
+    """
+
+    def __init__(self, path: str | Path, intrinsics: Intrinsics, depth_scale_m: float, serial: str, fps: int = 30):
+        self.path = Path(path)
+        if self.path.suffix != ".db3":
+            raise ValueError(f"{self.path}: recordings are written as .db3 (rosbag2), got '{self.path.suffix}'")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.intrinsics, self.depth_scale_m, self.serial = intrinsics, depth_scale_m, serial
+        self._camera = _SoftwareCamera(intrinsics, depth_scale_m, serial, fps)
+        self._recorder = rs().recorder(str(self.path), self._camera.device)
+        self._camera.start()
+        self._count = 0
+        self._closed = False
+
+    def write(self, frame: DepthFrame) -> None:
+        if self._closed:
+            raise ValueError(f"{self.path}: recorder is closed")
+        self._camera.check(frame, self.path)
+        self._camera.send(frame, frame.frame_number or self._count + 1)
         self._count += 1
 
     @property
@@ -80,12 +133,10 @@ class DepthRecorder:
         if self._closed:
             return
         self._closed = True
-        self._sensor.stop()
-        self._sensor.close()
+        self._camera.stop()
         # The file is finalised when the recorder is released.
         del self._recorder
-        del self._sensor
-        del self._device
+        del self._camera
 
     def __enter__(self) -> DepthRecorder:
         return self
@@ -103,3 +154,309 @@ def write_recording(path: str | Path, frames: list[DepthFrame]) -> Path:
         for frame in frames:
             rec.write(frame)
     return Path(path)
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class DurableRecording:
+    """A RealSense recording of one camera that grows one frame at a time and survives a kill.
+
+    When ``append`` returns, the frame is on disk and ``path`` is a complete SDK recording of every
+    frame appended so far. Refuses to overwrite an existing file.
+    """
+
+    def __init__(self, path: str | Path, intrinsics: Intrinsics, depth_scale_m: float, serial: str, fps: int = 30):
+        self.path = Path(path)
+        if self.path.suffix != ".db3":
+            raise ValueError(f"{self.path}: recordings are written as .db3 (rosbag2), got '{self.path.suffix}'")
+        if self.path.exists():
+            raise ValueError(f"{self.path}: exists already (a recording is never overwritten)")
+        self._segment = self.path.with_name(f".{self.path.stem}.segment.db3")
+        self._camera = _SoftwareCamera(intrinsics, depth_scale_m, serial, fps)
+        self._count = 0
+        self._t0 = time.monotonic()
+        self._db: sqlite3.Connection | None = None
+        self._last_ns = 0
+
+    @property
+    def frames_written(self) -> int:
+        return self._count
+
+    def append(self, frame: DepthFrame) -> int:
+        """Write ``frame`` durably; returns its index (0-based) in the recording."""
+        if self._camera is None:
+            raise ValueError(f"{self.path}: recording is closed")
+        self._camera.check(frame, self.path)
+        self._segment.unlink(missing_ok=True)  # left by a kill between segment and append
+        recorder = rs().recorder(str(self._segment), self._camera.device)
+        try:
+            self._camera.start()
+            self._camera.send(frame, frame.frame_number or self._count + 1)
+        finally:
+            self._camera.stop()
+            del recorder  # finalises the segment file before returning
+        try:
+            if self._count == 0:
+                self._create_from_segment()
+            else:
+                self._append_segment()
+        finally:
+            self._segment.unlink(missing_ok=True)
+        self._count += 1
+        return self._count - 1
+
+    def _create_from_segment(self) -> None:
+        tmp = self.path.with_name(f".{self.path.stem}.new.db3")
+        shutil.copyfile(self._segment, tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        if self.path.exists():
+            raise ValueError(f"{self.path}: exists already (a recording is never overwritten)")
+        os.replace(tmp, self.path)
+        _fsync_dir(self.path.parent)
+        self._last_ns = self._frame_times(self._segment)[1]
+
+    @staticmethod
+    def _frame_times(path: Path) -> tuple[int, int, int]:
+        with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+            n, lo, hi = db.execute(
+                "select count(*), min(m.timestamp), max(m.timestamp) from messages m join topics t "
+                "on m.topic_id = t.id where t.name like ?", (_FRAME_TOPIC,)
+            ).fetchone()
+        db.close()
+        if not n:
+            raise RuntimeError(f"{path}: the SDK wrote no frame into the segment")
+        return n, lo, hi
+
+    def _append_segment(self) -> None:
+        if self._db is None:
+            self._db = sqlite3.connect(self.path, isolation_level=None)
+            self._db.execute("pragma journal_mode=delete")
+            self._db.execute("pragma synchronous=full")
+        db = self._db
+        _, seg_lo, seg_hi = self._frame_times(self._segment)
+        # Message times run on the session's clock (the SDK's player orders by them).
+        start_ns = max(self._last_ns + 1, int((time.monotonic() - self._t0) * 1e9))
+        db.execute("attach database ? as seg", (str(self._segment),))
+        try:
+            db.execute("begin immediate")
+            try:
+                db.execute(
+                    "insert into main.messages (topic_id, timestamp, data) "
+                    "select mt.id, sm.timestamp - ? + ?, sm.data from seg.messages sm "
+                    "join seg.topics st on sm.topic_id = st.id join main.topics mt on mt.name = st.name "
+                    "where st.name like ? order by sm.id",
+                    (seg_lo, start_ns, _FRAME_TOPIC),
+                )
+                db.execute("commit")
+            except BaseException:
+                db.execute("rollback")
+                raise
+        finally:
+            db.execute("detach database seg")
+        self._last_ns = start_ns + seg_hi - seg_lo
+
+    def close(self) -> None:
+        if self._db is not None:
+            self._db.close()
+            self._db = None
+        self._camera = None
+
+
+def session_dir(root: str | Path, session: str) -> Path:
+    """``root/session`` for a plain session name; ValueError for a name that is a path or hidden."""
+    if not isinstance(session, str) or not _SESSION_NAME.fullmatch(session) or ".." in session:
+        raise ValueError(
+            f"session name: expected letters, digits, '-', '_' or '.' (at most 64, not starting with '.'), "
+            f"got {session!r}"
+        )
+    root = Path(root)
+    path = root / session
+    if path.resolve().parent != root.resolve():
+        raise ValueError(f"session name: {session!r} leads outside {root}")
+    return path
+
+
+def resolve_session(spec: str | Path, root: str | Path = "recordings") -> Path:
+    """A session directory from a name under ``root`` or from a path to an existing session."""
+    p = Path(spec)
+    if p.is_dir() and (p / "journal.jsonl").exists():
+        return p
+    if len(p.parts) == 1:
+        path = session_dir(root, str(spec))
+        if not path.is_dir():
+            raise ValueError(f"session {spec!r}: no such session in {root}/")
+        return path
+    raise ValueError(f"{spec}: not a session directory (expected a directory holding journal.jsonl)")
+
+
+def _jsonable(value: Any) -> Any:
+    """JSON-safe copy: NaN/inf -> null, numpy scalars and arrays -> Python numbers and lists."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, str | int | float | bool) or value is None:
+        return value
+    if isinstance(value, Path):
+        return str(value)
+    raise ValueError(f"journal: cannot record a value of type {type(value).__name__} ({value!r})")
+
+
+class SessionRecorder:
+    """Records one station session: ``root/<session>/`` with journal.jsonl, picker.db3, container.db3, station.toml.
+
+    Every ``log`` line and every ``record_frame`` is on disk before the call returns, so a session
+    killed at any moment keeps everything recorded before the kill (docs/recordings.md).
+
+    Args:
+        root: the recordings directory (created if missing).
+        session: a plain name; default the UTC time, e.g. ``20261212-013000``. A name that is a
+            path or that exists already is refused: nothing is ever overwritten.
+        config: the ``StationConfig`` in force; written as ``station.toml``.
+    """
+
+    def __init__(self, root: Path | str, session: str | None, config) -> None:
+        root = Path(root)
+        root.mkdir(parents=True, exist_ok=True)
+        if session is None:
+            stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
+            session, n = stamp, 1
+            while (root / session).exists():
+                n += 1
+                session = f"{stamp}-{n}"
+        self.path = session_dir(root, session)
+        self.session = session
+        try:
+            self.path.mkdir()
+        except FileExistsError:
+            raise ValueError(f"session {session!r}: {self.path} exists already (never overwritten)") from None
+        (self.path / "station.toml").write_text(config.to_toml())
+        with open(self.path / "station.toml", "rb") as f:
+            os.fsync(f.fileno())
+        self._fd = os.open(self.path / "journal.jsonl", os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
+        _fsync_dir(self.path)
+        self._seq = 0
+        self._config = config
+        self._recordings: dict[str, DurableRecording] = {}
+        self.log("journal", format=JOURNAL_FORMAT, session=session)
+
+    def log(self, event: str, **fields: Any) -> dict:
+        """Append ``{"seq", "t", "event", **fields}`` to the journal, flushed and fsynced; returns the record."""
+        if self._fd is None:
+            raise ValueError(f"{self.path}: session recorder is closed")
+        if not isinstance(event, str) or not event:
+            raise ValueError(f"journal: expected an event name, got {event!r}")
+        clash = {"seq", "t", "event"} & set(fields)
+        if clash:
+            raise ValueError(f"journal: field {sorted(clash)[0]!r} is reserved")
+        record = {"seq": self._seq, "t": time.time(), "event": event, **_jsonable(fields)}
+        line = json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n"
+        data = line.encode()
+        written = os.write(self._fd, data)
+        while written < len(data):  # a short write (full disk, signal): finish the line
+            written += os.write(self._fd, data[written:])
+        os.fsync(self._fd)
+        self._seq += 1
+        return record
+
+    def record_frame(self, camera: str, frame: DepthFrame) -> int:
+        """Append ``frame`` to ``<camera>.db3`` (durable on return); returns its index in that recording."""
+        if camera not in CAMERAS:
+            raise ValueError(f"record_frame: camera must be one of {', '.join(CAMERAS)}, got {camera!r}")
+        if self._fd is None:
+            raise ValueError(f"{self.path}: session recorder is closed")
+        rec = self._recordings.get(camera)
+        if rec is None:
+            rec = DurableRecording(self.path / f"{camera}.db3", frame.intrinsics, frame.depth_scale_m, frame.serial)
+            self._recordings[camera] = rec
+        return rec.append(frame)
+
+    def frames_written(self, camera: str) -> int:
+        rec = self._recordings.get(camera)
+        return rec.frames_written if rec else 0
+
+    def close(self) -> None:
+        """Log ``session_end`` and close the files (idempotent)."""
+        if self._fd is None:
+            return
+        self.log("session_end", frames={c: self.frames_written(c) for c in CAMERAS})
+        for rec in self._recordings.values():
+            rec.close()
+        os.close(self._fd)
+        self._fd = None
+
+    def __enter__(self) -> SessionRecorder:
+        return self
+
+    def __exit__(self, exc_type: type | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
+
+
+# --- The journal's event fields (docs/recordings.md) -------------------------------------------
+
+_MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "center_x_m", "center_y_m", "z_bottom_m")
+_PLACEMENT_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m", "cost", "w_m", "h_m", "d_m")
+
+
+def measurement_fields(m) -> dict:
+    """The fields of a ``measurement`` event for an ``ObjectMeasurement`` (SI; null where not measured)."""
+    out = {"code": int(m.code), "reason": m.reason}
+    out.update({k: float(getattr(m, k)) for k in _MEASUREMENT_KEYS})
+    out["round"] = bool(m.round)
+    return out
+
+
+def placement_fields(p) -> dict:
+    """The fields of a ``plan`` event for a ``Placement`` (SI; null where not placed)."""
+    out = {"planner": p.planner, "ok": bool(p), "reason": p.reason}
+    out.update({k: float(getattr(p, k)) for k in _PLACEMENT_KEYS})
+    out["decision_s"] = float(p.decision_s)
+    return out
+
+
+def read_journal(path: str | Path) -> tuple[list[dict], list[str]]:
+    """The journal's records up to the first damaged line, and one warning per problem found.
+
+    A torn last line (a kill in the middle of a write) or any later damage ends the readable part;
+    nothing after the first bad line is trusted. Raises ValueError for a missing or empty journal.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such journal") from None
+    if not data.strip():
+        raise ValueError(f"{path}: empty journal")
+    records, warnings = [], []
+    lines = data.split(b"\n")
+    torn_tail = not data.endswith(b"\n")
+    if not torn_tail:
+        lines = lines[:-1]
+    for n, raw in enumerate(lines, start=1):
+        problem = ""
+        try:
+            rec = json.loads(raw.decode("utf-8"))
+            if not (isinstance(rec, dict) and isinstance(rec.get("event"), str) and isinstance(rec.get("seq"), int)):
+                problem = "not a journal record"
+            elif rec["seq"] != len(records):
+                problem = f"seq {rec['seq']} where {len(records)} was expected"
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            problem = "incomplete line (torn by a kill?)" if torn_tail and n == len(lines) else "not valid JSON"
+        if problem:
+            rest = len(lines) - n
+            more = f"; {rest} later line(s) ignored" if rest else ""
+            warnings.append(f"{path}: line {n}: {problem}; using the {len(records)} records before it{more}")
+            break
+        records.append(rec)
+    return records, warnings

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import re
+import shutil
+import sqlite3
+import tempfile
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -32,13 +36,56 @@ def _check_file(path: Path) -> None:
         raise RecordingError(f"{path}: empty file")
 
 
+def hot_journal(path: Path) -> Path | None:
+    """The SQLite rollback journal a kill left beside a .db3 in the middle of an append, if any."""
+    journal = path.with_name(path.name + "-journal")
+    return journal if journal.is_file() and journal.stat().st_size > 0 else None
+
+
+def recover_copy(path: Path, directory: Path) -> Path:
+    """A copy of ``path`` in ``directory`` with the interrupted append rolled back.
+
+    The SDK opens recordings read-only and cannot roll back a hot journal ("attempt to write a
+    readonly database"); the recording itself is left as it is.
+    """
+    journal = hot_journal(path)
+    copy = directory / path.name
+    shutil.copyfile(path, copy)
+    if journal is not None:
+        shutil.copyfile(journal, directory / journal.name)
+    try:
+        with sqlite3.connect(copy) as db:  # the first read rolls the hot journal back
+            db.execute("select count(*) from sqlite_master").fetchone()
+        db.close()
+    except sqlite3.DatabaseError as exc:
+        raise RecordingError(f"{path}: interrupted append cannot be rolled back ({exc})") from None
+    return copy
+
+
+@contextmanager
+def readable(path: Path) -> Iterator[Path]:
+    """``path``, or a rolled-back copy of it while it has a hot journal."""
+    if hot_journal(path) is None:
+        yield path
+        return
+    with tempfile.TemporaryDirectory(prefix="smartpack-recovered-") as d:
+        yield recover_copy(path, Path(d))
+
+
 def read_depth_frames(path: str | Path) -> Iterator[DepthFrame]:
     """Yield every depth frame of a recording in order, with its stream's intrinsics and serial.
 
-    Raises RecordingError for a missing, empty, damaged or foreign file, or one with no depth stream.
+    A recording whose last append was interrupted by a kill (a hot journal beside it) is read as
+    it was before that append. Raises RecordingError for a missing, empty, damaged or foreign file,
+    or one with no depth stream.
     """
     path = Path(path)
     _check_file(path)
+    with readable(path) as p:
+        yield from _read_depth_frames(p, path)
+
+
+def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
     lib = rs()
     pipeline = lib.pipeline()
     config = lib.config()
@@ -46,14 +93,14 @@ def read_depth_frames(path: str | Path) -> Iterator[DepthFrame]:
         config.enable_device_from_file(str(path), repeat_playback=False)
         profile = pipeline.start(config)
     except RuntimeError as exc:
-        raise RecordingError(f"{path}: not a readable RealSense recording ({_one_line(exc)})") from None
+        raise RecordingError(f"{shown}: not a readable RealSense recording ({_one_line(exc)})") from None
     try:
         device = profile.get_device()
         playback = device.as_playback()
         playback.set_real_time(False)
         depth_profiles = [s for s in profile.get_streams() if s.stream_type() == lib.stream.depth]
         if not depth_profiles:
-            raise RecordingError(f"{path}: the recording has no depth stream")
+            raise RecordingError(f"{shown}: the recording has no depth stream")
         has_serial = device.supports(lib.camera_info.serial_number)
         serial = device.get_info(lib.camera_info.serial_number) if has_serial else ""
         try:
@@ -72,7 +119,7 @@ def read_depth_frames(path: str | Path) -> Iterator[DepthFrame]:
                 i = depth.profile.as_video_stream_profile().intrinsics
                 intrinsics = Intrinsics(i.width, i.height, i.fx, i.fy, i.ppx, i.ppy)
             if depth.profile.format() != lib.format.z16:
-                raise RecordingError(f"{path}: depth stream format {depth.profile.format()} is not z16")
+                raise RecordingError(f"{shown}: depth stream format {depth.profile.format()} is not z16")
             data = np.asanyarray(depth.get_data()).copy()
             yield DepthFrame(
                 depth_raw=data,
@@ -103,4 +150,80 @@ def _one_line(exc: BaseException) -> str:
     """The SDK's message on one line, without its request preamble and SQL text."""
     text = " ".join(str(exc).split()) or type(exc).__name__
     text = text.split("Reason: ", 1)[-1]
+    text = text.replace(" Error when processing SQL statement.", "")
     return re.sub(r" '(SELECT|INSERT|CREATE)[^']*'", "", text)
+
+
+class PlaybackSource:
+    """The station's two cameras played back from one recording each (.db3 or .bag), non-real-time.
+
+    Each recording is loaded into an ``rs.context`` and opened by its serial through the same code
+    as a live camera (``sources.realsense.RsCamera``). A configured serial (station.toml
+    ``picker_camera.serial``, ``container_camera.serial``) must match the recording's; an empty one
+    takes whatever camera the recording holds. Every call returns the next recorded frame; the end
+    of a recording raises SourceError.
+    """
+
+    name = "playback"
+
+    def __init__(self, config, picker: str | Path, container: str | Path, timeout_s: float | None = None):
+        from smartpack.sources.realsense import FRAME_TIMEOUT_S, StationCameras
+
+        self._tmp: tempfile.TemporaryDirectory | None = None
+        self._devices = []  # a loaded device stays listed only while its handle lives
+        lib = rs()
+        ctx = lib.context()
+        serials: dict[str, str] = {}
+        paths = {"picker": Path(picker), "container": Path(container)}
+        try:
+            for role, path in paths.items():
+                _check_file(path)
+                if hot_journal(path) is not None:
+                    if self._tmp is None:
+                        self._tmp = tempfile.TemporaryDirectory(prefix="smartpack-recovered-")
+                    sub = Path(self._tmp.name) / role
+                    sub.mkdir()
+                    path = recover_copy(path, sub)
+                try:
+                    device = ctx.load_device(str(path))
+                except RuntimeError as exc:
+                    raise RecordingError(
+                        f"{paths[role]}: not a readable RealSense recording ({_one_line(exc)})"
+                    ) from None
+                self._devices.append(device)
+                has_serial = device.supports(lib.camera_info.serial_number)
+                serial = device.get_info(lib.camera_info.serial_number) if has_serial else ""
+                wanted = (config.picker_camera if role == "picker" else config.container_camera).serial
+                if wanted and serial != wanted:
+                    raise RecordingError(
+                        f"{paths[role]}: recorded camera {serial or '(no serial)'} is not the {role} camera of the "
+                        f"configuration ({role}_camera.serial = {wanted})"
+                    )
+                serials[role] = serial
+            if serials["picker"] == serials["container"]:
+                raise RecordingError(
+                    f"{paths['picker']} and {paths['container']}: both hold camera {serials['picker']}; the picker "
+                    "and container recordings must come from two cameras"
+                )
+            self._cameras = StationCameras(
+                "playback", ctx, serials, config, 0, FRAME_TIMEOUT_S if timeout_s is None else timeout_s
+            )
+        except BaseException:
+            self.close()
+            raise
+        self.paths = paths
+
+    def picker_frame(self) -> DepthFrame:
+        return self._cameras.picker_frame()
+
+    def container_frame(self) -> DepthFrame:
+        return self._cameras.container_frame()
+
+    def close(self) -> None:
+        cams = getattr(self, "_cameras", None)
+        if cams is not None:
+            cams.close()
+        self._devices = []
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None

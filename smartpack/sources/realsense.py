@@ -1,0 +1,206 @@
+"""Live D435s as a frame source: each camera's depth stream through ``rs.pipeline``, selected by serial.
+
+The same ``RsCamera`` serves recorded cameras: ``PlaybackSource`` loads each recording into an
+``rs.context`` (``context.load_device``), where it is listed like a connected camera, and opens it
+through this code path, so the live path is tested with recordings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from smartpack.geometry import DepthFrame, Intrinsics
+from smartpack.realsense import rs
+from smartpack.sources.base import SourceError
+
+LIVE_FPS = 30  # the D435 depth stream at 1280x720 runs at 30 fps at most (datasheet)
+FRAME_TIMEOUT_S = 5.0  # a D435 delivers every 33 ms; nothing for 5 s means it is gone (unplugged)
+POLL_MS = 50  # playback gives no end-of-file event: poll, and check whether the player stopped
+
+
+class CameraUnavailable(SourceError, ValueError):
+    """A camera or recording that cannot be opened: a SourceError for the Station and a ValueError
+    (one line, exit 2) for the command line."""
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    name: str
+    serial: str
+    firmware: str
+    usb: str
+    """USB type the camera is connected with ("3.2", "2.1"); empty for a recording."""
+    file: str
+    """The recording a playback device plays; empty for a camera."""
+
+
+def _info(device, key) -> str:
+    lib = rs()
+    field = getattr(lib.camera_info, key)
+    return device.get_info(field) if device.supports(field) else ""
+
+
+def device_info(device) -> DeviceInfo:
+    file = device.as_playback().file_name() if device.is_playback() else ""
+    return DeviceInfo(
+        _info(device, "name"), _info(device, "serial_number"), _info(device, "firmware_version"),
+        _info(device, "usb_type_descriptor"), file,
+    )
+
+
+def list_devices(context=None) -> list[DeviceInfo]:
+    """The RealSense devices ``context`` lists (default: the cameras connected to this machine)."""
+    ctx = context if context is not None else rs().context()
+    return [device_info(d) for d in ctx.query_devices()]
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+class RsCamera:
+    """One camera's z16 depth stream, opened by serial among the devices of ``context``.
+
+    Args:
+        context: an ``rs.context`` listing the device (a connected camera or a loaded recording).
+        serial: the device's serial number.
+        role: "picker" or "container", for messages.
+        width, height: the depth stream's size (1280x720 on the station).
+        fps: frame rate to ask for; 0 takes the recording's.
+        timeout_s: how long a frame may take before the camera counts as lost.
+    """
+
+    def __init__(self, context, serial: str, role: str, width: int, height: int, fps: int = LIVE_FPS,
+                 timeout_s: float = FRAME_TIMEOUT_S):
+        lib = rs()
+        self.serial, self.role, self.timeout_s = serial, role, timeout_s
+        self._pipeline = lib.pipeline(context)
+        cfg = lib.config()
+        cfg.enable_device(serial)
+        cfg.enable_stream(lib.stream.depth, width, height, lib.format.z16, fps)
+        try:
+            profile = self._pipeline.start(cfg)
+        except RuntimeError as exc:
+            raise CameraUnavailable(
+                f"{role} camera {serial}: cannot start a {width}x{height} z16 depth stream ({_one_line(exc)})"
+            ) from None
+        self._started = True
+        device = profile.get_device()
+        self.playback = device.as_playback() if device.is_playback() else None
+        if self.playback is not None:
+            self.playback.set_real_time(False)  # every recorded frame, as fast as it is asked for
+        try:
+            self.depth_scale_m = float(device.first_depth_sensor().get_depth_scale())
+        except RuntimeError:
+            self.depth_scale_m = 0.001  # a recording without the depth-units option: the D4xx default
+        stream = profile.get_stream(lib.stream.depth).as_video_stream_profile()
+        i = stream.get_intrinsics()
+        self.intrinsics = Intrinsics(i.width, i.height, i.fx, i.fy, i.ppx, i.ppy)
+        self.frames_delivered = 0
+
+    @property
+    def what(self) -> str:
+        if self.playback is not None:
+            return f"{self.role} recording {self.playback.file_name()}"
+        return f"{self.role} camera {self.serial}"
+
+    def frame(self) -> DepthFrame:
+        """The next depth frame; SourceError at the end of a recording or when the camera is lost."""
+        if not self._started:
+            raise SourceError(f"{self.what}: closed")
+        lib = rs()
+        waited_ms = 0.0
+        while True:
+            try:
+                ok, frames = self._pipeline.try_wait_for_frames(POLL_MS)
+            except RuntimeError as exc:
+                raise SourceError(f"{self.what}: {_one_line(exc)}") from None
+            if ok:
+                depth = frames.get_depth_frame()
+                if depth:
+                    break
+                continue
+            if self.playback is not None and self.playback.current_status() == lib.playback_status.stopped:
+                raise SourceError(f"{self.what}: end of recording after {self.frames_delivered} frames")
+            waited_ms += POLL_MS
+            if waited_ms >= self.timeout_s * 1000.0:
+                raise SourceError(f"{self.what}: no frame for {self.timeout_s:g} s (unplugged?)")
+        self.frames_delivered += 1
+        return DepthFrame(
+            depth_raw=np.asanyarray(depth.get_data()).copy(),
+            intrinsics=self.intrinsics,
+            depth_scale_m=self.depth_scale_m,
+            timestamp_s=depth.get_timestamp() / 1000.0,
+            serial=self.serial,
+            frame_number=int(depth.get_frame_number()),
+        )
+
+    def close(self) -> None:
+        if self._started:
+            self._started = False
+            try:
+                self._pipeline.stop()
+            except RuntimeError:
+                pass  # a camera unplugged while streaming cannot be stopped cleanly
+
+
+class StationCameras:
+    """The picker and container cameras opened by serial from ``context`` (shared by live and playback)."""
+
+    def __init__(self, name: str, context, serials: dict[str, str], config, fps: int, timeout_s: float):
+        self.name = name
+        self._context = context
+        self._cameras: dict[str, RsCamera] = {}
+        try:
+            for role in ("picker", "container"):
+                cam_cfg = config.picker_camera if role == "picker" else config.container_camera
+                intr = cam_cfg.intrinsics
+                self._cameras[role] = RsCamera(context, serials[role], role, intr.width, intr.height, fps, timeout_s)
+        except BaseException:
+            self.close()
+            raise
+
+    def picker_frame(self) -> DepthFrame:
+        return self._cameras["picker"].frame()
+
+    def container_frame(self) -> DepthFrame:
+        return self._cameras["container"].frame()
+
+    def close(self) -> None:
+        for cam in self._cameras.values():
+            cam.close()
+        self._cameras = {}
+
+
+class RealSenseSource(StationCameras):
+    """The station's two live D435s, selected by the serials in station.toml (1280x720 z16, 30 fps).
+
+    Raises CameraUnavailable (one line) when no camera is connected, a configured serial is not
+    connected or not configured, or a stream cannot start; ``picker_frame``/``container_frame``
+    raise SourceError when a camera stops delivering (unplugged: no frame within ``timeout_s``).
+    """
+
+    def __init__(self, config, context=None, timeout_s: float = FRAME_TIMEOUT_S):
+        ctx = context if context is not None else rs().context()
+        connected = [d.serial for d in list_devices(ctx)]
+        if not connected:
+            raise CameraUnavailable("no RealSense camera connected (plug in the two D435s; see smartpack devices)")
+        serials = {"picker": config.picker_camera.serial, "container": config.container_camera.serial}
+        for role, serial in serials.items():
+            if not serial:
+                raise CameraUnavailable(
+                    f"station.toml: {role}_camera.serial is empty; connected cameras: {', '.join(connected)} "
+                    "(smartpack devices lists them)"
+                )
+            if serial not in connected:
+                raise CameraUnavailable(
+                    f"{role} camera {serial} ({role}_camera.serial in station.toml) is not connected; "
+                    f"connected: {', '.join(connected)}"
+                )
+        if serials["picker"] == serials["container"]:
+            raise CameraUnavailable(
+                f"station.toml: the picker and container cameras have the same serial {serials['picker']}"
+            )
+        super().__init__("realsense", ctx, serials, config, LIVE_FPS, timeout_s)
