@@ -102,6 +102,8 @@ class _Mutable:
     history: list[StepRecord] = field(default_factory=list)
     picker_index: int = -1
     container_index: int = -1
+    need_item: bool = True
+    """The held item was placed or set aside: the next one is to be presented."""
 
 
 class Station:
@@ -171,12 +173,21 @@ class Station:
                 self._next_item()
             return self._changed()
 
+    def _continue(self) -> None:
+        """After the container was captured: present the next item, or plan the held one again."""
+        if self._s.need_item:
+            self._next_item()
+        else:
+            self._measure_and_plan()
+
     def retry(self) -> StationState:
         """Measure the held item again (and re-capture the container if the camera was lost)."""
         with self._lock:
-            if self._s.phase == CAMERA_LOST and not self._capture_container():
-                return self._changed()
-            self._measure_and_plan()
+            if self._s.phase == CAMERA_LOST:
+                if self._capture_container():
+                    self._continue()
+            else:
+                self._measure_and_plan()
             return self._changed()
 
     def poll(self) -> StationState | None:
@@ -198,7 +209,7 @@ class Station:
             if step != s.step or s.phase != PLANNED or not s.placement:
                 s.message = f"step {step} is not awaiting confirmation (current step {s.step}, {s.phase})"
                 return self._changed()
-            p, m = s.placement, s.measurement
+            p = s.placement
             place = getattr(self.source, "place", None)
             if place is not None:
                 place(p)  # the simulated operator puts the item in the simulated crate
@@ -207,18 +218,19 @@ class Station:
             self._log("confirm", step=s.step, container=s.container, name=s.item_name)
             s.history.append(StepRecord(s.step, s.container, self._occupancy(), p.decision_s))
             s.step += 1
-            s.message = f"step {placed.step} confirmed: {placed.name or 'item'} placed"
+            s.need_item = True
             if self._capture_container():
                 self._next_item()
-            del m
+            s.message = f"step {placed.step} confirmed ({placed.name or 'item'}). {s.message}"
             return self._changed()
 
     def skip(self) -> StationState:
         """Set the held item aside and present the next one."""
         with self._lock:
+            skipped = self._s.item_name or "item"
             self._log("skip", step=self._s.step, name=self._s.item_name)
-            self._s.message = f"skipped {self._s.item_name or 'item'}"
             self._next_item()
+            self._s.message = f"skipped {skipped}. {self._s.message}"
             return self._changed()
 
     def new_container(self) -> StationState:
@@ -231,9 +243,9 @@ class Station:
                 new()
             s.container += 1
             s.placed.clear()
-            s.message = f"container {s.container} started"
             if self._capture_container():
-                self._measure_and_plan()
+                self._continue()
+            s.message = f"container {s.container} started. {s.message}"
             return self._changed()
 
     def undo(self) -> StationState:
@@ -249,13 +261,14 @@ class Station:
                 remove()
             self._log("undo", step=last.step, name=last.name)
             s.history = [h for h in s.history if h.step != last.step]
-            s.message = f"undid step {last.step} ({last.name or 'item'})"
             if self._capture_container():
-                self._measure_and_plan()
+                self._continue()
+            s.message = f"undid step {last.step} ({last.name or 'item'}). {s.message}"
             return self._changed()
 
     # -- internals (called with the lock held) ------------------------------------------------------
     def _next_item(self) -> None:
+        self._s.need_item = False
         present = getattr(self.source, "present_item", None)
         self._s.item_name = present() if present is not None else ""
         if self._s.item_name:

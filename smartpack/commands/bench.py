@@ -19,7 +19,7 @@ import numpy as np
 
 from smartpack.measure import measure_object, measure_object_paper
 from smartpack.sim.d435 import SimulatedD435
-from smartpack.sim.picker import BEVERAGES, random_held_object
+from smartpack.sim.picker import BEVERAGES, picker_station_shapes, random_held_object
 from smartpack.station import load_config
 
 # The paper's Table 1 (Sensors 2020, 20(16), 4448): min, max, mean, std.
@@ -83,7 +83,7 @@ def run_measure(args: argparse.Namespace) -> int:
     for kind in BEVERAGES:
         for _ in range(args.frames):
             obj = random_held_object(kind, rng, args.max_offset_mm / 1000, math.radians(args.max_tilt_deg))
-            frame = camera.render(obj.shapes(config.picker.z_picker_m))
+            frame = camera.render(picker_station_shapes(obj, config.picker.z_picker_m))
             for name, measure in variants.items():
                 measure(frame, config)  # warm caches so the timing is of the measurement alone
                 t0 = time.perf_counter()

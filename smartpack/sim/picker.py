@@ -97,3 +97,13 @@ def random_held_object(
         yaw_rad=float(rng.uniform(-math.pi / 2, math.pi / 2)),
         center_x_m=r * math.cos(a), center_y_m=r * math.sin(a), tilt_rad=tilt,
     )
+
+
+def picker_station_shapes(held: HeldObject | None, z_picker_m: float) -> list[Shape]:
+    """What the picker camera sees: the held object (if any), the picker, and the ceiling 2.6 m up."""
+    ceiling = Box((8.0, 6.0, 0.05), make_T(np.eye(3), [0.0, 0.0, 2.625]))
+    if held is not None:
+        return [*held.shapes(z_picker_m), ceiling]
+    cup = Cylinder(0.015, 0.04, make_T(np.eye(3), [0.0, 0.0, z_picker_m + 0.02]))
+    arm = Box((0.06, 0.06, 0.5), make_T(np.eye(3), [0.0, 0.0, z_picker_m + 0.29]))
+    return [cup, arm, ceiling]

@@ -18,7 +18,7 @@ from smartpack.geometry import DepthFrame
 from smartpack.items import load_catalog
 from smartpack.planning.cost import Placement
 from smartpack.sim.d435 import SimulatedD435
-from smartpack.sim.picker import HeldObject
+from smartpack.sim.picker import HeldObject, picker_station_shapes
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World
 from smartpack.station import StationConfig
 
@@ -96,8 +96,7 @@ class SimSource:
         return item.name
 
     def picker_frame(self) -> DepthFrame:
-        shapes = self.held.shapes(self.config.picker.z_picker_m) if self.held else []
-        return self.picker_camera.render(shapes)
+        return self.picker_camera.render(picker_station_shapes(self.held, self.config.picker.z_picker_m))
 
     # -- the container ----------------------------------------------------------------------
     def container_frame(self) -> DepthFrame:
