@@ -17,6 +17,10 @@ COMMAND_MODULES = [
     "smartpack.commands.demo",
     "app.commands",
     "smartpack.commands.simulate",
+    "smartpack.commands.record",
+    "smartpack.commands.replay",
+    "smartpack.commands.export",
+    "smartpack.commands.devices",
 ]
 
 

@@ -1,0 +1,89 @@
+"""``smartpack record``: run the station headless for N steps and record the session.
+
+An automatic operator stands in for the person at the dashboard: it confirms every proposal
+(with the simulator, the simulated operator places the item, with its placement error), starts a
+new container when nothing fits, and skips an item that cannot be measured. This is how the
+sample session in recordings/ was made, and how a session is recorded from playback files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from smartpack.recording import SessionRecorder
+
+MAX_RETRIES = 3  # measurement errors in a row before the automatic operator skips the item
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("record", help="run the station headless with an automatic operator and record the session")
+    p.add_argument("--source", choices=("sim", "playback", "realsense"), default="sim")
+    p.add_argument("--steps", type=int, default=5, help="confirmed placements to record (default 5)")
+    p.add_argument("--config", type=Path, default=None, help="station.toml (default: the built-in station)")
+    p.add_argument("--planner", default=None, help="planner name (default: the configuration's)")
+    p.add_argument("--seed", type=int, default=0, help="--source sim: seed of the simulated station")
+    p.add_argument("--recordings", type=Path, default=Path("recordings"), help="where sessions are recorded")
+    p.add_argument("--session", default=None, help="session name (default: the start time, UTC)")
+    p.add_argument("--picker-recording", type=Path, help="--source playback: the picker camera's recording")
+    p.add_argument("--container-recording", type=Path, help="--source playback: the container camera's recording")
+    p.add_argument("--quiet", action="store_true", help="print only the session directory")
+    p.set_defaults(handler=run)
+
+
+def open_source(args: argparse.Namespace, config):
+    if args.source == "sim":
+        from smartpack.sources.sim import SimSource
+
+        return SimSource(config, rng=args.seed)
+    if args.source == "playback":
+        from smartpack.sources.playback import PlaybackSource
+
+        if not (args.picker_recording and args.container_recording):
+            raise ValueError("--source playback needs --picker-recording and --container-recording")
+        return PlaybackSource(config, args.picker_recording, args.container_recording)
+    from smartpack.sources.realsense import RealSenseSource
+
+    return RealSenseSource(config)
+
+
+def run(args: argparse.Namespace) -> int:
+    from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, Station
+    from smartpack.station import load_config
+
+    if args.steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {args.steps}")
+    config = load_config(args.config)
+    source = open_source(args, config)
+    try:
+        recorder = SessionRecorder(args.recordings, args.session, config)
+    except BaseException:
+        source.close()
+        raise
+    print(recorder.path, flush=True)
+    code = 0
+    try:
+        station = Station(config, source, recorder, planner=args.planner, rng=args.seed)
+        state = station.start()
+        failures = 0
+        while state.step < args.steps:
+            if not args.quiet:
+                print(f"step {state.step}: {state.phase}: {state.message}", flush=True)
+            if state.phase == PLANNED:
+                state, failures = station.confirm(state.step), 0
+            elif state.phase == NO_PLACEMENT:
+                state = station.new_container()
+            elif state.phase == CAMERA_LOST:
+                print(f"smartpack record: stopped: {state.message}", file=sys.stderr)
+                code = 1 if args.source != "playback" else 0  # the end of a playback ends the session
+                break
+            else:
+                failures += 1
+                state = station.skip() if failures >= MAX_RETRIES else station.retry()
+        if not args.quiet:
+            print(f"recorded {state.step} steps in {recorder.path}", flush=True)
+    finally:
+        recorder.close()
+        source.close()
+    return code

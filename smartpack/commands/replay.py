@@ -1,0 +1,41 @@
+"""``smartpack replay SESSION [--check]``: re-run measurement and planning on a recorded session's frames."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from smartpack.recording import resolve_session
+from smartpack.replay import replay_session
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="re-run measurement and planning on a recorded session")
+    p.add_argument("session", help="a session name in --recordings, or a session directory")
+    p.add_argument("--recordings", type=Path, default=Path("recordings"), help="where sessions are")
+    p.add_argument("--check", action="store_true", help="exit 1 when any decision differs from the recorded one")
+    p.add_argument("--planner", default=None, help="plan with another planner (what-if; plans will differ)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    session = resolve_session(args.session, args.recordings)
+    report = replay_session(session, planner=args.planner)
+    if args.json:
+        json.dump(report.to_dict(), sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        for d in report.differences:
+            print(f"difference: {d}")
+        state = "ended cleanly" if report.ended_cleanly else "no session_end (still running, or killed)"
+        verdict = f"{len(report.differences)} difference(s)" if report.differences else "no difference"
+        print(
+            f"{session}: {report.events} events ({state}); replayed {report.measurements} measurements and "
+            f"{report.plans} plans in {report.replay_s:.2f} s: {verdict}"
+        )
+    for w in report.warnings:
+        print(f"smartpack replay: warning: {w}", file=sys.stderr)
+    return 1 if (args.check and report.differences) else 0

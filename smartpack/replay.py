@@ -1,0 +1,241 @@
+"""Replay of a recorded session: measurement and planning re-run on the recorded frames.
+
+A session directory (docs/recordings.md) holds the journal, the frames every decision used
+(picker.db3, container.db3) and the configuration in force (station.toml). ``replay_session``
+reads the journal up to its first damaged line, re-runs Algorithm 1 on each ``measurement``
+event's picker frame and the planner on each ``plan`` event's container frame, and lists every
+decision that comes out differently. A damaged session replays as far as it is intact; what
+stopped it is a warning, not an exception.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from smartpack.geometry import DepthFrame
+from smartpack.heightmap import HeightMap, build_heightmap
+from smartpack.measure import measure_object
+from smartpack.planning import get_planner
+from smartpack.planning.cost import Item
+from smartpack.recording import read_journal
+from smartpack.sources.playback import RecordingError, read_depth_frames
+from smartpack.station import StationConfig, load_config
+
+MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m")
+PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m", "cost")
+# The journal keeps every float exactly (repr round trip); the tolerance only absorbs a journal
+# written with rounded values. Anything larger is a different decision.
+REL_TOL = 1e-9
+ABS_TOL = 1e-9
+DEFAULT_SEED = 0  # the Station's planner seed when the plan event names none (smartpack/session.py)
+
+
+@dataclass(frozen=True)
+class Difference:
+    """One decision that came out differently on replay."""
+
+    seq: int
+    event: str
+    step: int | None
+    key: str
+    recorded: Any
+    replayed: Any
+
+    def __str__(self) -> str:
+        step = f" (step {self.step})" if self.step is not None else ""
+        return f"seq {self.seq} {self.event}{step}: {self.key} recorded {self.recorded!r}, replayed {self.replayed!r}"
+
+
+@dataclass
+class ReplayReport:
+    session: Path
+    events: int = 0
+    """Journal records read (up to the first damaged line)."""
+    measurements: int = 0
+    plans: int = 0
+    differences: list[Difference] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    stopped_at_seq: int | None = None
+    """The first event that could not be replayed (its frame is missing or unreadable), if any."""
+    ended_cleanly: bool = False
+    """The journal ends with ``session_end`` (the recorder was closed, not killed)."""
+    replay_s: float = 0.0
+    frame_read_s: float = 0.0
+    decisions: list[dict] = field(default_factory=list)
+    """Per plan event: the recorded and replayed placement, for review."""
+
+    @property
+    def intact(self) -> bool:
+        return not self.warnings
+
+    def to_dict(self) -> dict:
+        return {
+            "session": str(self.session), "events": self.events, "measurements": self.measurements,
+            "plans": self.plans, "differences": [str(d) for d in self.differences], "warnings": self.warnings,
+            "stopped_at_seq": self.stopped_at_seq, "ended_cleanly": self.ended_cleanly,
+            "replay_s": round(self.replay_s, 4), "frame_read_s": round(self.frame_read_s, 4),
+        }
+
+
+class FrameUnavailable(Exception):
+    """A frame the journal refers to that the recording does not hold (one-line reason)."""
+
+
+class _Frames:
+    """Sequential access to one camera's recording by frame index (restarts to go back)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._it: Iterator[DepthFrame] | None = None
+        self._next = 0
+        self._last: tuple[int, DepthFrame] | None = None
+        self.read_s = 0.0
+
+    def get(self, index: int) -> DepthFrame:
+        if self._last is not None and self._last[0] == index:
+            return self._last[1]
+        if not self.path.exists():
+            raise FrameUnavailable(f"{self.path.name}: missing (the journal refers to its frame {index})")
+        if self._it is None or index < self._next:
+            self._it, self._next = read_depth_frames(self.path), 0
+        t0 = time.perf_counter()
+        try:
+            while self._next <= index:
+                try:
+                    frame = next(self._it)
+                except StopIteration:
+                    raise FrameUnavailable(
+                        f"{self.path.name}: ends after {self._next} frames; the journal refers to frame {index}"
+                    ) from None
+                self._last = (self._next, frame)
+                self._next += 1
+        except RecordingError as exc:
+            raise FrameUnavailable(str(exc)) from None
+        finally:
+            self.read_s += time.perf_counter() - t0
+        return self._last[1]
+
+    def close(self) -> None:
+        if self._it is not None:
+            self._it.close()
+            self._it = None
+
+
+def _same(a: Any, b: Any) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        if math.isnan(a) or math.isnan(b):
+            return math.isnan(a) and math.isnan(b)
+        return math.isclose(a, b, rel_tol=REL_TOL, abs_tol=ABS_TOL)
+    return a == b
+
+
+def _num(value: Any) -> float | None:
+    return None if value is None or (isinstance(value, float) and math.isnan(value)) else float(value)
+
+
+def load_session_config(session: Path) -> StationConfig:
+    toml = session / "station.toml"
+    if not toml.exists():
+        raise ValueError(f"{session}: no station.toml (not a session directory, or recorded without one)")
+    return load_config(toml)
+
+
+def replay_session(session: str | Path, planner: str | None = None) -> ReplayReport:
+    """Re-run every recorded decision of ``session`` (a session directory) and compare.
+
+    Args:
+        session: the session directory.
+        planner: plan with this planner instead of the recorded one (a what-if replay; every plan
+            is then likely to differ).
+
+    Raises ValueError for what makes a replay impossible: no journal, an empty journal, no
+    station.toml. Everything else (a torn journal, a missing or damaged recording) ends the replay
+    at that point with a warning.
+    """
+    session = Path(session)
+    if not session.is_dir():
+        raise ValueError(f"{session}: no such session directory")
+    t_start = time.perf_counter()
+    records, warnings = read_journal(session / "journal.jsonl")
+    config = load_session_config(session)
+    report = ReplayReport(session, events=len(records), warnings=list(warnings))
+    report.ended_cleanly = bool(records) and records[-1]["event"] == "session_end"
+    cams = {"picker": _Frames(session / "picker.db3"), "container": _Frames(session / "container.db3")}
+    heightmaps: dict[int, HeightMap] = {}
+    last_m, item_name = None, ""
+    try:
+        for rec in records:
+            event, seq, step = rec["event"], rec["seq"], rec.get("step")
+            try:
+                if event == "item_presented":
+                    item_name, last_m = rec.get("name") or "", None
+                elif event == "measurement":
+                    index = rec.get("picker_frame")
+                    if not isinstance(index, int) or index < 0:
+                        continue  # measured without recording the frame: nothing to replay
+                    m = measure_object(cams["picker"].get(index), config)
+                    report.measurements += 1
+                    _compare_measurement(report, rec, m, step)
+                    last_m = m
+                elif event == "plan":
+                    index = rec.get("container_frame")
+                    if not isinstance(index, int) or index < 0 or last_m is None:
+                        continue
+                    if index not in heightmaps:
+                        heightmaps = {index: build_heightmap(cams["container"].get(index), config)}
+                    _replay_plan(report, rec, heightmaps[index], last_m, item_name, config, planner, step)
+            except FrameUnavailable as exc:
+                report.warnings.append(f"{exc}; replayed up to seq {seq - 1}")
+                report.stopped_at_seq = seq
+                break
+    finally:
+        for c in cams.values():
+            c.close()
+    report.frame_read_s = sum(c.read_s for c in cams.values())
+    report.replay_s = time.perf_counter() - t_start
+    return report
+
+
+def _compare_measurement(report: ReplayReport, rec: dict, m, step) -> None:
+    seq = rec["seq"]
+    if rec.get("code") != m.code:
+        report.differences.append(Difference(seq, "measurement", step, "code", rec.get("code"), m.code))
+        return
+    if m.code != 0:
+        return
+    for key in MEASUREMENT_KEYS:
+        if key in rec and not _same(_num(rec[key]), float(getattr(m, key))):
+            report.differences.append(Difference(seq, "measurement", step, key, rec[key], float(getattr(m, key))))
+
+
+def _replay_plan(report: ReplayReport, rec: dict, hm: HeightMap, m, item_name: str, config, planner, step) -> None:
+    seq = rec["seq"]
+    name = planner or rec.get("planner") or config.planning.planner
+    report.plans += 1
+    if not m:
+        report.differences.append(Difference(seq, "plan", step, "measurement", "ok", f"code {m.code}"))
+        return
+    item = Item.from_measurement(m, item_name)
+    seed = rec.get("seed", DEFAULT_SEED)
+    t0 = time.perf_counter()
+    p = get_planner(name)(hm, item, config.planning, rng=seed)
+    decision_s = time.perf_counter() - t0
+    report.decisions.append({
+        "seq": seq, "step": step, "planner": name, "recorded": {k: rec.get(k) for k in ("ok", *PLAN_KEYS)},
+        "replayed": {"ok": bool(p), **{k: _num(getattr(p, k)) for k in PLAN_KEYS}}, "decision_s": decision_s,
+    })
+    if bool(rec.get("ok")) != bool(p):
+        report.differences.append(Difference(seq, "plan", step, "ok", rec.get("ok"), bool(p)))
+        return
+    if not p:
+        return
+    for key in PLAN_KEYS:
+        if key in rec and not _same(_num(rec[key]), float(getattr(p, key))):
+            report.differences.append(Difference(seq, "plan", step, key, rec[key], float(getattr(p, key))))
