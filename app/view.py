@@ -67,8 +67,9 @@ class StationView:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         L, W, H = self.config.container.inner_size_m
         # From the operator's side, high enough to see into the crate and the held item beside it.
-        client.camera.position = (L / 2 + 0.25, -0.75, 1.75)
-        client.camera.look_at = (L / 2 + 0.25, W / 2, 0.25)
+        # The panel covers the right of the page: aim right of the middle of crate and picker.
+        client.camera.position = (L / 2 + 0.3, -1.15, 1.55)
+        client.camera.look_at = (L / 2 + 0.5, W / 2, 0.35)
         client.camera.up_direction = (0.0, 0.0, 1.0)
 
     def _draw_static(self) -> None:

@@ -236,7 +236,8 @@ class DurableRecording:
 
     def _append_segment(self) -> None:
         if self._db is None:
-            self._db = sqlite3.connect(self.path, isolation_level=None)
+            # The station appends from its worker thread and may close from another; calls never overlap.
+            self._db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
             self._db.execute("pragma journal_mode=delete")
             self._db.execute("pragma synchronous=full")
         db = self._db

@@ -37,11 +37,14 @@ def open_page(browser, dash):
     return page
 
 
-def magenta_pixels(png: bytes) -> int:
+def magenta_pixels(png: bytes, panel_x: int = 980) -> int:
+    """Pixels of the 3D canvas (left of the panel) with the proposal's magenta hue, pure or blended."""
     import cv2
 
-    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1].astype(int)
-    return int((np.abs(img - np.array(PROPOSAL_RGB)).sum(axis=2) < 60).sum())
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :panel_x, ::-1].astype(int)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    assert PROPOSAL_RGB == (255, 0, 255)
+    return int(((r - g > 80) & (b - g > 80)).sum())
 
 
 def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard, artifacts):
