@@ -1,0 +1,294 @@
+"""Session recordings: the journal, the per-camera recordings, replay --check, kill -9 and damaged sessions."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smartpack.geometry import DepthFrame
+from smartpack.recording import SessionRecorder, read_journal, resolve_session
+from smartpack.replay import replay_session
+from smartpack.session import NO_PLACEMENT, PLANNED, Station
+from smartpack.sources.playback import PlaybackSource, read_depth_frames
+from smartpack.sources.sim import SimSource
+from smartpack.station import StationConfig
+
+
+def smartpack(*args: str, **kw) -> subprocess.CompletedProcess:
+    exe = Path(sys.executable).with_name("smartpack")
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=120, **kw)
+
+
+def run_station(source, recorder, config, steps: int) -> None:
+    """The automatic operator of ``smartpack record``: confirm every proposal."""
+    station = Station(config, source, recorder)
+    state = station.start()
+    while state.step < steps:
+        if state.phase == PLANNED:
+            state = station.confirm(state.step)
+        elif state.phase == NO_PLACEMENT:
+            state = station.new_container()
+        else:
+            break
+    recorder.close()
+    source.close()
+
+
+@pytest.fixture(scope="module")
+def sim_session(tmp_path_factory) -> Path:
+    """A two-step session recorded from the simulated station (read-only for the tests)."""
+    config = StationConfig()
+    root = tmp_path_factory.mktemp("recordings")
+    run_station(SimSource(config, rng=5), SessionRecorder(root, "sim", config), config, steps=2)
+    return root / "sim"
+
+
+@pytest.fixture()
+def session_copy(sim_session, tmp_path) -> Path:
+    dst = tmp_path / "recordings" / "copy"
+    shutil.copytree(sim_session, dst)
+    return dst
+
+
+def events(session: Path, name: str) -> list[dict]:
+    return [r for r in read_journal(session / "journal.jsonl")[0] if r["event"] == name]
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+# --- the recorder -------------------------------------------------------------------------------
+
+
+def test_session_layout_journal_and_frames(tmp_path, config, picker_camera):
+    rec = SessionRecorder(tmp_path, "s1", config)
+    frames = [picker_camera.render([]) for _ in range(3)]
+    assert [rec.record_frame("picker", f) for f in frames] == [0, 1, 2]
+    r = rec.log("measurement", picker_frame=2, w_m=float("nan"), size=(1, 2), n=np.int64(3))
+    assert r["seq"] == 1 and r["event"] == "measurement"
+    rec.close()
+    rec.close()  # idempotent
+    assert sorted(p.name for p in rec.path.iterdir()) == ["journal.jsonl", "picker.db3", "station.toml"]
+    assert StationConfig.__name__ and (rec.path / "station.toml").read_text() == config.to_toml()
+    lines = [json.loads(line) for line in (rec.path / "journal.jsonl").read_text().splitlines()]
+    assert [x["seq"] for x in lines] == [0, 1, 2]
+    assert lines[0]["event"] == "journal" and lines[-1]["event"] == "session_end"
+    assert lines[1]["w_m"] is None and lines[1]["size"] == [1, 2] and lines[1]["n"] == 3
+    back = list(read_depth_frames(rec.path / "picker.db3"))
+    assert len(back) == 3
+    for a, b in zip(frames, back, strict=True):
+        assert np.array_equal(a.depth_raw, b.depth_raw) and a.intrinsics == b.intrinsics and b.serial == a.serial
+
+
+def test_recorder_refuses_other_cameras_and_bad_events(tmp_path, config, picker_camera):
+    rec = SessionRecorder(tmp_path, None, config)
+    f = picker_camera.render([])
+    rec.record_frame("picker", f)
+    with pytest.raises(ValueError, match="another camera"):
+        rec.record_frame("picker", DepthFrame(f.depth_raw, f.intrinsics, f.depth_scale_m, serial="OTHER"))
+    with pytest.raises(ValueError, match="camera must be one of"):
+        rec.record_frame("side", f)
+    with pytest.raises(ValueError, match="reserved"):
+        rec.log("x", seq=3)
+    with pytest.raises(ValueError, match="cannot record"):
+        rec.log("x", value=object())
+    rec.close()
+    assert len(rec.path.name) == len("20261212-013000")
+
+
+@pytest.mark.parametrize("name", ["../outside", "a/b", "/tmp/x", ".hidden", "", "..", "x" * 65, "a\\b"])
+def test_session_name_is_never_a_path(tmp_path, config, name):
+    with pytest.raises(ValueError, match="session name"):
+        SessionRecorder(tmp_path / "recordings", name, config)
+    assert not (tmp_path / "outside").exists()
+
+
+def test_existing_session_is_never_overwritten(tmp_path, config):
+    SessionRecorder(tmp_path, "same", config).close()
+    before = (tmp_path / "same" / "journal.jsonl").read_bytes()
+    with pytest.raises(ValueError, match="exists already"):
+        SessionRecorder(tmp_path, "same", config)
+    assert (tmp_path / "same" / "journal.jsonl").read_bytes() == before
+
+
+# --- replay -----------------------------------------------------------------------------------
+
+
+def test_sim_session_replays_with_no_difference(sim_session):
+    report = replay_session(sim_session)
+    assert report.intact and report.ended_cleanly and not report.differences
+    assert report.plans == len(events(sim_session, "plan")) >= 3
+    assert report.measurements == len(events(sim_session, "measurement"))
+
+
+def test_replay_check_finds_a_changed_decision(session_copy):
+    journal = session_copy / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    n = next(i for i, line in enumerate(lines) if '"event":"plan"' in line)
+    rec = json.loads(lines[n])
+    rec["x_m"] += 0.002
+    lines[n] = json.dumps(rec)
+    m = next(i for i, line in enumerate(lines) if '"event":"measurement"' in line)
+    rec = json.loads(lines[m])
+    rec["w_m"] -= 0.001
+    lines[m] = json.dumps(rec)
+    journal.write_text("\n".join(lines) + "\n")
+    report = replay_session(session_copy)
+    assert {(d.event, d.key) for d in report.differences} == {("plan", "x_m"), ("measurement", "w_m")}
+    out = smartpack("replay", str(session_copy), "--check")
+    assert out.returncode == 1, out.stderr
+    assert "x_m recorded" in out.stdout and "2 difference(s)" in out.stdout
+
+
+def test_sim_and_playback_sources_give_identical_measurements_and_plans(sim_session, tmp_path, config):
+    src = PlaybackSource(config, sim_session / "picker.db3", sim_session / "container.db3")
+    run_station(src, SessionRecorder(tmp_path, "pb", config), config, steps=2)
+    keys = ("code", "w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "ok", "x_m", "y_m", "yaw_rad", "h_thres_m", "cost")
+    for kind in ("measurement", "plan"):
+        a, b = events(sim_session, kind), events(tmp_path / "pb", kind)
+        assert len(a) == len(b) > 0
+        for ra, rb in zip(a, b):
+            assert {k: ra.get(k) for k in keys} == {k: rb.get(k) for k in keys}
+    for cam in ("picker", "container"):
+        a = list(read_depth_frames(sim_session / f"{cam}.db3"))
+        b = list(read_depth_frames(tmp_path / "pb" / f"{cam}.db3"))
+        assert len(a) == len(b) and all(np.array_equal(x.depth_raw, y.depth_raw) for x, y in zip(a, b))
+    assert not replay_session(tmp_path / "pb").differences
+
+
+# --- kill -9 ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_kill_9_at_a_random_point_keeps_everything_before_it(tmp_path, trial):
+    delay_s = float(np.random.default_rng([7, trial]).uniform(0.0, 3.0))
+    root = tmp_path / "recordings"
+    exe = Path(sys.executable).with_name("smartpack")
+    proc = subprocess.Popen(
+        [str(exe), "record", "--steps", "100", "--seed", str(trial), "--recordings", str(root), "--session", "k"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )
+    journal = root / "k" / "journal.jsonl"
+    try:
+        assert proc.stdout.readline().strip() == str(root / "k")  # the session exists
+        time.sleep(delay_s)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    printed = [int(line.split()[1].rstrip(":")) for line in out.splitlines() if ": planned:" in line]
+    records, warnings = read_journal(journal)
+    assert len(warnings) <= 1 and all("incomplete line" in w for w in warnings)  # only the last line may be torn
+    planned_steps = {r["step"] for r in records if r["event"] == "plan" and r["ok"]}
+    assert set(printed) <= planned_steps  # every step the recorder reported before the kill is in the journal
+    report = replay_session(root / "k")
+    assert not report.ended_cleanly
+    assert report.stopped_at_seq is None, report.warnings  # every frame the journal refers to is there
+    assert not report.differences
+    assert report.plans == sum(r["event"] == "plan" for r in records)
+
+
+def _kill_inside_an_append(db3: Path) -> None:
+    """A process killed while it appends a frame to ``db3``: the SQLite transaction is left half done."""
+    code = (
+        "import os, signal, sqlite3, sys\n"
+        "db = sqlite3.connect(sys.argv[1], isolation_level=None)\n"
+        "db.execute('pragma cache_size=5'); db.execute('begin immediate')\n"
+        "for i in range(8):\n"
+        "    db.execute('insert into messages (topic_id, timestamp, data) values (10, ?, ?)', (10**15 + i,"
+        " os.urandom(200000)))\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code, str(db3)], timeout=60)
+    assert proc.returncode == -signal.SIGKILL
+
+
+def test_kill_inside_a_frame_append_rolls_back_to_the_last_frame(session_copy):
+    db3 = session_copy / "picker.db3"
+    before = [f.depth_raw for f in read_depth_frames(db3)]
+    _kill_inside_an_append(db3)
+    assert (session_copy / "picker.db3-journal").stat().st_size > 0  # the hot journal the SDK cannot read past
+    damaged = digest(db3)
+    after = list(read_depth_frames(db3))
+    assert len(after) == len(before) and all(np.array_equal(a, b.depth_raw) for a, b in zip(before, after))
+    report = replay_session(session_copy)
+    assert not report.differences and report.stopped_at_seq is None
+    assert digest(db3) == damaged  # reading never modifies a recording
+
+
+# --- damaged sessions -------------------------------------------------------------------------
+
+
+def test_torn_last_journal_line_replays_the_rest(session_copy):
+    journal = session_copy / "journal.jsonl"
+    n = len(journal.read_text().splitlines())
+    with open(journal, "a") as f:
+        f.write('{"seq": 99, "event": "pla')
+    report = replay_session(session_copy)
+    assert report.events == n and not report.differences
+    assert len(report.warnings) == 1 and f"line {n + 1}: incomplete line" in report.warnings[0]
+
+
+def test_damaged_journal_line_ends_the_replay_there(session_copy):
+    journal = session_copy / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if '"event":"plan"' in line)
+    lines[k] = lines[k][: len(lines[k]) // 2]
+    journal.write_text("\n".join(lines) + "\n")
+    report = replay_session(session_copy)
+    assert report.events == k and report.plans == 0 and not report.differences
+    assert "not valid JSON" in report.warnings[0] and "later line(s) ignored" in report.warnings[0]
+
+
+@pytest.mark.parametrize(
+    ("damage", "match"),
+    [
+        ("missing", "picker.db3: missing"),
+        ("truncated", "malformed"),
+        ("foreign", "not a database"),
+        ("empty", "empty file"),
+    ],
+)
+def test_damaged_picker_recording_replays_up_to_it(session_copy, damage, match):
+    db3 = session_copy / "picker.db3"
+    if damage == "missing":
+        db3.unlink()
+    elif damage == "truncated":
+        db3.write_bytes(db3.read_bytes()[: db3.stat().st_size // 2])
+    elif damage == "foreign":
+        db3.write_bytes(np.random.default_rng(0).bytes(8192))
+    else:
+        db3.write_bytes(b"")
+    report = replay_session(session_copy)
+    first = events(session_copy, "measurement")[0]["seq"]
+    assert report.stopped_at_seq == first and report.measurements == 0
+    assert len(report.warnings) == 1 and match in report.warnings[0] and "\n" not in report.warnings[0]
+    out = smartpack("replay", str(session_copy), "--check")
+    assert out.returncode == 0 and match in out.stderr  # nothing differs in what could be replayed
+
+
+def test_replay_bad_sessions_get_one_line_errors(tmp_path, session_copy):
+    (tmp_path / "recordings" / "nojournal").mkdir(parents=True)
+    (tmp_path / "recordings" / "empty").mkdir()
+    (tmp_path / "recordings" / "empty" / "journal.jsonl").write_text("")
+    cases = [("nojournal", "no such journal"), ("empty", "empty journal"), ("nothere", "no such session"),
+             ("../etc", "not a session directory")]
+    for name, match in cases:
+        out = smartpack("replay", name, "--recordings", str(tmp_path / "recordings"))
+        assert out.returncode == 2 and match in out.stderr and out.stderr.count("\n") == 1, (name, out.stderr)
+    (session_copy / "station.toml").unlink()
+    with pytest.raises(ValueError, match="no station.toml"):
+        replay_session(session_copy)
+    with pytest.raises(ValueError, match="session name"):
+        resolve_session("..", tmp_path / "recordings")
