@@ -175,6 +175,8 @@ class PlaybackSource:
         ctx = lib.context()
         serials: dict[str, str] = {}
         paths = {"picker": Path(picker), "container": Path(container)}
+        if paths["picker"].resolve() == paths["container"].resolve():
+            raise RecordingError(f"{paths['picker']}: the same recording for both cameras")
         try:
             for role, path in paths.items():
                 _check_file(path)

@@ -1,0 +1,149 @@
+"""Frame sources on recordings: cameras selected by serial through the live code path, and their failures."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smartpack.geometry import DepthFrame
+from smartpack.realsense import rs
+from smartpack.recording import write_recording
+from smartpack.sources.base import FrameSource, SourceError
+from smartpack.sources.playback import PlaybackSource, RecordingError
+from smartpack.sources.realsense import CameraUnavailable, RealSenseSource, RsCamera, list_devices
+from smartpack.station import StationConfig
+
+
+def smartpack(*args: str) -> subprocess.CompletedProcess:
+    exe = Path(sys.executable).with_name("smartpack")
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=120)
+
+
+def frames(serial: str, n: int, base: int, config) -> list[DepthFrame]:
+    intr = config.picker_camera.intrinsics.to_intrinsics()
+    rng = np.random.default_rng(base)
+    return [
+        DepthFrame(rng.integers(base, base + 50, (intr.height, intr.width)).astype(np.uint16), intr, 0.001,
+                   timestamp_s=10.0 + i / 30, serial=serial, frame_number=i + 1)
+        for i in range(n)
+    ]
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    config = StationConfig()
+    d = tmp_path_factory.mktemp("rec")
+    pick, cont = frames("812612345678", 3, 700, config), frames("812687654321", 2, 400, config)
+    return write_recording(d / "picker.db3", pick), write_recording(d / "container.db3", cont), pick, cont
+
+
+def with_serials(config, picker: str, container: str) -> StationConfig:
+    return dataclasses.replace(
+        config,
+        picker_camera=dataclasses.replace(config.picker_camera, serial=picker),
+        container_camera=dataclasses.replace(config.container_camera, serial=container),
+    )
+
+
+def test_playback_selects_cameras_by_serial_and_ends_cleanly(recordings, config):
+    p, c, pick, cont = recordings
+    cfg = with_serials(config, "812612345678", "812687654321")
+    src = PlaybackSource(cfg, p, c)
+    assert isinstance(src, FrameSource) and src.name == "playback"
+    got = [src.picker_frame() for _ in pick]
+    assert np.array_equal(src.container_frame().depth_raw, cont[0].depth_raw)
+    for a, b in zip(pick, got, strict=True):
+        assert np.array_equal(a.depth_raw, b.depth_raw)
+        assert b.serial == a.serial and b.intrinsics == a.intrinsics and b.frame_number == a.frame_number
+        assert b.timestamp_s == pytest.approx(a.timestamp_s, abs=1e-6)
+    with pytest.raises(SourceError, match="picker recording .*end of recording after 3 frames"):
+        src.picker_frame()
+    assert np.array_equal(src.container_frame().depth_raw, cont[1].depth_raw)
+    src.close()
+    src.close()
+
+
+def test_recording_of_another_camera_than_configured(recordings, config, tmp_path):
+    p, c, *_ = recordings
+    with pytest.raises(RecordingError, match=r"recorded camera 812612345678 is not the picker camera .*= 999"):
+        PlaybackSource(with_serials(config, "999", ""), p, c)
+    with pytest.raises(RecordingError, match="the same recording for both cameras"):
+        PlaybackSource(config, p, p)
+    copy = tmp_path / "copy.db3"
+    copy.write_bytes(p.read_bytes())
+    with pytest.raises(RecordingError, match="both hold camera 812612345678"):
+        PlaybackSource(config, p, copy)
+
+
+@pytest.mark.parametrize(("content", "match"), [
+    (b"", "empty file"), (b"SQLite format 3\x00" + bytes(4000), "not a readable RealSense recording"),
+    (None, "no such file"),
+])
+def test_playback_of_a_bad_file(recordings, config, tmp_path, content, match):
+    p, *_ = recordings
+    bad = tmp_path / "container.db3"
+    if content is not None:
+        bad.write_bytes(content)
+    with pytest.raises(RecordingError, match=match) as info:
+        PlaybackSource(config, p, bad)
+    assert "\n" not in str(info.value)
+
+
+def test_a_camera_that_stops_delivering_times_out(recordings):
+    """The live path's "unplugged" timeout, on a recorded device that stops delivering (paused)."""
+    p, *_ = recordings
+    ctx = rs().context()
+    handle = ctx.load_device(str(p))
+    cam = RsCamera(ctx, "812612345678", "picker", 1280, 720, fps=0, timeout_s=0.3)
+    cam.frame()
+    cam.playback.pause()
+    with pytest.raises(SourceError, match=r"picker recording .*no frame for 0.3 s \(unplugged\?\)"):
+        cam.frame()
+    cam.close()
+    with pytest.raises(SourceError, match="closed"):
+        cam.frame()
+    del handle
+
+
+def test_live_source_selects_by_serial_among_listed_devices(recordings, config):
+    """RealSenseSource on a context where recordings stand in for the two connected cameras."""
+    p, c, pick, _ = recordings
+    ctx = rs().context()
+    handles = [ctx.load_device(str(p)), ctx.load_device(str(c))]
+    assert {d.serial for d in list_devices(ctx)} == {"812612345678", "812687654321"}
+    with pytest.raises(CameraUnavailable, match="picker_camera.serial is empty; connected cameras"):
+        RealSenseSource(config, context=ctx)
+    with pytest.raises(CameraUnavailable, match="picker camera 111 .* is not connected"):
+        RealSenseSource(with_serials(config, "111", "812687654321"), context=ctx)
+    # Swapped serials: the picker role gets the container recording, exactly as a swapped cable would.
+    src = RealSenseSource(with_serials(config, "812687654321", "812612345678"), context=ctx)
+    assert src.name == "realsense" and src.picker_frame().serial == "812687654321"
+    assert np.array_equal(src.container_frame().depth_raw, pick[0].depth_raw)
+    src.close()
+    del handles
+
+
+def test_no_camera_connected_is_one_line_and_non_zero(config):
+    if list_devices():
+        pytest.skip("a RealSense camera is connected")
+    with pytest.raises(CameraUnavailable, match="no RealSense camera connected"):
+        RealSenseSource(config)
+    out = smartpack("devices")
+    assert out.returncode == 1 and out.stderr == "smartpack devices: no RealSense camera connected\n"
+    out = smartpack("record", "--source", "realsense", "--recordings", "/nonexistent/never-created")
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "no RealSense camera connected" in out.stderr
+    assert not Path("/nonexistent/never-created").exists()
+
+
+def test_devices_lists_recorded_serials(recordings):
+    p, c, *_ = recordings
+    out = smartpack("devices", "--recording", str(p), "--recording", str(c))
+    assert out.returncode == 0, out.stderr
+    assert "812612345678" in out.stdout and "812687654321" in out.stdout and str(p) in out.stdout
+    out = smartpack("devices", "--recording", str(p.with_name("nothing.db3")))
+    assert out.returncode == 2 and "no such file" in out.stderr
