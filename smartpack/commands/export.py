@@ -1,11 +1,60 @@
-"""``smartpack export SESSION``: a self-contained HTML review page and a CSV/JSON summary."""
+"""``smartpack export SESSION``: a self-contained HTML review page and a CSV/JSON summary of a session."""
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
+
+from smartpack.recording import resolve_session
+from smartpack.replay import load_session_config
+from smartpack.review import session_summary, summary_csv
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export", help="write a session's review page (HTML) and summary (CSV, JSON)")
-    p.add_argument("session")
-    p.set_defaults(handler=lambda args: 0)
+    p = sub.add_parser("export", help="write a session's review page (HTML, opens with no server) and summary")
+    p.add_argument("session", help="a session name in --recordings, or a session directory")
+    p.add_argument("--recordings", type=Path, default=Path("recordings"), help="where sessions are")
+    p.add_argument("--out", type=Path, default=Path("static/review"),
+                   help="output directory (default static/review): SESSION.html, SESSION.json, SESSION.csv")
+    p.add_argument("--no-html", action="store_true", help="only the CSV and JSON summary")
+    p.set_defaults(handler=run)
+
+
+def _last_container_frame(session: Path):
+    from smartpack.sources.playback import RecordingError, read_depth_frames
+
+    path = session / "container.db3"
+    if not path.exists():
+        return None
+    last = None
+    try:
+        for frame in read_depth_frames(path):
+            last = frame
+    except RecordingError:
+        pass  # a damaged recording: the page shows the placements without the cloud
+    return last
+
+
+def run(args: argparse.Namespace) -> int:
+    session = resolve_session(args.session, args.recordings)
+    config = load_session_config(session)
+    summary = session_summary(session)
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    if out.resolve() == session.resolve():
+        raise ValueError(f"--out {out}: write the review outside the session directory (recordings stay as recorded)")
+    name = session.name
+    (out / f"{name}.json").write_text(json.dumps(summary, indent=1) + "\n")
+    (out / f"{name}.csv").write_text(summary_csv(summary))
+    written = [out / f"{name}.json", out / f"{name}.csv"]
+    if not args.no_html:
+        from app.export import review_html
+
+        (out / f"{name}.html").write_text(review_html(summary, config, _last_container_frame(session)))
+        written.insert(0, out / f"{name}.html")
+    for w in summary["warnings"]:
+        print(f"smartpack export: warning: {w}")
+    for path in written:
+        print(path)
+    return 0
