@@ -41,9 +41,9 @@ def run(args: argparse.Namespace) -> int:
     config = load_session_config(session)
     summary = session_summary(session)
     out = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    if out.resolve() == session.resolve():
+    if session.resolve() in (out.resolve(), *out.resolve().parents):
         raise ValueError(f"--out {out}: write the review outside the session directory (recordings stay as recorded)")
+    out.mkdir(parents=True, exist_ok=True)
     name = session.name
     (out / f"{name}.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out / f"{name}.csv").write_text(summary_csv(summary))

@@ -1,0 +1,78 @@
+"""``smartpack export``: the review page opens from a file with no server; the CSV/JSON summary."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from smartpack.recording import SessionRecorder
+from smartpack.review import CSV_COLUMNS
+from smartpack.session import PLANNED, Station
+from smartpack.sources.sim import SimSource
+from smartpack.station import StationConfig
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory) -> Path:
+    config = StationConfig()
+    root = tmp_path_factory.mktemp("recordings")
+    rec = SessionRecorder(root, "exp", config)
+    station = Station(config, SimSource(config, rng=8), rec)
+    state = station.start()
+    for _ in range(2):
+        assert state.phase == PLANNED, state.message
+        state = station.confirm(state.step)
+    state = station.undo()  # the second item comes out again
+    station.skip()
+    rec.close()
+    return root / "exp"
+
+
+def test_export_writes_summary_and_a_page_that_opens_without_a_server(session, tmp_path, browser):
+    exe = Path(sys.executable).with_name("smartpack")
+    out = subprocess.run([str(exe), "export", str(session), "--out", str(tmp_path)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == [str(tmp_path / f"exp.{ext}") for ext in ("html", "json", "csv")]
+    summary = json.loads((tmp_path / "exp.json").read_text())
+    outcomes = [it["outcome"] for it in summary["items"]]
+    assert outcomes[:2] == ["placed", "undone"] and "skipped" in outcomes
+    assert [b["step"] for b in summary["containers"][0]["boxes"]] == [0]
+    assert summary["ended_cleanly"] and summary["source"] == "sim"
+    assert summary["timings"]["decision"]["n"] == sum(it["ok"] is not None for it in summary["items"])
+    occ = [p["occupancy"] for p in summary["occupancy"]]
+    assert occ[0] == 0.0 and max(occ) > 0.0
+    rows = list(csv.DictReader((tmp_path / "exp.csv").read_text().splitlines()))
+    assert list(rows[0]) == list(CSV_COLUMNS) and len(rows) == len(summary["items"])
+    assert float(rows[0]["w_mm"]) == summary["items"][0]["w_mm"]
+
+    page = browser.new_page(viewport={"width": 1200, "height": 800})
+    logs: list[str] = []
+    page.on("console", lambda m: logs.append(m.text))
+    page.on("request", lambda r: logs.append(f"request {r.url}"))
+    page.goto((tmp_path / "exp.html").as_uri())
+    page.wait_for_selector("canvas", timeout=60_000)
+    page.get_by_text("Smart Pack session exp").wait_for(timeout=30_000)
+    for _ in range(300):
+        if any("Embedded data loaded" in line for line in logs):
+            break
+        page.wait_for_timeout(100)
+    assert any("Embedded data loaded" in line for line in logs), logs
+    requests = [line for line in logs if line.startswith("request ") and not line.startswith("request file:")]
+    assert not [r for r in requests if not r.startswith("request data:") and not r.startswith("request blob:")]
+    embedded = json.loads(page.locator("#smartpack-summary").text_content())
+    assert embedded["session"] == "exp"
+    page.close()
+
+
+def test_export_refuses_to_write_into_the_session(session):
+    from smartpack.cli import main
+
+    assert main(["export", str(session), "--out", str(session), "--no-html"]) == 2
+    assert main(["export", str(session), "--out", str(session / "review"), "--no-html"]) == 2
+    assert sorted(p.name for p in session.iterdir()) == ["container.db3", "journal.jsonl", "picker.db3", "station.toml"]
