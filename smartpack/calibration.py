@@ -1,0 +1,705 @@
+"""Station calibration from captures: the container camera's pose and the picker's geometry.
+
+Container camera (``calibrate_container``): from depth frames of the *empty* container, find the
+floor plane (RANSAC, then least squares on its inliers), the rim's height above the floor, and the
+four inner walls: a wall whose inner face the camera sees is fitted as a plane (RANSAC + least
+squares); a wall whose inner face is hidden (the camera stands outside the container's footprint,
+beyond that wall) is found from the inner edge of its rim. The walls' lines on the floor give the
+inner rectangle, and from it the container frame (docs/conventions.md): origin at an inner floor
+corner, x along the long side, z up. Of the two corners that give such a right-handed frame (they
+differ by a half turn about z), the one nearest the configured frame's origin is taken, so that a
+nearly right configuration keeps its orientation.
+
+Picker (``calibrate_picker``): from frames of a reference box of known size held by the picker,
+``Z_picker`` follows from the measured depth of the box's bottom face and its known height, and
+the edge bias from the measured footprint against the known one.
+
+Both return a value that is falsy with a reason when the capture does not fit (docs/calibration.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from smartpack.geometry import DepthFrame, invert_T, make_T
+from smartpack.measure import NO_OBJECT, ObjectMeasurement, measure_object
+from smartpack.station import StationConfig
+
+
+@dataclass(frozen=True)
+class ContainerLimits:
+    """Tunables and acceptance limits of the container calibration; defaults say where they come from."""
+
+    ransac_iterations: int = 400  # a plane holding >20 % of the points is found with p > 1 - 1e-9
+    ransac_points: int = 60_000  # subsample for RANSAC; the least-squares refinement uses every inlier
+    inlier_sigma: float = 3.0  # inlier band in D435 depth-noise sigmas (datasheet RMS formula)
+    max_floor_tilt_deg: float = 50.0  # the floor faces the camera: at most this far from the line of sight
+    min_floor_share: float = 0.3  # floor area seen / configured L x W; less: full, missing or out of view
+    min_rim_points: int = 300  # rim points (at full resolution) needed to call the walls found
+    wall_band_m: float = 0.15  # how far beyond the visible floor's edge a wall may stand (hidden floor)
+    min_face_points: int = 1500  # inliers needed to fit a wall's inner face as a plane
+    max_wall_tilt_deg: float = 6.0  # inner face vs the floor's normal (plastic crates have 1-3 deg draft)
+    max_corner_error_deg: float = 1.5  # corners of the inner rectangle: 90 deg within this
+    size_tolerance_m: float = 0.030  # measured inner size vs configured; beyond: wrong container
+    max_fit_rms_ratio: float = 2.5  # floor/wall RMS over the sensor's expected RMS; beyond: not a plane
+    fit_rms_floor_m: float = 0.0015  # ... plus this much for surface roughness and the z16 quantum
+    rim_edge_bias_px: float = 0.5  # D435 edge fattening, mean 0.5 px (as picker.edge_bias_px)
+    edge_jump_m: float = 0.015  # a depth step this large is an edge the stereo match fattens
+    min_face_grazing_deg: float = 8.0  # rays grazing a face closer than this: depth steps of > 15 mm per pixel
+
+
+@dataclass(frozen=True)
+class WallFit:
+    """One inner wall, in the fitted container frame."""
+
+    side: str
+    """"x=0", "x=L", "y=0" or "y=W"."""
+    source: str
+    """"face": the inner face fitted as a plane; "rim": the inner edge of the rim (face hidden)."""
+    points: int
+    rms_m: float
+    """RMS distance of the inliers from the fitted plane (face) or line (rim edge), metres."""
+    tilt_rad: float = 0.0
+    """Angle between the inner face and the floor's normal (0 for a rim edge: assumed vertical)."""
+
+
+@dataclass(frozen=True)
+class ContainerCalibration:
+    """The container frame found in a capture, or a reason (falsy)."""
+
+    ok: bool
+    reason: str = ""
+    T_container_camera: np.ndarray = field(default_factory=lambda: np.full((4, 4), np.nan))
+    """(4, 4) camera frame -> container frame, metres."""
+    inner_size_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    """Measured inner L x W (at the floor) x H (rim above the floor), metres."""
+    floor_points: int = 0
+    floor_rms_m: float = math.nan
+    """RMS distance of the floor's inliers from the fitted plane (flatness), metres."""
+    expected_rms_m: float = math.nan
+    """The D435's RMS depth noise at the floor's depth (datasheet formula), for comparison."""
+    rim_rms_m: float = math.nan
+    walls: tuple[WallFit, ...] = ()
+    corner_error_rad: float = math.nan
+    """Largest deviation of the inner rectangle's corners from 90 deg."""
+    floor_seen_share: float = math.nan
+    """Floor area seen / configured L x W."""
+    corner_note: str = ""
+    """Which of the two valid corners became the origin, and why."""
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    @classmethod
+    def failure(cls, reason: str, **kwargs) -> ContainerCalibration:
+        return cls(ok=False, reason=reason, **kwargs)
+
+    def apply(self, config: StationConfig) -> StationConfig:
+        """``config`` with this T_container_camera and inner size (ValueError on a failed calibration)."""
+        if not self.ok:
+            raise ValueError(f"container calibration: nothing to apply ({self.reason})")
+        T = tuple(tuple(round(float(v), 9) for v in row) for row in self.T_container_camera)
+        cam = dataclasses.replace(config.container_camera, T_container_camera=T)
+        size = tuple(round(float(v), 6) for v in self.inner_size_m)
+        return dataclasses.replace(config, container_camera=cam, container=dataclasses.replace(config.container,
+                                                                                              inner_size_m=size))
+
+
+def _depth_sigma_m(z_m: np.ndarray, fx: float, camera) -> np.ndarray:
+    """D435 RMS depth error at depth ``z_m``: z^2 * subpixel / (f * B) (datasheet)."""
+    return z_m * z_m * camera.subpixel_rms_px / (fx * camera.baseline_m)
+
+
+def median_depth(frames: list[DepthFrame]) -> tuple[np.ndarray, DepthFrame]:
+    """(H, W) float64 per-pixel median depth in metres over ``frames`` (0 where most frames have none)."""
+    if not frames:
+        raise ValueError("calibration: expected at least one depth frame, got none")
+    f0 = frames[0]
+    for f in frames[1:]:
+        if f.intrinsics != f0.intrinsics:
+            raise ValueError("calibration: expected frames of one camera, got frames with different intrinsics")
+    if len(frames) == 1:
+        return f0.depth_m.astype(np.float64), f0
+    stack = np.stack([f.depth_m for f in frames]).astype(np.float64)
+    stack[stack <= 0] = np.nan
+    enough = np.sum(np.isfinite(stack), axis=0) * 2 > len(frames)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels: masked just below
+        z = np.nanmedian(stack, axis=0)
+    return np.where(enough & np.isfinite(z), z, 0.0), f0
+
+
+def _steady(z: np.ndarray, sigma: np.ndarray, scale_m: float) -> np.ndarray:
+    """(H, W) bool: valid pixels near the median of their 3x3 neighbourhood (no flying or hot pixels)."""
+    raw = np.clip(np.round(z / scale_m), 0, 65535).astype(np.uint16)
+    med = cv2.medianBlur(raw, 3).astype(np.float64) * scale_m
+    return (z > 0) & (np.abs(z - med) < np.maximum(4.0 * sigma, 2.0 * scale_m))
+
+
+def _plane_from_disparity(coef: np.ndarray, K) -> tuple[np.ndarray, float]:
+    """The camera-frame plane (unit n, d with n.p + d = 0) of 1/z = a u + b v + c."""
+    a, b, c = coef
+    n_plane = np.array([a * K.fx, b * K.fy, a * K.ppx + b * K.ppy + c])  # n_plane . p = 1
+    s = float(np.linalg.norm(n_plane))
+    return n_plane / s, -1.0 / s
+
+
+def _refine_plane(uv: np.ndarray, z: np.ndarray, K, n: np.ndarray, d: float, tol_inv_m: float, iterations: int = 3):
+    """Least squares of the plane on its inliers, in inverse depth; (n, d, inlier mask).
+
+    A plane seen through a pinhole has 1/z linear in the pixel (u, v), and the D435's noise is
+    Gaussian with a constant RMS in disparity (proportional to 1/z): so ordinary least squares of
+    1/z on (u, v) is the unbiased fit, where a 3-D fit would be tilted by the noise along the rays.
+    ``tol_inv_m`` is the inlier band in 1/z (1/m).
+    """
+    A = np.column_stack([uv, np.ones(len(z))])
+    inv_z = 1.0 / z
+
+    def predicted(n_, d_):  # 1/z of the plane n.p + d = 0 through each pixel
+        r = np.column_stack([(uv[:, 0] - K.ppx) / K.fx, (uv[:, 1] - K.ppy) / K.fy, np.ones(len(z))])
+        return -(r @ n_) / d_
+
+    inl = np.abs(inv_z - predicted(n, d)) < tol_inv_m
+    for _ in range(iterations):
+        if inl.sum() < 3:
+            break
+        coef, *_ = np.linalg.lstsq(A[inl], inv_z[inl], rcond=None)
+        n2, d2 = _plane_from_disparity(coef, K)
+        if n2 @ n < 0:
+            n2, d2 = -n2, -d2
+        n, d = n2, d2
+        inl = np.abs(inv_z - A @ coef) < tol_inv_m
+    return n, d, inl
+
+
+def _ransac_plane(P: np.ndarray, threshold_m: float, iterations: int, seed: int):
+    import open3d as o3d
+
+    o3d.utility.random.seed(seed)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    model, idx = pcd.segment_plane(threshold_m, 3, iterations)
+    model = np.asarray(model, dtype=np.float64)
+    norm = np.linalg.norm(model[:3])
+    return model[:3] / norm, float(model[3] / norm), np.asarray(idx, dtype=np.int64)
+
+
+def _largest_component(mask: np.ndarray) -> np.ndarray:
+    closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) & mask
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(closed.astype(np.uint8), connectivity=8)
+    if n < 2:
+        return np.zeros_like(mask)
+    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
+def _line_intersection(l1: tuple[np.ndarray, float], l2: tuple[np.ndarray, float]) -> np.ndarray:
+    """Point where lines nu1.p = c1 and nu2.p = c2 meet (2-D)."""
+    A = np.array([l1[0], l2[0]])
+    return np.linalg.solve(A, np.array([l1[1], l2[1]]))
+
+
+def calibrate_container(
+    frames: list[DepthFrame] | DepthFrame, config: StationConfig, limits: ContainerLimits | None = None,
+    rng: np.random.Generator | int | None = 0,
+) -> ContainerCalibration:
+    """The container frame and inner size from frames of the empty container (module docstring).
+
+    Args:
+        frames: one or more depth frames of the container camera (a per-pixel median is used).
+        config: the station; uses the container camera's noise model, the configured
+            ``T_container_camera`` (to choose the corner) and ``container.inner_size_m`` (as a check).
+        limits: acceptance limits (``ContainerLimits`` defaults).
+        rng: seeds RANSAC.
+    """
+    lim = limits or ContainerLimits()
+    rng = np.random.default_rng(rng)
+    frames = [frames] if isinstance(frames, DepthFrame) else list(frames)
+    z, f0 = median_depth(frames)
+    K, cam = f0.intrinsics, config.container_camera
+    L_nom, W_nom, H_nom = (float(v) for v in config.container.inner_size_m)
+    sigma = _depth_sigma_m(z, K.fx, cam)
+    valid = _steady(z, sigma, f0.depth_scale_m)
+    rays = K.rays()
+    P_img = rays * z[..., None]  # (H, W, 3) camera frame, metres
+    vv, uu = np.nonzero(valid)
+    if vv.size < 1000:
+        return ContainerCalibration.failure(f"the capture has only {vv.size} valid depth pixels")
+    P, sig = P_img[vv, uu], sigma[vv, uu]
+    UV, Z = np.column_stack([uu, vv]).astype(np.float64), z[vv, uu]
+    tol_inv = lim.inlier_sigma * cam.subpixel_rms_px / (K.fx * cam.baseline_m)  # inlier band in 1/z
+    area_px = (z[vv, uu] / K.fx) * (z[vv, uu] / K.fy)  # pixel footprint facing the camera, m^2
+
+    # --- Floor: the largest connected plane facing the camera. ---
+    thr = max(lim.inlier_sigma * float(np.median(sig)), 0.004)
+    remaining = np.arange(P.shape[0])
+    best = None
+    for _ in range(3):
+        if remaining.size < 1000:
+            break
+        sub = remaining[rng.choice(remaining.size, min(lim.ransac_points, remaining.size), replace=False)]
+        n, d, idx = _ransac_plane(P[sub], thr, lim.ransac_iterations, int(rng.integers(1 << 30)))
+        if d < 0:  # orient the normal toward the camera (the origin): n.0 + d > 0
+            n, d = -n, -d
+        on_plane = np.abs(P[remaining] @ n + d) < thr
+        members = remaining[on_plane]
+        remaining = remaining[~on_plane]
+        if members.size < 100:
+            continue
+        c = P[members].mean(axis=0)
+        facing = float(n @ (-c) / np.linalg.norm(c))
+        if facing < math.cos(math.radians(lim.max_floor_tilt_deg)):
+            continue
+        mask = np.zeros(z.shape, bool)
+        mask[vv[members], uu[members]] = True
+        comp = _largest_component(mask)
+        count = int(comp.sum())
+        if best is None or count > best[3]:
+            best = (n, d, comp, count)
+    if best is None:
+        return ContainerCalibration.failure("no floor: no plane facing the camera in the capture")
+    n, d, comp, _ = best
+    in_comp = comp[vv, uu]
+    n, d, inl = _refine_plane(UV[in_comp], Z[in_comp], K, n, d, tol_inv)
+    if d < 0:
+        n, d = -n, -d
+    floor_idx = np.flatnonzero(in_comp)[inl]
+    res = P[floor_idx] @ n + d
+    floor_rms = float(np.sqrt(np.mean(res**2)))
+    expected = float(np.sqrt(np.mean(sig[floor_idx] ** 2)))
+    ray_unit = P[floor_idx] / np.linalg.norm(P[floor_idx], axis=1, keepdims=True)
+    floor_area = float(np.sum(area_px[floor_idx] / np.maximum(np.abs(ray_unit @ n), 0.2)))
+    share = floor_area / (L_nom * W_nom)
+    info = dict(floor_points=int(floor_idx.size), floor_rms_m=floor_rms, expected_rms_m=expected,
+                floor_seen_share=share)
+    if share < lim.min_floor_share:
+        return ContainerCalibration.failure(
+            f"too few floor points: {share:.0%} of the configured floor seen (need {lim.min_floor_share:.0%}); "
+            "is the container empty, in view, and the right one?", **info)
+    if floor_rms > lim.max_fit_rms_ratio * expected + lim.fit_rms_floor_m:
+        return ContainerCalibration.failure(
+            f"the floor is not flat: RMS {floor_rms * 1000:.1f} mm against {expected * 1000:.1f} mm of sensor "
+            "noise; is the container empty?", **info)
+
+    # Floor frame: e1 along the configured container x, e2 = n x e1, heights along n.
+    T_cam_nom = invert_T(cam.T)
+    e1 = T_cam_nom[:3, 0] - n * (T_cam_nom[:3, 0] @ n)
+    if np.linalg.norm(e1) < 0.3:
+        e1 = np.array([1.0, 0, 0]) - n * n[0]
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    p0 = -d * n  # the foot of the camera's perpendicular on the floor
+    h_all = P @ n + d
+    uv_all = np.stack([P @ e1, P @ e2], axis=1)
+
+    # --- Rim: the densest height above the floor in the configured H's range. ---
+    cand = (h_all > 0.4 * H_nom) & (h_all < 1.6 * H_nom)
+    bins = np.arange(0.4 * H_nom, 1.6 * H_nom + 0.002, 0.002)
+    hist, _ = np.histogram(h_all[cand], bins)
+    hist3 = np.convolve(hist, np.ones(3), mode="same")
+    if hist3.size == 0 or hist3.max() < lim.min_rim_points / 4:
+        return ContainerCalibration.failure("walls not found: no rim above the floor in the capture", **info)
+    H = float(bins[int(np.argmax(hist3))] + 0.001)
+    for _ in range(3):
+        near_rim = np.abs(h_all - H) < np.maximum(lim.inlier_sigma * sig, 0.003)
+        H = float(np.mean(h_all[near_rim]))
+    rim_sel = np.abs(h_all - H) < np.maximum(lim.inlier_sigma * sig, 0.003)
+    # The rim's height from its inner pixels: at its edges, flying pixels lean toward the floor.
+    rim_img = np.zeros(z.shape, np.uint8)
+    rim_img[vv[rim_sel], uu[rim_sel]] = 1
+    core = cv2.erode(rim_img, np.ones((3, 3), np.uint8))[vv, uu] > 0
+    if core.sum() >= lim.min_rim_points // 4:
+        H = float(np.mean(h_all[core & rim_sel]))
+        rim_sel = np.abs(h_all - H) < np.maximum(lim.inlier_sigma * sig, 0.003)
+    if rim_sel.sum() < lim.min_rim_points:
+        return ContainerCalibration.failure(
+            f"walls not found: {int(rim_sel.sum())} rim points (need {lim.min_rim_points})", **info)
+    rim_rms = float(np.sqrt(np.mean((h_all[rim_sel] - H) ** 2)))
+    info["rim_rms_m"] = rim_rms
+
+    # --- The visible floor's rectangle: where to look for each wall. ---
+    fl = uv_all[floor_idx]
+    rect = cv2.minAreaRect(fl[:: max(1, fl.shape[0] // 20000)].astype(np.float32))
+    (cx, cy), (sx, sy), ang = rect
+    a1 = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
+    a2 = np.array([-a1[1], a1[0]])
+    centre = np.array([cx, cy])
+    halves = (sx / 2, sy / 2)
+    ring = (h_all > 0.015) & (h_all < H + 0.01)
+    H_img, W_img = z.shape
+    h_img = np.full(z.shape, np.nan)
+    h_img[vv, uu] = h_all
+    rim_img = np.zeros(z.shape, bool)
+    rim_img[vv[rim_sel], uu[rim_sel]] = True
+    rim_tol_img = np.zeros(z.shape)
+    rim_tol_img[vv, uu] = np.maximum(lim.inlier_sigma * sig, 0.003)
+    below_img = ~rim_img & ~(h_img >= H - rim_tol_img)  # invalid, or lower than the rim
+
+    lines, fits = [], []
+    for axis, other, half_a, half_o in ((a1, a2, halves[0], halves[1]), (a2, a1, halves[1], halves[0])):
+        for sign in (+1.0, -1.0):
+            m = sign * axis  # outward normal of this side (2-D)
+            s0 = float(centre @ m) + half_a
+            off = uv_all @ m - s0
+            along = (uv_all - centre) @ other
+            side_band = (off > -0.015) & (off < lim.wall_band_m) & (np.abs(along) < 0.8 * half_o)
+            line = _wall_from_face(P, h_all, uv_all, d, m, ring & side_band, H, lim)
+            if line is None:
+                line = _wall_from_rim(K, rays, z, below_img, vv, uu, rim_sel & side_band, n, d, e1, e2, H, m, lim)
+            if line is None:
+                return ContainerCalibration.failure(
+                    "walls not found: no inner face or rim edge on one side of the floor", **info)
+            lines.append((m, line[0], line[1]))
+            fits.append(line[2])
+
+    # lines: [(m, nu, c)] for +a1, -a1, +a2, -a2; nu.p = c is the wall's foot on the floor, nu outward.
+    len_a1 = abs(lines[0][2] + lines[1][2])  # outward normals are opposite: offsets add up to the width
+    len_a2 = abs(lines[2][2] + lines[3][2])
+    if len_a1 >= len_a2:  # the container is longer along a1: x runs along a1
+        x_sides, y_sides = (0, 1), (2, 3)
+    else:
+        x_sides, y_sides = (2, 3), (0, 1)
+    # x-sides are the walls at x = 0 and x = L; their normals run along x.
+    nx = lines[x_sides[0]][1] - lines[x_sides[1]][1]
+    ny_dir = lines[y_sides[0]][1] - lines[y_sides[1]][1]
+    xh = nx / np.linalg.norm(nx)
+    yh = np.array([-xh[1], xh[0]])
+    if yh @ ny_dir < 0:
+        y_first = (y_sides[1], y_sides[0])
+    else:
+        y_first = y_sides
+    # With x = xh, y = yh (right-handed with z up): the x=0 wall's outward normal is -x.
+    x_lo, x_hi = x_sides[1], x_sides[0]  # lines[x_sides[0]] has outward normal ~ +xh
+    y_lo, y_hi = y_first[1], y_first[0]
+
+    def line_of(i):
+        return lines[i][1], lines[i][2]
+
+    corners = {
+        (0, 0): _line_intersection(line_of(x_lo), line_of(y_lo)),
+        (1, 0): _line_intersection(line_of(x_hi), line_of(y_lo)),
+        (1, 1): _line_intersection(line_of(x_hi), line_of(y_hi)),
+        (0, 1): _line_intersection(line_of(x_lo), line_of(y_hi)),
+    }
+    L = (np.linalg.norm(corners[(1, 0)] - corners[(0, 0)]) + np.linalg.norm(corners[(1, 1)] - corners[(0, 1)])) / 2
+    W = (np.linalg.norm(corners[(0, 1)] - corners[(0, 0)]) + np.linalg.norm(corners[(1, 1)] - corners[(1, 0)])) / 2
+    order = [(0, 0), (1, 0), (1, 1), (0, 1)]
+    corner_err = 0.0
+    for i, k in enumerate(order):
+        a = corners[order[i - 1]] - corners[k]
+        b = corners[order[(i + 1) % 4]] - corners[k]
+        angle = math.acos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1, 1))
+        corner_err = max(corner_err, abs(angle - math.pi / 2))
+    # The x axis: the mean direction of the four walls (long walls' direction, short walls' normal).
+    dirs = [xh]
+    for i in (y_lo, y_hi):
+        nu = lines[i][1]
+        t = np.array([nu[1], -nu[0]])
+        dirs.append(t if t @ xh > 0 else -t)
+    for i in (x_lo, x_hi):
+        nu = lines[i][1]
+        dirs.append(nu if nu @ xh > 0 else -nu)
+    xh = np.mean(dirs, axis=0)
+    xh /= np.linalg.norm(xh)
+    yh = np.array([-xh[1], xh[0]])
+
+    side_names = {x_lo: "x=0", x_hi: "x=L", y_lo: "y=0", y_hi: "y=W"}
+    walls = tuple(dataclasses.replace(fits[i], side=side_names[i]) for i in (x_lo, x_hi, y_lo, y_hi))
+    info.update(walls=walls, corner_error_rad=corner_err)
+
+    # Two corners give x along the long side, z up, right-handed: (0, 0) with (xh, yh) and (1, 1) with
+    # (-xh, -yh). Take the one nearest the configured origin.
+    nominal_origin = T_cam_nom[:3, 3]
+    candidates = []
+    for key, sgn in (((0, 0), 1.0), ((1, 1), -1.0)):
+        o2 = corners[key]
+        origin = p0 + o2[0] * e1 + o2[1] * e2
+        x3 = sgn * (xh[0] * e1 + xh[1] * e2)
+        y3 = np.cross(n, x3)
+        T_cam_cont = make_T(np.column_stack([x3, y3, n]), origin)
+        candidates.append((float(np.linalg.norm(origin - nominal_origin)), T_cam_cont))
+    candidates.sort(key=lambda c: c[0])
+    (dist, T_cam_cont), (dist_other, _) = candidates
+    note = (f"origin at the floor corner {dist * 1000:.0f} mm from the configured origin "
+            f"(the other valid corner is {dist_other * 1000:.0f} mm from it)")
+    size = (float(L), float(W), float(H))
+    info.update(T_container_camera=invert_T(T_cam_cont), inner_size_m=size, corner_note=note)
+
+    # --- Acceptance. ---
+    for name, got, want in (("L", L, L_nom), ("W", W, W_nom), ("H", H, H_nom)):
+        if abs(got - want) > lim.size_tolerance_m:
+            return ContainerCalibration.failure(
+                f"inner size {L * 1000:.0f} x {W * 1000:.0f} x {H * 1000:.0f} mm is far from the configured "
+                f"{L_nom * 1000:.0f} x {W_nom * 1000:.0f} x {H_nom * 1000:.0f} mm ({name} off by "
+                f"{(got - want) * 1000:+.0f} mm, tolerance {lim.size_tolerance_m * 1000:.0f} mm): wrong container, "
+                "or container.inner_size_m needs editing", **info)
+    if corner_err > math.radians(lim.max_corner_error_deg):
+        return ContainerCalibration.failure(
+            f"the walls do not form a rectangle: a corner is {math.degrees(corner_err):.1f} deg off 90", **info)
+    for w in walls:
+        if w.tilt_rad > math.radians(lim.max_wall_tilt_deg):
+            return ContainerCalibration.failure(
+                f"wall {w.side} leans {math.degrees(w.tilt_rad):.1f} deg from the floor's normal "
+                f"(limit {lim.max_wall_tilt_deg:.0f})", **info)
+    return ContainerCalibration(ok=True, **info)
+
+
+def _wall_from_face(P, h_all, uv_all, cam_height_m, m, sel, H, lim: ContainerLimits):
+    """The wall's foot line on the floor from its inner face, or None when too little of it is seen well.
+
+    The face's points are fitted as ``off = a + b h + c t`` (``off`` the offset along the outward
+    normal ``m``, ``t`` along the wall, ``h`` the height): a plane whose residuals are horizontal,
+    which stays well conditioned when the face is seen obliquely, and whose foot (h = 0) is
+    ``off = a + c t``. ``atan(b)`` is the wall's lean.
+    """
+    face = sel & (h_all > 0.15 * H) & (h_all < 0.85 * H)
+    idx = np.flatnonzero(face)
+    if idx.size < lim.min_face_points:
+        return None
+    t_dir = np.array([-m[1], m[0]])
+    off, along, h = uv_all[idx] @ m, uv_all[idx] @ t_dir, h_all[idx]
+    # Rays that graze the face give depth the stereo match smears (and the simulator fattens).
+    rays_unit = P[idx] / np.linalg.norm(P[idx], axis=1, keepdims=True)
+    m3_incidence = np.abs(rays_unit @ _lift(m, P, uv_all, idx))
+    ok = m3_incidence > math.sin(math.radians(lim.min_face_grazing_deg))
+    if ok.sum() < lim.min_face_points:
+        return None
+    off, along, h = off[ok], along[ok], h[ok]
+    keep = np.abs(off - np.median(off)) < 0.02
+    for _ in range(4):
+        if keep.sum() < lim.min_face_points:
+            return None
+        A = np.column_stack([np.ones(keep.sum()), h[keep], along[keep]])
+        coef, *_ = np.linalg.lstsq(A, off[keep], rcond=None)
+        r = off - (coef[0] + coef[1] * h + coef[2] * along)
+        mad = float(np.median(np.abs(r[keep]))) * 1.4826 + 1e-4
+        keep = np.abs(r) < 3.0 * mad
+    if keep.sum() < lim.min_face_points or np.ptp(h[keep]) < 0.4 * H:
+        return None
+    a, b, c = coef
+    if a + b * cam_height_m <= 0:
+        return None  # the camera is beyond this surface: a wall's outer face, seen from outside
+    nu = m - c * t_dir
+    s = float(np.linalg.norm(nu))
+    rms = float(np.sqrt(np.mean(r[keep] ** 2)))
+    return nu / s, a / s, WallFit("", "face", int(keep.sum()), rms, abs(math.atan(b)))
+
+
+def _lift(m, P, uv_all, idx):
+    """The 2-D direction ``m`` (floor coordinates) as a camera-frame vector."""
+    # uv_all = P @ [e1 e2]: recover e1, e2 by least squares on a few points (they are exact).
+    k = idx[:: max(1, idx.size // 50)]
+    E, *_ = np.linalg.lstsq(P[k], uv_all[k], rcond=None)  # (3, 2): columns e1, e2
+    v = E @ m
+    return v / np.linalg.norm(v)
+
+
+def _wall_from_rim(K, rays, z_img, below_img, vv, uu, sel, n, d, e1, e2, H, m, lim: ContainerLimits):
+    """The wall's foot line from the inner edge of its rim, assuming a vertical wall; or None."""
+    idx = np.flatnonzero(sel)
+    if idx.size < 20:
+        return None
+    v, u = vv[idx], uu[idx]
+    k_rim = H - d  # the rim plane: n.p + d = H
+
+    def on_rim(u_, v_):
+        r = rays[v_, u_]
+        t = k_rim / (r @ n)
+        p = r * t[:, None]
+        return np.stack([p @ e1, p @ e2], axis=1)
+
+    X = on_rim(u, v)
+    # Step one pixel toward the inside (-m) along the image axis that runs most across the edge.
+    probe = on_rim(np.clip(u + 1, 0, K.width - 1), v) - X
+    probe_v = on_rim(u, np.clip(v + 1, 0, K.height - 1)) - X
+    gu, gv = float(np.median(probe @ m)), float(np.median(probe_v @ m))
+    if abs(gu) >= abs(gv):
+        du, dv = (-1 if gu > 0 else 1), 0
+    else:
+        du, dv = 0, (-1 if gv > 0 else 1)
+    u2, v2 = u + du, v + dv
+    inside = (u2 >= 0) & (u2 < K.width) & (v2 >= 0) & (v2 < K.height)
+    u, v, u2, v2, X = u[inside], v[inside], u2[inside], v2[inside], X[inside]
+    edge = below_img[v2, u2]
+    if edge.sum() < 20:
+        return None
+    Xq = on_rim(u2[edge], v2[edge])
+    Xp = X[edge]
+    step = (Xq - Xp) @ (-m)  # one pixel inward, metres
+    # The edge lies between the two pixel centres. Where the depth jumps (the floor seen past the
+    # rim), stereo matching grows the rim by rim_edge_bias_px; across the convex edge to a visible
+    # inner face the depth is continuous and it does not.
+    jump = np.abs(z_img[v2[edge], u2[edge]] - z_img[v[edge], u[edge]]) > lim.edge_jump_m
+    jump |= z_img[v2[edge], u2[edge]] <= 0
+    off = (Xp + Xq) / 2 @ m + lim.rim_edge_bias_px * step * jump
+    along = (Xp + Xq) / 2 @ np.array([-m[1], m[0]])
+    keep = np.ones(off.size, bool)
+    for _ in range(3):  # a robust line off = a + b * along
+        A = np.stack([np.ones(keep.sum()), along[keep]], axis=1)
+        coef, *_ = np.linalg.lstsq(A, off[keep], rcond=None)
+        r = off - (coef[0] + coef[1] * along)
+        mad = float(np.median(np.abs(r[keep]))) * 1.4826 + 1e-4
+        keep = np.abs(r) < 3 * mad
+    if keep.sum() < 20:
+        return None
+    # off = m.p = a + b * (t.p) with t = perp(m): the line (m - b t).p = a.
+    t = np.array([-m[1], m[0]])
+    nu = m - coef[1] * t
+    s = np.linalg.norm(nu)
+    rms = float(np.sqrt(np.mean(r[keep] ** 2)))
+    return nu / s, coef[0] / s, WallFit("", "rim", int(keep.sum()), rms, 0.0)
+
+
+# --- Picker --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PickerLimits:
+    """Acceptance limits of the picker calibration; defaults say where they come from."""
+
+    size_tolerance: float = 0.10  # measured footprint vs the reference, share; beyond: not the reference
+    max_z_spread_m: float = 0.002  # spread (std) of Z_picker over the frames; beyond: the box swings
+    bias_range_px: tuple[float, float] = (-1.0, 3.0)  # stereo edge fattening is 0-1 px; beyond: something else
+    z_range_m: tuple[float, float] = (0.30, 3.0)  # D435 working range at 1280x720 (min Z 0.28 m, datasheet)
+
+
+@dataclass(frozen=True)
+class PickerCalibration:
+    """Z_picker and the edge bias from a held reference box, or a reason (falsy)."""
+
+    ok: bool
+    reason: str = ""
+    z_picker_m: float = math.nan
+    edge_bias_px: float = math.nan
+    edge_bias_m: float = math.nan
+    """The edge bias at the reference's bottom face, metres per side."""
+    frames_used: int = 0
+    frames_total: int = 0
+    z_std_m: float = math.nan
+    bias_std_px: float = math.nan
+    residual_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    """Median (w, h, d) measured with the new values minus the reference, metres."""
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    @classmethod
+    def failure(cls, reason: str, **kwargs) -> PickerCalibration:
+        return cls(ok=False, reason=reason, **kwargs)
+
+    def apply(self, config: StationConfig) -> StationConfig:
+        if not self.ok:
+            raise ValueError(f"picker calibration: nothing to apply ({self.reason})")
+        picker = dataclasses.replace(config.picker, z_picker_m=round(self.z_picker_m, 6),
+                                     edge_bias_px=round(self.edge_bias_px, 4))
+        return dataclasses.replace(config, picker=picker)
+
+
+def parse_reference(text: str) -> tuple[float, float, float]:
+    """'100x100x100' (mm, W x H x D as held) -> metres; ValueError otherwise."""
+    parts = str(text).lower().replace("×", "x").split("x")
+    try:
+        values = tuple(float(p) / 1000.0 for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) and v > 0 for v in values):
+        raise ValueError(f"reference: expected WxHxD in mm, e.g. 100x100x100, got {text!r}")
+    return values  # type: ignore[return-value]
+
+
+def _with_picker(config: StationConfig, **changes) -> StationConfig:
+    return dataclasses.replace(config, picker=dataclasses.replace(config.picker, **changes))
+
+
+def calibrate_picker(
+    frames: list[DepthFrame] | DepthFrame, config: StationConfig, reference_m: tuple[float, float, float],
+    limits: PickerLimits | None = None,
+) -> PickerCalibration:
+    """Z_picker and the edge bias from frames of a reference box (W x H x D, metres) held by the picker.
+
+    The box's bottom face is measured (``measure_object``) with the configured band, or with a wide
+    band when that finds nothing; ``Z_picker`` is the value for which the measured ``d`` equals the
+    reference's D, and ``edge_bias_px`` the one for which the measured footprint equals W x H (both
+    are linear in the measurement, so each follows from two measurements of the frame).
+    """
+    lim = limits or PickerLimits()
+    frames = [frames] if isinstance(frames, DepthFrame) else list(frames)
+    if not frames:
+        raise ValueError("picker calibration: expected at least one depth frame, got none")
+    W_ref, H_ref = max(reference_m[0], reference_m[1]), min(reference_m[0], reference_m[1])
+    D_ref = reference_m[2]
+    total = len(frames)
+
+    def measure_all(cfg: StationConfig) -> list[ObjectMeasurement]:
+        return [measure_object(f, cfg) for f in frames]
+
+    z = config.picker.z_picker_m
+    ms = measure_all(_with_picker(config, edge_bias_px=0.0))
+    if not any(ms) and all(m.code == NO_OBJECT for m in ms):
+        # Nothing in the configured band: look for the box anywhere the D435 sees.
+        wide = _with_picker(config, edge_bias_px=0.0, z_picker_m=lim.z_range_m[1],
+                            d_obj_m=lim.z_range_m[1] - lim.z_range_m[0])
+        found = [m for m in measure_all(wide) if m]
+        if found:
+            z = float(np.median([m.z_bottom_m for m in found])) + D_ref
+            if not (config.picker.d_obj_m < z < lim.z_range_m[1]):
+                return PickerCalibration.failure(
+                    f"the box found is {z * 1000:.0f} mm from the lens at its top: outside the station's range",
+                    frames_total=total)
+            ms = measure_all(_with_picker(config, edge_bias_px=0.0, z_picker_m=z))
+    good = [m for m in ms if m]
+    if not good:
+        reasons = sorted({m.reason for m in ms})
+        return PickerCalibration.failure(
+            f"reference box not found in any of {total} frames ({'; '.join(reasons)})", frames_total=total)
+    for _ in range(2):  # d is linear in Z_picker; a second pass re-extracts with the corrected band
+        z = float(np.median([z + (D_ref - m.d_m) for m in good]))
+        if not (lim.z_range_m[0] < z < lim.z_range_m[1]) or z <= config.picker.d_obj_m:
+            return PickerCalibration.failure(
+                f"Z_picker {z * 1000:.0f} mm is outside the station's range (d_obj "
+                f"{config.picker.d_obj_m * 1000:.0f} mm to {lim.z_range_m[1] * 1000:.0f} mm)", frames_total=total)
+        ms = measure_all(_with_picker(config, edge_bias_px=0.0, z_picker_m=z))
+        good = [m for m in ms if m]
+        if not good:
+            return PickerCalibration.failure("reference box lost after correcting Z_picker", frames_total=total)
+    cfg0 = _with_picker(config, edge_bias_px=0.0, z_picker_m=z)
+    cfg1 = _with_picker(config, edge_bias_px=1.0, z_picker_m=z)
+    z_est, biases, per_px = [], [], []
+    for f in frames:
+        m0 = measure_object(f, cfg0)
+        if not m0:
+            continue
+        if m0.round:
+            return PickerCalibration.failure("the reference looks round: hold a box", frames_total=total)
+        for got, want in ((m0.w_m, W_ref), (m0.h_m, H_ref)):
+            if abs(got - want) > lim.size_tolerance * want:
+                return PickerCalibration.failure(
+                    f"measured footprint {m0.w_m * 1000:.1f} x {m0.h_m * 1000:.1f} mm does not match the reference "
+                    f"{W_ref * 1000:.0f} x {H_ref * 1000:.0f} mm: is the reference box held?", frames_total=total)
+        m1 = measure_object(f, cfg1)
+        z_est.append(z + (D_ref - m0.d_m))
+        dw, dh = m0.w_m - m1.w_m, m0.h_m - m1.h_m  # per pixel of bias, both sides together
+        biases.append(((m0.w_m - W_ref) + (m0.h_m - H_ref)) / (dw + dh))
+        per_px.append((dw + dh) / 4)
+    z_new = float(np.median(z_est))
+    bias = float(np.median(biases))
+    z_std = float(np.std(z_est))
+    bias_std = float(np.std(biases))
+    stats = dict(frames_used=len(z_est), frames_total=total, z_std_m=z_std, bias_std_px=bias_std,
+                 z_picker_m=z_new, edge_bias_px=bias, edge_bias_m=bias * float(np.median(per_px)))
+    if z_std > lim.max_z_spread_m:
+        return PickerCalibration.failure(
+            f"frames disagree: Z_picker spread {z_std * 1000:.1f} mm (limit {lim.max_z_spread_m * 1000:.0f} mm); "
+            "does the box swing?", **stats)
+    if not (lim.bias_range_px[0] <= bias <= lim.bias_range_px[1]):
+        return PickerCalibration.failure(
+            f"edge bias {bias:.2f} px is outside {lim.bias_range_px[0]:g} to {lim.bias_range_px[1]:g} px: "
+            "is the reference size right?", **stats)
+    check = _with_picker(config, edge_bias_px=bias, z_picker_m=z_new)
+    done = [m for m in measure_all(check) if m]
+    residual = tuple(float(np.median([getattr(m, k) for m in done])) - ref
+                     for k, ref in (("w_m", W_ref), ("h_m", H_ref), ("d_m", D_ref))) if done else (math.nan,) * 3
+    return PickerCalibration(ok=True, residual_m=residual, **stats)
