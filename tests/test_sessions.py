@@ -292,3 +292,14 @@ def test_replay_bad_sessions_get_one_line_errors(tmp_path, session_copy):
         replay_session(session_copy)
     with pytest.raises(ValueError, match="session name"):
         resolve_session("..", tmp_path / "recordings")
+
+
+def test_sample_session_replays_with_no_difference():
+    sample = Path(__file__).resolve().parents[1] / "recordings" / "sample"
+    report = replay_session(sample)
+    assert report.intact and report.ended_cleanly and report.plans >= 3
+    assert not report.differences, (
+        "recordings/sample no longer replays identically: if the change to measurement or planning is intended, "
+        "re-record it (rm -r recordings/sample && smartpack record --steps 3 --seed 1 --session sample)\n"
+        + "\n".join(map(str, report.differences))
+    )
