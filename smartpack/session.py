@@ -208,6 +208,7 @@ class Station:
             s = self._s
             if step != s.step or s.phase != PLANNED or not s.placement:
                 s.message = f"step {step} is not awaiting confirmation (current step {s.step}, {s.phase})"
+                self._log("confirm_refused", step=step, current_step=s.step, phase=s.phase)
                 return self._changed()
             p = s.placement
             place = getattr(self.source, "place", None)

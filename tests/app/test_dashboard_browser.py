@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -30,10 +29,12 @@ def journal(dash) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def open_page(browser, dash):
-    page = browser.new_page(viewport={"width": 1400, "height": 900})
+def open_page(browser, dash, width: int = 1400, height: int = 900):
+    page = browser.new_page(viewport={"width": width, "height": height})
+    page.set_default_timeout(120_000)  # software WebGL on a busy 2-core machine is slow
     page.goto(dash.url)
-    page.wait_for_selector("canvas", timeout=60_000)
+    # The 3D view's canvas (the page also holds hidden plot canvases).
+    page.wait_for_function("[...document.querySelectorAll('canvas')].some(c => c.width > 100 && c.height > 100)")
     return page
 
 
@@ -51,7 +52,7 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
     dash = dashboard
     wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
     page = open_page(browser, dash)
-    page.get_by_text("Step 0").first.wait_for(timeout=60_000)
+    page.get_by_text("Step 0").first.wait_for()
     # The scene holds both clouds, the height map, the fitted rectangle and the proposed box.
     for key in ("picker_cloud", "container_cloud", "heightmap", "rectangle", "proposal", "outline"):
         assert key in dash.nodes, key
@@ -61,7 +62,7 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
     shot = page.screenshot(path=str(artifacts / "dashboard.png"))
     assert magenta_pixels(shot) > 200  # the proposed placement box is drawn on the canvas
     page.get_by_role("button", name="Confirm placed").click()
-    page.get_by_text("Step 1", exact=False).first.wait_for(timeout=60_000)
+    page.get_by_text("Step 1", exact=False).first.wait_for()
     confirms = [e for e in journal(dash) if e["event"] == "confirm"]
     assert [e["step"] for e in confirms] == [0]
     page.screenshot(path=str(artifacts / "dashboard-after-confirm.png"))
@@ -71,17 +72,24 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
 def test_two_clients_confirming_at_once_confirm_one_step(browser, dashboard):
     dash = dashboard
     wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
-    pages = [open_page(browser, dash) for _ in range(2)]
+    pages = [open_page(browser, dash, 900, 700) for _ in range(2)]
     for page in pages:
-        page.get_by_text("Step 0").first.wait_for(timeout=60_000)
-    buttons = [page.get_by_role("button", name="Confirm placed") for page in pages]
-    with ThreadPoolExecutor(2) as pool:  # both clicks leave before either is processed
-        list(pool.map(lambda b: b.dispatch_event("click"), buttons))
+        page.get_by_text("Step 0").first.wait_for()
+    # Both pages click at the same instant of the browser's clock, before either hears back.
+    at_ms = pages[0].evaluate("Date.now()") + 1500
     for page in pages:
-        page.get_by_text("Step 1").first.wait_for(timeout=60_000)
+        page.evaluate(
+            """at => setTimeout(() => [...document.querySelectorAll('button')]
+                   .find(b => b.textContent.includes('Confirm placed')).click(), at - Date.now())""",
+            at_ms,
+        )
+    for page in pages:
+        page.get_by_text("Step 1").first.wait_for()
     time.sleep(2)  # any second confirmation would have been processed by now
     assert dash.station.state().step == 1
-    assert [e["step"] for e in journal(dash) if e["event"] == "confirm"] == [0]
+    events = journal(dash)
+    assert [e["step"] for e in events if e["event"] == "confirm"] == [0]
+    assert [e["step"] for e in events if e["event"] == "confirm_refused"] == [0]  # the second press arrived
     for page in pages:
         page.close()
 
@@ -94,4 +102,4 @@ def test_foreign_origin_websocket_is_refused(dashboard):
     # A page served by the dashboard itself may connect.
     with websockets.sync.client.connect(url, origin=f"http://127.0.0.1:{dashboard.port}",
                                         subprotocols=["viser-v1"], open_timeout=10) as ws:
-        assert ws.protocol.state.name == "OPEN"
+        assert ws.response.status_code == 101  # the handshake went through
