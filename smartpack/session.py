@@ -21,6 +21,7 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import ObjectMeasurement, measure_object
 from smartpack.planning import get_planner
 from smartpack.planning.cost import Item, Placement
+from smartpack.recording import measurement_fields, placement_fields
 from smartpack.sources.base import FrameSource, SourceError
 from smartpack.station import StationConfig
 
@@ -306,8 +307,7 @@ class Station:
         if not m and not record_failure and m.code == failure_changed_from:
             return
         s.picker_index = self._record("picker", frame)
-        self._log("measurement", step=s.step, picker_frame=s.picker_index, code=m.code, reason=m.reason,
-                  **_measurement_fields(m), time_s=measure_s)
+        self._log("measurement", step=s.step, picker_frame=s.picker_index, **measurement_fields(m), time_s=measure_s)
         if not m:
             s.phase, s.placement = AWAIT_ITEM, None
             s.message = f"measurement {m.code}: {m.reason}"
@@ -317,20 +317,13 @@ class Station:
         p = self._plan(s.heightmap, item, self.config.planning, rng=self._rng_seed)
         p = replace(p, decision_s=time.perf_counter() - t0)
         s.placement = p
-        self._log("plan", step=s.step, container_frame=s.container_index, planner=self.planner_name, ok=bool(p),
-                  reason=p.reason, x_m=p.x_m, y_m=p.y_m, yaw_rad=p.yaw_rad, h_thres_m=p.h_thres_m, cost=p.cost,
-                  w_m=p.w_m, h_m=p.h_m, d_m=p.d_m, decision_s=p.decision_s)
+        self._log("plan", step=s.step, container_frame=s.container_index, seed=self._rng_seed,
+                  **placement_fields(replace(p, planner=p.planner or self.planner_name)))
         if p:
             s.phase = PLANNED
             s.message = f"place {s.item_name or 'the item'} as shown, then confirm"
         else:
             s.phase, s.message = NO_PLACEMENT, f"no feasible placement: {p.reason}"
-
-
-def _measurement_fields(m: ObjectMeasurement) -> dict:
-    if not m:
-        return {}
-    return {k: getattr(m, k) for k in ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "center_x_m", "center_y_m")}
 
 
 def placement_box_corners(p: Placement | PlacedItem) -> list[tuple[float, float]]:
