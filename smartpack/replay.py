@@ -11,6 +11,7 @@ stopped it is a warning, not an exception.
 from __future__ import annotations
 
 import math
+import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -23,11 +24,14 @@ from smartpack.measure import measure_object
 from smartpack.planning import get_planner
 from smartpack.planning.cost import Item
 from smartpack.recording import read_journal
-from smartpack.sources.playback import RecordingError, read_depth_frames
+from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
 from smartpack.station import StationConfig, load_config
 
 MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m")
-PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m", "cost")
+PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m")
+# The cost is the planner's score, not part of the decision: a change of its scale or offset that
+# leaves every placement where it was is reported as a note, and --check does not fail on it.
+NOTE_KEYS = ("cost",)
 # The journal keeps every float exactly (repr round trip); the tolerance only absorbs a journal
 # written with rounded values. Anything larger is a different decision.
 REL_TOL = 1e-9
@@ -59,6 +63,8 @@ class ReplayReport:
     measurements: int = 0
     plans: int = 0
     differences: list[Difference] = field(default_factory=list)
+    notes: list[Difference] = field(default_factory=list)
+    """Changes that leave the decisions as recorded (the plan's cost)."""
     warnings: list[str] = field(default_factory=list)
     stopped_at_seq: int | None = None
     """The first event that could not be replayed (its frame is missing or unreadable), if any."""
@@ -76,7 +82,8 @@ class ReplayReport:
     def to_dict(self) -> dict:
         return {
             "session": str(self.session), "events": self.events, "measurements": self.measurements,
-            "plans": self.plans, "differences": [str(d) for d in self.differences], "warnings": self.warnings,
+            "plans": self.plans, "differences": [str(d) for d in self.differences],
+            "notes": [str(d) for d in self.notes], "warnings": self.warnings,
             "stopped_at_seq": self.stopped_at_seq, "ended_cleanly": self.ended_cleanly,
             "replay_s": round(self.replay_s, 4), "frame_read_s": round(self.frame_read_s, 4),
         }
@@ -91,39 +98,68 @@ class _Frames:
 
     def __init__(self, path: Path):
         self.path = path
+        self._read_path = path
         self._it: Iterator[DepthFrame] | None = None
         self._next = 0
         self._last: tuple[int, DepthFrame] | None = None
+        self._tmp: tempfile.TemporaryDirectory | None = None
         self.read_s = 0.0
+        self.warnings: list[str] = []
+
+    def _salvage(self, exc: RecordingError) -> bool:
+        """Read on from the intact part of a damaged recording; False when nothing can be saved."""
+        if self._tmp is not None:
+            return False
+        self._tmp = tempfile.TemporaryDirectory(prefix="smartpack-salvage-")
+        try:
+            self._read_path, _ = salvage_copy(self.path, Path(self._tmp.name))
+            n = sum(1 for _ in read_depth_frames(self._read_path))
+        except RecordingError:
+            return False
+        if n == 0:
+            return False
+        self.warnings.append(f"{exc}; replaying the {n} frame(s) before the damage")
+        self._it, self._next = None, 0
+        return True
 
     def get(self, index: int) -> DepthFrame:
         if self._last is not None and self._last[0] == index:
             return self._last[1]
         if not self.path.exists():
             raise FrameUnavailable(f"{self.path.name}: missing (the journal refers to its frame {index})")
-        if self._it is None or index < self._next:
-            self._it, self._next = read_depth_frames(self.path), 0
         t0 = time.perf_counter()
         try:
-            while self._next <= index:
+            while True:
                 try:
-                    frame = next(self._it)
-                except StopIteration:
-                    raise FrameUnavailable(
-                        f"{self.path.name}: ends after {self._next} frames; the journal refers to frame {index}"
-                    ) from None
-                self._last = (self._next, frame)
-                self._next += 1
-        except RecordingError as exc:
-            raise FrameUnavailable(str(exc)) from None
+                    return self._advance(index)
+                except RecordingError as exc:
+                    if not self._salvage(exc):
+                        raise FrameUnavailable(str(exc)) from None
         finally:
             self.read_s += time.perf_counter() - t0
+
+    def _advance(self, index: int) -> DepthFrame:
+        if self._it is None or index < self._next:
+            self._it, self._next = read_depth_frames(self._read_path), 0
+        while self._next <= index:
+            try:
+                frame = next(self._it)
+            except StopIteration:
+                damaged = " (the rest is damaged)" if self._read_path != self.path else ""
+                raise FrameUnavailable(
+                    f"{self.path.name}: ends after {self._next} frames{damaged}; the journal refers to frame {index}"
+                ) from None
+            self._last = (self._next, frame)
+            self._next += 1
         return self._last[1]
 
     def close(self) -> None:
         if self._it is not None:
             self._it.close()
             self._it = None
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -197,6 +233,7 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
                 break
     finally:
         for c in cams.values():
+            report.warnings[len(warnings):len(warnings)] = c.warnings
             c.close()
     report.frame_read_s = sum(c.read_s for c in cams.values())
     report.replay_s = time.perf_counter() - t_start
@@ -228,14 +265,17 @@ def _replay_plan(report: ReplayReport, rec: dict, hm: HeightMap, m, item_name: s
     p = get_planner(name)(hm, item, config.planning, rng=seed)
     decision_s = time.perf_counter() - t0
     report.decisions.append({
-        "seq": seq, "step": step, "planner": name, "recorded": {k: rec.get(k) for k in ("ok", *PLAN_KEYS)},
-        "replayed": {"ok": bool(p), **{k: _num(getattr(p, k)) for k in PLAN_KEYS}}, "decision_s": decision_s,
+        "seq": seq, "step": step, "planner": name,
+        "recorded": {k: rec.get(k) for k in ("ok", *PLAN_KEYS, *NOTE_KEYS)},
+        "replayed": {"ok": bool(p), **{k: _num(getattr(p, k)) for k in (*PLAN_KEYS, *NOTE_KEYS)}},
+        "decision_s": decision_s,
     })
     if bool(rec.get("ok")) != bool(p):
         report.differences.append(Difference(seq, "plan", step, "ok", rec.get("ok"), bool(p)))
         return
     if not p:
         return
-    for key in PLAN_KEYS:
-        if key in rec and not _same(_num(rec[key]), float(getattr(p, key))):
-            report.differences.append(Difference(seq, "plan", step, key, rec[key], float(getattr(p, key))))
+    for keys, out in ((PLAN_KEYS, report.differences), (NOTE_KEYS, report.notes)):
+        for key in keys:
+            if key in rec and not _same(_num(rec[key]), float(getattr(p, key))):
+                out.append(Difference(seq, "plan", step, key, rec[key], float(getattr(p, key))))

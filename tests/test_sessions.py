@@ -19,7 +19,7 @@ from smartpack.geometry import DepthFrame
 from smartpack.recording import SessionRecorder, read_journal, resolve_session
 from smartpack.replay import replay_session
 from smartpack.session import NO_PLACEMENT, PLANNED, Station
-from smartpack.sources.playback import PlaybackSource, read_depth_frames
+from smartpack.sources.playback import PlaybackSource, RecordingError, read_depth_frames
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
 
@@ -127,7 +127,7 @@ def test_existing_session_is_never_overwritten(tmp_path, config):
 
 def test_sim_session_replays_with_no_difference(sim_session):
     report = replay_session(sim_session)
-    assert report.intact and report.ended_cleanly and not report.differences
+    assert report.intact and report.ended_cleanly and not report.differences, report.to_dict()
     assert report.plans == len(events(sim_session, "plan")) >= 3
     assert report.measurements == len(events(sim_session, "measurement"))
 
@@ -138,6 +138,7 @@ def test_replay_check_finds_a_changed_decision(session_copy):
     n = next(i for i, line in enumerate(lines) if '"event":"plan"' in line)
     rec = json.loads(lines[n])
     rec["x_m"] += 0.002
+    rec["cost"] += 1.0
     lines[n] = json.dumps(rec)
     m = next(i for i, line in enumerate(lines) if '"event":"measurement"' in line)
     rec = json.loads(lines[m])
@@ -146,6 +147,7 @@ def test_replay_check_finds_a_changed_decision(session_copy):
     journal.write_text("\n".join(lines) + "\n")
     report = replay_session(session_copy)
     assert {(d.event, d.key) for d in report.differences} == {("plan", "x_m"), ("measurement", "w_m")}
+    assert [(d.event, d.key) for d in report.notes] == [("plan", "cost")]  # the score alone is not a decision
     out = smartpack("replay", str(session_copy), "--check")
     assert out.returncode == 1, out.stderr
     assert "x_m recorded" in out.stdout and "2 difference(s)" in out.stdout
@@ -195,7 +197,7 @@ def test_kill_9_at_a_random_point_keeps_everything_before_it(tmp_path, trial):
     report = replay_session(root / "k")
     assert not report.ended_cleanly
     assert report.stopped_at_seq is None, report.warnings  # every frame the journal refers to is there
-    assert not report.differences
+    assert not report.differences, report.to_dict()
     assert report.plans == sum(r["event"] == "plan" for r in records)
 
 
@@ -223,7 +225,7 @@ def test_kill_inside_a_frame_append_rolls_back_to_the_last_frame(session_copy):
     after = list(read_depth_frames(db3))
     assert len(after) == len(before) and all(np.array_equal(a, b.depth_raw) for a, b in zip(before, after))
     report = replay_session(session_copy)
-    assert not report.differences and report.stopped_at_seq is None
+    assert not report.differences and report.stopped_at_seq is None, report.to_dict()
     assert digest(db3) == damaged  # reading never modifies a recording
 
 
@@ -255,7 +257,6 @@ def test_damaged_journal_line_ends_the_replay_there(session_copy):
     ("damage", "match"),
     [
         ("missing", "picker.db3: missing"),
-        ("truncated", "malformed"),
         ("foreign", "not a database"),
         ("empty", "empty file"),
     ],
@@ -264,8 +265,6 @@ def test_damaged_picker_recording_replays_up_to_it(session_copy, damage, match):
     db3 = session_copy / "picker.db3"
     if damage == "missing":
         db3.unlink()
-    elif damage == "truncated":
-        db3.write_bytes(db3.read_bytes()[: db3.stat().st_size // 2])
     elif damage == "foreign":
         db3.write_bytes(np.random.default_rng(0).bytes(8192))
     else:
@@ -276,6 +275,22 @@ def test_damaged_picker_recording_replays_up_to_it(session_copy, damage, match):
     assert len(report.warnings) == 1 and match in report.warnings[0] and "\n" not in report.warnings[0]
     out = smartpack("replay", str(session_copy), "--check")
     assert out.returncode == 0 and match in out.stderr  # nothing differs in what could be replayed
+
+
+def test_truncated_recording_replays_the_frames_before_the_damage(session_copy):
+    db3 = session_copy / "picker.db3"
+    n = len(list(read_depth_frames(db3)))
+    db3.write_bytes(db3.read_bytes()[: int(db3.stat().st_size * 0.8)])
+    damaged = digest(db3)
+    with pytest.raises(RecordingError, match="malformed"):
+        list(read_depth_frames(db3))
+    report = replay_session(session_copy)
+    assert 1 <= report.measurements < n and not report.differences
+    assert "malformed" in report.warnings[0] and "replaying the" in report.warnings[0]
+    assert f"ends after {report.measurements} frames (the rest is damaged)" in report.warnings[1]
+    measured = [r["seq"] for r in events(session_copy, "measurement")]
+    assert report.stopped_at_seq == measured[report.measurements]
+    assert digest(db3) == damaged
 
 
 def test_replay_bad_sessions_get_one_line_errors(tmp_path, session_copy):

@@ -30,6 +30,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         for d in report.differences:
             print(f"difference: {d}")
+        for d in report.notes:
+            print(f"note: {d} (the placement is as recorded)")
         state = "ended cleanly" if report.ended_cleanly else "no session_end (still running, or killed)"
         verdict = f"{len(report.differences)} difference(s)" if report.differences else "no difference"
         print(

@@ -18,7 +18,7 @@ from smartpack.realsense import rs
 # Non-real-time playback gives no end-of-file event: poll in short waits, and call the file ended
 # once the device reports it stopped; give up on a device that neither delivers nor stops.
 POLL_MS = 50
-STALL_TIMEOUT_MS = 5000
+STALL_TIMEOUT_MS = 20000  # a file never stalls this long but on a starved machine (load 9 on 2 cores: seconds)
 
 
 class RecordingError(ValueError):
@@ -167,7 +167,7 @@ class PlaybackSource:
     name = "playback"
 
     def __init__(self, config, picker: str | Path, container: str | Path, timeout_s: float | None = None):
-        from smartpack.sources.realsense import FRAME_TIMEOUT_S, StationCameras
+        from smartpack.sources.realsense import StationCameras
 
         self._tmp: tempfile.TemporaryDirectory | None = None
         self._devices = []  # a loaded device stays listed only while its handle lives
@@ -208,7 +208,7 @@ class PlaybackSource:
                     "and container recordings must come from two cameras"
                 )
             self._cameras = StationCameras(
-                "playback", ctx, serials, config, 0, FRAME_TIMEOUT_S if timeout_s is None else timeout_s
+                "playback", ctx, serials, config, 0, STALL_TIMEOUT_MS / 1000 if timeout_s is None else timeout_s
             )
         except BaseException:
             self.close()
@@ -229,3 +229,63 @@ class PlaybackSource:
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
+
+
+def salvage_copy(path: Path, directory: Path) -> tuple[Path, int]:
+    """A new recording in ``directory`` with the frames of a damaged ``path`` up to its first damage.
+
+    For a truncated or partly overwritten .db3: the SQLite header is made to agree with the file's
+    length, then the messages are copied in order until the first one that cannot be read, and the
+    copy is cut after the last complete frame. Returns the copy and the number of message rows
+    kept; RecordingError when not even the device description can be read.
+    """
+    import struct
+
+    src = directory / f"{path.stem}.damaged.db3"
+    shutil.copyfile(path, src)
+    try:
+        with open(src, "r+b") as f:
+            header = f.read(100)
+            if len(header) < 100 or not header.startswith(b"SQLite format 3\x00"):
+                raise RecordingError(f"{path}: not an SQLite file, nothing to salvage")
+            page = struct.unpack(">H", header[16:18])[0]
+            page = 65536 if page == 1 else page
+            pages = src.stat().st_size // page
+            f.truncate(pages * page)
+            f.seek(28)
+            f.write(struct.pack(">I", pages))  # the size in the header must not exceed the file
+        out = directory / path.name
+        db = sqlite3.connect(src)
+        try:
+            schema = db.execute("select sql from sqlite_master where sql is not null order by rowid").fetchall()
+            topics = db.execute("select * from topics").fetchall()
+            frame_topics = {tid for tid, name, *_ in topics if re.search(r"/image/", name)}
+            last_info = {tid for tid, name, *_ in topics if name.endswith("/image/camera_info")}
+        except sqlite3.DatabaseError as exc:
+            raise RecordingError(f"{path}: damaged beyond salvage ({exc})") from None
+        rows = []
+        while True:  # the recorders number messages 1, 2, 3, ...: read each until the first lost one
+            try:
+                row = db.execute("select * from messages where id = ?", (len(rows) + 1,)).fetchone()
+            except sqlite3.DatabaseError:
+                break
+            if row is None:
+                break
+            rows.append(row)
+        db.close()
+        # Cut after the last complete frame (its camera_info message comes last).
+        cut = max((k + 1 for k, r in enumerate(rows) if r[1] in last_info), default=0)
+        rows = [r for k, r in enumerate(rows) if k < cut or r[1] not in frame_topics]
+        out.unlink(missing_ok=True)
+        new = sqlite3.connect(out)
+        with new:
+            for (sql,) in schema:
+                new.execute(sql)
+            new.executemany(f"insert into topics values ({','.join('?' * len(topics[0]))})", topics)
+            new.executemany("insert into messages values (?, ?, ?, ?)", rows)
+        new.close()
+    except (OSError, IndexError) as exc:
+        raise RecordingError(f"{path}: damaged beyond salvage ({exc})") from None
+    finally:
+        src.unlink(missing_ok=True)
+    return out, len(rows)
