@@ -50,8 +50,11 @@ class ContainerLimits:
     max_fit_rms_ratio: float = 2.5  # floor/wall RMS over the sensor's expected RMS; beyond: not a plane
     fit_rms_floor_m: float = 0.0015  # ... plus this much for surface roughness and the z16 quantum
     rim_edge_bias_px: float = 0.5  # D435 edge fattening, mean 0.5 px (as picker.edge_bias_px)
+    empty_margin_m: float = 0.020  # "inside the walls": this far from every wall
+    max_stray_share: float = 0.01  # points off the floor inside the walls / floor points; beyond: not empty
     edge_jump_m: float = 0.015  # a depth step this large is an edge the stereo match fattens
     min_face_grazing_deg: float = 8.0  # rays grazing a face closer than this: depth steps of > 15 mm per pixel
+    max_step_share: float = 0.6  # face points whose depth changes by more than this share of edge_jump_m per pixel
 
 
 @dataclass(frozen=True)
@@ -90,6 +93,8 @@ class ContainerCalibration:
     """Largest deviation of the inner rectangle's corners from 90 deg."""
     floor_seen_share: float = math.nan
     """Floor area seen / configured L x W."""
+    stray_points: int = 0
+    """Points inside the walls that are neither floor nor wall (items, or noise)."""
     corner_note: str = ""
     """Which of the two valid corners became the origin, and why."""
 
@@ -339,6 +344,11 @@ def calibrate_container(
     rim_tol_img[vv, uu] = np.maximum(lim.inlier_sigma * sig, 0.003)
     below_img = ~rim_img & ~(h_img >= H - rim_tol_img)  # invalid, or lower than the rim
 
+    # Depth that changes by more than this per pixel is a surface seen at a grazing angle: stereo
+    # matching smears it toward the nearer neighbour (the simulator fattens it as an edge).
+    zb = cv2.blur(np.where(valid, z, 0.0), (5, 5))
+    step_px = np.maximum(np.abs(np.gradient(zb, axis=0)), np.abs(np.gradient(zb, axis=1)))
+    gentle = step_px[vv, uu] < lim.max_step_share * lim.edge_jump_m
     lines, fits = [], []
     for axis, other, half_a, half_o in ((a1, a2, halves[0], halves[1]), (a2, a1, halves[1], halves[0])):
         for sign in (+1.0, -1.0):
@@ -347,7 +357,7 @@ def calibrate_container(
             off = uv_all @ m - s0
             along = (uv_all - centre) @ other
             side_band = (off > -0.015) & (off < lim.wall_band_m) & (np.abs(along) < 0.8 * half_o)
-            line = _wall_from_face(P, h_all, uv_all, d, m, ring & side_band, H, lim)
+            line = _wall_from_face(P, h_all, uv_all, d, m, ring & side_band & gentle, H, lim)
             if line is None:
                 line = _wall_from_rim(K, rays, z, below_img, vv, uu, rim_sel & side_band, n, d, e1, e2, H, m, lim)
             if line is None:
@@ -430,6 +440,18 @@ def calibrate_container(
     info.update(T_container_camera=invert_T(T_cam_cont), inner_size_m=size, corner_note=note)
 
     # --- Acceptance. ---
+    # An empty container: nothing inside the walls above the floor, nothing below it.
+    pc = P @ T_cam_cont[:3, :3] - T_cam_cont[:3, 3] @ T_cam_cont[:3, :3]  # container frame
+    inside = (pc[:, 0] > lim.empty_margin_m) & (pc[:, 0] < L - lim.empty_margin_m)
+    inside &= (pc[:, 1] > lim.empty_margin_m) & (pc[:, 1] < W - lim.empty_margin_m)
+    band = np.maximum(lim.inlier_sigma * sig, 0.010)
+    stray = inside & ((pc[:, 2] > band) | (pc[:, 2] < -band))
+    info["stray_points"] = int(stray.sum())
+    if stray.sum() > lim.max_stray_share * floor_idx.size:
+        what = "above" if np.sum(pc[stray, 2] > 0) >= np.sum(pc[stray, 2] < 0) else "below"
+        return ContainerCalibration.failure(
+            f"the container is not empty: {int(stray.sum())} points {what} the floor inside the walls "
+            f"({stray.sum() / floor_idx.size:.1%} of the floor's; limit {lim.max_stray_share:.0%})", **info)
     for name, got, want in (("L", L, L_nom), ("W", W, W_nom), ("H", H, H_nom)):
         if abs(got - want) > lim.size_tolerance_m:
             return ContainerCalibration.failure(
@@ -530,12 +552,16 @@ def _wall_from_rim(K, rays, z_img, below_img, vv, uu, sel, n, d, e1, e2, H, m, l
     Xq = on_rim(u2[edge], v2[edge])
     Xp = X[edge]
     step = (Xq - Xp) @ (-m)  # one pixel inward, metres
-    # The edge lies between the two pixel centres. Where the depth jumps (the floor seen past the
-    # rim), stereo matching grows the rim by rim_edge_bias_px; across the convex edge to a visible
-    # inner face the depth is continuous and it does not.
-    jump = np.abs(z_img[v2[edge], u2[edge]] - z_img[v[edge], u[edge]]) > lim.edge_jump_m
-    jump |= z_img[v2[edge], u2[edge]] <= 0
-    off = (Xp + Xq) / 2 @ m + lim.rim_edge_bias_px * step * jump
+    # Where the depth jumps (the floor seen past the rim: the inner face is hidden), the edge lies
+    # between the two pixel centres on the rim plane, and stereo matching grows the rim by
+    # rim_edge_bias_px. Where it does not (the pixel past the edge is on the inner face, seen at a
+    # grazing angle), that pixel's own point is on the face: its offset is the wall's (a wall
+    # is assumed vertical here).
+    zq = z_img[v2[edge], u2[edge]]
+    jump = (np.abs(zq - z_img[v[edge], u[edge]]) > lim.edge_jump_m) | (zq <= 0)
+    Pq = rays[v2[edge], u2[edge]] * zq[:, None]
+    face_off = np.stack([Pq @ e1, Pq @ e2], axis=1) @ m
+    off = np.where(jump, (Xp + Xq) / 2 @ m + lim.rim_edge_bias_px * step, face_off)
     along = (Xp + Xq) / 2 @ np.array([-m[1], m[0]])
     keep = np.ones(off.size, bool)
     for _ in range(3):  # a robust line off = a + b * along

@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "smartpack.commands.demo",
     "app.commands",
     "smartpack.commands.simulate",
+    "smartpack.commands.calibrate",
     "smartpack.commands.record",
     "smartpack.commands.replay",
     "smartpack.commands.export",
