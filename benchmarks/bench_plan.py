@@ -16,6 +16,7 @@ Every planner packs the same item sequences with the same operator-error and sen
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import platform
@@ -61,37 +62,41 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
     else:
         config = station_for(base, (0.4, 0.4, 0.4), margin_m=0.0)
         operator, sensing = SimulatedOperator(0.0, 0.0), "ideal"
-    import dataclasses
-
     config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, resolution_m=resolution_m))
     size = config.container.inner_size_m
     streams = np.random.SeedSequence([seed, 0 if name == "catalog" else 1]).spawn(n)
     out = {}
-    for planner in planners:
+    for spec in planners:
+        planner, _, variant = spec.partition(":")
+        run_config = config
+        if variant == "literal":  # eq. (1) read literally: no wall segments
+            run_config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, eq1_walls="none"))
         t0 = time.perf_counter()
-        occ, dec, hmt, placed, reasons = [], [], [], [], []
+        occ, dec, hmt, placed, reasons, unstable = [], [], [], [], [], 0
         for c, ss in enumerate(streams):
             items_ss, run_ss = ss.spawn(2)
             if name == "catalog":
                 items = catalog_stream(np.random.default_rng(items_ss), size)
             else:
                 items = random_cube_items(200, np.random.default_rng(items_ss))
-            r = pack_container(items, config, planner, operator=operator, sensing=sensing,
+            r = pack_container(items, run_config, planner, operator=operator, sensing=sensing,
                                rng=np.random.default_rng(run_ss), seq=str(c))
             occ.append(r.occupancy)
             dec.extend(r.decision_s)
             hmt.extend(r.heightmap_s)
             placed.append(r.items_placed)
             reasons.append(r.closed_reason)
+            unstable += r.unstable
             if progress:
-                print(f"bench_plan: {name} {planner} {c + 1}/{n}: occupancy {100 * r.occupancy:.1f}%",
+                print(f"bench_plan: {name} {spec} {c + 1}/{n}: occupancy {100 * r.occupancy:.1f}%",
                       file=sys.stderr, flush=True)
-        out[planner] = {
+        out[spec] = {
             "occupancy": stats(occ),
             "decision_ms": stats(np.asarray(dec) * 1e3),
             "heightmap_ms": stats(np.asarray(hmt) * 1e3),
             "items_placed": stats(placed),
             "decisions": len(dec),
+            "unstable_share": unstable / max(sum(placed), 1),
             "wall_s": time.perf_counter() - t0,
             "occupancy_per_container": occ,
             "closed": reasons,
@@ -110,21 +115,21 @@ def markdown(results: dict) -> str:
                      f"{w['sensing']} sensing, {w['resolution_mm']:g} mm cells")
         lines.append("")
         lines.append("| planner | occupancy mean | std | min | max | decision ms mean | std | min | max | median |"
-                     " items/container |")
-        lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
+                     " items/container | would tip |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for planner, r in w["planners"].items():
             o, d = r["occupancy"], r["decision_ms"]
             lines.append(
                 f"| {planner} | {100 * o['mean']:.1f}% | {100 * o['std']:.1f} | {100 * o['min']:.1f} | "
                 f"{100 * o['max']:.1f} | {d['mean']:.1f} | {d['std']:.1f} | {d['min']:.1f} | {d['max']:.1f} | "
-                f"{d['median']:.1f} | {r['items_placed']['mean']:.1f} |"
+                f"{d['median']:.1f} | {r['items_placed']['mean']:.1f} | {100 * r['unstable_share']:.1f}% |"
             )
         if name == "catalog":
             lines.append(f"| paper (DE, Table 2) | {100 * PAPER['occupancy_mean']:.1f}% | | | | "
-                         f"{PAPER['decision_ms_mean']:.1f} | | | {PAPER['decision_ms_max']:.1f} | | |")
+                         f"{PAPER['decision_ms_mean']:.1f} | | | {PAPER['decision_ms_max']:.1f} | | | |")
             hm = next(iter(w["planners"].values()))["heightmap_ms"]
             lines.append("")
-            lines.append(f"Height map from the rendered frame (not in the decision time): "
+            lines.append(f"Sensing (D435 render + height map, not in the decision time): "
                          f"{hm['mean']:.1f} ms mean, {hm['max']:.1f} ms max.")
         lines.append("")
     return "\n".join(lines)
@@ -132,7 +137,8 @@ def markdown(results: dict) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--planners", default=",".join(PLANNERS), help="comma-separated (default: all)")
+    parser.add_argument("--planners", default=",".join(PLANNERS),
+                        help="comma-separated; NAME:literal reads eq. (1) literally (default: all)")
     parser.add_argument("--catalog-containers", type=int, default=10, help="0 skips the catalog workload")
     parser.add_argument("--rs-sequences", type=int, default=100, help="0 skips the RS-like workload")
     parser.add_argument("--resolution-mm", type=float, default=2.0)
@@ -141,7 +147,7 @@ def main(argv=None) -> int:
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
-    unknown = [p for p in planners if p not in PLANNERS]
+    unknown = [p for p in planners if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal")]
     if unknown:
         print(f"bench_plan: unknown planner {unknown[0]!r} (expected: {', '.join(PLANNERS)})", file=sys.stderr)
         return 2

@@ -195,3 +195,23 @@ def test_bad_items_are_refused(kwargs, match):
 def test_unknown_planner():
     with pytest.raises(ValueError, match="unknown planner 'nope'"):
         get_planner("nope")
+
+
+@pytest.mark.parametrize(
+    "blocks, stable",
+    [
+        ([(0, 0, 10, 10)], False),  # one corner
+        ([(0, 0, 10, 10), (40, 40, 50, 50)], True),  # two opposite corners: the diagonal carries the centre
+        ([(0, 0, 50, 10)], False),  # one edge
+        ([(0, 0, 50, 10), (0, 40, 50, 50)], True),  # two opposite edges: a bridge
+        ([(20, 20, 30, 30)], True),  # under the centre
+        ([(0, 0, 10, 10), (0, 40, 10, 50), (40, 0, 50, 10)], True),  # three corners
+    ],
+)
+def test_centre_over_support(blocks, stable):
+    from smartpack.planning.smart import _centre_supported
+
+    s = np.zeros((50, 50), bool)
+    for i0, j0, i1, j1 in blocks:
+        s[i0:i1, j0:j1] = True
+    assert _centre_supported(s, 1.0) is stable

@@ -43,6 +43,14 @@ def test_world_rest_height_and_exact_height_map():
     assert hm.heights_m[50:, :].max() == 0
 
 
+def test_world_stability_is_centre_over_support():
+    w = World(CRATE, [PlacedBox(0.1, 0.1, 0.1, 0.05, 0.05, 0.0), PlacedBox(0.1, 0.1, 0.1, 0.25, 0.25, 0.0)])
+    assert w.is_stable(PlacedBox(0.2, 0.2, 0.05, 0.05, 0.05, 0.0))  # on the floor
+    assert not w.is_stable(PlacedBox(0.2, 0.1, 0.05, 0.14, 0.05, 0.1))  # overhangs the first box's edge
+    assert w.is_stable(PlacedBox(0.3, 0.3, 0.05, 0.15, 0.15, 0.1))  # bridges the two diagonally
+    assert not w.is_stable(PlacedBox(0.1, 0.1, 0.05, 0.15, 0.05, 0.3))  # nothing at that height
+
+
 def test_operator_error_is_bounded_and_walls_push_back():
     op = SimulatedOperator(0.003, math.radians(3))
     rng = np.random.default_rng(0)

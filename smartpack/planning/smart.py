@@ -30,16 +30,17 @@ class SmartParams:
 
     w_top: float = 1.0  # the item's top height / H_max: pack low first (paper criterion 1)
     w_waste: float = 2.0  # mean empty gap under the item / H_max (ARCHITECTURE.md, planning notes)
-    w_contact: float = 0.3  # share of side area against walls or neighbours (planning notes)
-    w_level: float = 0.1  # share of the border whose height matches the item's top (planning notes)
+    w_contact: float = 1.0  # share of side area against walls or neighbours (planning notes)
+    w_level: float = 0.5  # share of the border whose height matches the item's top (planning notes)
     w_corner: float = 0.05  # (x + y) / (L + W): a mild preference for the origin corner (planning notes)
     justify_tol_m: float = 0.003  # a side is blocked when the neighbour window is this much higher
     support_tol_m: float = 0.010  # a cell supports the item when this close below its rest height
     quadrant_min: float = 0.05  # share of a footprint quadrant that must be supported
     level_tol_m: float = 0.005  # a neighbour cell is level with the item's top within this
     batch: int = 128  # candidates scored in full at a time, best cheap score first
-    split_d_frac: float = 0.0  # items up to this share of H_max pack from the far corner (0: off)
-    w_rest_short: float = 1.0  # weight of the rest height for items packed from the far corner
+    hull_margin_m: float = 0.005  # the centre must lie this far inside the support's convex hull
+    hull_tests: int = 64  # exact hull tests per batch at most (quadrant support needs none)
+    top_k: int = 8  # stable positions kept per orientation
 
 
 _WALL_M = 10.0  # height standing in for the walls around the grid
@@ -61,7 +62,7 @@ def plan_smart(
     L, W, H = hm.container_size_m
     heights = hm.heights_m
     padded = np.pad(heights, 1, constant_values=_WALL_M)
-    best = None
+    ranked: list[tuple] = []
     for o in orientations(hm, item, config.margin_m, config.yaws):
         M = o.M
         if M.size == 0:
@@ -85,24 +86,18 @@ def plan_smart(
         ax, ay = o.kx - 2 * mx, o.ky - 2 * my
         S = window_sum(heights, ax, ay)
         gap = ell - S[ii + my, jj + mx] / (ax * ay)
-        if P.split_d_frac > 0 and item.d_m <= P.split_d_frac * H:
-            corner = (L - x + W - y) / (L + W)
-            w_top = P.w_rest_short
-        else:
-            corner = (x + y) / (L + W)
-            w_top = P.w_top
-        cheap = w_top * (ell + item.d_m) / H + P.w_waste * gap / H + P.w_corner * corner
+        corner = (x + y) / (L + W)
+        cheap = P.w_top * (ell + item.d_m) / H + P.w_waste * gap / H + P.w_corner * corner
         order = np.argsort(cheap, kind="stable")
         for start in range(0, len(order), P.batch):
             sel = order[start : start + P.batch]
-            found = _score_batch(
-                padded, o, item, P, ii[sel], jj[sel], ell[sel], cheap[sel], mx, my, x[sel], y[sel]
-            )
-            if found is not None:
-                score, k = found
-                if best is None or score < best[0]:
-                    best = (score, o, float(x[sel][k]), float(y[sel][k]), float(ell[sel][k]))
+            score = _score_batch(padded, o, item, P, ii[sel], jj[sel], ell[sel], cheap[sel], mx, my, r)
+            if np.isfinite(score).any():
+                for k in np.argsort(score)[: P.top_k]:
+                    if np.isfinite(score[k]):
+                        ranked.append((float(score[k]), o, float(x[sel][k]), float(y[sel][k]), float(ell[sel][k])))
                 break
+    best = min(ranked, key=lambda c: c[0]) if ranked else None
     dt = time.perf_counter() - t0
     if best is None:
         return Placement(
@@ -113,14 +108,13 @@ def plan_smart(
     return Placement(x, y, o.yaw_rad, ell, score, item.w_m, item.h_m, item.d_m, "", dt, "smart")
 
 
-def _score_batch(padded, o, item, P: SmartParams, ii, jj, ell, cheap, mx, my, x, y):
-    """(best score, index) among the batch's stable positions, or None if none is stable."""
+def _score_batch(padded, o, item, P: SmartParams, ii, jj, ell, cheap, mx, my, res_m: float) -> np.ndarray:
+    """Full scores of a batch of positions; inf where the item would not rest stably."""
     kx, ky = o.kx, o.ky
-    score = np.full(len(ii), np.inf)
     d = item.d_m
     # Padded coordinates: window (i, j) starts at padded (i + 1, j + 1).
     I0, J0 = ii + 1, jj + 1
-    stable = np.zeros(len(ii), bool)
+    quads = np.zeros(len(ii), bool)
     levels = np.floor(ell / _LEVEL_M).astype(np.int64)
     for lv in np.unique(levels):
         g = np.nonzero(levels == lv)[0]
@@ -135,21 +129,59 @@ def _score_batch(padded, o, item, P: SmartParams, ii, jj, ell, cheap, mx, my, x,
             for b0, b1 in ((qj0, cj_hi), (cj, qj1)):
                 area = (a1 - a0) * (b1 - b0)
                 ok &= _rect(sup, a0, b0, a1, b1) >= np.maximum(P.quadrant_min * area, 1)
-        stable[g] = ok
-    if not stable.any():
-        return None
-    g = np.nonzero(stable)[0]
-    i0, j0, e = I0[g], J0[g], ell[g][:, None]
+        quads[g] = ok
+    e = ell[:, None]
     ar_y, ar_x = np.arange(ky), np.arange(kx)
     # Border cells one cell outside the window: left and right columns, bottom and top rows.
     border = np.concatenate([
-        padded[i0[:, None] + ar_y, (j0 - 1)[:, None]],
-        padded[i0[:, None] + ar_y, (j0 + kx)[:, None]],
-        padded[(i0 - 1)[:, None], j0[:, None] + ar_x],
-        padded[(i0 + ky)[:, None], j0[:, None] + ar_x],
+        padded[I0[:, None] + ar_y, (J0 - 1)[:, None]],
+        padded[I0[:, None] + ar_y, (J0 + kx)[:, None]],
+        padded[(I0 - 1)[:, None], J0[:, None] + ar_x],
+        padded[(I0 + ky)[:, None], J0[:, None] + ar_x],
     ], axis=1)
     contact = np.clip((border - e) / d, 0.0, 1.0).mean(axis=1)
     level = (np.abs(border - (e + d)) <= P.level_tol_m).mean(axis=1)
-    score[g] = cheap[g] - P.w_contact * contact - P.w_level * level
-    k = int(np.argmin(score))
-    return float(score[k]), k
+    score = cheap - P.w_contact * contact - P.w_level * level
+    # Support in all four quadrants puts the centre inside the support's convex hull; the others
+    # get the exact test, best score first, until enough stable positions are found.
+    accepted, tested = 0, 0
+    for k in np.argsort(score, kind="stable"):
+        if accepted >= P.top_k:
+            score[k] = np.inf
+            continue
+        if quads[k]:
+            accepted += 1
+            continue
+        if tested >= P.hull_tests:
+            score[k] = np.inf
+            continue
+        tested += 1
+        win = padded[I0[k] + my : I0[k] + ky - my, J0[k] + mx : J0[k] + kx - mx] >= ell[k] - P.support_tol_m
+        if _centre_supported(win, P.hull_margin_m / res_m):
+            accepted += 1
+        else:
+            score[k] = np.inf
+    return score
+
+
+def _centre_supported(support: np.ndarray, margin_cells: float) -> bool:
+    """True when the window's centre lies inside the convex hull of the supported cells by ``margin_cells``.
+
+    Cell (row i, col j) is the square [j, j + 1) x [i, i + 1); the hull of the supported squares
+    is the hull of each row's outermost squares' corners.
+    """
+    rows, cols = support.shape
+    any_row = support.any(axis=1)
+    if not any_row.any():
+        return False
+    i = np.nonzero(any_row)[0]
+    left = np.argmax(support[i], axis=1)
+    right = cols - np.argmax(support[i, ::-1], axis=1)
+    pts = np.concatenate([
+        np.column_stack([left, i]), np.column_stack([left, i + 1]),
+        np.column_stack([right, i]), np.column_stack([right, i + 1]),
+    ]).astype(np.float32)
+    hull = cv2.convexHull(pts)
+    if len(hull) < 3:
+        return False
+    return cv2.pointPolygonTest(hull, (cols / 2.0, rows / 2.0), True) >= margin_cells

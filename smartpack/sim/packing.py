@@ -34,6 +34,8 @@ class ContainerResult:
     """Time to build each height map (rendered sensing: from the frame; ideal: exact)."""
     closed_reason: str
     boxes: tuple[PlacedBox, ...]
+    unstable: int = 0
+    """Placed boxes whose centre is not over what they rest on: in reality they would tip."""
 
 
 def station_for(config: StationConfig, container_size_m=None, margin_m=None) -> StationConfig:
@@ -68,7 +70,8 @@ def pack_container(
     """Pack ``items`` in arrival order until one has no feasible placement (no skipping).
 
     An item whose resting pose would rise above H_max (the operator's error put it on a
-    neighbour's edge) also closes the container and is not counted.
+    neighbour's edge) also closes the container and is not counted. The simulated world does not
+    tip items over; ``ContainerResult.unstable`` counts the placements that would tip.
 
     Args:
         items: the arrival sequence (an iterable may be longer than what fits).
@@ -97,6 +100,7 @@ def pack_container(
     decisions: list[float] = []
     hm_times: list[float] = []
     reason = "no more items"
+    unstable = 0
     for n, item in enumerate(items):
         if n >= max_items:
             reason = f"stopped after {max_items} items"
@@ -123,9 +127,11 @@ def pack_container(
                 "above H_max"
             )
             break
+        unstable += not world.is_stable(box)
         world.add(box)
     return ContainerResult(
-        seq, world.occupancy(), len(world.boxes), tuple(decisions), tuple(hm_times), reason, tuple(world.boxes)
+        seq, world.occupancy(), len(world.boxes), tuple(decisions), tuple(hm_times), reason, tuple(world.boxes),
+        unstable,
     )
 
 

@@ -70,6 +70,53 @@ def footprints_overlap(a: PlacedBox, b: PlacedBox) -> bool:
     return True
 
 
+def _clip(subject: np.ndarray, clipper: np.ndarray) -> np.ndarray:
+    """Sutherland-Hodgman: the part of convex polygon ``subject`` inside convex ``clipper`` (CCW)."""
+    out = subject
+    for k in range(len(clipper)):
+        a, b = clipper[k], clipper[(k + 1) % len(clipper)]
+        if len(out) == 0:
+            break
+        inp, out = out, []
+        side = (b[0] - a[0]) * (inp[:, 1] - a[1]) - (b[1] - a[1]) * (inp[:, 0] - a[0])
+        for i in range(len(inp)):
+            j = (i + 1) % len(inp)
+            if side[i] >= 0:
+                out.append(inp[i])
+            if (side[i] >= 0) != (side[j] >= 0):
+                t = side[i] / (side[i] - side[j])
+                out.append(inp[i] + t * (inp[j] - inp[i]))
+        out = np.array(out).reshape(-1, 2)
+    return out
+
+
+def _inside_hull(point: np.ndarray, points: np.ndarray, tol: float = 1e-9) -> bool:
+    """True when ``point`` lies inside the convex hull of ``points`` (2-D), strictly by ``tol``."""
+    if len(points) < 3:
+        return False
+    pts = sorted(map(tuple, np.round(points, 12)))
+
+    def cross(o, a, b) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    def half(seq):
+        h: list = []
+        for q in seq:
+            while len(h) >= 2 and cross(h[-2], h[-1], q) <= 0:
+                h.pop()
+            h.append(q)
+        return h
+
+    hull = half(pts)[:-1] + half(pts[::-1])[:-1]
+    if len(hull) < 3:
+        return False
+    for k in range(len(hull)):
+        a, b = hull[k], hull[(k + 1) % len(hull)]
+        if cross(a, b, point) <= tol:
+            return False
+    return True
+
+
 def crate_shapes(container_size_m: tuple[float, float, float], wall_m: float = 0.01) -> list[Box]:
     """Floor and four walls of a crate whose inside is ``container_size_m``, as thin boxes."""
     L, W, H = container_size_m
@@ -97,6 +144,22 @@ class World:
             if other.z_top_m > z and footprints_overlap(box, other):
                 z = other.z_top_m
         return z
+
+    def is_stable(self, box: PlacedBox, tol_m: float = 0.005) -> bool:
+        """True when the box's centre lies over the convex hull of what it rests on (the floor counts).
+
+        Supports are the boxes whose tops are within ``tol_m`` of the box's bottom.
+        """
+        if box.z_bottom_m <= tol_m:
+            return True
+        contact = []
+        corners = box.corners_xy()
+        for other in self.boxes:
+            if abs(other.z_top_m - box.z_bottom_m) <= tol_m and footprints_overlap(box, other):
+                contact.append(_clip(corners, other.corners_xy()))
+        if not contact:
+            return False
+        return _inside_hull(np.array([box.x_m, box.y_m]), np.concatenate(contact))
 
     def add(self, box: PlacedBox) -> None:
         self.boxes.append(box)
