@@ -34,6 +34,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-record", action="store_true", help="do not record this session")
     p.set_defaults(handler=run_serve)
 
+    r = sub.add_parser("review", help="review a recorded session in the browser (read-only)")
+    r.add_argument("session", help="a session name under --recordings, or a session directory")
+    r.add_argument("--recordings", type=Path, default=Path("recordings"))
+    r.add_argument("--host", default="127.0.0.1")
+    r.add_argument("--port", type=int, default=8080)
+    r.add_argument("--token", default=None, help="access token (generated when --host is not loopback)")
+    r.add_argument("--allow-origin", action="append", default=[], metavar="URL")
+    r.set_defaults(handler=run_review)
+
 
 def _is_loopback(host: str) -> bool:
     if host == "localhost":
@@ -75,33 +84,69 @@ def _open_recorder(args, config):
     return recording.SessionRecorder(args.recordings, args.session, config)
 
 
+def _token(args) -> str:
+    if args.token is None and not _is_loopback(args.host):
+        import secrets
+
+        return secrets.token_urlsafe(16)
+    return args.token or ""
+
+
+def _warn_remote(args) -> None:
+    if not _is_loopback(args.host):
+        print(f"smartpack {args.command}: warning: listening on {args.host}: anyone who can reach this machine "
+              "and holds the token can use it", file=sys.stderr)
+
+
+def _wait_for_stop() -> None:
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+
+
+def run_review(args: argparse.Namespace) -> int:
+    from smartpack.review_states import load_session
+
+    session = load_session(args.session, args.recordings)
+    for warning in session.warnings:
+        print(f"smartpack review: warning: {warning}", file=sys.stderr)
+    _warn_remote(args)
+    from app.review import Review
+
+    review = Review(session, host=args.host, port=args.port, token=_token(args),
+                    allowed_origins=tuple(args.allow_origin))
+    print(f"Smart Pack review of {session.path} ({len(session.states)} decisions): {review.url}", flush=True)
+    try:
+        _wait_for_stop()
+    finally:
+        review.stop()
+    return 0
+
+
 def run_serve(args: argparse.Namespace) -> int:
     from smartpack.session import Station
     from smartpack.station import load_config
 
     config = load_config(args.config)
-    if not _is_loopback(args.host):
-        print(f"smartpack serve: warning: listening on {args.host}: anyone who can reach this machine and holds "
-              "the token can operate the station", file=sys.stderr)
+    _warn_remote(args)
     source = _open_source(args, config)
     recorder = _open_recorder(args, config)
     station = Station(config, source, recorder, planner=args.planner)
 
     from app.dashboard import Dashboard
 
-    dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
+    dash = Dashboard(station, host=args.host, port=args.port, token=_token(args),
                      allowed_origins=tuple(args.allow_origin))
     print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
     if dash.port != args.port:
         print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     dash.start()
     try:
-        while not stop.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        pass
+        _wait_for_stop()
     finally:
         dash.stop()
         source.close()

@@ -1,0 +1,81 @@
+"""Review mode in a real browser: stepping through a recorded session, read-only."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from app.review import Review
+from smartpack.recording import SessionRecorder
+from smartpack.review_states import load_session
+from smartpack.session import Station
+from smartpack.sources.sim import SimSource
+from smartpack.station import StationConfig
+
+from .conftest import free_port
+from .test_dashboard_browser import open_page
+
+SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("recordings")
+    cfg = StationConfig()
+    with SessionRecorder(root, "review-test", cfg) as rec:
+        station = Station(cfg, SimSource(cfg, rng=9), rec)
+        st = station.start()
+        for _ in range(2):
+            st = station.confirm(st.step)
+        station.skip()
+    return root / "review-test"
+
+
+def test_session_reads_back_as_recorded(recorded):
+    session = load_session(recorded)
+    assert [s.step for s in session.states] == [0, 1, 2, 2]
+    assert [len(s.placed) for s in session.states] == [0, 1, 2, 2]
+    assert "skipped" in session.states[-1].message
+    assert all(s.picker_frame is not None and s.container_frame is not None for s in session.states)
+    assert session.states[1].placed[0].x_m == pytest.approx(session.states[0].placement.x_m)
+
+
+def review_page(browser, session):
+    review = Review(session, port=free_port())
+    page = open_page(browser, review)
+    return review, page
+
+
+def test_review_steps_through_a_session(browser, recorded, artifacts):
+    review, page = review_page(browser, load_session(recorded))
+    try:
+        n = len(review.session.states)
+        page.get_by_text(f"decision 1 of {n}").first.wait_for()
+        page.get_by_role("button", name="Next").click()
+        page.get_by_text(f"decision 2 of {n}").first.wait_for()
+        page.get_by_text("step 0 confirmed").first.wait_for()
+        assert "proposal" in review.view.nodes and "container_cloud" in review.view.nodes
+        # Read-only: none of the operator's buttons exist in review mode.
+        assert page.get_by_role("button", name="Confirm placed").count() == 0
+        page.get_by_role("button", name="Play").click()
+        page.get_by_text(f"decision {n} of {n}").first.wait_for()
+        page.screenshot(path=str(artifacts / "review.png"))
+    finally:
+        page.close()
+        review.stop()
+
+
+def test_review_the_sample_session(browser):
+    session = load_session(SAMPLE)
+    assert len(session.states) >= 3 and not session.warnings
+    review, page = review_page(browser, session)
+    try:
+        n = len(session.states)
+        page.get_by_text(f"decision 1 of {n}").first.wait_for()
+        for k in range(2, 4):
+            page.get_by_role("button", name="Next").click()
+            page.get_by_text(f"decision {k} of {n}").first.wait_for()
+    finally:
+        page.close()
+        review.stop()
