@@ -103,7 +103,8 @@ def test_a_camera_that_stops_delivering_times_out(recordings):
     cam.frame()
     cam.playback.pause()
     with pytest.raises(SourceError, match=r"picker recording .*no frame for 0.3 s \(unplugged\?\)"):
-        cam.frame()
+        for _ in range(3):  # frames the player queued before the pause still arrive; then nothing does
+            cam.frame()
     cam.close()
     with pytest.raises(SourceError, match="closed"):
         cam.frame()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from smartpack.recording import resolve_session
 from smartpack.replay import load_session_config
-from smartpack.review import session_summary, summary_csv
+from smartpack.summary import session_summary, summary_csv
 
 
 def register(sub: argparse._SubParsersAction) -> None:

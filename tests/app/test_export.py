@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 
 from smartpack.recording import SessionRecorder
-from smartpack.review import CSV_COLUMNS
 from smartpack.session import PLANNED, Station
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
+from smartpack.summary import CSV_COLUMNS
 
 
 @pytest.fixture(scope="module")
