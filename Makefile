@@ -1,5 +1,5 @@
 # Smart Pack: set-up, run and test on a fresh Debian/Ubuntu machine with Python 3.11.
-#   make run    set up, then start the station on the simulator
+#   make run    set up, then start the dashboard on the simulated station (http://127.0.0.1:8080)
 #   make test   set up, then run the whole test suite
 PYTHON ?= python3.11
 VENV   := .venv
@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 setup: system-deps $(STAMP)
 
 run: setup
-	$(BIN)/smartpack demo
+	$(BIN)/smartpack serve
 
 test: setup
 	$(BIN)/python -m pytest

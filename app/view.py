@@ -68,8 +68,8 @@ class StationView:
         L, W, H = self.config.container.inner_size_m
         # From the operator's side, high enough to see into the crate and the held item beside it.
         # The panel covers the right of the page: aim right of the middle of crate and picker.
-        client.camera.position = (L / 2 + 0.3, -1.15, 1.55)
-        client.camera.look_at = (L / 2 + 0.5, W / 2, 0.35)
+        client.camera.position = (L / 2 + 0.35, -0.75, 1.2)
+        client.camera.look_at = (L / 2 + 0.5, W / 2, 0.3)
         client.camera.up_direction = (0.0, 0.0, 1.0)
 
     def _draw_static(self) -> None:
