@@ -194,12 +194,25 @@ def _ransac_plane(P: np.ndarray, threshold_m: float, iterations: int, seed: int)
     return model[:3] / norm, float(model[3] / norm), np.asarray(idx, dtype=np.int64)
 
 
-def _largest_component(mask: np.ndarray) -> np.ndarray:
+def _components(mask: np.ndarray, priors: list[tuple[float, float]], min_px: int = 2000):
+    """The connected regions of ``mask`` (closed by 3x3) of at least ``min_px`` pixels, each with a tier:
+    the index of the first prior pixel (u, v) the region holds, or ``len(priors)`` for none."""
     closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) & mask
     n, labels, stats, _ = cv2.connectedComponentsWithStats(closed.astype(np.uint8), connectivity=8)
-    if n < 2:
-        return np.zeros_like(mask)
-    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    out = []
+    for label in range(1, n):
+        if stats[label, cv2.CC_STAT_AREA] < min_px:
+            continue
+        tier = len(priors)
+        for i, (pu, pv) in enumerate(priors):
+            u0, v0 = int(round(pu)), int(round(pv))
+            if 0 <= u0 < mask.shape[1] and 0 <= v0 < mask.shape[0]:
+                window = labels[max(v0 - 4, 0): v0 + 5, max(u0 - 4, 0): u0 + 5]
+                if np.count_nonzero(window == label) * 2 > window.size:
+                    tier = i
+                    break
+        out.append((labels == label, tier))
+    return out
 
 
 def _line_intersection(l1: tuple[np.ndarray, float], l2: tuple[np.ndarray, float]) -> np.ndarray:
@@ -239,11 +252,18 @@ def calibrate_container(
     tol_inv = lim.inlier_sigma * cam.subpixel_rms_px / (K.fx * cam.baseline_m)  # inlier band in 1/z
     area_px = (z[vv, uu] / K.fx) * (z[vv, uu] / K.fy)  # pixel footprint facing the camera, m^2
 
-    # --- Floor: the largest connected plane facing the camera. ---
+    # --- Floor: a connected plane facing the camera. Where the configured container's floor centre
+    # (else the image centre) lies on such a plane, that one; else the largest. A larger plane
+    # around the container (the ground, a table) is then not taken for its floor. ---
+    T_cam_nom = invert_T(cam.T)
+    prior_c = T_cam_nom[:3, :3] @ np.array([L_nom / 2, W_nom / 2, 0.0]) + T_cam_nom[:3, 3]
+    priors = [(K.width / 2, K.height / 2)]
+    if prior_c[2] > 0:
+        priors.insert(0, (prior_c[0] / prior_c[2] * K.fx + K.ppx, prior_c[1] / prior_c[2] * K.fy + K.ppy))
     thr = max(lim.inlier_sigma * float(np.median(sig)), 0.004)
     remaining = np.arange(P.shape[0])
     best = None
-    for _ in range(3):
+    for _ in range(4):
         if remaining.size < 1000:
             break
         sub = remaining[rng.choice(remaining.size, min(lim.ransac_points, remaining.size), replace=False)]
@@ -261,13 +281,13 @@ def calibrate_container(
             continue
         mask = np.zeros(z.shape, bool)
         mask[vv[members], uu[members]] = True
-        comp = _largest_component(mask)
-        count = int(comp.sum())
-        if best is None or count > best[3]:
-            best = (n, d, comp, count)
+        for comp, tier in _components(mask, priors):
+            count = int(comp.sum())
+            if best is None or (tier, -count) < (best[4], -best[3]):
+                best = (n, d, comp, count, tier)
     if best is None:
         return ContainerCalibration.failure("no floor: no plane facing the camera in the capture")
-    n, d, comp, _ = best
+    n, d, comp, _, _ = best
     in_comp = comp[vv, uu]
     n, d, inl = _refine_plane(UV[in_comp], Z[in_comp], K, n, d, tol_inv)
     if d < 0:
@@ -291,7 +311,6 @@ def calibrate_container(
             "noise; is the container empty?", **info)
 
     # Floor frame: e1 along the configured container x, e2 = n x e1, heights along n.
-    T_cam_nom = invert_T(cam.T)
     e1 = T_cam_nom[:3, 0] - n * (T_cam_nom[:3, 0] @ n)
     if np.linalg.norm(e1) < 0.3:
         e1 = np.array([1.0, 0, 0]) - n * n[0]

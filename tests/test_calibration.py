@@ -111,6 +111,19 @@ def test_nominal_config_straight_down_camera_tilted(config):
     assert np.max(np.abs(np.array(cal.inner_size_m) - size)) < 0.002
 
 
+@pytest.mark.parametrize("seed", [3, 8])
+def test_crate_standing_on_a_larger_floor(config, seed):
+    """The ground around the crate (50 mm below its floor, on feet) is a larger plane than the crate's floor."""
+    size, T_true, _ = random_station(seed)
+    ground = Box((4.0, 4.0, 0.02), make_T(np.eye(3), np.array([0.3, 0.2, -0.06])))
+    frame = render_container(T_true, crate_shapes(size) + [ground], config, seed=seed)
+    cal = calibrate_container(frame, config)  # the built-in pose as the prior
+    assert cal, cal.reason
+    angle_deg, offset_m = pose_error(cal.T_container_camera, T_true)
+    assert angle_deg < 0.2 and offset_m < 0.002
+    assert np.max(np.abs(np.array(cal.inner_size_m) - size)) < 0.002
+
+
 def test_corner_nearest_the_configured_origin(config):
     """Of the two valid corners, the one nearest the configured frame's origin becomes the origin."""
     size, T_true, rng = random_station(7)
