@@ -27,11 +27,13 @@ def T_world_picker(config: StationConfig) -> np.ndarray:
     return make_T(np.eye(3), np.array([L + PICKER_OFFSET_M, W / 2, 0.0]))
 
 
+_TURBO_RGB = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_TURBO)[:, 0, ::-1].copy()
+
+
 def colors_by_height(z_m: np.ndarray, lo_m: float, hi_m: float) -> np.ndarray:
     """(N, 3) uint8 TURBO colors of heights ``z_m`` scaled from ``lo_m`` (blue) to ``hi_m`` (red)."""
-    t = np.clip((np.asarray(z_m, np.float32) - lo_m) / max(hi_m - lo_m, 1e-6), 0, 1)
-    lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_TURBO)[:, 0, ::-1]
-    return lut[(t * 255).astype(np.uint8)]
+    t = np.clip((np.asarray(z_m, np.float32) - lo_m) * np.float32(255 / max(hi_m - lo_m, 1e-6)), 0, 255)
+    return _TURBO_RGB[t.astype(np.uint8)]
 
 
 def _thin(points: np.ndarray, max_points: int) -> np.ndarray:
@@ -41,10 +43,25 @@ def _thin(points: np.ndarray, max_points: int) -> np.ndarray:
     return points[::step]
 
 
+def container_roi(frame: DepthFrame, config: StationConfig, margin_m: float = 0.05) -> tuple[int, int, int, int]:
+    """(u0, v0, u1, v1): the container camera's pixel window that sees the container and its rim."""
+    L, W, H = config.container.inner_size_m
+    m = margin_m
+    corners = np.array([[x, y, z] for x in (-m, L + m) for y in (-m, W + m) for z in (0.0, H + 3 * m)])
+    cam = transform_points(np.linalg.inv(config.container_camera.T), corners)
+    K = frame.intrinsics
+    if np.any(cam[:, 2] <= 0.05):
+        return 0, 0, K.width, K.height
+    u = cam[:, 0] / cam[:, 2] * K.fx + K.ppx
+    v = cam[:, 1] / cam[:, 2] * K.fy + K.ppy
+    clip = lambda a, n: int(min(max(a, 0), n))  # noqa: E731
+    return clip(u.min(), K.width), clip(v.min(), K.height), clip(u.max() + 1, K.width), clip(v.max() + 1, K.height)
+
+
 def container_cloud(frame: DepthFrame, config: StationConfig, max_points: int = MAX_POINTS):
     """(N, 3) points in the container frame around the container, and (N, 3) colors by height."""
     L, W, H = config.container.inner_size_m
-    pts = transform_points(config.container_camera.T, depth_to_points(frame))
+    pts = transform_points(config.container_camera.T, depth_to_points(frame, roi=container_roi(frame, config)))
     keep = (pts[:, 0] > -0.05) & (pts[:, 0] < L + 0.05) & (pts[:, 1] > -0.05) & (pts[:, 1] < W + 0.05)
     keep &= (pts[:, 2] > -0.03) & (pts[:, 2] < H + 0.15)
     pts = _thin(pts[keep], max_points).astype(np.float32)
@@ -53,9 +70,8 @@ def container_cloud(frame: DepthFrame, config: StationConfig, max_points: int = 
 
 def picker_cloud(frame: DepthFrame, config: StationConfig, max_points: int = MAX_POINTS):
     """(N, 3) scene points of what the picker camera sees up to the picker, and colors by depth band."""
-    pts = depth_to_points(frame)
     z_picker = config.picker.z_picker_m
-    pts = _thin(pts[pts[:, 2] < z_picker + 0.3], max_points)
+    pts = _thin(depth_to_points(frame, max_depth_m=z_picker + 0.3), max_points)
     world = transform_points(T_world_picker(config), pts).astype(np.float32)
     return world, colors_by_height(pts[:, 2], z_picker - config.picker.d_obj_m, z_picker)
 
@@ -114,19 +130,20 @@ def heightmap_image(hm: HeightMap, placement=None, scale: int = 2) -> np.ndarray
 
 def picker_image(frame: DepthFrame, config: StationConfig, m: ObjectMeasurement | None, width: int = 480):
     """(h, w, 3) uint8 image of the picker depth frame in the depth band, with the fitted rectangle."""
-    z = frame.depth_m
+    K = frame.intrinsics
+    scale = width / K.width
+    # Colour a downsized frame: the panel image is a quarter of the sensor's width.
+    z = cv2.resize(frame.depth_raw, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    z = z.astype(np.float32) * np.float32(frame.depth_scale_m)
     zp, dobj = config.picker.z_picker_m, config.picker.d_obj_m
     rgb = colors_by_height(z.ravel(), zp - dobj, zp).reshape(*z.shape, 3)
     rgb[(z <= 0) | (z >= zp) | (z <= zp - dobj)] = (30, 30, 30)
     if m:
-        K = frame.intrinsics
         corners = rectangle_corners_camera(m)
         uv = np.stack([corners[:, 0] / corners[:, 2] * K.fx + K.ppx, corners[:, 1] / corners[:, 2] * K.fy + K.ppy], 1)
-        rgb = np.ascontiguousarray(rgb)
-        cv2.polylines(rgb, [np.round(uv).astype(np.int32)], True, (255, 255, 255), 3)
-        cv2.drawMarker(rgb, (round(K.ppx), round(K.ppy)), (255, 0, 255), cv2.MARKER_CROSS, 30, 3)
-    scale = width / frame.intrinsics.width
-    return cv2.resize(rgb, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        cv2.polylines(rgb, [np.round(uv * scale).astype(np.int32)], True, (255, 255, 255), 2)
+        cv2.drawMarker(rgb, (round(K.ppx * scale), round(K.ppy * scale)), (255, 0, 255), cv2.MARKER_CROSS, 12, 2)
+    return rgb
 
 
 def yaw_quaternion(yaw_rad: float) -> tuple[float, float, float, float]:

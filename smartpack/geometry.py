@@ -97,11 +97,24 @@ def project(intrinsics: Intrinsics, points_camera: np.ndarray) -> np.ndarray:
     )
 
 
-def depth_to_points(frame: DepthFrame, stride: int = 1) -> np.ndarray:
-    """(N, 3) camera-frame points in metres of the valid (non-zero) pixels, every ``stride``-th pixel."""
-    z = frame.depth_m[::stride, ::stride]
-    v, u = np.nonzero(z)
-    return deproject(frame.intrinsics, u * stride, v * stride, z[v, u])
+def depth_to_points(
+    frame: DepthFrame, stride: int = 1, roi: tuple[int, int, int, int] | None = None, max_depth_m: float | None = None
+) -> np.ndarray:
+    """(N, 3) camera-frame points in metres of the valid (non-zero) pixels.
+
+    Args:
+        stride: every ``stride``-th pixel along both axes.
+        roi: ``(u0, v0, u1, v1)`` pixel window (end exclusive); default the whole frame.
+        max_depth_m: drop pixels deeper than this.
+    """
+    u0, v0, u1, v1 = roi if roi is not None else (0, 0, frame.intrinsics.width, frame.intrinsics.height)
+    raw = frame.depth_raw[v0:v1:stride, u0:u1:stride]
+    keep = raw > 0
+    if max_depth_m is not None:
+        keep &= raw <= max_depth_m / frame.depth_scale_m
+    v, u = np.nonzero(keep)
+    z = raw[v, u].astype(np.float64) * frame.depth_scale_m
+    return deproject(frame.intrinsics, u * stride + u0, v * stride + v0, z)
 
 
 def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -120,7 +133,14 @@ def invert_T(T: np.ndarray) -> np.ndarray:
 
 def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
     """(N, 3) points in frame a from (N, 3) points in frame b."""
-    return points_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
+    # Three multiply-adds per output axis: a BLAS call for a 3x3 product is slower here (and much
+    # slower with the OPENBLAS_CORETYPE fallbacks some machines set).
+    p = np.asarray(points_b)
+    R, t = T_a_b[:3, :3], T_a_b[:3, 3]
+    out = np.empty(p.shape, dtype=np.result_type(p.dtype, np.float64))
+    for i in range(3):
+        out[:, i] = p[:, 0] * R[i, 0] + p[:, 1] * R[i, 1] + p[:, 2] * R[i, 2] + t[i]
+    return out
 
 
 def rot_x(angle_rad: float) -> np.ndarray:
