@@ -144,6 +144,7 @@ def main(argv=None) -> int:
     parser.add_argument("--resolution-mm", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write all results as JSON here")
+    parser.add_argument("--jobs", type=int, default=1, help="2: run the two workloads in parallel processes")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
@@ -155,12 +156,17 @@ def main(argv=None) -> int:
     results = {"machine": {"cpu": cpu_model(), "cores": __import__("os").cpu_count(),
                            "python": platform.python_version()},
                "seed": args.seed, "workloads": {}}
-    if args.catalog_containers > 0:
-        results["workloads"]["catalog"] = run_workload(
-            "catalog", planners, args.catalog_containers, args.seed, args.resolution_mm / 1e3, not args.quiet)
-    if args.rs_sequences > 0:
-        results["workloads"]["rs"] = run_workload(
-            "rs", planners, args.rs_sequences, args.seed, args.resolution_mm / 1e3, not args.quiet)
+    jobs = [(name, planners, n, args.seed, args.resolution_mm / 1e3, not args.quiet)
+            for name, n in (("catalog", args.catalog_containers), ("rs", args.rs_sequences)) if n > 0]
+    if args.jobs > 1 and len(jobs) > 1:
+        from multiprocessing import get_context
+
+        with get_context("spawn").Pool(min(args.jobs, len(jobs))) as pool:
+            outputs = pool.starmap(run_workload, jobs)
+    else:
+        outputs = [run_workload(*job) for job in jobs]
+    for job, out in zip(jobs, outputs):
+        results["workloads"][job[0]] = out
     results["wall_s"] = time.perf_counter() - t0
     if args.out:
         Path(args.out).write_text(json.dumps(results, indent=1))
