@@ -36,8 +36,8 @@ from smartpack.station import StationConfig
 class ContainerLimits:
     """Tunables and acceptance limits of the container calibration; defaults say where they come from."""
 
-    ransac_iterations: int = 400  # a plane holding >20 % of the points is found with p > 1 - 1e-9
-    ransac_points: int = 60_000  # subsample for RANSAC; the least-squares refinement uses every inlier
+    ransac_iterations: int = 200  # a plane holding 40 % of the points is found with p > 1 - 2e-6
+    ransac_points: int = 20_000  # subsample for RANSAC; the least-squares refinement uses every inlier
     inlier_sigma: float = 3.0  # inlier band in D435 depth-noise sigmas (datasheet RMS formula)
     max_floor_tilt_deg: float = 50.0  # the floor faces the camera: at most this far from the line of sight
     min_floor_share: float = 0.3  # floor area seen / configured L x W; less: full, missing or out of view
