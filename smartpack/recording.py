@@ -182,6 +182,7 @@ class DurableRecording:
         self._count = 0
         self._t0 = time.monotonic()
         self._db: sqlite3.Connection | None = None
+        self._topics: dict[str, int] = {}
         self._last_ns = 0
 
     @property
@@ -235,32 +236,39 @@ class DurableRecording:
         return n, lo, hi
 
     def _append_segment(self) -> None:
+        # Read the segment first: a transaction over an attached database would make SQLite write a
+        # super-journal, and the appended file's recovery would then depend on a second file.
+        with sqlite3.connect(f"file:{self._segment}?mode=ro", uri=True) as seg:
+            rows = seg.execute(
+                "select t.name, m.timestamp, m.data from messages m join topics t on m.topic_id = t.id "
+                "where t.name like ? order by m.id", (_FRAME_TOPIC,)
+            ).fetchall()
+        seg.close()
+        if not rows:
+            raise RuntimeError(f"{self._segment}: the SDK wrote no frame into the segment")
         if self._db is None:
-            # The station appends from its worker thread and may close from another; calls never overlap.
-            self._db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
+            self._db = sqlite3.connect(self.path, isolation_level=None)
             self._db.execute("pragma journal_mode=delete")
             self._db.execute("pragma synchronous=full")
+            self._topics = dict(self._db.execute("select name, id from topics"))
         db = self._db
-        _, seg_lo, seg_hi = self._frame_times(self._segment)
+        missing = sorted({name for name, _, _ in rows} - set(self._topics))
+        if missing:
+            raise RuntimeError(f"{self.path}: the segment has a topic the recording lacks ({missing[0]})")
+        seg_lo = min(ts for _, ts, _ in rows)
+        seg_hi = max(ts for _, ts, _ in rows)
         # Message times run on the session's clock (the SDK's player orders by them).
         start_ns = max(self._last_ns + 1, int((time.monotonic() - self._t0) * 1e9))
-        db.execute("attach database ? as seg", (str(self._segment),))
+        db.execute("begin immediate")
         try:
-            db.execute("begin immediate")
-            try:
-                db.execute(
-                    "insert into main.messages (topic_id, timestamp, data) "
-                    "select mt.id, sm.timestamp - ? + ?, sm.data from seg.messages sm "
-                    "join seg.topics st on sm.topic_id = st.id join main.topics mt on mt.name = st.name "
-                    "where st.name like ? order by sm.id",
-                    (seg_lo, start_ns, _FRAME_TOPIC),
-                )
-                db.execute("commit")
-            except BaseException:
-                db.execute("rollback")
-                raise
-        finally:
-            db.execute("detach database seg")
+            db.executemany(
+                "insert into messages (topic_id, timestamp, data) values (?, ?, ?)",
+                [(self._topics[name], ts - seg_lo + start_ns, data) for name, ts, data in rows],
+            )
+            db.execute("commit")
+        except BaseException:
+            db.execute("rollback")
+            raise
         self._last_ns = start_ns + seg_hi - seg_lo
 
     def close(self) -> None:

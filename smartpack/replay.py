@@ -32,10 +32,12 @@ PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m")
 # The cost is the planner's score, not part of the decision: a change of its scale or offset that
 # leaves every placement where it was is reported as a note, and --check does not fail on it.
 NOTE_KEYS = ("cost",)
-# The journal keeps every float exactly (repr round trip); the tolerance only absorbs a journal
-# written with rounded values. Anything larger is a different decision.
+# The journal keeps every float exactly (repr round trip), but a float32 height map or point cloud
+# computed in another order moves values by nanometres: a decision differs when a position moves
+# by more than 1 um, an angle by more than 1 urad (far below a D435's resolution), or a number by
+# more than 1e-9 relative.
 REL_TOL = 1e-9
-ABS_TOL = 1e-9
+ABS_TOL = 1e-6
 DEFAULT_SEED = 0  # the Station's planner seed when the plan event names none (smartpack/session.py)
 
 

@@ -172,8 +172,8 @@ def test_sim_and_playback_sources_give_identical_measurements_and_plans(sim_sess
 # --- kill -9 ----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("trial", range(3))
-def test_kill_9_at_a_random_point_keeps_everything_before_it(tmp_path, trial):
+@pytest.mark.parametrize("trial", range(2))
+def test_kill_9_of_smartpack_record_at_a_random_point_replays_up_to_there(tmp_path, trial):
     delay_s = float(np.random.default_rng([7, trial]).uniform(0.0, 3.0))
     root = tmp_path / "recordings"
     exe = Path(sys.executable).with_name("smartpack")
@@ -199,6 +199,42 @@ def test_kill_9_at_a_random_point_keeps_everything_before_it(tmp_path, trial):
     assert report.stopped_at_seq is None, report.warnings  # every frame the journal refers to is there
     assert not report.differences, report.to_dict()
     assert report.plans == sum(r["event"] == "plan" for r in records)
+
+
+SAMPLE = Path(__file__).resolve().parents[1] / "recordings" / "sample"
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_kill_9_of_a_recording_process_loses_nothing_it_reported(tmp_path, trial):
+    """tests/record_stress.py appends frames and events back to back, so kills land inside appends too."""
+    delay_s = float(np.random.default_rng([11, trial]).uniform(0.2, 1.2))
+    script = Path(__file__).with_name("record_stress.py")
+    cams = ("picker", "container")
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(tmp_path), "s", *(str(SAMPLE / f"{c}.db3") for c in cams)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )
+    try:
+        assert proc.stdout.readline() == "ready\n"
+        time.sleep(delay_s)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate(timeout=30)
+    reported = [line.split() for line in out.splitlines(keepends=True) if line.endswith("\n")]
+    assert reported, "killed before the first frame: raise the delay"
+    session = tmp_path / "s"
+    records, warnings = read_journal(session / "journal.jsonl")
+    assert len(warnings) <= 1 and all("incomplete line" in w for w in warnings)
+    assert int(reported[-1][2]) < len(records)  # every event reported before the kill is in the journal
+    source = {c: list(read_depth_frames(SAMPLE / f"{c}.db3")) for c in cams}
+    recorded = {c: list(read_depth_frames(session / f"{c}.db3")) for c in cams if (session / f"{c}.db3").exists()}
+    for c in cams:
+        n_reported = sum(r[0] == c for r in reported)
+        assert n_reported <= len(recorded.get(c, [])) <= n_reported + 1  # at most one frame not yet logged
+    for r in records:
+        if r["event"] == "frame_recorded":
+            got = recorded[r["camera"]][r["frame"]].depth_raw
+            assert np.array_equal(got, source[r["camera"]][r["source_frame"]].depth_raw)
 
 
 def _kill_inside_an_append(db3: Path) -> None:

@@ -133,14 +133,20 @@ def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
         pipeline.stop()
 
 
+# The player also reports "stopped" for a moment right after it starts (2 of 40 starts here): the
+# end of a recording is a player that stays stopped, with no frame, for this many polls in a row.
+STOPPED_POLLS = 3
+
+
 def _next_frames(pipeline, playback, lib):
     """The next frameset, or None at the end of the recording."""
-    waited_ms = 0
+    waited_ms, stopped = 0, 0
     while waited_ms < STALL_TIMEOUT_MS:
         ok, frames = pipeline.try_wait_for_frames(POLL_MS)
         if ok:
             return frames
-        if playback.current_status() == lib.playback_status.stopped:
+        stopped = stopped + 1 if playback.current_status() == lib.playback_status.stopped else 0
+        if stopped >= STOPPED_POLLS:
             return None
         waited_ms += POLL_MS
     raise RecordingError(f"{playback.file_name()}: playback stalled (no frame for {STALL_TIMEOUT_MS / 1000:.0f} s)")

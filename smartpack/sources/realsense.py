@@ -110,8 +110,10 @@ class RsCamera:
         """The next depth frame; SourceError at the end of a recording or when the camera is lost."""
         if not self._started:
             raise SourceError(f"{self.what}: closed")
+        from smartpack.sources.playback import STOPPED_POLLS
+
         lib = rs()
-        waited_ms = 0.0
+        waited_ms, stopped = 0.0, 0
         while True:
             try:
                 ok, frames = self._pipeline.try_wait_for_frames(POLL_MS)
@@ -122,8 +124,10 @@ class RsCamera:
                 if depth:
                     break
                 continue
-            if self.playback is not None and self.playback.current_status() == lib.playback_status.stopped:
-                raise SourceError(f"{self.what}: end of recording after {self.frames_delivered} frames")
+            if self.playback is not None:
+                stopped = stopped + 1 if self.playback.current_status() == lib.playback_status.stopped else 0
+                if stopped >= STOPPED_POLLS:  # stays stopped: the end (a fresh player reports stopped briefly)
+                    raise SourceError(f"{self.what}: end of recording after {self.frames_delivered} frames")
             waited_ms += POLL_MS
             if waited_ms >= self.timeout_s * 1000.0:
                 raise SourceError(f"{self.what}: no frame for {self.timeout_s:g} s (unplugged?)")
