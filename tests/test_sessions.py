@@ -169,6 +169,17 @@ def test_sim_and_playback_sources_give_identical_measurements_and_plans(sim_sess
     assert not replay_session(tmp_path / "pb").differences
 
 
+def test_a_source_that_stops_mid_session_is_logged_and_the_session_replays(sim_session, tmp_path, config):
+    """The container camera's recording ends (as an unplugged camera stops delivering) mid-session."""
+    src = PlaybackSource(config, sim_session / "picker.db3", sim_session / "container.db3")
+    run_station(src, SessionRecorder(tmp_path, "lost", config), config, steps=10)
+    errors = events(tmp_path / "lost", "error")
+    assert len(errors) == 1 and errors[0]["camera"] == "container"
+    assert "end of recording after 3 frames" in errors[0]["message"]
+    report = replay_session(tmp_path / "lost")
+    assert report.ended_cleanly and not report.differences and report.plans == 3
+
+
 # --- kill -9 ----------------------------------------------------------------------------------
 
 
