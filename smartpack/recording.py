@@ -24,6 +24,7 @@ import os
 import re
 import shutil
 import sqlite3
+import threading
 import time
 from pathlib import Path
 from types import TracebackType
@@ -356,12 +357,17 @@ class SessionRecorder:
         self._fd = os.open(self.path / "journal.jsonl", os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
         _fsync_dir(self.path)
         self._seq = 0
+        self._lock = threading.RLock()  # the dashboard may log from its worker threads
         self._config = config
         self._recordings: dict[str, DurableRecording] = {}
         self.log("journal", format=JOURNAL_FORMAT, session=session)
 
     def log(self, event: str, **fields: Any) -> dict:
         """Append ``{"seq", "t", "event", **fields}`` to the journal, flushed and fsynced; returns the record."""
+        with self._lock:
+            return self._log(event, fields)
+
+    def _log(self, event: str, fields: dict[str, Any]) -> dict:
         if self._fd is None:
             raise ValueError(f"{self.path}: session recorder is closed")
         if not isinstance(event, str) or not event:
@@ -372,10 +378,15 @@ class SessionRecorder:
         record = {"seq": self._seq, "t": time.time(), "event": event, **_jsonable(fields)}
         line = json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n"
         data = line.encode()
-        written = os.write(self._fd, data)
-        while written < len(data):  # a short write (full disk, signal): finish the line
-            written += os.write(self._fd, data[written:])
-        os.fsync(self._fd)
+        size = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            written = os.write(self._fd, data)
+            while written < len(data):  # a short write (signal): finish the line
+                written += os.write(self._fd, data[written:])
+            os.fsync(self._fd)
+        except OSError:
+            os.ftruncate(self._fd, size)  # no half line for the next event to follow (full disk)
+            raise
         self._seq += 1
         return record
 
@@ -383,13 +394,14 @@ class SessionRecorder:
         """Append ``frame`` to ``<camera>.db3`` (durable on return); returns its index in that recording."""
         if camera not in CAMERAS:
             raise ValueError(f"record_frame: camera must be one of {', '.join(CAMERAS)}, got {camera!r}")
-        if self._fd is None:
-            raise ValueError(f"{self.path}: session recorder is closed")
-        rec = self._recordings.get(camera)
-        if rec is None:
-            rec = DurableRecording(self.path / f"{camera}.db3", frame.intrinsics, frame.depth_scale_m, frame.serial)
-            self._recordings[camera] = rec
-        return rec.append(frame)
+        with self._lock:
+            if self._fd is None:
+                raise ValueError(f"{self.path}: session recorder is closed")
+            rec = self._recordings.get(camera)
+            if rec is None:
+                rec = DurableRecording(self.path / f"{camera}.db3", frame.intrinsics, frame.depth_scale_m, frame.serial)
+                self._recordings[camera] = rec
+            return rec.append(frame)
 
     def frames_written(self, camera: str) -> int:
         rec = self._recordings.get(camera)
@@ -397,13 +409,14 @@ class SessionRecorder:
 
     def close(self) -> None:
         """Log ``session_end`` and close the files (idempotent)."""
-        if self._fd is None:
-            return
-        self.log("session_end", frames={c: self.frames_written(c) for c in CAMERAS})
-        for rec in self._recordings.values():
-            rec.close()
-        os.close(self._fd)
-        self._fd = None
+        with self._lock:
+            if self._fd is None:
+                return
+            self._log("session_end", {"frames": {c: self.frames_written(c) for c in CAMERAS}})
+            for rec in self._recordings.values():
+                rec.close()
+            os.close(self._fd)
+            self._fd = None
 
     def __enter__(self) -> SessionRecorder:
         return self
