@@ -53,9 +53,22 @@ def stats(values) -> dict:
             "median": float(np.median(a))}
 
 
-def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool) -> dict:
-    base = StationConfig()
-    base = station_for(base)
+def with_depth_mode(config: StationConfig, mode: str) -> StationConfig:
+    """The container camera at another D435 depth mode (e.g. ``848x480``): intrinsics scaled."""
+    w, h = (int(v) for v in mode.lower().split("x"))
+    i = config.container_camera.intrinsics
+    sx, sy = w / i.width, h / i.height
+    scaled = dataclasses.replace(
+        i, width=w, height=h, fx=i.fx * sx, fy=i.fy * sy,
+        ppx=(i.ppx + 0.5) * sx - 0.5, ppy=(i.ppy + 0.5) * sy - 0.5,
+    )
+    cam = dataclasses.replace(config.container_camera, intrinsics=scaled)
+    return dataclasses.replace(config, container_camera=cam)
+
+
+def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool,
+                 depth_mode: str = "1280x720") -> dict:
+    base = with_depth_mode(StationConfig(), depth_mode)
     if name == "catalog":
         config = station_for(base, (0.6, 0.4, 0.3), margin_m=0.005)
         operator, sensing = SimulatedOperator(0.003, math.radians(3.0)), "rendered"
@@ -101,7 +114,8 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
             "occupancy_per_container": occ,
             "closed": reasons,
         }
-    return {"containers": n, "sensing": sensing, "container_mm": [round(v * 1e3) for v in size],
+    return {"containers": n, "sensing": sensing, "depth_mode": depth_mode,
+            "container_mm": [round(v * 1e3) for v in size],
             "margin_mm": config.planning.margin_m * 1e3, "error_mm": operator.error_m * 1e3,
             "error_deg": math.degrees(operator.error_rad), "resolution_mm": resolution_m * 1e3,
             "planners": out}
@@ -112,7 +126,9 @@ def markdown(results: dict) -> str:
     for name, w in results["workloads"].items():
         lines.append(f"### {name}: {w['containers']} containers, {'x'.join(map(str, w['container_mm']))} mm, "
                      f"margin {w['margin_mm']:g} mm, error +-{w['error_mm']:g} mm / +-{w['error_deg']:g} deg, "
-                     f"{w['sensing']} sensing, {w['resolution_mm']:g} mm cells")
+                     f"{w['sensing']} sensing"
+                     + (f" ({w['depth_mode']} depth)" if w["sensing"] == "rendered" else "")
+                     + f", {w['resolution_mm']:g} mm cells")
         lines.append("")
         lines.append("| planner | occupancy mean | std | min | max | decision ms mean | std | min | max | median |"
                      " items/container | would tip |")
@@ -139,6 +155,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--planners", default=",".join(PLANNERS),
                         help="comma-separated; NAME:literal reads eq. (1) literally (default: all)")
+    parser.add_argument("--rs-planners", default=None, help="planners of the RS-like workload (default: --planners)")
+    parser.add_argument("--depth-mode", default="1280x720",
+                        help="container camera depth stream for rendered sensing (D435 modes: 1280x720, 848x480)")
     parser.add_argument("--catalog-containers", type=int, default=10, help="0 skips the catalog workload")
     parser.add_argument("--rs-sequences", type=int, default=100, help="0 skips the RS-like workload")
     parser.add_argument("--resolution-mm", type=float, default=2.0)
@@ -148,7 +167,9 @@ def main(argv=None) -> int:
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
-    unknown = [p for p in planners if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal")]
+    rs_planners = [p.strip() for p in (args.rs_planners or args.planners).split(",") if p.strip()]
+    unknown = [p for p in planners + rs_planners
+               if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal")]
     if unknown:
         print(f"bench_plan: unknown planner {unknown[0]!r} (expected: {', '.join(PLANNERS)})", file=sys.stderr)
         return 2
@@ -156,8 +177,9 @@ def main(argv=None) -> int:
     results = {"machine": {"cpu": cpu_model(), "cores": __import__("os").cpu_count(),
                            "python": platform.python_version()},
                "seed": args.seed, "workloads": {}}
-    jobs = [(name, planners, n, args.seed, args.resolution_mm / 1e3, not args.quiet)
-            for name, n in (("catalog", args.catalog_containers), ("rs", args.rs_sequences)) if n > 0]
+    jobs = [(name, pl, n, args.seed, args.resolution_mm / 1e3, not args.quiet, args.depth_mode)
+            for name, pl, n in (("catalog", planners, args.catalog_containers), ("rs", rs_planners, args.rs_sequences))
+            if n > 0]
     if args.jobs > 1 and len(jobs) > 1:
         from multiprocessing import get_context
 
