@@ -6,11 +6,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from smartpack.realsense import rs
-from smartpack.sources.playback import RecordingError, _check_file, _one_line
-from smartpack.sources.realsense import list_devices
-from smartpack.station import load_config
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("devices", help="list connected RealSense cameras (serials for station.toml)")
@@ -21,6 +16,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from smartpack.realsense import rs
+    from smartpack.sources.playback import RecordingError, _check_file, _one_line
+    from smartpack.sources.realsense import list_devices
+    from smartpack.station import load_config
+
     config = load_config(args.config)
     ctx = rs().context()
     handles = []  # a loaded recording stays listed while its handle lives

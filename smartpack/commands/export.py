@@ -6,10 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from smartpack.recording import resolve_session
-from smartpack.replay import load_session_config
-from smartpack.summary import session_summary, summary_csv
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write a session's review page (HTML, opens with no server) and summary")
@@ -37,6 +33,10 @@ def _last_container_frame(session: Path):
 
 
 def run(args: argparse.Namespace) -> int:
+    from smartpack.recording import resolve_session
+    from smartpack.replay import load_session_config
+    from smartpack.summary import session_summary, summary_csv
+
     session = resolve_session(args.session, args.recordings)
     config = load_session_config(session)
     summary = session_summary(session)

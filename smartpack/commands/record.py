@@ -12,8 +12,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from smartpack.recording import SessionRecorder
-
 MAX_RETRIES = 3  # measurement errors in a row before the automatic operator skips the item
 
 
@@ -49,6 +47,7 @@ def open_source(args: argparse.Namespace, config):
 
 
 def run(args: argparse.Namespace) -> int:
+    from smartpack.recording import SessionRecorder
     from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, Station
     from smartpack.station import load_config
 

@@ -7,9 +7,6 @@ import json
 import sys
 from pathlib import Path
 
-from smartpack.recording import resolve_session
-from smartpack.replay import replay_session
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="re-run measurement and planning on a recorded session")
@@ -22,6 +19,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from smartpack.recording import resolve_session
+    from smartpack.replay import replay_session
+
     session = resolve_session(args.session, args.recordings)
     report = replay_session(session, planner=args.planner)
     if args.json:
