@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from smartpack.items import catalog_stream, random_cube_items
@@ -68,6 +69,7 @@ def with_depth_mode(config: StationConfig, mode: str) -> StationConfig:
 
 def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool,
                  depth_mode: str = "1280x720") -> dict:
+    cv2.setNumThreads(1)  # one core per workload: decision times comparable, CPU time = the decision's
     base = with_depth_mode(StationConfig(), depth_mode)
     if name == "catalog":
         config = station_for(base, (0.6, 0.4, 0.3), margin_m=0.005)
@@ -85,7 +87,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         if variant == "literal":  # eq. (1) read literally: no wall segments
             run_config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, eq1_walls="none"))
         t0 = time.perf_counter()
-        occ, dec, hmt, placed, reasons, unstable = [], [], [], [], [], 0
+        occ, dec, cpu, hmt, placed, reasons, unstable = [], [], [], [], [], [], 0
         for c, ss in enumerate(streams):
             items_ss, run_ss = ss.spawn(2)
             if name == "catalog":
@@ -96,6 +98,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
                                rng=np.random.default_rng(run_ss), seq=str(c))
             occ.append(r.occupancy)
             dec.extend(r.decision_s)
+            cpu.extend(r.decision_cpu_s)
             hmt.extend(r.heightmap_s)
             placed.append(r.items_placed)
             reasons.append(r.closed_reason)
@@ -106,6 +109,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         out[spec] = {
             "occupancy": stats(occ),
             "decision_ms": stats(np.asarray(dec) * 1e3),
+            "decision_cpu_ms": stats(np.asarray(cpu) * 1e3),
             "heightmap_ms": stats(np.asarray(hmt) * 1e3),
             "items_placed": stats(placed),
             "decisions": len(dec),
@@ -131,18 +135,19 @@ def markdown(results: dict) -> str:
                      + f", {w['resolution_mm']:g} mm cells")
         lines.append("")
         lines.append("| planner | occupancy mean | std | min | max | decision ms mean | std | min | max | median |"
-                     " items/container | would tip |")
-        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+                     " CPU ms median | items/container | would tip |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for planner, r in w["planners"].items():
             o, d = r["occupancy"], r["decision_ms"]
             lines.append(
                 f"| {planner} | {100 * o['mean']:.1f}% | {100 * o['std']:.1f} | {100 * o['min']:.1f} | "
                 f"{100 * o['max']:.1f} | {d['mean']:.1f} | {d['std']:.1f} | {d['min']:.1f} | {d['max']:.1f} | "
-                f"{d['median']:.1f} | {r['items_placed']['mean']:.1f} | {100 * r['unstable_share']:.1f}% |"
+                f"{d['median']:.1f} | {r['decision_cpu_ms']['median']:.1f} | {r['items_placed']['mean']:.1f} | "
+                f"{100 * r['unstable_share']:.1f}% |"
             )
         if name == "catalog":
             lines.append(f"| paper (DE, Table 2) | {100 * PAPER['occupancy_mean']:.1f}% | | | | "
-                         f"{PAPER['decision_ms_mean']:.1f} | | | {PAPER['decision_ms_max']:.1f} | | | |")
+                         f"{PAPER['decision_ms_mean']:.1f} | | | {PAPER['decision_ms_max']:.1f} | | | | |")
             hm = next(iter(w["planners"].values()))["heightmap_ms"]
             lines.append("")
             lines.append(f"Sensing (D435 render + height map, not in the decision time): "

@@ -36,6 +36,8 @@ class ContainerResult:
     boxes: tuple[PlacedBox, ...]
     unstable: int = 0
     """Placed boxes whose centre is not over what they rest on: in reality they would tip."""
+    decision_cpu_s: tuple[float, ...] = ()
+    """CPU time of the calling thread for each decision (unaffected by other processes' load)."""
 
 
 def station_for(config: StationConfig, container_size_m=None, margin_m=None) -> StationConfig:
@@ -98,6 +100,7 @@ def pack_container(
         camera = SimulatedD435(cc.intrinsics.to_intrinsics(), cc.T, serial="SIMCONTAINER", rng=cam_rng)
     res = config.planning.resolution_m
     decisions: list[float] = []
+    decisions_cpu: list[float] = []
     hm_times: list[float] = []
     reason = "no more items"
     unstable = 0
@@ -110,11 +113,12 @@ def pack_container(
             hm = world.heightmap(res)
         else:
             hm = build_heightmap(camera.render(world.shapes()), config)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
         p = plan(hm, item, config.planning, rng=plan_rng)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.thread_time()
         hm_times.append(t1 - t0)
         decisions.append(t2 - t1)
+        decisions_cpu.append(c2 - c1)
         if on_heightmap is not None:
             on_heightmap(hm, p)
         if not p:
@@ -131,7 +135,7 @@ def pack_container(
         world.add(box)
     return ContainerResult(
         seq, world.occupancy(), len(world.boxes), tuple(decisions), tuple(hm_times), reason, tuple(world.boxes),
-        unstable,
+        unstable, tuple(decisions_cpu),
     )
 
 
