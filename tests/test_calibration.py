@@ -214,8 +214,9 @@ def picker_frames(config, z_picker_m: float, model: D435Model, n: int, seed: int
     return [cam.render(o.shapes(z_picker_m)) for o in objects], objects
 
 
-@pytest.mark.parametrize(("z_true", "fattening"), [(1.05, 0.9), (0.96, 0.5), (1.00, 0.1)])
+@pytest.mark.parametrize(("z_true", "fattening"), [(1.05, 0.9), (0.96, 0.5), (1.00, 0.1), (1.25, 0.5)])
 def test_picker_calibration_recovers_z_and_removes_the_edge_bias(config, z_true, fattening):
+    """1.25 m: the box hangs below the configured depth band (Z_picker 1.0 m, D_obj 0.3 m) and is searched for."""
     model = D435Model(fattening_prob=fattening)
     frames, _ = picker_frames(config, z_true, model, n=4, seed=int(z_true * 100))
     cal = calibrate_picker(frames, config, REFERENCE)
