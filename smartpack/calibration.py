@@ -481,7 +481,12 @@ def calibrate_container(
     if corner_err > math.radians(lim.max_corner_error_deg):
         return ContainerCalibration.failure(
             f"the walls do not form a rectangle: a corner is {math.degrees(corner_err):.1f} deg off 90", **info)
+    wall_limit = lim.max_fit_rms_ratio * expected + lim.fit_rms_floor_m
     for w in walls:
+        if w.rms_m > wall_limit:
+            return ContainerCalibration.failure(
+                f"wall {w.side} does not fit a plane: RMS {w.rms_m * 1000:.1f} mm (limit {wall_limit * 1000:.1f})",
+                **info)
         if w.tilt_rad > math.radians(lim.max_wall_tilt_deg):
             return ContainerCalibration.failure(
                 f"wall {w.side} leans {math.degrees(w.tilt_rad):.1f} deg from the floor's normal "
