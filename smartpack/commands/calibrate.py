@@ -28,6 +28,7 @@ from smartpack.calibration import (
     parse_reference,
 )
 from smartpack.geometry import DepthFrame, Intrinsics
+from smartpack.realsense import RealSenseUnavailable
 from smartpack.station import StationConfig, load_config
 
 LIVE_WARMUP_FRAMES = 30  # let the D435's auto exposure settle (1 s at 30 fps)
@@ -71,7 +72,7 @@ def _frames_from_recording(path: Path, count: int) -> list[DepthFrame]:
     return frames
 
 
-def capture_live(serial: str, count: int, intrinsics_hint: Intrinsics | None = None) -> list[DepthFrame]:
+def capture_live(serial: str, count: int) -> list[DepthFrame]:
     """``count`` depth frames (1280x720 z16) from the live D435 ``serial`` (any D435 when empty)."""
     from smartpack.realsense import rs
 
@@ -198,6 +199,8 @@ def run(args: argparse.Namespace) -> int:
         else:
             cal = calibrate_picker(frames, config, reference)
             report = picker_report(cal, reference)
+    except RealSenseUnavailable as exc:
+        raise ValueError(str(exc)) from None
     except Refused as exc:
         if args.json:
             print(json.dumps({"camera": args.target, "ok": False, "reason": str(exc)}))
