@@ -218,9 +218,12 @@ class DurableRecording:
         shutil.copyfile(self._segment, tmp)
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
-        if self.path.exists():
-            raise ValueError(f"{self.path}: exists already (a recording is never overwritten)")
-        os.replace(tmp, self.path)
+        try:
+            os.link(tmp, self.path)  # atomic, and unlike a rename it never replaces an existing file
+        except FileExistsError:
+            raise ValueError(f"{self.path}: exists already (a recording is never overwritten)") from None
+        finally:
+            tmp.unlink()
         _fsync_dir(self.path.parent)
         self._last_ns = self._frame_times(self._segment)[1]
 
