@@ -277,7 +277,11 @@ def _replay_plan(report: ReplayReport, rec: dict, hm: HeightMap, m, item_name: s
         return
     if not p:
         return
-    for keys, out in ((PLAN_KEYS, report.differences), (NOTE_KEYS, report.notes)):
-        for key in keys:
-            if key in rec and not _same(_num(rec[key]), float(getattr(p, key))):
-                out.append(Difference(seq, "plan", step, key, rec[key], float(getattr(p, key))))
+    found = [
+        Difference(seq, "plan", step, key, rec[key], float(getattr(p, key)))
+        for key in (*PLAN_KEYS, *NOTE_KEYS) if key in rec and not _same(_num(rec[key]), float(getattr(p, key)))
+    ]
+    moved = any(d.key in PLAN_KEYS for d in found)
+    # The cost alone is a note; beside a moved placement it is part of the difference.
+    report.differences.extend(d for d in found if moved or d.key in PLAN_KEYS)
+    report.notes.extend(d for d in found if not moved and d.key in NOTE_KEYS)

@@ -138,8 +138,11 @@ def test_replay_check_finds_a_changed_decision(session_copy):
     n = next(i for i, line in enumerate(lines) if '"event":"plan"' in line)
     rec = json.loads(lines[n])
     rec["x_m"] += 0.002
-    rec["cost"] += 1.0
     lines[n] = json.dumps(rec)
+    n2 = next(i for i, line in enumerate(lines) if '"event":"plan"' in line and i > n)
+    rec = json.loads(lines[n2])
+    rec["cost"] += 1.0  # the score changes, the placement does not
+    lines[n2] = json.dumps(rec)
     m = next(i for i, line in enumerate(lines) if '"event":"measurement"' in line)
     rec = json.loads(lines[m])
     rec["w_m"] -= 0.001
