@@ -230,12 +230,13 @@ def test_kill_9_of_a_recording_process_loses_nothing_it_reported(tmp_path, trial
     )
     try:
         assert proc.stdout.readline() == "ready\n"
+        first = proc.stdout.readline()  # the delay runs from the first frame, however loaded the machine
         time.sleep(delay_s)
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         out, _ = proc.communicate(timeout=30)
-    reported = [line.split() for line in out.splitlines(keepends=True) if line.endswith("\n")]
-    assert reported, "killed before the first frame: raise the delay"
+    reported = [line.split() for line in (first + out).splitlines(keepends=True) if line.endswith("\n")]
+    assert reported and reported[0][0] == "picker", first
     session = tmp_path / "s"
     records, warnings = read_journal(session / "journal.jsonl")
     assert len(warnings) <= 1 and all("incomplete line" in w for w in warnings)

@@ -108,13 +108,15 @@ def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
         except RuntimeError:
             depth_scale_m = 0.001  # a recording without the depth-units option: the D4xx default
         intrinsics = None
+        expected, delivered = recorded_frame_count(path), 0
         while True:
-            frames = _next_frames(pipeline, playback, lib)
+            frames = _next_frames(pipeline, playback, lib, None if expected is None else expected - delivered)
             if frames is None:
                 break
             depth = frames.get_depth_frame()
             if not depth:
                 continue
+            delivered += 1
             if intrinsics is None:
                 i = depth.profile.as_video_stream_profile().intrinsics
                 intrinsics = Intrinsics(i.width, i.height, i.fx, i.fy, i.ppx, i.ppy)
@@ -134,19 +136,45 @@ def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
 
 
 # The player also reports "stopped" for a moment right after it starts (2 of 40 starts here): the
-# end of a recording is a player that stays stopped, with no frame, for this many polls in a row.
+# end of a recording is a player that stays stopped, with no frame, for this many polls in a row;
+# when the file says more frames are to come, for LATE_STOPPED_POLLS (a starved player).
 STOPPED_POLLS = 3
+LATE_STOPPED_POLLS = 40
 
 
-def _next_frames(pipeline, playback, lib):
-    """The next frameset, or None at the end of the recording."""
+def recorded_frame_count(path: str | Path) -> int | None:
+    """Depth frames in a .db3 by its message table (None for a .bag or an unreadable file)."""
+    path = Path(path)
+    if path.suffix != ".db3":
+        return None
+    try:
+        with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+            (n,) = db.execute(
+                "select count(*) from messages m join topics t on m.topic_id = t.id "
+                "where t.name like '%/Depth_%/image/data%'"
+            ).fetchone()
+        db.close()
+    except sqlite3.Error:
+        return None
+    return int(n)
+
+
+def end_polls(remaining: int | None) -> int:
+    """How many stopped polls in a row end the playback, given the frames still expected."""
+    return STOPPED_POLLS if remaining is None or remaining <= 0 else LATE_STOPPED_POLLS
+
+
+def _next_frames(pipeline, playback, lib, remaining: int | None = None):
+    """The next frameset, or None at the end of the recording (``remaining``: frames still expected)."""
+    if remaining is not None and remaining <= 0:
+        return None
     waited_ms, stopped = 0, 0
     while waited_ms < STALL_TIMEOUT_MS:
         ok, frames = pipeline.try_wait_for_frames(POLL_MS)
         if ok:
             return frames
         stopped = stopped + 1 if playback.current_status() == lib.playback_status.stopped else 0
-        if stopped >= STOPPED_POLLS:
+        if stopped >= end_polls(remaining):
             return None
         waited_ms += POLL_MS
     raise RecordingError(f"{playback.file_name()}: playback stalled (no frame for {STALL_TIMEOUT_MS / 1000:.0f} s)")

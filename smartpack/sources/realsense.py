@@ -99,6 +99,11 @@ class RsCamera:
         i = stream.get_intrinsics()
         self.intrinsics = Intrinsics(i.width, i.height, i.fx, i.fy, i.ppx, i.ppy)
         self.frames_delivered = 0
+        self._expected = None
+        if self.playback is not None:
+            from smartpack.sources.playback import recorded_frame_count
+
+            self._expected = recorded_frame_count(self.playback.file_name())
 
     @property
     def what(self) -> str:
@@ -110,10 +115,13 @@ class RsCamera:
         """The next depth frame; SourceError at the end of a recording or when the camera is lost."""
         if not self._started:
             raise SourceError(f"{self.what}: closed")
-        from smartpack.sources.playback import STOPPED_POLLS
+        from smartpack.sources.playback import end_polls
 
         lib = rs()
         waited_ms, stopped = 0.0, 0
+        remaining = None if self._expected is None else self._expected - self.frames_delivered
+        if remaining is not None and remaining <= 0:
+            raise SourceError(f"{self.what}: end of recording after {self.frames_delivered} frames")
         while True:
             try:
                 ok, frames = self._pipeline.try_wait_for_frames(POLL_MS)
@@ -126,7 +134,7 @@ class RsCamera:
                 continue
             if self.playback is not None:
                 stopped = stopped + 1 if self.playback.current_status() == lib.playback_status.stopped else 0
-                if stopped >= STOPPED_POLLS:  # stays stopped: the end (a fresh player reports stopped briefly)
+                if stopped >= end_polls(remaining):  # stays stopped: the end (a fresh player is stopped briefly)
                     raise SourceError(f"{self.what}: end of recording after {self.frames_delivered} frames")
             waited_ms += POLL_MS
             if waited_ms >= self.timeout_s * 1000.0:
