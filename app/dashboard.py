@@ -78,8 +78,10 @@ class Dashboard:
         self._poller.start()
 
     def stop(self) -> None:
+        """Stop polling and serving; the session's recording is closed by the thread that wrote it."""
         self._stop.set()
-        self._executor.shutdown(wait=True, cancel_futures=True)
+        self._executor.submit(self.station.close)
+        self._executor.shutdown(wait=True, cancel_futures=False)
         self.server.stop()
 
     def _run(self, command, *args) -> Future:
@@ -104,25 +106,37 @@ class Dashboard:
     # -- controls ------------------------------------------------------------------------------
     def _build_controls(self) -> None:
         gui = self.server.gui
+        self.confirm_btn = None
+        self._confirm_key: tuple[int, bool] | None = None
         with self.view.controls:
-            self.confirm_btn = gui.add_button("Confirm placed", color="green", icon=viser.Icon.CHECK,
-                                              hint="The item sits where the magenta box shows")
-            self.skip_btn = gui.add_button("Skip item", icon=viser.Icon.PLAYER_SKIP_FORWARD)
-            self.new_btn = gui.add_button("New container", icon=viser.Icon.BOX)
-            self.undo_btn = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP)
-            self.retry_btn = gui.add_button("Retry", icon=viser.Icon.REFRESH, hint="Measure and plan again")
-        self.confirm_btn.on_click(lambda _: self._confirm_clicked())
+            self.skip_btn = gui.add_button("Skip item", icon=viser.Icon.PLAYER_SKIP_FORWARD, order=2)
+            self.new_btn = gui.add_button("New container", icon=viser.Icon.BOX, order=3)
+            self.undo_btn = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, order=4)
+            self.retry_btn = gui.add_button("Retry", icon=viser.Icon.REFRESH, hint="Measure and plan again", order=5)
+        self._arm_confirm(0, False)
         self.skip_btn.on_click(lambda _: self._run(self.station.skip))
         self.new_btn.on_click(lambda _: self._run(self.station.new_container))
         self.undo_btn.on_click(lambda _: self._run(self.station.undo))
         self.retry_btn.on_click(lambda _: self._run(self.station.retry))
 
-    def _confirm_clicked(self) -> None:
-        shown = self._shown
-        # Confirm the step this page showed when it was pressed: a second press (or a second
-        # browser pressing at the same moment) finds the step already confirmed.
-        if shown is not None:
-            self._run(self.station.confirm, shown.step)
+    def _arm_confirm(self, step: int, enabled: bool) -> None:
+        """A new "Confirm placed" button for every step, bound to that step.
+
+        A click carries the step of the button that was pressed, not whatever step the server is on
+        when the click arrives: two browsers pressing at the same moment, or one press arriving after
+        the step moved on, confirm the step they saw once (the others are refused and journalled).
+        """
+        if self._confirm_key == (step, enabled):
+            return
+        self._confirm_key = (step, enabled)
+        if self.confirm_btn is not None:
+            self.confirm_btn.remove()  # viser ignores clicks that still arrive for a removed button
+        with self.view.controls:
+            self.confirm_btn = self.server.gui.add_button(
+                "Confirm placed", color="green", icon=viser.Icon.CHECK, disabled=not enabled, order=1,
+                hint="The item sits where the magenta box shows",
+            )
+        self.confirm_btn.on_click(lambda _: self._run(self.station.confirm, step))
 
     def _notify(self, title: str, body: str, color: str) -> None:
         for client in self.server.get_clients().values():
@@ -133,7 +147,7 @@ class Dashboard:
             previous, self._shown = self._shown, state
             with self.server.atomic():
                 self.view.draw(state, previous)
-                self.confirm_btn.disabled = state.phase != PLANNED
+                self._arm_confirm(state.step, state.phase == PLANNED)
         fresh_error = previous is None or previous.phase != state.phase or previous.message != state.message
         if fresh_error and state.phase in (NO_PLACEMENT, CAMERA_LOST, AWAIT_ITEM) and state.message:
             if state.phase != AWAIT_ITEM or (state.measurement is not None and state.measurement.code != 0):

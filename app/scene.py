@@ -138,7 +138,7 @@ def picker_image(frame: DepthFrame, config: StationConfig, m: ObjectMeasurement 
     zp, dobj = config.picker.z_picker_m, config.picker.d_obj_m
     rgb = colors_by_height(z.ravel(), zp - dobj, zp).reshape(*z.shape, 3)
     rgb[(z <= 0) | (z >= zp) | (z <= zp - dobj)] = (30, 30, 30)
-    if m:
+    if m and math.isfinite(m.z_bottom_m):
         corners = rectangle_corners_camera(m)
         uv = np.stack([corners[:, 0] / corners[:, 2] * K.fx + K.ppx, corners[:, 1] / corners[:, 2] * K.fy + K.ppy], 1)
         cv2.polylines(rgb, [np.round(uv * scale).astype(np.int32)], True, (255, 255, 255), 2)

@@ -112,7 +112,7 @@ class StationView:
             pts, rgb = scene.picker_cloud(st.picker_frame, cfg)
             self.nodes["picker_cloud"] = s.add_point_cloud("/picker/cloud", pts, rgb, point_size=0.003)
             self.picker_img.image = scene.picker_image(st.picker_frame, cfg, m)
-        if m:
+        if m and math.isfinite(m.z_bottom_m):
             world = scene.rectangle_corners_camera(m) + scene.T_world_picker(cfg)[:3, 3]
             self.nodes["rectangle"] = s.add_line_segments(
                 "/picker/rectangle", scene.closed_polyline_segments(world), RECT_RGB, thickness=0.004

@@ -122,6 +122,9 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
         elif event == "measurement":
             picker_index = rec.get("picker_frame")
             kwargs = {k: _f(rec, k) for k in _MEASUREMENT_KEYS}
+            if math.isnan(kwargs["z_bottom_m"]) and not math.isnan(kwargs["d_m"]):
+                # Journals before z_bottom_m was recorded: the object hung straight below the picker.
+                kwargs["z_bottom_m"] = config.picker.z_picker_m - kwargs["d_m"]
             measurement = ObjectMeasurement(code=int(rec.get("code", 0)), reason=rec.get("reason") or "",
                                             round=bool(rec.get("round", False)), **kwargs)
             if not measurement:

@@ -165,6 +165,12 @@ class Station:
     def _record(self, camera: str, frame: DepthFrame) -> int:
         return self.recorder.record_frame(camera, frame) if self.recorder is not None else -1
 
+    def close(self) -> None:
+        """End the session: close the recording (the source belongs to the caller)."""
+        with self._lock:
+            if self.recorder is not None:
+                self.recorder.close()
+
     # -- the cycle ------------------------------------------------------------------------------
     def start(self) -> StationState:
         """Capture the container, present the first item, measure and plan."""

@@ -58,9 +58,14 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
         assert key in dash.nodes, key
     assert len(dash.nodes["picker_cloud"].points) > 1000
     assert len(dash.nodes["container_cloud"].points) > 10_000
-    time.sleep(3)  # let the software renderer draw the streamed scene
-    shot = page.screenshot(path=str(artifacts / "dashboard.png"))
-    assert magenta_pixels(shot) > 200  # the proposed placement box is drawn on the canvas
+    # Look straight down into the container, where the proposal is, whatever the default view.
+    L, W, _ = dash.station.config.container.inner_size_m
+    for client in dash.server.get_clients().values():
+        client.camera.position, client.camera.look_at = (L / 2, W / 2 - 0.01, 1.2), (L / 2, W / 2, 0.0)
+    # The software renderer and the camera's move take a while on a busy machine: look until the
+    # proposed placement box shows on the canvas.
+    wait_for(lambda: magenta_pixels(page.screenshot(path=str(artifacts / "dashboard-top.png"))) > 200,
+             timeout_s=90, what="the magenta proposal box on the canvas")
     page.get_by_role("button", name="Confirm placed").click()
     page.get_by_text("Step 1", exact=False).first.wait_for()
     confirms = [e for e in journal(dash) if e["event"] == "confirm"]
@@ -75,21 +80,23 @@ def test_two_clients_confirming_at_once_confirm_one_step(browser, dashboard):
     pages = [open_page(browser, dash, 900, 700) for _ in range(2)]
     for page in pages:
         page.get_by_text("Step 0").first.wait_for()
-    # Both pages click at the same instant of the browser's clock, before either hears back.
-    at_ms = pages[0].evaluate("Date.now()") + 1500
-    for page in pages:
-        page.evaluate(
-            """at => setTimeout(() => [...document.querySelectorAll('button')]
-                   .find(b => b.textContent.includes('Confirm placed')).click(), at - Date.now())""",
-            at_ms,
-        )
+    # Both operators press while their page shows step 0, before either hears back.
+    click = """() => {
+        const sawStep0 = document.body.innerText.includes('Step 0');
+        [...document.querySelectorAll('button')].find(b => b.textContent.includes('Confirm placed')).click();
+        return sawStep0;
+    }"""
+    saw_step_0 = [page.evaluate(click) for page in pages]
+    assert saw_step_0 == [True, True]
     for page in pages:
         page.get_by_text("Step 1").first.wait_for()
-    time.sleep(2)  # any second confirmation would have been processed by now
+    time.sleep(3)  # any second confirmation would have been processed by now
     assert dash.station.state().step == 1
     events = journal(dash)
     assert [e["step"] for e in events if e["event"] == "confirm"] == [0]
-    assert [e["step"] for e in events if e["event"] == "confirm_refused"] == [0]  # the second press arrived
+    # The second press either reached the server and was refused for step 0, or hit a button that
+    # had already been replaced by step 1's (viser drops those): never a confirmation of step 1.
+    assert all(e["step"] == 0 for e in events if e["event"] == "confirm_refused")
     for page in pages:
         page.close()
 
@@ -103,3 +110,39 @@ def test_foreign_origin_websocket_is_refused(dashboard):
     with websockets.sync.client.connect(url, origin=f"http://127.0.0.1:{dashboard.port}",
                                         subprotocols=["viser-v1"], open_timeout=10) as ws:
         assert ws.response.status_code == 101  # the handshake went through
+
+
+def test_a_stale_press_cannot_confirm_the_next_step(dashboard):
+    """A client that still shows step 0's button (its updates are late) presses it after another
+    client's confirmation moved the station to step 1: step 1 stays unconfirmed. The same message
+    for the current button does confirm, so the press itself gets through."""
+    import msgspec
+    import viser
+    from viser._messages import GuiUpdateMessage, ViewerCameraMessage
+
+    dash = dashboard
+    wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
+    stale_uuid = dash.confirm_btn._impl.uuid
+
+    def send(ws, message) -> None:
+        ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
+
+    def press(ws, uuid: str) -> None:
+        send(ws, GuiUpdateMessage(uuid, {"value": True}))
+
+    with websockets.sync.client.connect(
+        f"ws://127.0.0.1:{dash.port}/", origin=f"http://127.0.0.1:{dash.port}",
+        subprotocols=[f"viser-v{viser.__version__}"], max_size=None, open_timeout=10,
+    ) as ws:
+        # viser counts a client as connected once it has reported its camera.
+        send(ws, ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 1.0, 0.01, 100.0, 480, 640,
+                                     (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)))
+        wait_for(lambda: len(dash.server.get_clients()) == 1, what="the raw client to register")
+        dash._run(dash.station.confirm, 0).result()  # the other client's confirmation
+        wait_for(lambda: dash._shown.step == 1 and dash._shown.phase == PLANNED, what="step 1 planned")
+        press(ws, stale_uuid)
+        time.sleep(3)
+        assert dash.station.state().step == 1
+        assert [e["step"] for e in journal(dash) if e["event"] == "confirm"] == [0]
+        press(ws, dash.confirm_btn._impl.uuid)
+        wait_for(lambda: dash.station.state().step == 2, what="the current button's confirmation")
