@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import viser
 
-from app.scene import colors_by_height
+from app.scene import box_outline_segments, colors_by_height
 from smartpack.calibration import ContainerCalibration, calibrate_container
 from smartpack.geometry import DepthFrame, depth_to_points, invert_T, transform_points
 from smartpack.station import StationConfig
@@ -26,36 +26,6 @@ from smartpack.station import StationConfig
 FIT_RGB = (0, 220, 255)  # cyan: the fitted container, distinct from the dashboard's outline and proposal
 MAX_POINTS = 100_000
 ROOT = "/calibration"
-
-
-def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
-    """(w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    m = np.asarray(R, dtype=np.float64)
-    t = np.trace(m)
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k]) * 2
-        q = [0.0, 0.0, 0.0, 0.0]
-        q[0] = (m[k, j] - m[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (m[j, i] + m[i, j]) / s
-        q[1 + k] = (m[k, i] + m[i, k]) / s
-    q = np.array(q)
-    return q / np.linalg.norm(q)
-
-
-def box_outline_segments(size_m) -> np.ndarray:
-    """(12, 2, 3) edges of a box ``L x W x H`` with a corner at the origin."""
-    L, W, H = size_m
-    floor = np.array([[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0]], float)
-    ring = np.stack([floor, np.roll(floor, -1, axis=0)], axis=1)
-    top = ring + [0, 0, H]
-    verticals = np.stack([floor, floor + [0, 0, H]], axis=1)
-    return np.concatenate([ring, top, verticals])
 
 
 def residuals_markdown(cal: ContainerCalibration, config: StationConfig) -> str:
@@ -155,7 +125,7 @@ class CalibrationPanel:
         if not cal:
             return
         T_cur_fit = T_cur @ invert_T(cal.T_container_camera)  # the fitted container frame in the scene
-        wxyz, position = quaternion_wxyz(T_cur_fit[:3, :3]), T_cur_fit[:3, 3]
+        wxyz, position = viser.transforms.SO3.from_matrix(T_cur_fit[:3, :3]).wxyz, T_cur_fit[:3, 3]
         self.nodes["frame"] = scene.add_frame(f"{ROOT}/fitted", wxyz=wxyz, position=position, axes_length=0.15,
                                               axes_radius=0.004)
         self.nodes["outline"] = scene.add_line_segments(

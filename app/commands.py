@@ -140,7 +140,7 @@ def run_serve(args: argparse.Namespace) -> int:
     from app.dashboard import Dashboard
 
     dash = Dashboard(station, host=args.host, port=args.port, token=_token(args),
-                     allowed_origins=tuple(args.allow_origin))
+                     allowed_origins=tuple(args.allow_origin), config_path=args.config)
     print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
     if dash.port != args.port:
         print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)

@@ -11,12 +11,15 @@ import secrets
 import sys
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
 
 import viser
 
 from app import view
+from app.calibration_panel import add_calibration_panel
 from app.security import AccessPolicy, guarded_viser
 from app.view import PROPOSAL_RGB, StationView
+from smartpack.commands.calibrate import write_config
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, Station, StationState
 
 __all__ = ["Dashboard", "PROPOSAL_RGB", "start_guarded_server"]
@@ -47,7 +50,7 @@ class Dashboard:
     """Serve ``station`` on ``host:port`` (see module docstring)."""
 
     def __init__(self, station: Station, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
-                 allowed_origins: tuple[str, ...] = ()):
+                 allowed_origins: tuple[str, ...] = (), config_path: Path | None = None):
         self.station = station
         if host not in LOOPBACK and token is None:
             token = secrets.token_urlsafe(16)  # remote use always needs a token
@@ -60,6 +63,9 @@ class Dashboard:
         self._stop = threading.Event()
         self.view = StationView(self.server, station.config)
         self._build_controls()
+        self.config_path = config_path
+        self.calibration = add_calibration_panel(self.server, station.config, self._capture_container,
+                                                 self._apply_config)
         station.subscribe(self._on_state)
         self._poller = threading.Thread(target=self._poll_loop, daemon=True, name="station-poll")
 
@@ -118,6 +124,20 @@ class Dashboard:
         self.new_btn.on_click(lambda _: self._run(self.station.new_container))
         self.undo_btn.on_click(lambda _: self._run(self.station.undo))
         self.retry_btn.on_click(lambda _: self._run(self.station.retry))
+
+    def _capture_container(self):
+        # On the station's worker, so the capture never races the station for the camera.
+        return self._executor.submit(self.station.source.container_frame).result()
+
+    def _apply_config(self, config) -> None:
+        """The calibration panel's Apply: save station.toml (with a backup), then use it."""
+        if self.config_path is not None:
+            backup = write_config(self.config_path, config)
+            self._notify("Calibration applied", f"saved {self.config_path}" + (f" (previous: {backup.name})"
+                                                                               if backup else ""), "green")
+        with self._draw_lock:
+            self.view.set_config(config)
+        self._run(self.station.reconfigure, config)
 
     def _arm_confirm(self, step: int, enabled: bool) -> None:
         """A new "Confirm placed" button for every step, bound to that step.

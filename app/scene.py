@@ -92,7 +92,12 @@ def closed_polyline_segments(corners: np.ndarray) -> np.ndarray:
 
 def container_outline_segments(config: StationConfig) -> np.ndarray:
     """(12, 2, 3) edges of the container's inside."""
-    L, W, H = config.container.inner_size_m
+    return box_outline_segments(config.container.inner_size_m)
+
+
+def box_outline_segments(size_m) -> np.ndarray:
+    """(12, 2, 3) edges of a box ``L x W x H`` with a corner at the origin."""
+    L, W, H = size_m
     floor = np.array([[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0]], float)
     top = floor + [0, 0, H]
     verticals = np.stack([floor, top], axis=1)

@@ -94,6 +94,12 @@ class StationView:
         s.add_label("/picker_camera/label", "picker camera", position=(0, 0.06, 0))
         s.add_label("/container_camera/label", "container camera", position=(0, 0.06, 0))
 
+    def set_config(self, config: StationConfig) -> None:
+        """A new configuration (after calibration): redraw what depends on it."""
+        self.config = config
+        self._remove("outline")
+        self._draw_static()
+
     def _remove(self, *keys: str) -> None:
         for key in keys:
             node = self.nodes.pop(key, None)

@@ -165,6 +165,18 @@ class Station:
     def _record(self, camera: str, frame: DepthFrame) -> int:
         return self.recorder.record_frame(camera, frame) if self.recorder is not None else -1
 
+    def reconfigure(self, config: StationConfig) -> StationState:
+        """Adopt a new configuration (e.g. a calibrated container camera), then capture and plan again."""
+        with self._lock:
+            self.config = config
+            size = config.container.inner_size_m
+            self._volume_m3 = size[0] * size[1] * size[2]
+            self._log("reconfigure", station_toml=config.to_toml())
+            if self._capture_container():
+                self._continue()
+            self._s.message = f"configuration updated. {self._s.message}"
+            return self._changed()
+
     def close(self) -> None:
         """End the session: close the recording (the source belongs to the caller)."""
         with self._lock:

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import viser
 
-from app.calibration_panel import add_calibration_panel, box_outline_segments, quaternion_wxyz
-from smartpack.geometry import make_T, rot_x, rot_y, rot_z
+from app.calibration_panel import add_calibration_panel
+from app.scene import box_outline_segments
+from smartpack.geometry import make_T, rot_x
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.world import crate_shapes
 from smartpack.station import StationConfig
@@ -51,14 +52,6 @@ def make_panel(server, T_true, applied, frames_taken=None):
         return camera.render(crate_shapes(SIZE))
 
     return config, add_calibration_panel(server, config, capture, applied.append)
-
-
-@pytest.mark.parametrize("R", [np.eye(3), rot_z(2.0) @ rot_y(0.3), np.diag([1.0, -1.0, -1.0])])
-def test_quaternion_round_trip(R):
-    import viser.transforms as vtf
-
-    q = quaternion_wxyz(R)
-    assert np.allclose(vtf.SO3(q).as_matrix(), R, atol=1e-9)
 
 
 def test_outline_has_the_box_edges():
