@@ -58,20 +58,20 @@ def container_roi(frame: DepthFrame, config: StationConfig, margin_m: float = 0.
     return clip(u.min(), K.width), clip(v.min(), K.height), clip(u.max() + 1, K.width), clip(v.max() + 1, K.height)
 
 
-def container_cloud(frame: DepthFrame, config: StationConfig, max_points: int = MAX_POINTS):
+def container_cloud(frame: DepthFrame, config: StationConfig, max_points: int | None = None):
     """(N, 3) points in the container frame around the container, and (N, 3) colors by height."""
     L, W, H = config.container.inner_size_m
     pts = transform_points(config.container_camera.T, depth_to_points(frame, roi=container_roi(frame, config)))
     keep = (pts[:, 0] > -0.05) & (pts[:, 0] < L + 0.05) & (pts[:, 1] > -0.05) & (pts[:, 1] < W + 0.05)
     keep &= (pts[:, 2] > -0.03) & (pts[:, 2] < H + 0.15)
-    pts = _thin(pts[keep], max_points).astype(np.float32)
+    pts = _thin(pts[keep], max_points or MAX_POINTS).astype(np.float32)
     return pts, colors_by_height(pts[:, 2], 0.0, H)
 
 
-def picker_cloud(frame: DepthFrame, config: StationConfig, max_points: int = MAX_POINTS):
+def picker_cloud(frame: DepthFrame, config: StationConfig, max_points: int | None = None):
     """(N, 3) scene points of what the picker camera sees up to the picker, and colors by depth band."""
     z_picker = config.picker.z_picker_m
-    pts = _thin(depth_to_points(frame, max_depth_m=z_picker + 0.3), max_points)
+    pts = _thin(depth_to_points(frame, max_depth_m=z_picker + 0.3), max_points or MAX_POINTS)
     world = transform_points(T_world_picker(config), pts).astype(np.float32)
     return world, colors_by_height(pts[:, 2], z_picker - config.picker.d_obj_m, z_picker)
 
