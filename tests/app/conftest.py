@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import socket
+import time
 from pathlib import Path
 
 import pytest
@@ -26,6 +27,17 @@ def chromium_path() -> str:
     if not path:
         pytest.fail("Chromium is missing: `make test` installs it (apt-get install chromium)")
     return path
+
+
+def wait_for(predicate, timeout_s: float = 90.0, what: str = "condition"):
+    """Poll ``predicate`` until it returns something truthy; fail after ``timeout_s``."""
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
 
 
 def free_port() -> int:

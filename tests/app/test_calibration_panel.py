@@ -15,23 +15,13 @@ from smartpack.geometry import make_T, rot_x
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.world import crate_shapes
 from smartpack.station import StationConfig
-from tests.app.conftest import free_port
+from tests.app.conftest import free_port, wait_for
 
 SIZE = (0.605, 0.398, 0.302)
 
 
 def look_down_T(position, tilt_x_rad: float = 0.0) -> np.ndarray:
     return make_T(np.diag([1.0, -1.0, -1.0]) @ rot_x(tilt_x_rad), np.asarray(position, float))
-
-
-def wait_for(predicate, timeout_s: float = 90.0, what: str = "condition"):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture()

@@ -13,15 +13,7 @@ from websockets.exceptions import InvalidStatus
 from app.dashboard import PROPOSAL_RGB
 from smartpack.session import PLANNED
 
-
-def wait_for(predicate, timeout_s: float = 60.0, what: str = "condition"):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
+from .conftest import wait_for
 
 
 def journal(dash) -> list[dict]:
