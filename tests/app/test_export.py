@@ -56,7 +56,9 @@ def test_export_writes_summary_and_a_page_that_opens_without_a_server(session, t
     page.on("console", lambda m: logs.append(m.text))
     page.on("request", lambda r: logs.append(f"request {r.url}"))
     page.goto((tmp_path / "exp.html").as_uri())
-    page.wait_for_selector("canvas", timeout=60_000)
+    # The 3D view's canvas (the client also holds hidden 0-size canvases), on a busy machine.
+    page.wait_for_function("[...document.querySelectorAll('canvas')].some(c => c.width > 100 && c.height > 100)",
+                           timeout=120_000)
     page.get_by_text("Smart Pack session exp").wait_for(timeout=30_000)
     for _ in range(300):
         if any("Embedded data loaded" in line for line in logs):
