@@ -83,7 +83,7 @@ def review_html(summary: dict, config: StationConfig, last_container_frame=None)
     """The review page: viser's embedded player with the session's placements, and the summary panel.
 
     Args:
-        summary: ``smartpack.review.session_summary`` of the session.
+        summary: ``smartpack.summary.session_summary`` of the session.
         config: the session's configuration (container size, T_container_camera).
         last_container_frame: the container camera's last recorded ``DepthFrame``, drawn as a
             point cloud once every placement is shown (None: no cloud).
