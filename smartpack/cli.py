@@ -10,6 +10,9 @@ import argparse
 import importlib
 import sys
 
+from smartpack.realsense import RealSenseUnavailable
+from smartpack.sources.base import SourceError
+
 # Modules that register subcommands, in the order ``smartpack --help`` lists them.
 COMMAND_MODULES = [
     "smartpack.commands.measure",
@@ -42,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.handler(args) or 0)
-    except (CliError, ValueError, FileNotFoundError) as exc:
+    except (CliError, ValueError, FileNotFoundError, SourceError, RealSenseUnavailable) as exc:
         print(f"smartpack {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
