@@ -1,0 +1,36 @@
+"""The calibration panel inside the live dashboard: capture through the station, Apply saves and reconfigures."""
+
+import numpy as np
+
+from app.dashboard import Dashboard
+from smartpack.recording import SessionRecorder
+from smartpack.session import PLANNED, Station
+from smartpack.sources.sim import SimSource
+from smartpack.station import StationConfig, load_config
+
+from .conftest import free_port, wait_for
+
+
+def test_apply_saves_station_toml_and_reconfigures_the_station(tmp_path):
+    cfg = StationConfig()
+    config_path = tmp_path / "station.toml"
+    cfg.save(config_path)
+    recorder = SessionRecorder(tmp_path / "recordings", "calibration", cfg)
+    station = Station(cfg, SimSource(cfg, rng=2), recorder)
+    dash = Dashboard(station, port=free_port(), config_path=config_path)
+    try:
+        dash.start()
+        wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
+        result = dash.calibration.calibrate()
+        assert result, result.reason
+        # The simulated camera sits where the configuration says: the fit finds it there.
+        assert np.abs(result.T_container_camera[:3, 3] - cfg.container_camera.T[:3, 3]).max() < 0.002
+        new = dash.calibration.apply()
+        wait_for(lambda: station.config == new and dash._shown.message.startswith("configuration updated"),
+                 what="the station to adopt the calibration")
+        assert load_config(config_path) == new
+        assert [p.name for p in tmp_path.glob("station.toml.bak-*")]  # the previous file is kept
+        journal = (recorder.path / "journal.jsonl").read_text().splitlines()
+        assert sum('"event":"reconfigure"' in line for line in journal) == 1
+    finally:
+        dash.stop()
