@@ -3,7 +3,11 @@
 set -euo pipefail
 need=()
 ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || need+=(libusb-1.0-0)      # pyrealsense2
-command -v python3.11 >/dev/null || need+=(python3.11 python3.11-venv)
+if ! command -v python3.11 >/dev/null; then
+  need+=(python3.11 python3.11-venv)
+elif ! python3.11 -c "import ensurepip, venv" 2>/dev/null; then
+  need+=(python3.11-venv)                                                           # Debian splits venv out
+fi
 if [ -z "${SMARTPACK_NO_BROWSER:-}" ]; then
   command -v chromium >/dev/null || need+=(chromium)                             # browser tests
 fi
