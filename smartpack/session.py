@@ -172,10 +172,7 @@ class Station:
             size = config.container.inner_size_m
             self._volume_m3 = size[0] * size[1] * size[2]
             self._log("reconfigure", station_toml=config.to_toml())
-            if self._capture_container():
-                self._continue()
-            self._s.message = f"configuration updated. {self._s.message}"
-            return self._changed()
+            return self._container_changed("configuration updated")
 
     def close(self) -> None:
         """End the session: close the recording (the source belongs to the caller)."""
@@ -230,19 +227,14 @@ class Station:
                 self._log("confirm_refused", step=step, current_step=s.step, phase=s.phase)
                 return self._changed()
             p = s.placement
-            place = getattr(self.source, "place", None)
-            if place is not None:
-                place(p)  # the simulated operator puts the item in the simulated crate
+            self._simulated_operator("place", p)
             placed = PlacedItem(s.step, s.item_name, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.h_thres_m, p.yaw_rad)
             s.placed.append(placed)
             self._log("confirm", step=s.step, container=s.container, name=s.item_name)
             s.history.append(StepRecord(s.step, s.container, self._occupancy(), p.decision_s))
             s.step += 1
             s.need_item = True
-            if self._capture_container():
-                self._next_item()
-            s.message = f"step {placed.step} confirmed ({placed.name or 'item'}). {s.message}"
-            return self._changed()
+            return self._container_changed(f"step {placed.step} confirmed ({placed.name or 'item'})")
 
     def skip(self) -> StationState:
         """Set the held item aside and present the next one."""
@@ -258,15 +250,10 @@ class Station:
         with self._lock:
             s = self._s
             self._log("new_container", closed=s.container, occupancy=self._occupancy(), items=len(s.placed))
-            new = getattr(self.source, "new_container", None)
-            if new is not None:
-                new()
+            self._simulated_operator("new_container")
             s.container += 1
             s.placed.clear()
-            if self._capture_container():
-                self._continue()
-            s.message = f"container {s.container} started. {s.message}"
-            return self._changed()
+            return self._container_changed(f"container {s.container} started")
 
     def undo(self) -> StationState:
         """Take the last confirmed item back out; the held item is planned again."""
@@ -276,17 +263,25 @@ class Station:
                 s.message = "nothing to undo in this container"
                 return self._changed()
             last = s.placed.pop()
-            remove = getattr(self.source, "remove_last", None)
-            if remove is not None:
-                remove()
+            self._simulated_operator("remove_last")
             self._log("undo", step=last.step, name=last.name)
             s.history = [h for h in s.history if h.step != last.step]
-            if self._capture_container():
-                self._continue()
-            s.message = f"undid step {last.step} ({last.name or 'item'}). {s.message}"
-            return self._changed()
+            return self._container_changed(f"undid step {last.step} ({last.name or 'item'})")
 
     # -- internals (called with the lock held) ------------------------------------------------------
+    def _simulated_operator(self, action: str, *args) -> None:
+        """On the simulated station its operator does what the real one did (place, remove, swap crate)."""
+        hook = getattr(self.source, action, None)
+        if hook is not None:
+            hook(*args)
+
+    def _container_changed(self, done: str) -> StationState:
+        """Capture the container again, carry on with the item, and say what was done."""
+        if self._capture_container():
+            self._continue()
+        self._s.message = f"{done}. {self._s.message}"
+        return self._changed()
+
     def _next_item(self) -> None:
         self._s.need_item = False
         present = getattr(self.source, "present_item", None)
