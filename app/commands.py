@@ -59,29 +59,22 @@ def _open_source(args, config):
 
         return SimSource(config, rng=args.seed)
     if args.source == "playback":
-        from smartpack.sources import playback
+        from smartpack.sources.playback import PlaybackSource
 
-        if not hasattr(playback, "PlaybackSource"):
-            raise ValueError("--source playback: not available in this build")
         if not (args.picker_recording and args.container_recording):
             raise ValueError("--source playback needs --picker-recording and --container-recording")
-        return playback.PlaybackSource(config, args.picker_recording, args.container_recording)
-    try:
-        from smartpack.sources.realsense import RealSenseSource
-    except ImportError:
-        raise ValueError("--source realsense: not available in this build") from None
+        return PlaybackSource(config, args.picker_recording, args.container_recording)
+    from smartpack.sources.realsense import RealSenseSource
+
     return RealSenseSource(config)
 
 
 def _open_recorder(args, config):
     if args.no_record:
         return None
-    from smartpack import recording
+    from smartpack.recording import SessionRecorder
 
-    if not hasattr(recording, "SessionRecorder"):
-        print("smartpack serve: warning: session recording is not available in this build", file=sys.stderr)
-        return None
-    return recording.SessionRecorder(args.recordings, args.session, config)
+    return SessionRecorder(args.recordings, args.session, config)
 
 
 def _token(args) -> str:

@@ -11,7 +11,7 @@ import math
 import cv2
 import numpy as np
 
-from smartpack.geometry import DepthFrame, depth_to_points, make_T, transform_points
+from smartpack.geometry import DepthFrame, depth_to_points, invert_T, make_T, project, transform_points
 from smartpack.heightmap import HeightMap
 from smartpack.measure import ObjectMeasurement
 from smartpack.station import StationConfig
@@ -48,14 +48,14 @@ def container_roi(frame: DepthFrame, config: StationConfig, margin_m: float = 0.
     L, W, H = config.container.inner_size_m
     m = margin_m
     corners = np.array([[x, y, z] for x in (-m, L + m) for y in (-m, W + m) for z in (0.0, H + 3 * m)])
-    cam = transform_points(np.linalg.inv(config.container_camera.T), corners)
+    cam = transform_points(invert_T(config.container_camera.T), corners)
     K = frame.intrinsics
     if np.any(cam[:, 2] <= 0.05):
         return 0, 0, K.width, K.height
-    u = cam[:, 0] / cam[:, 2] * K.fx + K.ppx
-    v = cam[:, 1] / cam[:, 2] * K.fy + K.ppy
-    clip = lambda a, n: int(min(max(a, 0), n))  # noqa: E731
-    return clip(u.min(), K.width), clip(v.min(), K.height), clip(u.max() + 1, K.width), clip(v.max() + 1, K.height)
+    uv = project(K, cam)
+    u0, v0 = np.clip(np.floor(uv.min(axis=0)), 0, [K.width, K.height]).astype(int)
+    u1, v1 = np.clip(np.ceil(uv.max(axis=0)) + 1, 0, [K.width, K.height]).astype(int)
+    return int(u0), int(v0), int(u1), int(v1)
 
 
 def container_cloud(frame: DepthFrame, config: StationConfig, max_points: int | None = None):
@@ -145,7 +145,7 @@ def picker_image(frame: DepthFrame, config: StationConfig, m: ObjectMeasurement 
     rgb[(z <= 0) | (z >= zp) | (z <= zp - dobj)] = (30, 30, 30)
     if m and math.isfinite(m.z_bottom_m):
         corners = rectangle_corners_camera(m)
-        uv = np.stack([corners[:, 0] / corners[:, 2] * K.fx + K.ppx, corners[:, 1] / corners[:, 2] * K.fy + K.ppy], 1)
+        uv = project(K, corners)
         cv2.polylines(rgb, [np.round(uv * scale).astype(np.int32)], True, (255, 255, 255), 2)
         cv2.drawMarker(rgb, (round(K.ppx * scale), round(K.ppy * scale)), (255, 0, 255), cv2.MARKER_CROSS, 12, 2)
     return rgb
