@@ -7,13 +7,12 @@ imports it only to register the commands, and viser only when one of them runs.
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import signal
 import sys
 import threading
 from pathlib import Path
 
-SOURCES = ("sim", "playback", "realsense")
+from smartpack.sources import SOURCES, open_source_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,31 +43,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(handler=run_review)
 
 
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
-def _open_source(args, config):
-    if args.source == "sim":
-        from smartpack.sources.sim import SimSource
-
-        return SimSource(config, rng=args.seed)
-    if args.source == "playback":
-        from smartpack.sources.playback import PlaybackSource
-
-        if not (args.picker_recording and args.container_recording):
-            raise ValueError("--source playback needs --picker-recording and --container-recording")
-        return PlaybackSource(config, args.picker_recording, args.container_recording)
-    from smartpack.sources.realsense import RealSenseSource
-
-    return RealSenseSource(config)
-
-
 def _open_recorder(args, config):
     if args.no_record:
         return None
@@ -77,16 +51,10 @@ def _open_recorder(args, config):
     return SessionRecorder(args.recordings, args.session, config)
 
 
-def _token(args) -> str:
-    if args.token is None and not _is_loopback(args.host):
-        import secrets
-
-        return secrets.token_urlsafe(16)
-    return args.token or ""
-
-
 def _warn_remote(args) -> None:
-    if not _is_loopback(args.host):
+    from app.security import is_loopback
+
+    if not is_loopback(args.host):
         print(f"smartpack {args.command}: warning: listening on {args.host}: anyone who can reach this machine "
               "and holds the token can use it", file=sys.stderr)
 
@@ -110,7 +78,7 @@ def run_review(args: argparse.Namespace) -> int:
     _warn_remote(args)
     from app.review import Review
 
-    review = Review(session, host=args.host, port=args.port, token=_token(args),
+    review = Review(session, host=args.host, port=args.port, token=args.token,
                     allowed_origins=tuple(args.allow_origin))
     print(f"Smart Pack review of {session.path} ({len(session.states)} decisions): {review.url}", flush=True)
     try:
@@ -126,13 +94,13 @@ def run_serve(args: argparse.Namespace) -> int:
 
     config = load_config(args.config)
     _warn_remote(args)
-    source = _open_source(args, config)
+    source = open_source_from_args(args, config)
     recorder = _open_recorder(args, config)
     station = Station(config, source, recorder, planner=args.planner)
 
     from app.dashboard import Dashboard
 
-    dash = Dashboard(station, host=args.host, port=args.port, token=_token(args),
+    dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
                      allowed_origins=tuple(args.allow_origin), config_path=args.config)
     print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
     if dash.port != args.port:

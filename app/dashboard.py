@@ -7,7 +7,6 @@ every new ``StationState`` is drawn for all connected browsers at once.
 
 from __future__ import annotations
 
-import secrets
 import sys
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -17,14 +16,13 @@ import viser
 
 from app import view
 from app.calibration_panel import add_calibration_panel
-from app.security import AccessPolicy, guarded_viser
+from app.security import AccessPolicy, access_token, guarded_viser
 from app.view import PROPOSAL_RGB, StationView
 from smartpack.commands.calibrate import write_config
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, Station, StationState
 
 __all__ = ["Dashboard", "PROPOSAL_RGB", "start_guarded_server"]
 
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
 POLL_S = 0.5  # how often to look for an item while waiting for one
 
 
@@ -52,9 +50,7 @@ class Dashboard:
     def __init__(self, station: Station, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
                  allowed_origins: tuple[str, ...] = (), config_path: Path | None = None):
         self.station = station
-        if host not in LOOPBACK and token is None:
-            token = secrets.token_urlsafe(16)  # remote use always needs a token
-        self.token = token or ""
+        self.token = access_token(host, token)
         self.server = start_guarded_server(host, port, self.token, allowed_origins)
         self.port = self.server.get_port()
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="station")

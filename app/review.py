@@ -7,6 +7,7 @@ import threading
 import viser
 
 from app.dashboard import dashboard_url, start_guarded_server
+from app.security import access_token
 from app.view import StationView
 from smartpack.review_states import RecordedSession
 
@@ -16,10 +17,10 @@ PLAY_PERIOD_S = 1.5
 class Review:
     """Serve ``session`` for review on ``host:port``; no command reaches a station."""
 
-    def __init__(self, session: RecordedSession, host: str = "127.0.0.1", port: int = 8080, token: str = "",
+    def __init__(self, session: RecordedSession, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
                  allowed_origins: tuple[str, ...] = ()):
         self.session = session
-        self.token = token
+        self.token = access_token(host, token)
         self.server = start_guarded_server(host, port, token, allowed_origins)
         self.port = self.server.get_port()
         self.view = StationView(self.server, session.config)

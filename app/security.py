@@ -18,7 +18,9 @@ from __future__ import annotations
 import contextlib
 import hmac
 import http
+import ipaddress
 import mimetypes
+import secrets
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -59,6 +61,23 @@ class AccessPolicy:
         hosts = frozenset(f"{n}:{port}" for n in names)
         origins = frozenset({f"{scheme}://{h}" for h in hosts for scheme in ("http", "https")} | set(extra_origins))
         return cls(hosts=hosts, origins=origins, token=token)
+
+
+def is_loopback(host: str) -> bool:
+    """True for an address only this machine can reach (127.0.0.0/8, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def access_token(host: str, token: str | None) -> str:
+    """The token in force: the given one, or a new random one when ``host`` is not loopback."""
+    if token is None and not is_loopback(host):
+        return secrets.token_urlsafe(16)  # remote use always needs a token
+    return token or ""
 
 
 def _reply(status: http.HTTPStatus, text: str, headers: dict[str, str] | None = None) -> Response:

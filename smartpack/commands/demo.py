@@ -27,7 +27,9 @@ def run(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     camera = SimulatedD435(config.picker_camera.intrinsics.to_intrinsics(), np.eye(4), rng=rng)
     kinds = list(BEVERAGES)
-    print(f"{'object':<22}{'w mm':>8}{'h mm':>8}{'d mm':>8}{'phi deg':>9}{'px mm':>8}{'py mm':>8}{'ms':>7}  truth w x h x d")
+    columns = "".join(f"{c:>{n}}" for c, n in (("w mm", 8), ("h mm", 8), ("d mm", 8), ("phi deg", 9), ("px mm", 8),
+                                                ("py mm", 8)))
+    print(f"{'object':<22}{columns}{'ms':>7}  truth w x h x d")
     for _ in range(args.items):
         obj = random_held_object(kinds[rng.integers(len(kinds))], rng)
         frame = camera.render(obj.shapes(config.picker.z_picker_m))

@@ -12,12 +12,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from smartpack.sources import SOURCES, open_source_from_args
+
 MAX_RETRIES = 3  # measurement errors in a row before the automatic operator skips the item
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("record", help="run the station headless with an automatic operator and record the session")
-    p.add_argument("--source", choices=("sim", "playback", "realsense"), default="sim")
+    p.add_argument("--source", choices=SOURCES, default="sim")
     p.add_argument("--steps", type=int, default=5, help="confirmed placements to record (default 5)")
     p.add_argument("--config", type=Path, default=None, help="station.toml (default: the built-in station)")
     p.add_argument("--planner", default=None, help="planner name (default: the configuration's)")
@@ -30,22 +32,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-def open_source(args: argparse.Namespace, config):
-    if args.source == "sim":
-        from smartpack.sources.sim import SimSource
-
-        return SimSource(config, rng=args.seed)
-    if args.source == "playback":
-        from smartpack.sources.playback import PlaybackSource
-
-        if not (args.picker_recording and args.container_recording):
-            raise ValueError("--source playback needs --picker-recording and --container-recording")
-        return PlaybackSource(config, args.picker_recording, args.container_recording)
-    from smartpack.sources.realsense import RealSenseSource
-
-    return RealSenseSource(config)
-
-
 def run(args: argparse.Namespace) -> int:
     from smartpack.recording import SessionRecorder
     from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, Station
@@ -54,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     if args.steps < 1:
         raise ValueError(f"--steps must be at least 1, got {args.steps}")
     config = load_config(args.config)
-    source = open_source(args, config)
+    source = open_source_from_args(args, config)
     try:
         recorder = SessionRecorder(args.recordings, args.session, config)
     except BaseException:
