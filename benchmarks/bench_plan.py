@@ -29,6 +29,7 @@ import numpy as np
 
 from smartpack.items import catalog_stream, random_cube_items
 from smartpack.planning import PLANNERS
+from smartpack.sim.d435 import D435Model
 from smartpack.sim.packing import pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
@@ -70,10 +71,13 @@ def with_depth_mode(config: StationConfig, mode: str) -> StationConfig:
 def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool,
                  depth_mode: str = "1280x720", catalog_sensing: str = "rendered") -> dict:
     cv2.setNumThreads(1)  # one core per workload: decision times comparable, CPU time = the decision's
+    camera_model = None
     base = with_depth_mode(StationConfig(), depth_mode)
     if name == "catalog":
         config = station_for(base, (0.6, 0.4, 0.3), margin_m=0.005)
         operator, sensing = SimulatedOperator(0.003, math.radians(3.0)), catalog_sensing
+        if sensing == "clean":  # rendered by a D435 without noise or edge artefacts: what the view alone costs
+            sensing, camera_model = "rendered", D435Model().ideal
     else:
         config = station_for(base, (0.4, 0.4, 0.4), margin_m=0.0)
         operator, sensing = SimulatedOperator(0.0, 0.0), "ideal"
@@ -97,7 +101,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
             else:
                 items = random_cube_items(200, np.random.default_rng(items_ss))
             r = pack_container(items, run_config, planner, operator=operator, sensing=sensing,
-                               rng=np.random.default_rng(run_ss), seq=str(c))
+                               rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model)
             occ.append(r.occupancy)
             dec.extend(r.decision_s)
             cpu.extend(r.decision_cpu_s)
@@ -120,6 +124,8 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
             "occupancy_per_container": occ,
             "closed": reasons,
         }
+    if camera_model is not None:
+        sensing = "rendered (artefact-free camera)"
     return {"containers": n, "sensing": sensing, "depth_mode": depth_mode,
             "container_mm": [round(v * 1e3) for v in size],
             "margin_mm": config.planning.margin_m * 1e3, "error_mm": operator.error_m * 1e3,
@@ -133,7 +139,7 @@ def markdown(results: dict) -> str:
         lines.append(f"### {name}: {w['containers']} containers, {'x'.join(map(str, w['container_mm']))} mm, "
                      f"margin {w['margin_mm']:g} mm, error +-{w['error_mm']:g} mm / +-{w['error_deg']:g} deg, "
                      f"{w['sensing']} sensing"
-                     + (f" ({w['depth_mode']} depth)" if w["sensing"] == "rendered" else "")
+                     + (f" ({w['depth_mode']} depth)" if w["sensing"].startswith("rendered") else "")
                      + f", {w['resolution_mm']:g} mm cells")
         lines.append("")
         lines.append("| planner | occupancy mean | std | min | max | decision ms mean | std | min | max | median |"
@@ -152,7 +158,7 @@ def markdown(results: dict) -> str:
                          f"{PAPER['decision_ms_mean']:.1f} | | | {PAPER['decision_ms_max']:.1f} | | | | |")
             hm = next(iter(w["planners"].values()))["heightmap_ms"]
             lines.append("")
-            what = "D435 render + height map" if w["sensing"] == "rendered" else "exact height map"
+            what = "D435 render + height map" if w["sensing"].startswith("rendered") else "exact height map"
             lines.append(f"Sensing ({what}, not in the decision time): "
                          f"{hm['mean']:.1f} ms mean, {hm['max']:.1f} ms max.")
         lines.append("")
@@ -167,8 +173,9 @@ def main(argv=None) -> int:
     parser.add_argument("--depth-mode", default="1280x720",
                         help="container camera depth stream for rendered sensing (D435 modes: 1280x720, 848x480)")
     parser.add_argument("--catalog-containers", type=int, default=10, help="0 skips the catalog workload")
-    parser.add_argument("--catalog-sensing", choices=("rendered", "ideal"), default="rendered",
-                        help="ideal: the exact height map (fast, for many containers; not the paper's setting)")
+    parser.add_argument("--catalog-sensing", choices=("rendered", "clean", "ideal"), default="rendered",
+                        help="ideal: the exact height map (fast, for many containers; not the paper's setting); "
+                             "clean: rendered by a D435 without noise or edge artefacts")
     parser.add_argument("--rs-sequences", type=int, default=100, help="0 skips the RS-like workload")
     parser.add_argument("--resolution-mm", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)

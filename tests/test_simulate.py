@@ -14,6 +14,7 @@ from smartpack.items import catalog_stream, load_catalog, random_cube_items, rea
 from smartpack.planning import PLANNERS
 from smartpack.planning.cost import Item
 from smartpack.planning.support import SupportRule
+from smartpack.sim.d435 import D435Model
 from smartpack.sim.packing import pack_container, station_for
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World, footprints_overlap
 
@@ -97,6 +98,17 @@ def test_rs_like_cubes_pack_perfectly_without_error():
     r = pack_container([Item(0.2, 0.2, 0.2)] * 9, config, "smart", sensing="ideal")
     assert r.items_placed == 8 and r.occupancy == pytest.approx(1.0)
     assert "item 9" in r.closed_reason
+
+
+def test_an_artefact_free_camera_sees_the_empty_crate_flat():
+    # The camera model reaches the rendered sensing: without noise the empty crate is flat to the
+    # z16 unit; a D435's noise is not.
+    items = [Item(0.1, 0.1, 0.1)]
+    floors = {}
+    for name, model in (("clean", D435Model().ideal), ("d435", None)):
+        pack_container(items, station_for_default(), "dbl", sensing="rendered", rng=1, camera_model=model,
+                       on_heightmap=lambda hm, p, name=name: floors.setdefault(name, hm.heights_m))
+    assert np.abs(floors["clean"]).max() < 0.0015 < np.abs(floors["d435"]).max()
 
 
 @pytest.mark.slow

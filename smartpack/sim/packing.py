@@ -68,6 +68,7 @@ def pack_container(
     seq: str = "0",
     max_items: int = 10_000,
     on_heightmap: Callable[[HeightMap, Placement | None], None] | None = None,
+    camera_model=None,
 ) -> ContainerResult:
     """Pack ``items`` in arrival order until one has no feasible placement (no skipping).
 
@@ -83,6 +84,8 @@ def pack_container(
         sensing: ``"rendered"`` (the D435 simulator renders the container and the planner sees the
             height map built from that frame) or ``"ideal"`` (the exact height map).
         rng: seeds the operator, the camera's noise and DE, in that order.
+        camera_model: the rendered camera's ``D435Model``; default a D435's artefacts
+            (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the camera's view).
     """
     if sensing not in SENSING:
         raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
@@ -97,7 +100,9 @@ def pack_container(
         from smartpack.sim.d435 import SimulatedD435
 
         cc: ContainerCameraConfig = config.container_camera
-        camera = SimulatedD435(cc.intrinsics.to_intrinsics(), cc.T, serial="SIMCONTAINER", rng=cam_rng)
+        camera = SimulatedD435(
+            cc.intrinsics.to_intrinsics(), cc.T, model=camera_model, serial="SIMCONTAINER", rng=cam_rng
+        )
     res = config.planning.resolution_m
     decisions: list[float] = []
     decisions_cpu: list[float] = []
