@@ -99,8 +99,9 @@ def heightmap_from_points(
 
     Each cell takes the highest point that falls in it (the surface an item would land on); points
     within ``wall_band_m`` of a wall are dropped (they are the walls' inner faces, which a camera
-    near the middle sees); empty cells are filled from their neighbours; a 3x3 median removes
-    isolated hot pixels and the paper's 3x3 mean filter smooths the rest.
+    near the middle sees); empty cells inside the band are filled from their neighbours, and the
+    band takes the nearest cell across it; a 3x3 median removes isolated hot pixels and the
+    paper's 3x3 mean filter smooths the rest.
 
     Args:
         points_container: (N, 3) metres, container frame.
@@ -124,7 +125,15 @@ def heightmap_from_points(
     np.maximum.at(flat, i * cols + j, z)
     grid = flat.reshape(rows, cols)
     known = np.isfinite(grid)
-    filled = fill_holes(grid.astype(np.float32), known)
+    # The band has no points by construction. Filled like any other hole, it would take the mean
+    # of both sides of every edge that meets a wall, and a box in a corner would grow a ramp of
+    # phantom height along both walls. Each band cell takes the nearest cell across the band.
+    b = int(math.ceil(band / resolution_m - 1e-6))
+    if 0 < b and 2 * b < min(rows, cols):
+        inner = fill_holes(grid[b:-b, b:-b].astype(np.float32), known[b:-b, b:-b])
+        filled = cv2.copyMakeBorder(inner, b, b, b, b, cv2.BORDER_REPLICATE)
+    else:
+        filled = fill_holes(grid.astype(np.float32), known)
     filled = cv2.medianBlur(filled, 3)
     filled = cv2.blur(filled, (3, 3), borderType=cv2.BORDER_REPLICATE)
     return HeightMap(np.clip(filled, 0.0, None).astype(np.float32), resolution_m, tuple(container_size_m))

@@ -74,6 +74,20 @@ def test_box_against_wall_shows_no_gap_at_the_wall(config):
     assert np.all(np.abs(border - 0.08) < 0.006)
 
 
+def test_box_in_a_corner_does_not_spread_along_the_walls(config):
+    # The band along the walls has no points; filled as an ordinary hole it took the mean of the box
+    # and the floor and grew a ramp along both walls past the box's corners.
+    world = World(CRATE, [PlacedBox(0.15, 0.10, 0.12, 0.075, 0.05, 0.0)])
+    hm = build_heightmap(render(config, world), config)
+    r = hm.resolution_m
+    band = int(round(0.010 / r))
+    along_x0 = hm.heights_m[int(0.106 / r):int(0.140 / r), :band]  # the x = 0 wall, past the box's +y side
+    along_y0 = hm.heights_m[:band, int(0.156 / r):int(0.190 / r)]  # the y = 0 wall, past its +x side
+    assert along_x0.max() < 0.006 and along_y0.max() < 0.006
+    top_at_walls = hm.heights_m[int(0.01 / r):int(0.09 / r), :band]
+    assert np.all(np.abs(top_at_walls - 0.12) < 0.006)
+
+
 def test_points_on_the_grid():
     # Two points per cell at known heights: each cell keeps the higher one; no filtering artefacts on flat data.
     r = 0.005
