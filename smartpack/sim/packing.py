@@ -7,6 +7,7 @@ import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,6 +17,9 @@ from smartpack.planning import get_planner
 from smartpack.planning.cost import Item, Placement
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World
 from smartpack.station import ContainerCameraConfig, ContainerConfig, StationConfig
+
+if TYPE_CHECKING:  # the simulated camera is imported only for rendered sensing (below)
+    from smartpack.sim.d435 import D435Model
 
 SENSING = ("rendered", "ideal")
 
@@ -68,7 +72,7 @@ def pack_container(
     seq: str = "0",
     max_items: int = 10_000,
     on_heightmap: Callable[[HeightMap, Placement | None], None] | None = None,
-    camera_model=None,
+    camera_model: D435Model | None = None,
 ) -> ContainerResult:
     """Pack ``items`` in arrival order until one has no feasible placement (no skipping).
 
@@ -84,8 +88,8 @@ def pack_container(
         sensing: ``"rendered"`` (the D435 simulator renders the container and the planner sees the
             height map built from that frame) or ``"ideal"`` (the exact height map).
         rng: seeds the operator, the camera's noise and DE, in that order.
-        camera_model: the rendered camera's ``D435Model``; default a D435's artefacts
-            (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the camera's view).
+        camera_model: the rendered camera's artefacts; default ``D435Model()``, a D435's
+            (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the view's).
     """
     if sensing not in SENSING:
         raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
