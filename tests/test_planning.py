@@ -225,7 +225,14 @@ def test_fast_support_tests_agree_with_the_hull():
     """Support in all four quadrants implies a stable centre; a stable centre implies support on
     both sides of both centre lines (the fast tests never contradict the exact one)."""
     from smartpack.planning.cost import Orientation
-    from smartpack.planning.support import SupportRule, centre_supported, padded_heights, quadrants_supported
+    from smartpack.planning.support import (
+        SupportRule,
+        centre_inside_support,
+        padded_heights,
+        quadrant_tests,
+        rests_stably,
+        support_mask,
+    )
 
     rng = np.random.default_rng(0)
     rule = SupportRule(hull_margin_m=0.001)  # any margin > 0: the centre strictly inside
@@ -237,15 +244,46 @@ def test_fast_support_tests_agree_with_the_hull():
             i0, j0 = rng.integers(0, 20), rng.integers(0, 25)
             heights[i0 : i0 + rng.integers(1, 10), j0 : j0 + rng.integers(1, 10)] = 0.1
         padded = padded_heights(heights)
-        zero = np.zeros(1, np.int64)
-        sufficient, necessary = quadrants_supported(padded, o, zero, zero, np.array([0.1]), 0, 0, rule)
-        stable = centre_supported(padded, o, 0, 0, 0.1, 0, 0, rule, 0.002)
-        assert not sufficient[0] or stable
-        assert stable <= necessary[0]
-        if sufficient[0]:
+        support = support_mask(padded, o, 0, 0, 0.1, 0, 0, rule)
+        sufficient, necessary = quadrant_tests(support, rule)
+        stable = centre_inside_support(support, rule.hull_margin_m / 0.002)
+        assert not sufficient or stable
+        assert stable <= necessary
+        assert rests_stably(padded, o, 0, 0, 0.1, 0, 0, rule, 0.002) == (stable, not sufficient and necessary)
+        if sufficient:
             agree["sufficient"] += 1
         elif stable:
             agree["stable_by_hull_only"] += 1
         else:
-            agree["necessary_only" if necessary[0] else "neither"] += 1
+            agree["necessary_only" if necessary else "neither"] += 1
     assert min(agree.values()) >= 5, agree  # every branch was exercised
+
+
+def test_the_batched_support_filter_never_rules_out_a_stable_window():
+    """``maybe_supported`` (many windows at once, rest heights grouped) is False only where the
+    exact per-window necessary test is False, also for windows that share a group."""
+    from smartpack.planning.cost import Orientation
+    from smartpack.planning.support import SupportRule, maybe_supported, padded_heights, quadrant_tests, support_mask
+
+    rng = np.random.default_rng(1)
+    rule = SupportRule()
+    kx, ky = 12, 9
+    ruled_out = kept = 0
+    for _ in range(20):
+        heights = np.zeros((40, 50), np.float32)
+        for _ in range(12):  # blocks with tops a few mm apart: rest heights share groups, and
+            i0, j0 = rng.integers(0, 40), rng.integers(0, 50)  # some cells sit near a tolerance's edge
+            top_m = rng.uniform(0.03, 0.06)
+            heights[i0 : i0 + rng.integers(2, 12), j0 : j0 + rng.integers(2, 12)] = top_m
+        padded = padded_heights(heights)
+        o = Orientation(0.0, 0.024, 0.018, kx, ky, window_max(heights, kx, ky))
+        ii, jj = np.nonzero(np.ones_like(o.M, bool))
+        ell = o.M[ii, jj].astype(np.float64)
+        maybe = maybe_supported(padded, o, ii, jj, ell, 1, 1, rule)
+        for k in range(len(ii)):
+            support = support_mask(padded, o, int(ii[k]), int(jj[k]), float(ell[k]), 1, 1, rule)
+            _, necessary = quadrant_tests(support, rule)
+            assert maybe[k] or not necessary
+            ruled_out += not maybe[k]
+            kept += bool(maybe[k])
+    assert ruled_out > 100 and kept > 100  # the filter did both

@@ -24,10 +24,9 @@ from smartpack.planning.cost import Item, Placement, orientations, window_sum
 from smartpack.planning.support import (
     WALL_M,
     SupportRule,
-    centre_supported,
     inner_offsets,
     padded_heights,
-    quadrants_supported,
+    rests_stably,
 )
 
 
@@ -111,7 +110,6 @@ def _score_batch(padded, o, item, P: SmartParams, ii, jj, ell, cheap, mx, my, re
     d = item.d_m
     # Padded coordinates: window (i, j) starts at padded (i + 1, j + 1).
     I0, J0 = ii + 1, jj + 1
-    quads, maybe = quadrants_supported(padded, o, ii, jj, ell, mx, my, P.support)
     e = ell[:, None]
     ar_y, ar_x = np.arange(ky), np.arange(kx)
     # Border cells one cell outside the window: left and right columns, bottom and top rows.
@@ -124,23 +122,19 @@ def _score_batch(padded, o, item, P: SmartParams, ii, jj, ell, cheap, mx, my, re
     contact = np.clip((border - e) / d, 0.0, 1.0).mean(axis=1)
     level = (np.abs(border - (e + d)) <= P.level_tol_m).mean(axis=1)
     score = cheap - P.w_contact * contact - P.w_level * level
-    # Support in all four quadrants puts the centre inside the support's convex hull; the others
-    # get the exact test, best score first, until enough stable positions are found.
+    # Stable positions, best score first, until enough are found; the exact hull test runs only
+    # where the quadrant tests do not settle it, at most ``hull_tests`` times.
     accepted, tested = 0, 0
-    for k in np.argsort(score, kind="stable"):
+    order = np.argsort(score, kind="stable")
+    for n, k in enumerate(order):
         if accepted >= P.top_k:
-            score[k] = np.inf
-            continue
-        if quads[k]:
-            accepted += 1
-            continue
-        if not maybe[k] or tested >= P.hull_tests:
-            score[k] = np.inf
-            continue
-        tested += 1
-        if centre_supported(padded, o, int(ii[k]), int(jj[k]), float(ell[k]), mx, my, P.support, res_m):
-            accepted += 1
-        else:
+            score[order[n:]] = np.inf
+            break
+        stable, hull = rests_stably(
+            padded, o, int(ii[k]), int(jj[k]), float(ell[k]), mx, my, P.support, res_m, tested < P.hull_tests
+        )
+        tested += hull
+        accepted += stable
+        if not stable:
             score[k] = np.inf
     return score
-

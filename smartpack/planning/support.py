@@ -4,8 +4,9 @@ An item resting at height ``ell`` is supported by the cells under its footprint 
 margin) that are within ``tol_m`` below ``ell``. It rests stably when its centre lies at least
 ``hull_margin_m`` inside the convex hull of those cells: a rigid box whose centre of mass is over
 its support polygon does not tip. Support in all four quadrants of the footprint puts the centre
-inside the hull; that fast test is vectorised over many positions with one integral image per
-rest level, and only the positions it does not settle get the exact hull test.
+inside the hull, and no support on one side of a centre line keeps it out: only the positions
+these fast tests do not settle get the exact hull test. Planners test positions one at a time,
+best first, and stop at the first (or the first few) stable ones.
 
 Positions are windows of an ``Orientation`` (``cost.py``); heights come padded by one wall cell
 on every side (``padded_heights``), so window ``(i, j)`` starts at padded cell ``(i + 1, j + 1)``.
@@ -19,7 +20,6 @@ import cv2
 import numpy as np
 
 WALL_M = 10.0  # height standing in for the walls around the grid
-_LEVEL_M = 0.004  # rest heights this close share one fast support test
 
 
 @dataclass(frozen=True)
@@ -42,45 +42,43 @@ def inner_offsets(o, margin_m: float, resolution_m: float) -> tuple[int, int]:
     return min(m, (o.kx - 1) // 2), min(m, (o.ky - 1) // 2)
 
 
-def quadrants_supported(
-    padded: np.ndarray, o, ii, jj, ell, mx: int, my: int, rule: SupportRule
-) -> tuple[np.ndarray, np.ndarray]:
-    """Fast tests for windows ``(ii, jj)`` of ``o`` resting at ``ell``: (sufficient, necessary), (n,) bool each.
+def support_mask(padded: np.ndarray, o, i: int, j: int, ell: float, mx: int, my: int, rule: SupportRule) -> np.ndarray:
+    """(ky - 2 my, kx - 2 mx) bool: the cells under window ``(i, j)``'s item (without its margin)
+    that support it when it rests at ``ell`` (within ``rule.tol_m`` below)."""
+    return padded[i + 1 + my : i + 1 + o.ky - my, j + 1 + mx : j + 1 + o.kx - mx] >= ell - rule.tol_m
+
+
+def quadrant_tests(support: np.ndarray, rule: SupportRule) -> tuple[bool, bool]:
+    """Fast tests on a support mask: (sufficient, necessary).
 
     sufficient: support in all four quadrants (the centre is then inside the support's hull);
     necessary: support on both sides of both centre lines (else no hull holds the centre strictly inside).
     """
-    I0, J0 = ii + 1, jj + 1
-    sufficient, necessary = np.zeros(len(ii), bool), np.zeros(len(ii), bool)
-    levels = np.floor(ell / _LEVEL_M).astype(np.int64)
-    for lv in np.unique(levels):
-        g = np.nonzero(levels == lv)[0]
-        e = float(ell[g].min())  # the lowest rest height of the group: the strictest support test
-        sup = cv2.integral((padded >= e - rule.tol_m).astype(np.uint8))
-        qi0, qj0 = I0[g] + my, J0[g] + mx
-        qi1, qj1 = I0[g] + o.ky - my, J0[g] + o.kx - mx
-        ci, cj = (qi0 + qi1) // 2, (qj0 + qj1) // 2
-        ci_hi, cj_hi = (qi0 + qi1 + 1) // 2, (qj0 + qj1 + 1) // 2  # odd sides share the centre line
-        ok = np.ones(len(g), bool)
-        counts = []
-        for a0, a1 in ((qi0, ci_hi), (ci, qi1)):
-            for b0, b1 in ((qj0, cj_hi), (cj, qj1)):
-                area = (a1 - a0) * (b1 - b0)
-                inside = sup[a1, b1] - sup[a0, b1] - sup[a1, b0] + sup[a0, b0]
-                ok &= inside >= np.maximum(rule.quadrant_min * area, 1)
-                counts.append(inside > 0)
-        low_low, low_high, high_low, high_high = counts
-        sufficient[g] = ok
-        necessary[g] = ((low_low | low_high) & (high_low | high_high) & (low_low | high_low) & (low_high | high_high))
+    rows, cols = support.shape
+    i_lo, i_hi = (rows + 1) // 2, rows // 2  # the low half ends at i_lo, the high half starts at i_hi:
+    j_lo, j_hi = (cols + 1) // 2, cols // 2  # odd sides share the centre line
+    quads = (support[:i_lo, :j_lo], support[:i_lo, j_hi:], support[i_hi:, :j_lo], support[i_hi:, j_hi:])
+    counts = [np.count_nonzero(q) for q in quads]
+    sufficient = all(c >= max(rule.quadrant_min * q.size, 1) for c, q in zip(counts, quads))
+    low_low, low_high, high_low, high_high = (c > 0 for c in counts)
+    necessary = (low_low or low_high) and (high_low or high_high) and (low_low or high_low) and (low_high or high_high)
     return sufficient, necessary
 
 
-def centre_supported(
-    padded: np.ndarray, o, i: int, j: int, ell: float, mx: int, my: int, rule: SupportRule, resolution_m: float
-) -> bool:
-    """The exact test for window ``(i, j)`` of ``o`` resting at ``ell``."""
-    support = padded[i + 1 + my : i + 1 + o.ky - my, j + 1 + mx : j + 1 + o.kx - mx] >= ell - rule.tol_m
-    return centre_inside_support(support, rule.hull_margin_m / resolution_m)
+def rests_stably(
+    padded: np.ndarray, o, i: int, j: int, ell: float, mx: int, my: int, rule: SupportRule, resolution_m: float,
+    exact: bool = True,
+) -> tuple[bool, bool]:
+    """Does window ``(i, j)`` of ``o`` rest stably at ``ell``? (stable, whether the hull test ran).
+
+    The quadrant tests settle most windows; the others get the exact hull test, or with
+    ``exact=False`` (a caller out of its budget of hull tests) count as not stable.
+    """
+    support = support_mask(padded, o, i, j, ell, mx, my, rule)
+    sufficient, necessary = quadrant_tests(support, rule)
+    if sufficient or not necessary or not exact:
+        return sufficient, False
+    return centre_inside_support(support, rule.hull_margin_m / resolution_m), True
 
 
 def centre_inside_support(support: np.ndarray, margin_cells: float) -> bool:
@@ -106,31 +104,54 @@ def centre_inside_support(support: np.ndarray, margin_cells: float) -> bool:
     return cv2.pointPolygonTest(hull, (cols / 2.0, rows / 2.0), True) >= margin_cells
 
 
+def maybe_supported(padded: np.ndarray, o, ii, jj, ell, mx: int, my: int, rule: SupportRule) -> np.ndarray:
+    """(n,) bool: the necessary quadrant test for many windows ``(ii, jj)`` of ``o`` at once.
+
+    False only where ``rests_stably`` would say no. Windows whose rest heights lie within 4 mm of
+    each other share one integral image of the support, taken at the group's lowest rest height,
+    which counts every cell the exact test would count (and a few more).
+    """
+    I0, J0 = ii + 1 + my, jj + 1 + mx
+    I1, J1 = ii + 1 + o.ky - my, jj + 1 + o.kx - mx
+    Ic, Jc = (I0 + I1) // 2, (J0 + J1) // 2  # the high halves start here
+    Ic_lo, Jc_lo = (I0 + I1 + 1) // 2, (J0 + J1 + 1) // 2  # the low halves end here (odd sides share the centre line)
+    out = np.zeros(len(ii), bool)
+    levels = np.floor(ell / 0.004).astype(np.int64)
+    for lv in np.unique(levels):
+        g = np.nonzero(levels == lv)[0]
+        S = cv2.integral((padded >= float(ell[g].min()) - rule.tol_m).astype(np.uint8))
+        i0, i1, ic, ic_lo = I0[g], I1[g], Ic[g], Ic_lo[g]
+        j0, j1, jc, jc_lo = J0[g], J1[g], Jc[g], Jc_lo[g]
+        out[g] = (
+            _any(S, i0, ic_lo, j0, j1) & _any(S, ic, i1, j0, j1) & _any(S, i0, i1, j0, jc_lo) & _any(S, i0, i1, jc, j1)
+        )
+    return out
+
+
+def _any(S: np.ndarray, i0, i1, j0, j1) -> np.ndarray:
+    """Whether the rectangles [i0, i1) x [j0, j1) hold any set cell, from the integral image ``S``."""
+    return (S[i1, j1] - S[i0, j1] - S[i1, j0] + S[i0, j0]) > 0
+
+
 def first_stable(
     padded: np.ndarray, o, ii, jj, ell, score, mx: int, my: int, rule: SupportRule, resolution_m: float,
     batch: int = 256, max_hull_tests: int = 256,
 ) -> int | None:
     """Index of the lowest-``score`` window that rests stably, or None.
 
-    Windows are taken best score first, ``batch`` at a time. After ``max_hull_tests`` exact tests
-    (a bound on the decision time) only windows with support in all four quadrants are accepted.
+    Windows are taken best score first, ``batch`` at a time; ``maybe_supported`` rules out most
+    of a batch at once where few positions are stable. After ``max_hull_tests`` exact tests (a
+    bound on the decision time) only windows with support in all four quadrants are accepted.
     """
     order = np.argsort(score, kind="stable")
     tested = 0
     for start in range(0, len(order), batch):
         sel = order[start : start + batch]
-        sufficient, necessary = quadrants_supported(padded, o, ii[sel], jj[sel], ell[sel], mx, my, rule)
-        if tested >= max_hull_tests:  # only the fast test is left: the batch's first pass, if any
-            hits = np.nonzero(sufficient)[0]
-            if len(hits):
-                return int(sel[hits[0]])
-            continue
-        for k, yes, maybe in zip(sel, sufficient, necessary):
-            if yes:
-                return int(k)
-            if not maybe or tested >= max_hull_tests:
-                continue
-            tested += 1
-            if centre_supported(padded, o, int(ii[k]), int(jj[k]), float(ell[k]), mx, my, rule, resolution_m):
+        for k in sel[maybe_supported(padded, o, ii[sel], jj[sel], ell[sel], mx, my, rule)]:
+            stable, hull = rests_stably(
+                padded, o, int(ii[k]), int(jj[k]), float(ell[k]), mx, my, rule, resolution_m, tested < max_hull_tests
+            )
+            tested += hull
+            if stable:
                 return int(k)
     return None
