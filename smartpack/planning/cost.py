@@ -121,8 +121,18 @@ def window_max(heights_m: np.ndarray, kx: int, ky: int) -> np.ndarray:
 
 def window_sum(values: np.ndarray, kx: int, ky: int) -> np.ndarray:
     """(rows - ky + 1, cols - kx + 1) sum of every ``ky x kx`` window, indexed by its low corner."""
-    S = cv2.integral(np.ascontiguousarray(values, dtype=np.float64), sdepth=cv2.CV_64F)
+    S = integral(values)
     return S[ky:, kx:] - S[:-ky, kx:] - S[ky:, :-kx] + S[:-ky, :-kx]
+
+
+def integral(values: np.ndarray) -> np.ndarray:
+    """(rows + 1, cols + 1) float64 integral image of a (rows, cols) array, for ``rect_sum``."""
+    return cv2.integral(np.ascontiguousarray(values, dtype=np.float64), sdepth=cv2.CV_64F)
+
+
+def rect_sum(S: np.ndarray, i0, j0, ky: int, kx: int) -> np.ndarray:
+    """Sums over the ``ky x kx`` rectangles with low corners ``(i0, j0)`` (arrays), from ``integral``."""
+    return S[i0 + ky, j0 + kx] - S[i0, j0 + kx] - S[i0 + ky, j0] + S[i0, j0]
 
 
 @dataclass(frozen=True)

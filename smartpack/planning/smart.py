@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from smartpack.heightmap import HeightMap
-from smartpack.planning.cost import Item, Placement, orientations, window_sum
+from smartpack.planning.cost import Item, Placement, integral, orientations, rect_sum
 from smartpack.planning.support import (
     WALL_M,
     SupportRule,
@@ -59,6 +59,7 @@ def plan_smart(
     L, W, H = hm.container_size_m
     heights = hm.heights_m
     padded = padded_heights(heights)
+    S = integral(heights)
     ranked: list[tuple] = []
     for o in orientations(hm, item, config.margin_m, config.yaws):
         M = o.M
@@ -80,8 +81,7 @@ def plan_smart(
         # Inner footprint (the item without its margin) in cells, relative to the window.
         mx, my = inner_offsets(o, config.margin_m, r)
         ax, ay = o.kx - 2 * mx, o.ky - 2 * my
-        S = window_sum(heights, ax, ay)
-        gap = ell - S[ii + my, jj + mx] / (ax * ay)
+        gap = ell - rect_sum(S, ii + my, jj + mx, ay, ax) / (ax * ay)
         corner = (x + y) / (L + W)
         cheap = P.w_top * (ell + item.d_m) / H + P.w_waste * gap / H + P.w_corner * corner
         order = np.argsort(cheap, kind="stable")
