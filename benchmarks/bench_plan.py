@@ -10,6 +10,11 @@ Workloads (docs/benchmarks.md, "Planning"):
 
 Every planner packs the same item sequences with the same operator-error and sensor-noise draws.
 
+``--set-aside tall|any`` is an analysis of what closes the containers, not the benchmark: an item
+with no feasible placement that is tall (190 mm or more: bottles and litre cartons, which need the
+crate's lowest 110 mm) or any item is set aside instead of closing the container, and ten such
+items in a row close it (``pack_container(set_aside=...)``).
+
     .venv/bin/python benchmarks/bench_plan.py --catalog-containers 10 --rs-sequences 100 --out bench_plan.json
 """
 
@@ -34,6 +39,8 @@ from smartpack.sim.packing import pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
 
+TALL_M = 0.190  # --set-aside tall: goods this tall need a rest height of at most 110 mm in the crate
+SET_ASIDE = {"none": None, "tall": lambda item: item.d_m >= TALL_M, "any": lambda item: True}
 PAPER = {"occupancy_mean": 0.632, "decision_ms_mean": 293.5, "decision_ms_max": 346.7}  # Table 2
 
 
@@ -69,7 +76,7 @@ def with_depth_mode(config: StationConfig, mode: str) -> StationConfig:
 
 
 def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool,
-                 depth_mode: str = "1280x720", catalog_sensing: str = "rendered") -> dict:
+                 depth_mode: str = "1280x720", catalog_sensing: str = "rendered", set_aside: str = "none") -> dict:
     cv2.setNumThreads(1)  # one core per workload: decision times comparable, CPU time = the decision's
     camera_model = None
     base = with_depth_mode(StationConfig(), depth_mode)
@@ -93,7 +100,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         if variant == "literal":  # eq. (1) read literally: no wall segments
             run_config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, eq1_walls="none"))
         t0 = time.perf_counter()
-        occ, dec, cpu, hmt, placed, reasons, unstable = [], [], [], [], [], [], 0
+        occ, dec, cpu, hmt, placed, reasons, unstable, aside = [], [], [], [], [], [], 0, 0
         for c, ss in enumerate(streams):
             items_ss, run_ss = ss.spawn(2)
             if name == "catalog":
@@ -101,7 +108,8 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
             else:
                 items = random_cube_items(200, np.random.default_rng(items_ss))
             r = pack_container(items, run_config, planner, operator=operator, sensing=sensing,
-                               rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model)
+                               rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model,
+                               set_aside=SET_ASIDE[set_aside])
             occ.append(r.occupancy)
             dec.extend(r.decision_s)
             cpu.extend(r.decision_cpu_s)
@@ -109,6 +117,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
             placed.append(r.items_placed)
             reasons.append(r.closed_reason)
             unstable += r.unstable
+            aside += r.set_aside
             if progress:
                 print(f"bench_plan: {name} {spec} {c + 1}/{n}: occupancy {100 * r.occupancy:.1f}%",
                       file=sys.stderr, flush=True)
@@ -120,13 +129,14 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
             "items_placed": stats(placed),
             "decisions": len(dec),
             "unstable_share": unstable / max(sum(placed), 1),
+            "set_aside_per_container": aside / n,
             "wall_s": time.perf_counter() - t0,
             "occupancy_per_container": occ,
             "closed": reasons,
         }
     if camera_model is not None:
         sensing = "rendered (artefact-free camera)"
-    return {"containers": n, "sensing": sensing, "depth_mode": depth_mode,
+    return {"containers": n, "sensing": sensing, "depth_mode": depth_mode, "set_aside": set_aside,
             "container_mm": [round(v * 1e3) for v in size],
             "margin_mm": config.planning.margin_m * 1e3, "error_mm": operator.error_m * 1e3,
             "error_deg": math.degrees(operator.error_rad), "resolution_mm": resolution_m * 1e3,
@@ -140,20 +150,23 @@ def markdown(results: dict) -> str:
                      f"margin {w['margin_mm']:g} mm, error +-{w['error_mm']:g} mm / +-{w['error_deg']:g} deg, "
                      f"{w['sensing']} sensing"
                      + (f" ({w['depth_mode']} depth)" if w["sensing"].startswith("rendered") else "")
-                     + f", {w['resolution_mm']:g} mm cells")
+                     + f", {w['resolution_mm']:g} mm cells"
+                     + ("" if w.get("set_aside", "none") == "none" else
+                        f"; analysis, not the benchmark: {w['set_aside']} items that do not fit set aside"))
+        analysis = w.get("set_aside", "none") != "none"
         lines.append("")
         lines.append("| planner | occupancy mean | std | min | max | decision ms mean | std | min | max | median |"
-                     " CPU ms median | items/container | would tip |")
-        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+                     " CPU ms median | items/container | would tip |" + (" set aside/container |" if analysis else ""))
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if analysis else ""))
         for planner, r in w["planners"].items():
             o, d = r["occupancy"], r["decision_ms"]
             lines.append(
                 f"| {planner} | {100 * o['mean']:.1f}% | {100 * o['std']:.1f} | {100 * o['min']:.1f} | "
                 f"{100 * o['max']:.1f} | {d['mean']:.1f} | {d['std']:.1f} | {d['min']:.1f} | {d['max']:.1f} | "
                 f"{d['median']:.1f} | {r['decision_cpu_ms']['median']:.1f} | {r['items_placed']['mean']:.1f} | "
-                f"{100 * r['unstable_share']:.1f}% |"
+                f"{100 * r['unstable_share']:.1f}% |" + (f" {r['set_aside_per_container']:.1f} |" if analysis else "")
             )
-        if name == "catalog":
+        if name == "catalog" and not analysis:
             lines.append(f"| paper (DE, Table 2) | {100 * PAPER['occupancy_mean']:.1f}% | | | | "
                          f"{PAPER['decision_ms_mean']:.1f} | | | {PAPER['decision_ms_max']:.1f} | | | | |")
             hm = next(iter(w["planners"].values()))["heightmap_ms"]
@@ -177,6 +190,9 @@ def main(argv=None) -> int:
                         help="ideal: the exact height map (fast, for many containers; not the paper's setting); "
                              "clean: rendered by a D435 without noise or edge artefacts")
     parser.add_argument("--rs-sequences", type=int, default=100, help="0 skips the RS-like workload")
+    parser.add_argument("--set-aside", choices=tuple(SET_ASIDE), default="none",
+                        help="analysis: set aside tall (>= 190 mm) or any items that do not fit instead of "
+                             "closing the container (default none: the benchmark)")
     parser.add_argument("--resolution-mm", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write all results as JSON here")
@@ -194,7 +210,8 @@ def main(argv=None) -> int:
     results = {"machine": {"cpu": cpu_model(), "cores": __import__("os").cpu_count(),
                            "python": platform.python_version()},
                "seed": args.seed, "workloads": {}}
-    jobs = [(name, pl, n, args.seed, args.resolution_mm / 1e3, not args.quiet, args.depth_mode, args.catalog_sensing)
+    jobs = [(name, pl, n, args.seed, args.resolution_mm / 1e3, not args.quiet, args.depth_mode, args.catalog_sensing,
+             args.set_aside)
             for name, pl, n in (("catalog", planners, args.catalog_containers), ("rs", rs_planners, args.rs_sequences))
             if n > 0]
     if args.jobs > 1 and len(jobs) > 1:

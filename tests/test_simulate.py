@@ -15,7 +15,7 @@ from smartpack.planning import PLANNERS
 from smartpack.planning.cost import Item
 from smartpack.planning.support import SupportRule
 from smartpack.sim.d435 import D435Model
-from smartpack.sim.packing import pack_container, station_for
+from smartpack.sim.packing import SET_ASIDE_IN_A_ROW, pack_container, station_for
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World, footprints_overlap
 
 CRATE = (0.6, 0.4, 0.3)
@@ -98,6 +98,21 @@ def test_rs_like_cubes_pack_perfectly_without_error():
     r = pack_container([Item(0.2, 0.2, 0.2)] * 9, config, "smart", sensing="ideal")
     assert r.items_placed == 8 and r.occupancy == pytest.approx(1.0)
     assert "item 9" in r.closed_reason
+
+
+def test_set_aside_goes_on_past_an_item_that_does_not_fit_for_analysis_only():
+    # After eight 200 mm cubes fill the 400 mm cube, a ninth cannot fit. By default it closes the
+    # container (the contract); set aside, it is skipped and not counted, and ten in a row close it.
+    config = station_for(station_for_default(), (0.4, 0.4, 0.4), margin_m=0.0)
+    items = [Item(0.2, 0.2, 0.2)] * 4 + [Item(0.2, 0.2, 0.4)] + [Item(0.2, 0.2, 0.2)] * 20
+    closed = pack_container(items, config, "smart", sensing="ideal")
+    assert closed.items_placed == 4 and closed.set_aside == 0 and "item 5" in closed.closed_reason
+    tall = pack_container(items, config, "smart", sensing="ideal", set_aside=lambda item: item.d_m > 0.3)
+    assert tall.items_placed == 8 and tall.set_aside == 1 and "item 10" in tall.closed_reason
+    every = pack_container(items, config, "smart", sensing="ideal", set_aside=lambda item: True)
+    assert every.items_placed == 8 and every.set_aside == 1 + (SET_ASIDE_IN_A_ROW - 1)  # the tall one, then 9
+    assert f"item {5 + 4 + SET_ASIDE_IN_A_ROW}" in every.closed_reason
+    assert every.occupancy == pytest.approx(1.0)
 
 
 def test_an_artefact_free_camera_sees_the_empty_crate_flat():

@@ -22,6 +22,7 @@ if TYPE_CHECKING:  # the simulated camera is imported only for rendered sensing 
     from smartpack.sim.d435 import D435Model
 
 SENSING = ("rendered", "ideal")
+SET_ASIDE_IN_A_ROW = 10  # pack_container(set_aside=...): this many items in a row set aside close the container
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,8 @@ class ContainerResult:
     """Placed boxes whose centre is not over what they rest on: in reality they would tip."""
     decision_cpu_s: tuple[float, ...] = ()
     """CPU time of the calling thread for each decision (unaffected by other processes' load)."""
+    set_aside: int = 0
+    """Items set aside instead of closing the container (only with ``pack_container(set_aside=...)``)."""
 
 
 def station_for(config: StationConfig, container_size_m=None, margin_m=None) -> StationConfig:
@@ -73,6 +76,7 @@ def pack_container(
     max_items: int = 10_000,
     on_heightmap: Callable[[HeightMap, Placement | None], None] | None = None,
     camera_model: D435Model | None = None,
+    set_aside: Callable[[Item], bool] | None = None,
 ) -> ContainerResult:
     """Pack ``items`` in arrival order until one has no feasible placement (no skipping).
 
@@ -90,6 +94,9 @@ def pack_container(
         rng: seeds the operator, the camera's noise and DE, in that order.
         camera_model: the rendered camera's artefacts; default ``D435Model()``, a D435's
             (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the view's).
+        set_aside: for analysis only (``benchmarks/bench_ceiling.py``), never on the station: an item
+            with no feasible placement for which this is true is set aside, not counted, and packing
+            goes on; ``SET_ASIDE_IN_A_ROW`` such items in a row close the container.
     """
     if sensing not in SENSING:
         raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
@@ -112,7 +119,7 @@ def pack_container(
     decisions_cpu: list[float] = []
     hm_times: list[float] = []
     reason = "no more items"
-    unstable = 0
+    unstable = skipped = in_a_row = 0
     for n, item in enumerate(items):
         if n >= max_items:
             reason = f"stopped after {max_items} items"
@@ -130,9 +137,13 @@ def pack_container(
         decisions_cpu.append(c2 - c1)
         if on_heightmap is not None:
             on_heightmap(hm, p)
+        if not p and set_aside is not None and set_aside(item) and in_a_row + 1 < SET_ASIDE_IN_A_ROW:
+            skipped, in_a_row = skipped + 1, in_a_row + 1
+            continue
         if not p:
             reason = f"item {n + 1} ({item.name or 'unnamed'}): {p.reason}"
             break
+        in_a_row = 0
         box = operator.place(world, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.yaw_rad, op_rng, item.name)
         if box.z_top_m > H + 1e-6:
             reason = (
@@ -144,7 +155,7 @@ def pack_container(
         world.add(box)
     return ContainerResult(
         seq, world.occupancy(), len(world.boxes), tuple(decisions), tuple(hm_times), reason, tuple(world.boxes),
-        unstable, tuple(decisions_cpu),
+        unstable, tuple(decisions_cpu), skipped,
     )
 
 
