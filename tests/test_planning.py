@@ -236,12 +236,12 @@ def test_fast_support_tests_agree_with_the_hull():
 
     rng = np.random.default_rng(0)
     rule = SupportRule(hull_margin_m=0.001)  # any margin > 0: the centre strictly inside
-    o = Orientation(0.0, 0.05, 0.04, 25, 20, np.zeros((1, 1)))
+    o = Orientation(0.0, 0.05, 0.042, 25, 21, np.zeros((1, 1)))  # odd sides: the halves share a centre line
     agree = {"sufficient": 0, "stable_by_hull_only": 0, "necessary_only": 0, "neither": 0}
     for _ in range(300):
-        heights = np.zeros((20, 25), np.float32)
+        heights = np.zeros((21, 25), np.float32)
         for _ in range(rng.integers(1, 6)):  # a few supporting blocks at the rest height
-            i0, j0 = rng.integers(0, 20), rng.integers(0, 25)
+            i0, j0 = rng.integers(0, 21), rng.integers(0, 25)
             heights[i0 : i0 + rng.integers(1, 10), j0 : j0 + rng.integers(1, 10)] = 0.1
         padded = padded_heights(heights)
         support = support_mask(padded, o, 0, 0, 0.1, 0, 0, rule)
@@ -259,6 +259,77 @@ def test_fast_support_tests_agree_with_the_hull():
     assert min(agree.values()) >= 5, agree  # every branch was exercised
 
 
+def _random_blocks(rng, shape, n_blocks=12) -> np.ndarray:
+    """(rows, cols) float32 heights, metres: blocks with tops a few mm apart on an empty floor."""
+    heights = np.zeros(shape, np.float32)
+    for _ in range(n_blocks):
+        i0, j0 = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+        heights[i0 : i0 + rng.integers(2, 12), j0 : j0 + rng.integers(2, 12)] = rng.uniform(0.03, 0.06)
+    return heights
+
+
+def test_first_stable_is_the_best_scored_stable_window():
+    """The baselines' search (batches, the batched filter, the hull-test budget) returns what a
+    plain walk over the windows in score order returns."""
+    from smartpack.planning.cost import Orientation
+    from smartpack.planning.support import (
+        SupportRule,
+        first_stable,
+        padded_heights,
+        rests_stably,
+    )
+
+    rng = np.random.default_rng(2)
+    rule, kx, ky = SupportRule(quadrant_min=0.6), 12, 9  # a strict fast path: many windows need the hull test
+    found = 0
+    for _ in range(20):
+        heights = _random_blocks(rng, (40, 50), n_blocks=60)  # crowded: most windows rest on part of a block
+        padded = padded_heights(heights)
+        o = Orientation(0.0, 0.024, 0.018, kx, ky, window_max(heights, kx, ky))
+        ii, jj = np.nonzero(np.ones_like(o.M, bool))
+        ell = o.M[ii, jj].astype(np.float64)
+        score = rng.random(len(ii))
+        order = np.argsort(score, kind="stable")
+        for budget in (10**9, 3, 0):  # hull tests allowed; after the budget only four-quadrant support counts
+            expected, tested = None, 0
+            for k in order:
+                window = (padded, o, int(ii[k]), int(jj[k]), float(ell[k]), 1, 1, rule, 0.002)
+                stable, hull = rests_stably(*window, exact=tested < budget)
+                tested += hull
+                if stable:
+                    expected = int(k)
+                    break
+            got = first_stable(padded, o, ii, jj, ell, score, 1, 1, rule, 0.002, batch=64, max_hull_tests=budget)
+            assert got == expected
+            found += got is not None
+    assert found >= 20
+
+
+def test_smart_keeps_the_best_few_stable_positions_of_a_batch():
+    """``_score_batch`` leaves finite exactly the ``top_k`` best-scored stable positions."""
+    from smartpack.planning.cost import orientations
+    from smartpack.planning.smart import SmartParams, _score_batch
+    from smartpack.planning.support import inner_offsets, padded_heights
+
+    rng = np.random.default_rng(3)
+    item = Item(0.024, 0.018, 0.02)
+    for _ in range(10):
+        hm = HeightMap(_random_blocks(rng, (40, 50)), 0.002, (0.1, 0.08, 0.3))
+        o = orientations(hm, item, 0.002, "zero")[0]
+        ii, jj = np.nonzero(np.ones_like(o.M, bool))
+        ell = o.M[ii, jj].astype(np.float64)
+        mx, my = inner_offsets(o, 0.002, 0.002)
+        args = (padded_heights(hm.heights_m), o, item)
+        rest = (ii, jj, ell, np.zeros(len(ii)), mx, my, 0.002)
+        every = _score_batch(*args, SmartParams(top_k=10**9, hull_tests=10**9), *rest)
+        best = _score_batch(*args, SmartParams(top_k=8, hull_tests=10**9), *rest)
+        stable = np.nonzero(np.isfinite(every))[0]
+        assert len(stable) > 8
+        kept = stable[np.argsort(every[stable], kind="stable")[:8]]
+        assert set(np.nonzero(np.isfinite(best))[0]) == set(kept)
+        assert np.array_equal(best[kept], every[kept])
+
+
 def test_the_batched_support_filter_never_rules_out_a_stable_window():
     """``maybe_supported`` (many windows at once, rest heights grouped) is False only where the
     exact per-window necessary test is False, also for windows that share a group."""
@@ -270,11 +341,8 @@ def test_the_batched_support_filter_never_rules_out_a_stable_window():
     kx, ky = 12, 9
     ruled_out = kept = 0
     for _ in range(20):
-        heights = np.zeros((40, 50), np.float32)
-        for _ in range(12):  # blocks with tops a few mm apart: rest heights share groups, and
-            i0, j0 = rng.integers(0, 40), rng.integers(0, 50)  # some cells sit near a tolerance's edge
-            top_m = rng.uniform(0.03, 0.06)
-            heights[i0 : i0 + rng.integers(2, 12), j0 : j0 + rng.integers(2, 12)] = top_m
+        # Tops a few mm apart: rest heights share groups, and some cells sit near a tolerance's edge.
+        heights = _random_blocks(rng, (40, 50))
         padded = padded_heights(heights)
         o = Orientation(0.0, 0.024, 0.018, kx, ky, window_max(heights, kx, ky))
         ii, jj = np.nonzero(np.ones_like(o.M, bool))

@@ -101,8 +101,9 @@ def test_rs_like_cubes_pack_perfectly_without_error():
 
 
 def test_set_aside_goes_on_past_an_item_that_does_not_fit_for_analysis_only():
-    # After eight 200 mm cubes fill the 400 mm cube, a ninth cannot fit. By default it closes the
-    # container (the contract); set aside, it is skipped and not counted, and ten in a row close it.
+    # Four 200 mm cubes cover the 400 mm cube's floor, so the 400 mm tall fifth item cannot fit. By
+    # default it closes the container (the contract); set aside, it is skipped and not counted, four
+    # more cubes fill the top layer, and then ten cubes in a row that do not fit close it.
     config = station_for(station_for_default(), (0.4, 0.4, 0.4), margin_m=0.0)
     items = [Item(0.2, 0.2, 0.2)] * 4 + [Item(0.2, 0.2, 0.4)] + [Item(0.2, 0.2, 0.2)] * 20
     closed = pack_container(items, config, "smart", sensing="ideal")

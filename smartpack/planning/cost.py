@@ -130,8 +130,9 @@ def integral(values: np.ndarray) -> np.ndarray:
     return cv2.integral(np.ascontiguousarray(values, dtype=np.float64), sdepth=cv2.CV_64F)
 
 
-def rect_sum(S: np.ndarray, i0, j0, ky: int, kx: int) -> np.ndarray:
-    """Sums over the ``ky x kx`` rectangles with low corners ``(i0, j0)`` (arrays), from ``integral``."""
+def rect_sum(S: np.ndarray, i0, j0, kx: int, ky: int) -> np.ndarray:
+    """(n,) sums over the ``ky x kx`` (rows x cols) rectangles whose low corners are rows ``i0``,
+    columns ``j0`` ((n,) int arrays), from ``S = integral(values)``."""
     return S[i0 + ky, j0 + kx] - S[i0, j0 + kx] - S[i0 + ky, j0] + S[i0, j0]
 
 

@@ -59,7 +59,7 @@ def plan_smart(
     L, W, H = hm.container_size_m
     heights = hm.heights_m
     padded = padded_heights(heights)
-    S = integral(heights)
+    S = integral(heights)  # of the unpadded heights: window (i, j) starts at cell (i, j)
     ranked: list[tuple] = []
     for o in orientations(hm, item, config.margin_m, config.yaws):
         M = o.M
@@ -81,7 +81,7 @@ def plan_smart(
         # Inner footprint (the item without its margin) in cells, relative to the window.
         mx, my = inner_offsets(o, config.margin_m, r)
         ax, ay = o.kx - 2 * mx, o.ky - 2 * my
-        gap = ell - rect_sum(S, ii + my, jj + mx, ay, ax) / (ax * ay)
+        gap = ell - rect_sum(S, ii + my, jj + mx, ax, ay) / (ax * ay)
         corner = (x + y) / (L + W)
         cheap = P.w_top * (ell + item.d_m) / H + P.w_waste * gap / H + P.w_corner * corner
         order = np.argsort(cheap, kind="stable")

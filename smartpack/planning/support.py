@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 WALL_M = 10.0  # height standing in for the walls around the grid
+_LEVEL_M = 0.004  # maybe_supported: rest heights this close share one integral image
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,8 @@ def support_mask(padded: np.ndarray, o, i: int, j: int, ell: float, mx: int, my:
 def quadrant_tests(support: np.ndarray, rule: SupportRule) -> tuple[bool, bool]:
     """Fast tests on a support mask: (sufficient, necessary).
 
-    sufficient: support in all four quadrants (the centre is then inside the support's hull);
+    sufficient: support in all four quadrants (the centre is then inside the support's hull, though
+    not always by ``hull_margin_m``: a strip of support along a centre line passes it);
     necessary: support on both sides of both centre lines (else no hull holds the centre strictly inside).
     """
     rows, cols = support.shape
@@ -116,7 +118,7 @@ def maybe_supported(padded: np.ndarray, o, ii, jj, ell, mx: int, my: int, rule: 
     Ic, Jc = (I0 + I1) // 2, (J0 + J1) // 2  # the high halves start here
     Ic_lo, Jc_lo = (I0 + I1 + 1) // 2, (J0 + J1 + 1) // 2  # the low halves end here (odd sides share the centre line)
     out = np.zeros(len(ii), bool)
-    levels = np.floor(ell / 0.004).astype(np.int64)
+    levels = np.floor(ell / _LEVEL_M).astype(np.int64)
     for lv in np.unique(levels):
         g = np.nonzero(levels == lv)[0]
         S = cv2.integral((padded >= float(ell[g].min()) - rule.tol_m).astype(np.uint8))

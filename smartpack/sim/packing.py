@@ -78,7 +78,7 @@ def pack_container(
     camera_model: D435Model | None = None,
     set_aside: Callable[[Item], bool] | None = None,
 ) -> ContainerResult:
-    """Pack ``items`` in arrival order until one has no feasible placement (no skipping).
+    """Pack ``items`` in arrival order until one has no feasible placement (no skipping, unless ``set_aside``).
 
     An item whose resting pose would rise above H_max (the operator's error put it on a
     neighbour's edge) also closes the container and is not counted. The simulated world does not
@@ -94,7 +94,7 @@ def pack_container(
         rng: seeds the operator, the camera's noise and DE, in that order.
         camera_model: the rendered camera's artefacts; default ``D435Model()``, a D435's
             (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the view's).
-        set_aside: for analysis only (``benchmarks/bench_ceiling.py``), never on the station: an item
+        set_aside: for analysis only (``benchmarks/bench_plan.py --set-aside``), never on the station: an item
             with no feasible placement for which this is true is set aside, not counted, and packing
             goes on; ``SET_ASIDE_IN_A_ROW`` such items in a row close the container.
     """
