@@ -32,7 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from smartpack.items import catalog_stream, random_cube_items
+from smartpack.items import catalog_goods, catalog_stream, cube_goods, random_cube_items
 from smartpack.planning import PLANNERS
 from smartpack.sim.d435 import D435Model
 from smartpack.sim.packing import pack_container, station_for
@@ -90,6 +90,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         operator, sensing = SimulatedOperator(0.0, 0.0), "ideal"
     config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, resolution_m=resolution_m))
     size = config.container.inner_size_m
+    goods = catalog_goods(size) if name == "catalog" else cube_goods()  # the assortment the items come from
     out = {}
     for spec in planners:
         # A fresh seed tree per planner: spawning mutates a SeedSequence, so sharing one would hand
@@ -97,6 +98,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         streams = np.random.SeedSequence([seed, 0 if name == "catalog" else 1]).spawn(n)
         planner, _, variant = spec.partition(":")
         run_config = config
+        run_goods = () if variant == "blind" else goods  # blind: the planner is not told the assortment
         if variant == "literal":  # eq. (1) read literally: no wall segments
             run_config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, eq1_walls="none"))
         t0 = time.perf_counter()
@@ -107,7 +109,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
                 items = catalog_stream(np.random.default_rng(items_ss), size)
             else:
                 items = random_cube_items(200, np.random.default_rng(items_ss))
-            r = pack_container(items, run_config, planner, operator=operator, sensing=sensing,
+            r = pack_container(items, run_config, planner, operator=operator, sensing=sensing, goods=run_goods,
                                rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model,
                                set_aside=SET_ASIDE[set_aside])
             occ.append(r.occupancy)
@@ -181,7 +183,8 @@ def markdown(results: dict) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--planners", default=",".join(PLANNERS),
-                        help="comma-separated; NAME:literal reads eq. (1) literally (default: all)")
+                        help="comma-separated; NAME:literal reads eq. (1) literally, NAME:blind is not told the "
+                             "assortment (default: all)")
     parser.add_argument("--rs-planners", default=None, help="planners of the RS-like workload (default: --planners)")
     parser.add_argument("--depth-mode", default="1280x720",
                         help="container camera depth stream for rendered sensing (D435 modes: 1280x720, 848x480)")
@@ -202,7 +205,7 @@ def main(argv=None) -> int:
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     rs_planners = [p.strip() for p in (args.rs_planners or args.planners).split(",") if p.strip()]
     unknown = [p for p in planners + rs_planners
-               if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal")]
+               if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal", "blind")]
     if unknown:
         print(f"bench_plan: unknown planner {unknown[0]!r} (expected: {', '.join(PLANNERS)})", file=sys.stderr)
         return 2

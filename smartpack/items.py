@@ -97,6 +97,11 @@ def load_catalog(container_size_m=None) -> list[tuple[str, float, float, float]]
     return rows
 
 
+def catalog_goods(container_size_m=None) -> list[Item]:
+    """The catalog's goods as items (the simulated station's assortment), those that fit ``container_size_m``."""
+    return [Item(w, h, d, 0.0, name) for name, w, h, d in load_catalog(container_size_m)]
+
+
 def catalog_stream(rng: np.random.Generator | int | None, container_size_m=None, chunk: int = 64) -> Iterator[Item]:
     """An endless stream of catalog items, each with a random measured phi (the paper's virtual objects).
 
@@ -114,7 +119,15 @@ def catalog_stream(rng: np.random.Generator | int | None, container_size_m=None,
             yield Item(w, h, d, float(phi), name)
 
 
-def random_cube_items(n: int, rng: np.random.Generator | int | None, sides_m=(0.08, 0.12, 0.16, 0.20)) -> list[Item]:
+CUBE_SIDES_M = (0.08, 0.12, 0.16, 0.20)  # the RS-like setting's box sides
+
+
+def cube_goods(sides_m=CUBE_SIDES_M) -> list[Item]:
+    """Every box ``random_cube_items`` can draw (the RS-like setting's assortment)."""
+    return [Item(max(a, b), min(a, b), c, 0.0, "box") for a in sides_m for b in sides_m if a >= b for c in sides_m]
+
+
+def random_cube_items(n: int, rng: np.random.Generator | int | None, sides_m=CUBE_SIDES_M) -> list[Item]:
     """``n`` boxes with every side drawn from ``sides_m`` (the RS-like benchmark setting)."""
     rng = np.random.default_rng(rng)
     s = rng.choice(np.asarray(sides_m), size=(n, 3))

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
+from smartpack.planning.cost import Item
 from smartpack.realsense import rs
 
 JOURNAL_FORMAT = 1  # version of the journal schema (docs/recordings.md)
@@ -448,6 +449,19 @@ def placement_fields(p) -> dict:
     out.update({k: float(getattr(p, k)) for k in _PLACEMENT_KEYS})
     out["decision_s"] = float(p.decision_s)
     return out
+
+
+def journal_goods(records: list[dict]) -> tuple[Item, ...]:
+    """The assortment the session's planner was told (``session_start`` ``goods``; none before 2026-12-12)."""
+    start = next((r for r in records if r.get("event") == "session_start"), None)
+    value = start.get("goods") if start else None
+    if value is None:
+        return ()
+    try:
+        return tuple(Item(float(w), float(h), float(d)) for w, h, d in value)
+    except (TypeError, ValueError) as exc:
+        seq = start.get("seq")
+        raise ValueError(f"journal seq {seq}: session_start goods must be [w_m, h_m, d_m] lists ({exc})") from None
 
 
 def read_journal(path: str | Path) -> tuple[list[dict], list[str]]:

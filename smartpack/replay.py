@@ -23,7 +23,7 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import measure_object
 from smartpack.planning import get_planner
 from smartpack.planning.cost import Item
-from smartpack.recording import read_journal
+from smartpack.recording import journal_goods, read_journal
 from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
 from smartpack.station import StationConfig, load_config
 
@@ -208,6 +208,7 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
     cams = {"picker": _Frames(session / "picker.db3"), "container": _Frames(session / "container.db3")}
     heightmaps: dict[int, HeightMap] = {}
     last_m, item_name = None, ""
+    goods = journal_goods(records)
     try:
         for rec in records:
             event, seq, step = rec["event"], rec["seq"], rec.get("step")
@@ -228,7 +229,7 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
                         continue
                     if index not in heightmaps:
                         heightmaps = {index: build_heightmap(cams["container"].get(index), config)}
-                    _replay_plan(report, rec, heightmaps[index], last_m, item_name, config, planner, step)
+                    _replay_plan(report, rec, heightmaps[index], last_m, item_name, config, planner, step, goods)
             except FrameUnavailable as exc:
                 report.warnings.append(f"{exc}; replayed up to seq {seq - 1}")
                 report.stopped_at_seq = seq
@@ -254,7 +255,9 @@ def _compare_measurement(report: ReplayReport, rec: dict, m, step) -> None:
             report.differences.append(Difference(seq, "measurement", step, key, rec[key], float(getattr(m, key))))
 
 
-def _replay_plan(report: ReplayReport, rec: dict, hm: HeightMap, m, item_name: str, config, planner, step) -> None:
+def _replay_plan(
+    report: ReplayReport, rec: dict, hm: HeightMap, m, item_name: str, config, planner, step, goods=()
+) -> None:
     seq = rec["seq"]
     name = planner or rec.get("planner") or config.planning.planner
     report.plans += 1
@@ -264,7 +267,7 @@ def _replay_plan(report: ReplayReport, rec: dict, hm: HeightMap, m, item_name: s
     item = Item.from_measurement(m, item_name)
     seed = rec.get("seed", DEFAULT_SEED)
     t0 = time.perf_counter()
-    p = get_planner(name)(hm, item, config.planning, rng=seed)
+    p = get_planner(name)(hm, item, config.planning, rng=seed, goods=goods)
     decision_s = time.perf_counter() - t0
     report.decisions.append({
         "seq": seq, "step": step, "planner": name,

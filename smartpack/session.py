@@ -184,7 +184,8 @@ class Station:
     def start(self) -> StationState:
         """Capture the container, present the first item, measure and plan."""
         with self._lock:
-            self._log("session_start", source=self.source.name, planner=self.planner_name)
+            self._log("session_start", source=self.source.name, planner=self.planner_name,
+                      goods=[[g.w_m, g.h_m, g.d_m] for g in self.source.goods])
             if self._capture_container():
                 self._next_item()
             return self._changed()
@@ -327,7 +328,7 @@ class Station:
             return
         item = Item.from_measurement(m, s.item_name)
         t0 = time.perf_counter()
-        p = self._plan(s.heightmap, item, self.config.planning, rng=self._rng_seed)
+        p = self._plan(s.heightmap, item, self.config.planning, rng=self._rng_seed, goods=self.source.goods)
         p = replace(p, decision_s=time.perf_counter() - t0)
         s.placement = p
         self._log("plan", step=s.step, container_frame=s.container_index, seed=self._rng_seed,

@@ -178,6 +178,32 @@ def test_smart_starts_in_the_corner_on_the_floor():
     assert p.x_m - sx / 2 == pytest.approx(0.005) and p.y_m - sy / 2 == pytest.approx(0.005)
 
 
+def test_smart_keeps_the_last_floor_spot_for_a_tall_good():
+    # A flat layer 100 mm high covers the crate but for a 100 x 100 mm hole in the corner. A short
+    # item fits the hole best (lowest top). A 250 mm tall good fits nowhere else: told the
+    # assortment, smart puts the short item on the layer and leaves the hole.
+    h = flat(0.10)
+    h[cells(0, 0.10), cells(0, 0.10)] = 0.0
+    hm, short = HeightMap(h, R, CRATE), Item(0.09, 0.09, 0.06)  # the tall one would not fit on it
+    tall = Item(0.09, 0.09, 0.25, name="tall bottle")
+    blind = plan_smart(hm, short, PlanningConfig())
+    told = plan_smart(hm, short, PlanningConfig(), goods=[short, tall])
+    assert blind and blind.h_thres_m == 0.0 and blind.x_m < 0.1 and blind.y_m < 0.1
+    assert told and told.h_thres_m == pytest.approx(0.10)
+    assert plan_smart(hm, tall, PlanningConfig(), goods=[short, tall]).h_thres_m == 0.0  # and the tall one goes there
+
+
+def test_demanding_goods_are_the_tallest_and_the_largest_footprints():
+    from smartpack.planning.smart import demanding_goods
+
+    goods = [Item(0.1, 0.1, 0.05, name="small"), Item(0.08, 0.08, 0.26, name="bottle"),
+             Item(0.09, 0.09, 0.26, name="carton"), Item(0.3, 0.2, 0.06, name="tray"),
+             Item(0.3, 0.2, 0.06, name="same tray"), Item(0.25, 0.2, 0.04, name="bag")]
+    assert [g.name for g in demanding_goods(goods, 2)] == ["carton", "bottle", "tray", "bag"]
+    assert [g.name for g in demanding_goods(goods, 1)] == ["carton", "tray"]
+    assert demanding_goods([], 2) == []
+
+
 def test_de_is_reproducible_with_a_seed():
     hm = HeightMap(random_scene(3), R, CRATE)
     config = dataclasses.replace(PlanningConfig(), de_runs=1)

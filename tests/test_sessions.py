@@ -19,6 +19,7 @@ from smartpack.geometry import DepthFrame
 from smartpack.recording import SessionRecorder, read_journal, resolve_session
 from smartpack.replay import replay_session
 from smartpack.session import NO_PLACEMENT, PLANNED, Station
+from smartpack.sources import open_source
 from smartpack.sources.playback import PlaybackSource, RecordingError, read_depth_frames
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
@@ -157,7 +158,10 @@ def test_replay_check_finds_a_changed_decision(session_copy):
 
 
 def test_sim_and_playback_sources_give_identical_measurements_and_plans(sim_session, tmp_path, config):
-    src = PlaybackSource(config, sim_session / "picker.db3", sim_session / "container.db3")
+    # Played back from the session's folder, the station is told the recorded session's assortment.
+    src = open_source("playback", config, picker_recording=sim_session / "picker.db3",
+                      container_recording=sim_session / "container.db3")
+    assert len(src.goods) == len(SimSource(config).goods) > 0
     run_station(src, SessionRecorder(tmp_path, "pb", config), config, steps=2)
     keys = ("code", "w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "ok", "x_m", "y_m", "yaw_rad", "h_thres_m", "cost")
     for kind in ("measurement", "plan"):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from smartpack.cli import main
-from smartpack.items import catalog_stream, load_catalog, random_cube_items, read_items_csv
+from smartpack.items import catalog_goods, catalog_stream, load_catalog, random_cube_items, read_items_csv
 from smartpack.planning import PLANNERS
 from smartpack.planning.cost import Item
 from smartpack.planning.support import SupportRule
@@ -71,7 +71,8 @@ def test_packing_is_physical_for_every_planner(name, error):
     config = station_for(station_for_default(), margin_m=0.005 if error else 0.0)
     op = SimulatedOperator(0.003, math.radians(3)) if error else SimulatedOperator(0.0, 0.0)
     items = catalog_stream(np.random.default_rng(3), CRATE)
-    r = pack_container(items, config, name, operator=op, sensing="ideal", rng=1, max_items=60)
+    r = pack_container(items, config, name, operator=op, sensing="ideal", rng=1, max_items=60,
+                       goods=catalog_goods(CRATE))
     assert r.items_placed >= 5
     assert_physical(r.boxes, CRATE)
     L, W, H = CRATE

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from smartpack.cli import CliError
-from smartpack.items import catalog_stream, fits_container, load_catalog, read_items_csv
+from smartpack.items import catalog_goods, catalog_stream, fits_container, load_catalog, read_items_csv
 from smartpack.planning import PLANNERS
 from smartpack.sim.packing import SENSING, pack_container, station_for, summarise
 from smartpack.sim.world import SimulatedOperator
@@ -107,14 +107,18 @@ def run(args) -> int:
         if not any(fits_container(w, h, d, size) for _, w, h, d in load_catalog()):
             raise CliError("no catalog item fits the container")
         containers, seqs = None, list(range(n))
+    catalog = catalog_goods(size)
     streams = root.spawn(len(seqs))
     operator = SimulatedOperator(error_m, error_rad)
     results = []
     for c, (seq, ss) in enumerate(zip(seqs, streams)):
         items_ss, run_ss = ss.spawn(2)
-        items = containers[c] if containers is not None else catalog_stream(np.random.default_rng(items_ss), size)
+        if containers is not None:  # an order: its goods are known, their arrival order is not
+            items = goods = containers[c]
+        else:
+            items, goods = catalog_stream(np.random.default_rng(items_ss), size), catalog
         r = pack_container(
-            items, config, planner, operator=operator, sensing=args.sensing,
+            items, config, planner, operator=operator, sensing=args.sensing, goods=goods,
             rng=np.random.default_rng(run_ss), seq=str(seq),
         )
         results.append((seq, r))

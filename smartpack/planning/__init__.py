@@ -1,7 +1,9 @@
 """Placement planners on the container's height map (paper section 4), selectable by name.
 
-Every planner is ``plan(hm, item, config, rng=None) -> Placement`` with ``config`` a
-``PlanningConfig``; a falsy ``Placement`` (with a reason) means no feasible placement.
+Every planner is ``plan(hm, item, config, rng=None, goods=()) -> Placement`` with ``config`` a
+``PlanningConfig`` and ``goods`` the station's assortment (``Item``s that may arrive later; only
+``smart`` uses it, to keep room for the most demanding); a falsy ``Placement`` (with a reason)
+means no feasible placement.
 """
 
 from __future__ import annotations

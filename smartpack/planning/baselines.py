@@ -73,12 +73,12 @@ def _hm_score(hm: HeightMap, item: Item):
     return score
 
 
-def plan_dbl(hm: HeightMap, item: Item, config, rng=None) -> Placement:
+def plan_dbl(hm: HeightMap, item: Item, config, rng=None, goods=()) -> Placement:
     """Deepest-bottom-left: the lowest rest height (to the h quantum), then the smallest x, then y; stable only."""
     return _pick(hm, item, config, _dbl_score(hm, config), "dbl", support=True)
 
 
-def plan_hm(hm: HeightMap, item: Item, config, rng=None) -> Placement:
+def plan_hm(hm: HeightMap, item: Item, config, rng=None, goods=()) -> Placement:
     """Height-map minimisation (Wang & Hauser 2019): the smallest growth of the height map's volume; stable only.
 
     The growth is ``(M + d) * A - sum(heights under the footprint)``; ties go bottom-left.
@@ -86,11 +86,11 @@ def plan_hm(hm: HeightMap, item: Item, config, rng=None) -> Placement:
     return _pick(hm, item, config, _hm_score(hm, item), "hm", support=True)
 
 
-def plan_dbl_nosupport(hm: HeightMap, item: Item, config, rng=None) -> Placement:
+def plan_dbl_nosupport(hm: HeightMap, item: Item, config, rng=None, goods=()) -> Placement:
     """``dbl`` without the support check."""
     return _pick(hm, item, config, _dbl_score(hm, config), "dbl-nosupport", support=False)
 
 
-def plan_hm_nosupport(hm: HeightMap, item: Item, config, rng=None) -> Placement:
+def plan_hm_nosupport(hm: HeightMap, item: Item, config, rng=None, goods=()) -> Placement:
     """``hm`` without the support check."""
     return _pick(hm, item, config, _hm_score(hm, item), "hm-nosupport", support=False)

@@ -168,23 +168,29 @@ class Orientation:
         return x, y
 
 
-def orientations(hm: HeightMap, item: Item, margin_m: float, yaws: str = "axis") -> list[Orientation]:
-    """The item's footprints on the grid.
+def footprints(item: Item, margin_m: float, resolution_m: float, yaws: str = "axis") -> list[tuple]:
+    """``(yaw_rad, side along x, side along y, kx, ky)`` of each yaw the item is tried at.
 
     ``yaws="axis"``: 0 and 90 deg in the container frame (the operator turns the item);
-    ``"zero"``: only 0 deg. A square footprint is tried once.
+    ``"zero"``: only 0 deg. A square footprint is tried once. Sides in metres, ``kx, ky`` in cells.
     """
-    r = hm.resolution_m
-    out = []
     options = [(0.0, item.w_m, item.h_m)]
     if yaws == "axis" and abs(item.w_m - item.h_m) > 1e-9:
         options.append((math.pi / 2, item.h_m, item.w_m))
     elif yaws not in ("axis", "zero"):
         raise ValueError(f"planner: unknown yaw set {yaws!r} (expected 'axis' or 'zero')")
-    for yaw, sx, sy in options:
-        kx, ky = footprint_cells(sx, margin_m, r), footprint_cells(sy, margin_m, r)
-        out.append(Orientation(yaw, sx, sy, kx, ky, window_max(hm.heights_m, kx, ky)))
-    return out
+    return [
+        (yaw, sx, sy, footprint_cells(sx, margin_m, resolution_m), footprint_cells(sy, margin_m, resolution_m))
+        for yaw, sx, sy in options
+    ]
+
+
+def orientations(hm: HeightMap, item: Item, margin_m: float, yaws: str = "axis") -> list[Orientation]:
+    """The item's footprints on the grid (``footprints``), with their window maxima."""
+    return [
+        Orientation(yaw, sx, sy, kx, ky, window_max(hm.heights_m, kx, ky))
+        for yaw, sx, sy, kx, ky in footprints(item, margin_m, hm.resolution_m, yaws)
+    ]
 
 
 @dataclass(frozen=True)

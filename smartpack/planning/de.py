@@ -65,7 +65,9 @@ class _Yaw:
         return out
 
 
-def plan_de(hm: HeightMap, item: Item, config, rng: np.random.Generator | int | None = None) -> Placement:
+def plan_de(
+    hm: HeightMap, item: Item, config, rng: np.random.Generator | int | None = None, goods=()
+) -> Placement:
     """Minimise eq. (1) over (h_thres, p[, yaw]) with SciPy's differential evolution.
 
     DE settings are SciPy's defaults (the paper: "the default settings in [27]"), except that the

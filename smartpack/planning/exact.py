@@ -25,7 +25,7 @@ def eq1_from_config(config) -> Eq1:
     return Eq1(k1=config.k1, k2=config.k2, h_quantum_m=config.h_quantum_m, walls=config.eq1_walls == "corner")
 
 
-def plan_exact(hm: HeightMap, item: Item, config, rng=None) -> Placement:
+def plan_exact(hm: HeightMap, item: Item, config, rng=None, goods=()) -> Placement:
     """Every window of every yaw: the lowest feasible quantised h_thres and eq. (1) at once.
 
     ``M`` (the sliding-window maximum) gives the lowest feasible h_thres at every position; the

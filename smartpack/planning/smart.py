@@ -6,21 +6,25 @@ that could slide toward -x/+x and -y/+y without dropping are dominated by the po
 slide to, so only positions blocked on an x side and on a y side (by a wall or something higher)
 are scored. The score (lower is better) prefers, in order of weight: a low top, little empty
 volume trapped under the item, a large share of the item's side area against walls or
-neighbours, tops level with the neighbours, and one corner of the container. A position is kept
-only when the item rests stably (``support.py``, the check ``dbl`` and ``hm`` share): its centre
-lies inside the convex hull of the cells that support it, tested best score first. Decisions take
-a few milliseconds at 2 mm cells on a 600 x 400 crate.
+neighbours, tops level with the neighbours, and one corner of the container. Given the
+station's goods (the assortment that may arrive later), it also keeps room for the most demanding
+of them: the tallest and the largest footprints (``demanding_goods``), whose remaining positions a
+placement should not take away. A position is kept only when the item rests stably
+(``support.py``, the check ``dbl`` and ``hm`` share): its centre lies inside the convex hull of
+the cells that support it, tested best score first. Decisions take a few milliseconds at 2 mm
+cells on a 600 x 400 crate.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from smartpack.heightmap import HeightMap
-from smartpack.planning.cost import Item, Placement, integral, orientations, rect_sum
+from smartpack.planning.cost import Item, Placement, footprints, integral, orientations, rect_sum, window_sum
 from smartpack.planning.support import (
     WALL_M,
     SupportRule,
@@ -41,6 +45,10 @@ class SmartParams:
     w_contact: float = 0.5  # share of side area against walls or neighbours (planning notes)
     w_level: float = 0.25  # share of the border whose height matches the item's top (planning notes)
     w_corner: float = 0.3  # (x + y) / (L + W): a preference for the origin corner (planning notes)
+    # Share of the demanding goods' remaining positions that the placement takes away, averaged
+    # over the goods; chosen on seeds other than the benchmark's (docs/planning.md, "smart").
+    w_room: float = 10.0
+    demanding: int = 2  # goods kept room for: this many tallest and this many largest footprints
     justify_tol_m: float = 0.003  # a side is blocked when the neighbour window is this much higher
     level_tol_m: float = 0.005  # a neighbour cell is level with the item's top within this
     batch: int = 128  # candidates scored in full at a time, best cheap score first
@@ -49,10 +57,66 @@ class SmartParams:
     support: SupportRule = SupportRule()  # when the item rests stably (support.py)
 
 
+def demanding_goods(goods: Sequence[Item], n: int = 2) -> list[Item]:
+    """The ``n`` tallest goods and the ``n`` with the largest footprints, each shape once.
+
+    Ties go to the larger footprint (tallest) or the taller good (largest footprint).
+    """
+    shapes: dict[tuple[float, float, float], Item] = {}
+    for g in goods:
+        shapes.setdefault((g.w_m, g.h_m, g.d_m), g)  # the first good of each shape names it
+    tallest = sorted(shapes, key=lambda s: (s[2], s[0] * s[1]), reverse=True)[:n]
+    largest = sorted(shapes, key=lambda s: (s[0] * s[1], s[2]), reverse=True)[:n]
+    return [shapes[s] for s in dict.fromkeys(tallest + largest)]
+
+
+@dataclass(frozen=True)
+class _RoomFor:
+    """Where one demanding good (at one yaw) still fits: its feasible windows, and their integral."""
+
+    kx: int
+    ky: int
+    d_m: float
+    integral: np.ndarray
+    """(rows - ky + 2, cols - kx + 2) integral image of the feasible windows (1 where it fits)."""
+    total: float
+    """Feasible windows in all."""
+
+
+def _room_for(hm: HeightMap, goods: Sequence[Item], margin_m: float, yaws: str) -> list[_RoomFor]:
+    """The windows where each demanding good fits under H_max on ``hm`` (goods that fit nowhere left out)."""
+    out = []
+    H = hm.H_max_m
+    for good in goods:
+        too_high = hm.heights_m + good.d_m > H + 1e-9  # cells the good cannot stand over
+        for _, _, _, kx, ky in footprints(good, margin_m, hm.resolution_m, yaws):
+            if ky > too_high.shape[0] or kx > too_high.shape[1]:
+                continue
+            fits = window_sum(too_high, kx, ky) == 0  # windows with no such cell
+            total = float(np.count_nonzero(fits))
+            if total > 0:
+                out.append(_RoomFor(kx, ky, good.d_m, integral(fits), total))
+    return out
+
+
+def _room_taken(room: list[_RoomFor], ii, jj, kx: int, ky: int, top_m: np.ndarray, H_m: float) -> np.ndarray:
+    """(n,) mean share of the demanding goods' fitting windows that an item in windows ``(ii, jj)``
+    (``kx x ky`` cells) with tops ``top_m`` takes away: those it overlaps, where the good would no
+    longer fit on top of it."""
+    taken = np.zeros(len(ii))
+    for g in room:
+        rows, cols = g.integral.shape[0] - 1, g.integral.shape[1] - 1
+        i0, i1 = np.clip(ii - g.ky + 1, 0, rows), np.clip(ii + ky, 0, rows)
+        j0, j1 = np.clip(jj - g.kx + 1, 0, cols), np.clip(jj + kx, 0, cols)
+        overlapped = g.integral[i1, j1] - g.integral[i0, j1] - g.integral[i1, j0] + g.integral[i0, j0]
+        taken += np.where(top_m + g.d_m > H_m + 1e-9, overlapped, 0.0) / g.total
+    return taken / max(len(room), 1)
+
+
 def plan_smart(
-    hm: HeightMap, item: Item, config, rng=None, params: SmartParams | None = None
+    hm: HeightMap, item: Item, config, rng=None, goods: Sequence[Item] = (), params: SmartParams | None = None
 ) -> Placement:
-    """Plan one item (see the module docstring)."""
+    """Plan one item (see the module docstring); ``goods``: the assortment that may arrive later."""
     t0 = time.perf_counter()
     P = params or SmartParams()
     r = hm.resolution_m
@@ -60,6 +124,7 @@ def plan_smart(
     heights = hm.heights_m
     padded = padded_heights(heights)
     S = integral(heights)  # of the unpadded heights: window (i, j) starts at cell (i, j)
+    room = _room_for(hm, demanding_goods(goods, P.demanding), config.margin_m, config.yaws) if P.w_room else []
     ranked: list[tuple] = []
     for o in orientations(hm, item, config.margin_m, config.yaws):
         M = o.M
@@ -84,6 +149,8 @@ def plan_smart(
         gap = ell - rect_sum(S, ii + my, jj + mx, ax, ay) / (ax * ay)
         corner = (x + y) / (L + W)
         cheap = P.w_top * (ell + item.d_m) / H + P.w_waste * gap / H + P.w_corner * corner
+        if room:
+            cheap = cheap + P.w_room * _room_taken(room, ii, jj, o.kx, o.ky, ell + item.d_m, H)
         order = np.argsort(cheap, kind="stable")
         for start in range(0, len(order), P.batch):
             sel = order[start : start + P.batch]

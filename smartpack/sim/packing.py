@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -77,6 +77,7 @@ def pack_container(
     on_heightmap: Callable[[HeightMap, Placement | None], None] | None = None,
     camera_model: D435Model | None = None,
     set_aside: Callable[[Item], bool] | None = None,
+    goods: Sequence[Item] = (),
 ) -> ContainerResult:
     """Pack ``items`` in arrival order until one has no feasible placement (no skipping, unless ``set_aside``).
 
@@ -94,6 +95,7 @@ def pack_container(
         rng: seeds the operator, the camera's noise and DE, in that order.
         camera_model: the rendered camera's artefacts; default ``D435Model()``, a D435's
             (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the view's).
+        goods: the assortment the items come from (``smart`` keeps room for its most demanding goods).
         set_aside: for analysis only (``benchmarks/bench_plan.py --set-aside``), never on the station: an item
             with no feasible placement for which this is true is set aside, not counted, and packing
             goes on; ``SET_ASIDE_IN_A_ROW`` such items in a row close the container.
@@ -130,7 +132,7 @@ def pack_container(
         else:
             hm = build_heightmap(camera.render(world.shapes()), config)
         t1, c1 = time.perf_counter(), time.thread_time()
-        p = plan(hm, item, config.planning, rng=plan_rng)
+        p = plan(hm, item, config.planning, rng=plan_rng, goods=goods)
         t2, c2 = time.perf_counter(), time.thread_time()
         hm_times.append(t1 - t0)
         decisions.append(t2 - t1)

@@ -19,12 +19,24 @@ def open_source(kind: str, config, seed: int | None = None, picker_recording: Pa
 
         if not (picker_recording and container_recording):
             raise ValueError("--source playback needs --picker-recording and --container-recording")
-        return PlaybackSource(config, picker_recording, container_recording)
+        return PlaybackSource(config, picker_recording, container_recording,
+                              goods=_session_goods(Path(picker_recording), Path(container_recording)))
     if kind == "realsense":
         from smartpack.sources.realsense import RealSenseSource
 
         return RealSenseSource(config)
     raise ValueError(f"source must be one of {', '.join(SOURCES)}, got {kind!r}")
+
+
+def _session_goods(picker_recording: Path, container_recording: Path) -> tuple:
+    """The assortment of the recorded session both recordings belong to (its journal), else none."""
+    from smartpack.recording import journal_goods, read_journal
+
+    folder = picker_recording.parent
+    journal = folder / "journal.jsonl"
+    if container_recording.parent != folder or not journal.is_file():
+        return ()
+    return journal_goods(read_journal(journal)[0])
 
 
 def open_source_from_args(args, config):

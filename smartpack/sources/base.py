@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 from smartpack.geometry import DepthFrame
+from smartpack.planning.cost import Item
 
 
 class SourceError(RuntimeError):
@@ -17,6 +18,9 @@ class FrameSource(Protocol):
 
     name: str
     """"sim", "playback" or "realsense"."""
+    goods: tuple[Item, ...]
+    """The assortment the items come from, when the source knows it (the simulator's catalog), else
+    empty; the planner keeps room for its most demanding goods."""
 
     def picker_frame(self) -> DepthFrame:
         """The picker camera's next depth frame; raises SourceError when none can be had."""

@@ -200,9 +200,11 @@ class PlaybackSource:
 
     name = "playback"
 
-    def __init__(self, config, picker: str | Path, container: str | Path, timeout_s: float | None = None):
+    def __init__(self, config, picker: str | Path, container: str | Path, timeout_s: float | None = None,
+                 goods: tuple = ()):
         from smartpack.sources.realsense import StationCameras
 
+        self.goods = tuple(goods)  # the assortment, when known (the recorded session's: ``open_source``)
         self._tmp: tempfile.TemporaryDirectory | None = None
         self._devices = []  # a loaded device stays listed only while its handle lives
         lib = rs()

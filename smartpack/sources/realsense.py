@@ -161,6 +161,8 @@ class RsCamera:
 class StationCameras:
     """The picker and container cameras opened by serial from ``context`` (shared by live and playback)."""
 
+    goods = ()  # the live station is not told its assortment (docs/planning.md)
+
     def __init__(self, name: str, context, serials: dict[str, str], config, fps: int, timeout_s: float):
         self.name = name
         self._context = context

@@ -16,7 +16,7 @@ import numpy as np
 
 from smartpack.geometry import DepthFrame
 from smartpack.items import load_catalog
-from smartpack.planning.cost import Placement
+from smartpack.planning.cost import Item, Placement
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.picker import HeldObject, picker_station_shapes
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World
@@ -75,6 +75,7 @@ class SimSource:
         self._catalog = items or catalog_items(config)
         if not self._catalog:
             raise ValueError("simulated station: no catalog item fits the container")
+        self.goods = tuple(Item(c.w_m, c.h_m, c.d_m, 0.0, c.name) for c in self._catalog)
         self._max_offset_m = max_offset_m
         self.held: HeldObject | None = None
         self._held_item: CatalogItem | None = None
