@@ -193,6 +193,34 @@ def test_smart_keeps_the_last_floor_spot_for_a_tall_good():
     assert plan_smart(hm, tall, PlanningConfig(), goods=[short, tall]).h_thres_m == 0.0  # and the tall one goes there
 
 
+def test_room_taken_counts_the_overlapped_windows_where_a_good_no_longer_fits():
+    """``_room_taken`` (integral images) against a plain count over every window of the goods."""
+    from smartpack.planning.cost import footprints, orientations
+    from smartpack.planning.smart import _room_for, _room_taken
+
+    rng = np.random.default_rng(4)
+    size = (0.1, 0.08, 0.1)
+    for _ in range(10):
+        hm = HeightMap(_random_blocks(rng, (40, 50)), 0.002, size)
+        goods = [Item(0.03, 0.02, 0.06), Item(0.02, 0.02, 0.045)]
+        room = _room_for(hm, goods, 0.002, "axis")
+        o = orientations(hm, Item(0.024, 0.018, 0.02), 0.002, "axis")[1]
+        ii, jj = (a.ravel() for a in np.mgrid[: o.M.shape[0], : o.M.shape[1]])
+        top = o.M[ii, jj] + 0.02
+        taken = _room_taken(room, ii, jj, o.kx, o.ky, top, size[2])
+        expected = np.zeros(len(ii))
+        entries = [(g, kx, ky) for g in goods for _, _, _, kx, ky in footprints(g, 0.002, 0.002, "axis")]
+        assert len(entries) == len(room) == 3
+        for g, kx, ky in entries:
+            fits = window_max(hm.heights_m, kx, ky) + g.d_m <= size[2] + 1e-9
+            p, q = np.nonzero(fits)
+            for n in range(len(ii)):
+                over = (p < ii[n] + o.ky) & (p + ky > ii[n]) & (q < jj[n] + o.kx) & (q + kx > jj[n])
+                expected[n] += over.sum() / len(p) if top[n] + g.d_m > size[2] + 1e-9 else 0.0
+        assert np.allclose(taken, expected / len(entries))
+        assert (taken > 0).any() and (taken == 0).any()
+
+
 def test_demanding_goods_are_the_tallest_and_the_largest_footprints():
     from smartpack.planning.smart import demanding_goods
 

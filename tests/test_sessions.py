@@ -161,7 +161,8 @@ def test_sim_and_playback_sources_give_identical_measurements_and_plans(sim_sess
     # Played back from the session's folder, the station is told the recorded session's assortment.
     src = open_source("playback", config, picker_recording=sim_session / "picker.db3",
                       container_recording=sim_session / "container.db3")
-    assert len(src.goods) == len(SimSource(config).goods) > 0
+    told = [(g.w_m, g.h_m, g.d_m) for g in SimSource(config).goods]
+    assert [(g.w_m, g.h_m, g.d_m) for g in src.goods] == told and told
     run_station(src, SessionRecorder(tmp_path, "pb", config), config, steps=2)
     keys = ("code", "w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "ok", "x_m", "y_m", "yaw_rad", "h_thres_m", "cost")
     for kind in ("measurement", "plan"):

@@ -46,7 +46,8 @@ class SmartParams:
     w_level: float = 0.25  # share of the border whose height matches the item's top (planning notes)
     w_corner: float = 0.3  # (x + y) / (L + W): a preference for the origin corner (planning notes)
     # Share of the demanding goods' remaining positions that the placement takes away, averaged
-    # over the goods; chosen on seeds other than the benchmark's (docs/planning.md, "smart").
+    # over the goods and their yaws; chosen on seeds other than the benchmark's (docs/planning.md,
+    # "smart").
     w_room: float = 10.0
     demanding: int = 2  # goods kept room for: this many tallest and this many largest footprints
     justify_tol_m: float = 0.003  # a side is blocked when the neighbour window is this much higher
@@ -77,14 +78,17 @@ class _RoomFor:
     kx: int
     ky: int
     d_m: float
-    integral: np.ndarray
+    fits_integral: np.ndarray
     """(rows - ky + 2, cols - kx + 2) integral image of the feasible windows (1 where it fits)."""
     total: float
     """Feasible windows in all."""
 
 
 def _room_for(hm: HeightMap, goods: Sequence[Item], margin_m: float, yaws: str) -> list[_RoomFor]:
-    """The windows where each demanding good fits under H_max on ``hm`` (goods that fit nowhere left out)."""
+    """The windows where each demanding good fits under H_max on ``hm``, one entry per good and yaw.
+
+    A good that fits nowhere any more is left out (its place among the demanding goods is not
+    passed on to the next one)."""
     out = []
     H = hm.H_max_m
     for good in goods:
@@ -101,14 +105,18 @@ def _room_for(hm: HeightMap, goods: Sequence[Item], margin_m: float, yaws: str) 
 
 def _room_taken(room: list[_RoomFor], ii, jj, kx: int, ky: int, top_m: np.ndarray, H_m: float) -> np.ndarray:
     """(n,) mean share of the demanding goods' fitting windows that an item in windows ``(ii, jj)``
-    (``kx x ky`` cells) with tops ``top_m`` takes away: those it overlaps, where the good would no
-    longer fit on top of it."""
+    ((n,) int rows and columns; ``kx x ky`` cells) with tops ``top_m`` ((n,) metres) takes away:
+    those it overlaps, where the good would no longer fit on top of it. The mean is over the
+    entries of ``room``, one per good and yaw. The item's window includes its margin: the
+    operator's placement error may put the item anywhere in it."""
     taken = np.zeros(len(ii))
     for g in room:
-        rows, cols = g.integral.shape[0] - 1, g.integral.shape[1] - 1
+        F = g.fits_integral
+        rows, cols = F.shape[0] - 1, F.shape[1] - 1
+        # Good windows overlapping the item's: they start up to the good's size before it, and before its end.
         i0, i1 = np.clip(ii - g.ky + 1, 0, rows), np.clip(ii + ky, 0, rows)
         j0, j1 = np.clip(jj - g.kx + 1, 0, cols), np.clip(jj + kx, 0, cols)
-        overlapped = g.integral[i1, j1] - g.integral[i0, j1] - g.integral[i1, j0] + g.integral[i0, j0]
+        overlapped = F[i1, j1] - F[i0, j1] - F[i1, j0] + F[i0, j0]
         taken += np.where(top_m + g.d_m > H_m + 1e-9, overlapped, 0.0) / g.total
     return taken / max(len(room), 1)
 

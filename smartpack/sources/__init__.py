@@ -29,7 +29,10 @@ def open_source(kind: str, config, seed: int | None = None, picker_recording: Pa
 
 
 def _session_goods(picker_recording: Path, container_recording: Path) -> tuple:
-    """The assortment of the recorded session both recordings belong to (its journal), else none."""
+    """The assortment of the recorded session both recordings belong to (its journal), else none.
+
+    Recordings copied out of their session's folder play back without it, so their plans may
+    differ from the recorded ones (``smartpack replay`` reads the session itself)."""
     from smartpack.recording import journal_goods, read_journal
 
     folder = picker_recording.parent

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 from smartpack.geometry import DepthFrame
-from smartpack.planning.cost import Item
+
+if TYPE_CHECKING:  # for the annotation only: sources do not import the planner
+    from smartpack.planning.cost import Item
 
 
 class SourceError(RuntimeError):
