@@ -133,7 +133,12 @@ def integral(values: np.ndarray) -> np.ndarray:
 def rect_sum(S: np.ndarray, i0, j0, kx: int, ky: int) -> np.ndarray:
     """(n,) sums over the ``ky x kx`` (rows x cols) rectangles whose low corners are rows ``i0``,
     columns ``j0`` ((n,) int arrays), from ``S = integral(values)``."""
-    return S[i0 + ky, j0 + kx] - S[i0, j0 + kx] - S[i0 + ky, j0] + S[i0, j0]
+    return range_sum(S, i0, i0 + ky, j0, j0 + kx)
+
+
+def range_sum(S: np.ndarray, i0, i1, j0, j1) -> np.ndarray:
+    """(n,) sums over rows ``[i0, i1)`` x columns ``[j0, j1)`` ((n,) int arrays), from ``S = integral(values)``."""
+    return S[i1, j1] - S[i0, j1] - S[i1, j0] + S[i0, j0]
 
 
 @dataclass(frozen=True)

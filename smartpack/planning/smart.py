@@ -24,7 +24,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from smartpack.heightmap import HeightMap
-from smartpack.planning.cost import Item, Placement, footprints, integral, orientations, rect_sum, window_sum
+from smartpack.planning.cost import (
+    Item,
+    Placement,
+    footprints,
+    integral,
+    orientations,
+    range_sum,
+    rect_sum,
+    window_sum,
+)
 from smartpack.planning.support import (
     WALL_M,
     SupportRule,
@@ -111,12 +120,11 @@ def _room_taken(room: list[_RoomFor], ii, jj, kx: int, ky: int, top_m: np.ndarra
     operator's placement error may put the item anywhere in it."""
     taken = np.zeros(len(ii))
     for g in room:
-        F = g.fits_integral
-        rows, cols = F.shape[0] - 1, F.shape[1] - 1
+        rows, cols = g.fits_integral.shape[0] - 1, g.fits_integral.shape[1] - 1
         # Good windows overlapping the item's: they start up to the good's size before it, and before its end.
         i0, i1 = np.clip(ii - g.ky + 1, 0, rows), np.clip(ii + ky, 0, rows)
         j0, j1 = np.clip(jj - g.kx + 1, 0, cols), np.clip(jj + kx, 0, cols)
-        overlapped = F[i1, j1] - F[i0, j1] - F[i1, j0] + F[i0, j0]
+        overlapped = range_sum(g.fits_integral, i0, i1, j0, j1)
         taken += np.where(top_m + g.d_m > H_m + 1e-9, overlapped, 0.0) / g.total
     return taken / max(len(room), 1)
 

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from smartpack.planning.cost import range_sum
+
 WALL_M = 10.0  # height standing in for the walls around the grid
 _LEVEL_M = 0.004  # maybe_supported: rest heights this close share one integral image
 
@@ -125,14 +127,10 @@ def maybe_supported(padded: np.ndarray, o, ii, jj, ell, mx: int, my: int, rule: 
         i0, i1, ic, ic_lo = I0[g], I1[g], Ic[g], Ic_lo[g]
         j0, j1, jc, jc_lo = J0[g], J1[g], Jc[g], Jc_lo[g]
         out[g] = (
-            _any(S, i0, ic_lo, j0, j1) & _any(S, ic, i1, j0, j1) & _any(S, i0, i1, j0, jc_lo) & _any(S, i0, i1, jc, j1)
+            (range_sum(S, i0, ic_lo, j0, j1) > 0) & (range_sum(S, ic, i1, j0, j1) > 0)
+            & (range_sum(S, i0, i1, j0, jc_lo) > 0) & (range_sum(S, i0, i1, jc, j1) > 0)
         )
     return out
-
-
-def _any(S: np.ndarray, i0, i1, j0, j1) -> np.ndarray:
-    """Whether the rectangles [i0, i1) x [j0, j1) hold any set cell, from the integral image ``S``."""
-    return (S[i1, j1] - S[i0, j1] - S[i1, j0] + S[i0, j0]) > 0
 
 
 def first_stable(
