@@ -203,7 +203,7 @@ def test_room_taken_counts_the_overlapped_windows_where_a_good_no_longer_fits():
     for _ in range(10):
         hm = HeightMap(_random_blocks(rng, (40, 50)), 0.002, size)
         goods = [Item(0.03, 0.02, 0.06), Item(0.02, 0.02, 0.045)]
-        room = _room_for(hm, goods, 0.002, "axis")
+        room = _room_for(hm, goods, 0.002, "axis", 2)
         o = orientations(hm, Item(0.024, 0.018, 0.02), 0.002, "axis")[1]
         ii, jj = (a.ravel() for a in np.mgrid[: o.M.shape[0], : o.M.shape[1]])
         top = o.M[ii, jj] + 0.02
@@ -230,6 +230,22 @@ def test_demanding_goods_are_the_tallest_and_the_largest_footprints():
     assert [g.name for g in demanding_goods(goods, 2)] == ["carton", "bottle", "tray", "bag"]
     assert [g.name for g in demanding_goods(goods, 1)] == ["carton", "tray"]
     assert demanding_goods([], 2) == []
+    # A good that does not fit hands its place to the next one in its ranking.
+    no_carton = demanding_goods(goods, 1, fits=lambda g: g.name != "carton")
+    assert [g.name for g in no_carton] == ["bottle", "tray"]
+
+
+def test_room_is_kept_for_the_tallest_good_that_still_fits():
+    """On a floor covered 40 mm deep, a 270 mm good no longer fits a 300 mm crate: the room term
+    counts the windows of the next tallest, which still does (and the largest footprint's)."""
+    from smartpack.planning.smart import _room_for
+
+    size = (0.1, 0.08, 0.3)
+    heights = np.full((40, 50), 0.04, np.float32)
+    goods = [Item(0.02, 0.02, 0.27, name="too tall"), Item(0.03, 0.02, 0.25, name="fits"),
+             Item(0.04, 0.03, 0.05, name="flat")]
+    room = _room_for(HeightMap(heights, 0.002, size), goods, 0.0, "axis", 1)
+    assert sorted((g.kx, g.ky, g.d_m) for g in room) == [(10, 15, 0.25), (15, 10, 0.25), (15, 20, 0.05), (20, 15, 0.05)]
 
 
 def test_de_is_reproducible_with_a_seed():

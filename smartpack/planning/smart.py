@@ -18,8 +18,9 @@ cells on a 600 x 400 crate.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from itertools import islice
 
 import numpy as np
 
@@ -67,17 +68,21 @@ class SmartParams:
     support: SupportRule = SupportRule()  # when the item rests stably (support.py)
 
 
-def demanding_goods(goods: Sequence[Item], n: int = 2) -> list[Item]:
-    """The ``n`` tallest goods and the ``n`` with the largest footprints, each shape once.
+def demanding_goods(goods: Sequence[Item], n: int = 2, fits: Callable[[Item], bool] = lambda good: True) -> list[Item]:
+    """The ``n`` tallest goods and the ``n`` with the largest footprints among those that ``fits``,
+    each shape once.
 
-    Ties go to the larger footprint (tallest) or the taller good (largest footprint).
+    Ties go to the larger footprint (tallest) or the taller good (largest footprint). A good that
+    does not fit hands its place to the next one in its ranking.
     """
     shapes: dict[tuple[float, float, float], Item] = {}
     for g in goods:
         shapes.setdefault((g.w_m, g.h_m, g.d_m), g)  # the first good of each shape names it
-    tallest = sorted(shapes, key=lambda s: (s[2], s[0] * s[1]), reverse=True)[:n]
-    largest = sorted(shapes, key=lambda s: (s[0] * s[1], s[2]), reverse=True)[:n]
-    return [shapes[s] for s in dict.fromkeys(tallest + largest)]
+    tallest = sorted(shapes, key=lambda s: (s[2], s[0] * s[1]), reverse=True)
+    largest = sorted(shapes, key=lambda s: (s[0] * s[1], s[2]), reverse=True)
+    # islice: fits is asked only until n goods of a ranking fit (it may cost an image pass each).
+    chosen = [s for ranking in (tallest, largest) for s in islice((s for s in ranking if fits(shapes[s])), n)]
+    return [shapes[s] for s in dict.fromkeys(chosen)]
 
 
 @dataclass(frozen=True)
@@ -93,22 +98,31 @@ class _RoomFor:
     """Feasible windows in all."""
 
 
-def _room_for(hm: HeightMap, goods: Sequence[Item], margin_m: float, yaws: str) -> list[_RoomFor]:
-    """The windows where each demanding good fits under H_max on ``hm``, one entry per good and yaw.
+def _room_for(hm: HeightMap, goods: Sequence[Item], margin_m: float, yaws: str, n: int) -> list[_RoomFor]:
+    """Where the demanding goods (``demanding_goods(goods, n)`` among those that still fit
+    somewhere) fit under H_max on ``hm``: one entry per good and yaw that fits."""
+    cache: dict[tuple[float, float, float], list[_RoomFor]] = {}
 
-    A good that fits nowhere any more is left out (its place among the demanding goods is not
-    passed on to the next one)."""
+    def entries(good: Item) -> list[_RoomFor]:
+        key = (good.w_m, good.h_m, good.d_m)
+        if key not in cache:
+            cache[key] = _fitting_windows(hm, good, margin_m, yaws)
+        return cache[key]
+
+    return [e for good in demanding_goods(goods, n, fits=lambda good: bool(entries(good))) for e in entries(good)]
+
+
+def _fitting_windows(hm: HeightMap, good: Item, margin_m: float, yaws: str) -> list[_RoomFor]:
+    """The windows where ``good`` fits under H_max on ``hm``, one entry per yaw with any."""
     out = []
-    H = hm.H_max_m
-    for good in goods:
-        too_high = hm.heights_m + good.d_m > H + 1e-9  # cells the good cannot stand over
-        for _, _, _, kx, ky in footprints(good, margin_m, hm.resolution_m, yaws):
-            if ky > too_high.shape[0] or kx > too_high.shape[1]:
-                continue
-            fits = window_sum(too_high, kx, ky) == 0  # windows with no such cell
-            total = float(np.count_nonzero(fits))
-            if total > 0:
-                out.append(_RoomFor(kx, ky, good.d_m, integral(fits), total))
+    too_high = hm.heights_m + good.d_m > hm.H_max_m + 1e-9  # cells the good cannot stand over
+    for _, _, _, kx, ky in footprints(good, margin_m, hm.resolution_m, yaws):
+        if ky > too_high.shape[0] or kx > too_high.shape[1]:
+            continue
+        fits = window_sum(too_high, kx, ky) == 0  # windows with no such cell
+        total = float(np.count_nonzero(fits))
+        if total > 0:
+            out.append(_RoomFor(kx, ky, good.d_m, integral(fits), total))
     return out
 
 
@@ -140,7 +154,7 @@ def plan_smart(
     heights = hm.heights_m
     padded = padded_heights(heights)
     S = integral(heights)  # of the unpadded heights: window (i, j) starts at cell (i, j)
-    room = _room_for(hm, demanding_goods(goods, P.demanding), config.margin_m, config.yaws) if P.w_room else []
+    room = _room_for(hm, goods, config.margin_m, config.yaws, P.demanding) if P.w_room else []
     ranked: list[tuple] = []
     for o in orientations(hm, item, config.margin_m, config.yaws):
         M = o.M
