@@ -180,12 +180,18 @@ class Station:
             if self.recorder is not None:
                 self.recorder.close()
 
+    @property
+    def goods(self) -> tuple[Item, ...]:
+        """The assortment the planner keeps room for: the source's when it knows it (the simulator's
+        catalog, a recorded session's), else the configured one (``planning.goods_m``)."""
+        return tuple(self.source.goods) or self.config.planning.goods()
+
     # -- the cycle ------------------------------------------------------------------------------
     def start(self) -> StationState:
         """Capture the container, present the first item, measure and plan."""
         with self._lock:
             self._log("session_start", source=self.source.name, planner=self.planner_name,
-                      goods=[[g.w_m, g.h_m, g.d_m] for g in self.source.goods])
+                      goods=[[g.w_m, g.h_m, g.d_m] for g in self.goods])
             if self._capture_container():
                 self._next_item()
             return self._changed()
@@ -328,7 +334,7 @@ class Station:
             return
         item = Item.from_measurement(m, s.item_name)
         t0 = time.perf_counter()
-        p = self._plan(s.heightmap, item, self.config.planning, rng=self._rng_seed, goods=self.source.goods)
+        p = self._plan(s.heightmap, item, self.config.planning, rng=self._rng_seed, goods=self.goods)
         p = replace(p, decision_s=time.perf_counter() - t0)
         s.placement = p
         self._log("plan", step=s.step, container_frame=s.container_index, seed=self._rng_seed,

@@ -20,6 +20,7 @@ import numpy as np
 import tomli_w
 
 from smartpack.geometry import Intrinsics, check_transform, make_T
+from smartpack.planning.cost import Item
 
 # A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
 # pixels off the image centre (values of this order are read from real units' factory calibration).
@@ -91,6 +92,13 @@ class PlanningConfig:
     eq1_walls: str = "corner"  # "corner": walls x=0, y=0 count as segments; "none": literal (docs/planning.md)
     yaws: str = "axis"  # "axis": 0/90 deg in the container; "zero": w along x only (docs/planning.md)
     de_runs: int = 3  # DE runs, best kept (paper section 4.2.4)
+    # The station's assortment, (w, h, d) of each good as held (metres): smart keeps room for its
+    # most demanding goods (docs/planning.md). Empty: not known. Added after the first release.
+    goods_m: tuple[tuple[float, float, float], ...] = ()
+
+    def goods(self) -> tuple[Item, ...]:
+        """``goods_m`` as planner items."""
+        return tuple(Item(w, h, d) for w, h, d in self.goods_m)
 
 
 @dataclass(frozen=True)
@@ -110,6 +118,10 @@ class StationConfig:
     def save(self, path: str | Path) -> None:
         Path(path).write_text(self.to_toml())
 
+
+# Keys added after the first release: files written before them (older recordings) may lack them,
+# and the default, which keeps the old behaviour, applies.
+_ADDED_KEYS = {"planning.goods_m"}
 
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {
@@ -132,6 +144,10 @@ def _validate(cfg: StationConfig) -> None:
                 raise ValueError(f"station config: {key} must be positive, got {value!r}")
             if f.name in _NON_NEGATIVE and not all(v >= 0 for v in values):
                 raise ValueError(f"station config: {key} must be >= 0, got {value!r}")
+            if f.name == "goods_m":
+                for n, good in enumerate(value):
+                    if not all(math.isfinite(v) and v > 0 for v in good):
+                        raise ValueError(f"station config: {key}[{n}] must be three positive sizes, got {list(good)}")
             if f.name in _CHOICES and value not in _CHOICES[f.name]:
                 raise ValueError(f"station config: {key} must be one of {', '.join(_CHOICES[f.name])}, got {value!r}")
 
@@ -188,7 +204,7 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
-    missing = sorted(names - set(data))
+    missing = sorted(n for n in names - set(data) if prefix + n not in _ADDED_KEYS)
     if missing:
         raise ValueError(f"station config: missing key {prefix}{missing[0]}")
     if unknown:

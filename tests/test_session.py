@@ -94,3 +94,33 @@ def test_confirm_refused_without_a_plan():
     cfg = dataclasses.replace(StationConfig())
     st = Station(cfg, SimSource(cfg, rng=2))
     assert "not awaiting confirmation" in st.confirm(0).message
+
+
+class UntoldSource(SimSource):
+    """A simulated station whose source does not know the assortment, like the live cameras."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.goods = ()
+
+
+def test_the_configured_assortment_is_planned_with_when_the_source_knows_none(tmp_path):
+    from smartpack.planning import get_planner
+    from smartpack.planning.cost import Item
+    from smartpack.recording import SessionRecorder, read_journal
+
+    told = ((0.071, 0.071, 0.235), (0.30, 0.22, 0.06))
+    cfg = StationConfig()
+    cfg = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, goods_m=told))
+    station = Station(cfg, UntoldSource(cfg, rng=5), SessionRecorder(tmp_path, "s", cfg))
+    assert [(g.w_m, g.h_m, g.d_m) for g in station.goods] == list(told)
+    st = station.start()
+    station.close()
+    start = next(r for r in read_journal(tmp_path / "s" / "journal.jsonl")[0] if r["event"] == "session_start")
+    assert start["goods"] == [list(g) for g in told]
+    item = Item.from_measurement(st.measurement)
+    expected = get_planner("smart")(st.heightmap, item, cfg.planning, goods=cfg.planning.goods())
+    assert (st.placement.x_m, st.placement.y_m, st.placement.yaw_rad) == (expected.x_m, expected.y_m, expected.yaw_rad)
+    # A source that knows its assortment (the simulator's catalog) keeps it.
+    sim = SimSource(cfg, rng=5)
+    assert Station(cfg, sim).goods == sim.goods

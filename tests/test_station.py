@@ -43,12 +43,26 @@ def test_defaults_match_the_paper_and_architecture():
         ("resolution_m = 0.002", "resolution_m = 0.01", "planning.resolution_m must be 0.001-0.005"),
         ("z_picker_m = 1.0", "z_picker_m = true", "picker.z_picker_m must be a number"),
         ("[picker]", "[picker", "not valid TOML"),
+        ("goods_m = []", "goods_m = [[0.07, 0.07]]", r"planning.goods_m\[0\] must have 3 elements"),
+        ("goods_m = []", "goods_m = [[0.07, 0.0, 0.2]]", r"planning.goods_m\[0\] must be three positive sizes"),
+        ("goods_m = []", "goods_m = [[0.07, nan, 0.2]]", r"planning.goods_m\[0\] must be three positive sizes"),
+        ("goods_m = []", "goods_m = 0.07", "planning.goods_m must be an array"),
     ],
 )
 def test_bad_config_names_the_key(old, new, match):
     assert old in DEFAULT_TOML
     with pytest.raises(ValueError, match=match):
         loads_config(DEFAULT_TOML.replace(old, new, 1))
+
+
+def test_a_file_written_before_an_added_key_loads_with_its_default():
+    """Recordings keep the station.toml of their day: keys added later (planning.goods_m) may be missing."""
+    old = DEFAULT_TOML.replace("goods_m = []\n", "")
+    assert old != DEFAULT_TOML
+    assert loads_config(old) == StationConfig()
+    told = DEFAULT_TOML.replace("goods_m = []", "goods_m = [[0.071, 0.071, 0.235], [0.3, 0.22, 0.06]]")
+    goods = loads_config(told).planning.goods()
+    assert [(g.w_m, g.h_m, g.d_m) for g in goods] == [(0.071, 0.071, 0.235), (0.3, 0.22, 0.06)]
 
 
 def test_bad_transform_is_refused():

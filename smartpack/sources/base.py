@@ -21,8 +21,9 @@ class FrameSource(Protocol):
     name: str
     """"sim", "playback" or "realsense"."""
     goods: tuple[Item, ...]
-    """The assortment the items come from, when the source knows it (the simulator's catalog), else
-    empty; the planner keeps room for its most demanding goods."""
+    """The assortment the items come from, when the source knows it (the simulator's catalog, a
+    recorded session's), else empty and the station uses station.toml's ``planning.goods_m``; the
+    planner keeps room for its most demanding goods."""
 
     def picker_frame(self) -> DepthFrame:
         """The picker camera's next depth frame; raises SourceError when none can be had."""

@@ -161,7 +161,7 @@ class RsCamera:
 class StationCameras:
     """The picker and container cameras opened by serial from ``context`` (shared by live and playback)."""
 
-    goods = ()  # the live station is not told its assortment (docs/planning.md)
+    goods = ()  # cameras do not know the assortment: the station takes station.toml's planning.goods_m
 
     def __init__(self, name: str, context, serials: dict[str, str], config, fps: int, timeout_s: float):
         self.name = name
