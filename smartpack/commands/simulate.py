@@ -113,13 +113,13 @@ def run(args) -> int:
     results = []
     for c, (seq, ss) in enumerate(zip(seqs, streams)):
         items_ss, run_ss = ss.spawn(2)
-        if containers is not None:  # an order: its goods are known, their arrival order is not
-            items = goods = containers[c]
+        if containers is not None:  # an order: the planner is told the items still to come
+            items, goods = containers[c], ()
         else:
             items, goods = catalog_stream(np.random.default_rng(items_ss), size), catalog
         r = pack_container(
             items, config, planner, operator=operator, sensing=args.sensing, goods=goods,
-            rng=np.random.default_rng(run_ss), seq=str(seq),
+            order_known=containers is not None, rng=np.random.default_rng(run_ss), seq=str(seq),
         )
         results.append((seq, r))
         if not args.quiet:

@@ -78,6 +78,7 @@ def pack_container(
     camera_model: D435Model | None = None,
     set_aside: Callable[[Item], bool] | None = None,
     goods: Sequence[Item] = (),
+    order_known: bool = False,
 ) -> ContainerResult:
     """Pack ``items`` in arrival order until one has no feasible placement (no skipping, unless ``set_aside``).
 
@@ -96,6 +97,8 @@ def pack_container(
         camera_model: the rendered camera's artefacts; default ``D435Model()``, a D435's
             (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the view's).
         goods: the assortment the items come from (``smart`` keeps room for its most demanding goods).
+        order_known: ``items`` is a whole order, its goods known but not their arrival order
+            (``smartpack simulate --items``): the planner is told the items still to come, not ``goods``.
         set_aside: for analysis only (``benchmarks/bench_plan.py --set-aside``), never on the station: an item
             with no feasible placement for which this is true is set aside, not counted, and packing
             goes on; ``SET_ASIDE_IN_A_ROW`` such items in a row close the container.
@@ -122,6 +125,8 @@ def pack_container(
     hm_times: list[float] = []
     reason = "no more items"
     unstable = skipped = in_a_row = 0
+    if order_known:
+        items = list(items)
     for n, item in enumerate(items):
         if n >= max_items:
             reason = f"stopped after {max_items} items"
@@ -132,7 +137,7 @@ def pack_container(
         else:
             hm = build_heightmap(camera.render(world.shapes()), config)
         t1, c1 = time.perf_counter(), time.thread_time()
-        p = plan(hm, item, config.planning, rng=plan_rng, goods=goods)
+        p = plan(hm, item, config.planning, rng=plan_rng, goods=items[n + 1 :] if order_known else goods)
         t2, c2 = time.perf_counter(), time.thread_time()
         hm_times.append(t1 - t0)
         decisions.append(t2 - t1)
