@@ -117,22 +117,29 @@ def test_set_aside_goes_on_past_an_item_that_does_not_fit_for_analysis_only():
     assert every.occupancy == pytest.approx(1.0)
 
 
-def test_an_order_tells_the_planner_the_items_still_to_come():
+def test_an_order_tells_the_planner_the_items_still_to_come(monkeypatch):
     """``order_known`` (``simulate --items``): each item is planned knowing the rest of the order,
-    not the items already packed, nor nothing."""
+    not the items already packed, nor nothing. A planner that notes what it is told, then plans as smart."""
+    from smartpack.planning import PLANNERS
+    from smartpack.planning.smart import plan_smart
+
+    told = []
+
+    def noting(hm, item, config, rng=None, goods=()):
+        told.append([g.name for g in goods])
+        return plan_smart(hm, item, config, rng=rng, goods=goods)
+
+    monkeypatch.setitem(PLANNERS, "noting", noting)
     crate = (0.3, 0.2, 0.3)
     cfg = station_for(station_for_default(), crate)
     by_name = {g.name: g for g in catalog_goods(crate)}
-    order = [by_name[n] for n in ("sandwich box", "pudding cup 2-pack", "milk carton 1 L", "eggs carton 6")]
-
-    def placed(result):
-        return [(round(b.x_m, 4), round(b.y_m, 4), round(b.yaw_rad, 4)) for b in result.boxes]
-
-    told = placed(pack_container(order, cfg, "smart", sensing="ideal", order_known=True))
-    first = placed(pack_container(order[:1], cfg, "smart", sensing="ideal", goods=order[1:]))
-    assert told[0] == first[0] and len(told) == 4
-    assert told != placed(pack_container(order, cfg, "smart", sensing="ideal"))  # told nothing
-    assert told != placed(pack_container(order, cfg, "smart", sensing="ideal", goods=order))  # told the whole order
+    names = ["eggs carton 6", "yoghurt cup 150 g", "pudding cup 2-pack", "milk carton 1 L", "triangle kimbap"]
+    r = pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", order_known=True)
+    assert r.items_placed == len(told) == 5
+    assert told == [names[k + 1 :] for k in range(5)]
+    told.clear()
+    pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", goods=[by_name["tofu 300 g"]])
+    assert told == [["tofu 300 g"]] * 5  # an assortment, not an order: the same every time
 
 
 def test_an_artefact_free_camera_sees_the_empty_crate_flat():
