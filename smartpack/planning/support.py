@@ -29,7 +29,7 @@ _LEVEL_M = 0.004  # maybe_supported: rest heights this close share one integral 
 class SupportRule:
     """Tolerances of the support check; defaults say where they come from."""
 
-    tol_m: float = 0.010  # a cell supports the item when this close below its rest height (one h quantum)
+    tol_m: float = 0.005  # a cell supports the item when this close below its rest height (as World.is_stable)
     hull_margin_m: float = 0.005  # the centre must lie this far inside the support's hull (the 5 mm margin)
     quadrant_min: float = 0.05  # fast path: share of each footprint quadrant that must be supported
 
