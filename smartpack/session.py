@@ -125,6 +125,10 @@ class Station:
         self.planner_name = planner or config.planning.planner
         self._plan = get_planner(self.planner_name)
         self._rng_seed = rng
+        # The assortment the planner keeps room for, fixed for the session (session_start records it,
+        # and replay plans with it): the source's when it knows it (the simulator's catalog, a
+        # recorded session's), else the configured one (planning.goods_m).
+        self.goods: tuple[Item, ...] = tuple(source.goods) or config.planning.goods()
         self._lock = threading.RLock()
         self._s = _Mutable()
         self._version = 0
@@ -179,12 +183,6 @@ class Station:
         with self._lock:
             if self.recorder is not None:
                 self.recorder.close()
-
-    @property
-    def goods(self) -> tuple[Item, ...]:
-        """The assortment the planner keeps room for: the source's when it knows it (the simulator's
-        catalog, a recorded session's), else the configured one (``planning.goods_m``)."""
-        return tuple(self.source.goods) or self.config.planning.goods()
 
     # -- the cycle ------------------------------------------------------------------------------
     def start(self) -> StationState:

@@ -2,7 +2,8 @@
 
 Loaded from ``station.toml`` into frozen dataclasses. Every quantity is SI (metres, radians) and
 its key carries the unit (``z_picker_m``). Unknown keys, missing keys, wrong types and
-non-positive sizes fail at load with a message naming the key.
+non-positive sizes fail at load with a message naming the key; only keys added after the first
+release (``_ADDED_KEYS``) may be missing, and then take their default.
 """
 
 from __future__ import annotations
@@ -97,8 +98,8 @@ class PlanningConfig:
     goods_m: tuple[tuple[float, float, float], ...] = ()
 
     def goods(self) -> tuple[Item, ...]:
-        """``goods_m`` as planner items."""
-        return tuple(Item(w, h, d) for w, h, d in self.goods_m)
+        """``goods_m`` as planner items (``w_m`` the longer footprint side, as measured items have it)."""
+        return tuple(Item(max(w, h), min(w, h), d) for w, h, d in self.goods_m)
 
 
 @dataclass(frozen=True)
@@ -132,6 +133,10 @@ _NON_NEGATIVE = {"margin_m", "subpixel_rms_px", "k1", "k2"}
 _CHOICES = {"eq1_walls": ("corner", "none"), "yaws": ("axis", "zero")}
 
 
+def _is_size(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+
+
 def _validate(cfg: StationConfig) -> None:
     def walk(obj: Any, path: str) -> None:
         for f in dataclasses.fields(obj):
@@ -146,7 +151,7 @@ def _validate(cfg: StationConfig) -> None:
                 raise ValueError(f"station config: {key} must be >= 0, got {value!r}")
             if f.name == "goods_m":
                 for n, good in enumerate(value):
-                    if not all(math.isfinite(v) and v > 0 for v in good):
+                    if len(good) != 3 or not all(_is_size(v) for v in good):
                         raise ValueError(f"station config: {key}[{n}] must be three positive sizes, got {list(good)}")
             if f.name in _CHOICES and value not in _CHOICES[f.name]:
                 raise ValueError(f"station config: {key} must be one of {', '.join(_CHOICES[f.name])}, got {value!r}")
@@ -215,7 +220,8 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
 
 
 def loads_config(text: str, source: str = "station.toml") -> StationConfig:
-    """Parse a complete station TOML document (every key present, as ``StationConfig.to_toml`` writes)."""
+    """Parse a complete station TOML document (every key present, as ``StationConfig.to_toml``
+    writes, except keys added since the file was written: ``_ADDED_KEYS``)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

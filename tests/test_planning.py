@@ -233,6 +233,10 @@ def test_demanding_goods_are_the_tallest_and_the_largest_footprints():
     # A good that does not fit hands its place to the next one in its ranking.
     no_carton = demanding_goods(goods, 1, fits=lambda g: g.name != "carton")
     assert [g.name for g in no_carton] == ["bottle", "tray"]
+    # fits (an image pass each in the planner) is asked only until enough goods of a ranking fit.
+    asked = []
+    demanding_goods(goods, 1, fits=lambda g: asked.append(g.name) or g.name != "carton")
+    assert asked == ["carton", "bottle", "tray"]
 
 
 def test_room_is_kept_for_the_tallest_good_that_still_fits():

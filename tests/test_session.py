@@ -104,23 +104,30 @@ class UntoldSource(SimSource):
         self.goods = ()
 
 
-def test_the_configured_assortment_is_planned_with_when_the_source_knows_none(tmp_path):
-    from smartpack.planning import get_planner
-    from smartpack.planning.cost import Item
+def test_the_configured_assortment_is_planned_with_when_the_source_knows_none(tmp_path, monkeypatch):
+    from smartpack.planning import PLANNERS
+    from smartpack.planning.smart import plan_smart
     from smartpack.recording import SessionRecorder, read_journal
 
+    told_planner = []
+
+    def noting(hm, item, config, rng=None, goods=()):
+        told_planner.append([(g.w_m, g.h_m, g.d_m) for g in goods])
+        return plan_smart(hm, item, config, rng=rng, goods=goods)
+
+    monkeypatch.setitem(PLANNERS, "noting", noting)
     told = ((0.071, 0.071, 0.235), (0.30, 0.22, 0.06))
     cfg = StationConfig()
     cfg = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, goods_m=told))
-    station = Station(cfg, UntoldSource(cfg, rng=5), SessionRecorder(tmp_path, "s", cfg))
-    assert [(g.w_m, g.h_m, g.d_m) for g in station.goods] == list(told)
-    st = station.start()
+    station = Station(cfg, UntoldSource(cfg, rng=5), SessionRecorder(tmp_path, "s", cfg), planner="noting")
+    station.start()
+    station.confirm(0)
+    # Reconfiguring keeps the session's assortment: session_start recorded it, and replay plans with it.
+    station.reconfigure(dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, goods_m=())))
     station.close()
     start = next(r for r in read_journal(tmp_path / "s" / "journal.jsonl")[0] if r["event"] == "session_start")
     assert start["goods"] == [list(g) for g in told]
-    item = Item.from_measurement(st.measurement)
-    expected = get_planner("smart")(st.heightmap, item, cfg.planning, goods=cfg.planning.goods())
-    assert (st.placement.x_m, st.placement.y_m, st.placement.yaw_rad) == (expected.x_m, expected.y_m, expected.yaw_rad)
+    assert len(told_planner) >= 3 and all(goods == list(told) for goods in told_planner)
     # A source that knows its assortment (the simulator's catalog) keeps it.
     sim = SimSource(cfg, rng=5)
     assert Station(cfg, sim).goods == sim.goods

@@ -80,7 +80,7 @@ def test_packing_is_physical_for_every_planner(name, error):
     assert len(r.decision_s) == min(r.items_placed + 1, 60)
     if name in ("smart", "dbl", "hm") and not error:
         # The planners with a support check: every box rests with its centre over what is within the
-        # check's tolerance (10 mm) under it, by the world's exact polygons.
+        # check's tolerance (5 mm) under it, by the world's exact polygons.
         world = World(CRATE)
         for b in r.boxes:
             assert world.is_stable(b, tol_m=SupportRule().tol_m + 1e-6), b
@@ -140,6 +140,9 @@ def test_an_order_tells_the_planner_the_items_still_to_come(monkeypatch):
     told.clear()
     pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", goods=[by_name["tofu 300 g"]])
     assert told == [["tofu 300 g"]] * 5  # an assortment, not an order: the same every time
+    with pytest.raises(ValueError, match="goods must be empty"):
+        pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", order_known=True,
+                       goods=[by_name["tofu 300 g"]])
 
 
 def test_an_artefact_free_camera_sees_the_empty_crate_flat():

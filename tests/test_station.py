@@ -61,7 +61,8 @@ def test_a_file_written_before_an_added_key_loads_with_its_default():
     assert old != DEFAULT_TOML
     assert loads_config(old) == StationConfig()
     told = DEFAULT_TOML.replace("goods_m = []", "goods_m = [[0.071, 0.071, 0.235], [0.3, 0.22, 0.06]]")
-    goods = loads_config(told).planning.goods()
+    goods = loads_config(told.replace("[0.3, 0.22, 0.06]", "[0.22, 0.3, 0.06]")).planning.goods()
+    # w is the longer footprint side, as in measured items.
     assert [(g.w_m, g.h_m, g.d_m) for g in goods] == [(0.071, 0.071, 0.235), (0.3, 0.22, 0.06)]
 
 

@@ -98,25 +98,35 @@ class _RoomFor:
     """Feasible windows in all."""
 
 
-def _room_for(hm: HeightMap, goods: Sequence[Item], margin_m: float, yaws: str, n: int) -> list[_RoomFor]:
-    """Where the demanding goods (``demanding_goods(goods, n)`` among those that still fit
-    somewhere) fit under H_max on ``hm``: one entry per good and yaw that fits."""
+def _room_for(hm: HeightMap, goods: Sequence[Item], margin_m: float, yaws: str, per_ranking: int) -> list[_RoomFor]:
+    """Where the demanding goods (``demanding_goods(goods, per_ranking)`` among those that still
+    fit somewhere) fit under H_max on ``hm``: one entry per good and yaw that fits."""
+    lowest_m = float(hm.heights_m.min()) if hm.heights_m.size else 0.0
+    too_high: dict[float, np.ndarray] = {}  # per height of good: the cells it cannot stand over
     cache: dict[tuple[float, float, float], list[_RoomFor]] = {}
 
     def entries(good: Item) -> list[_RoomFor]:
         key = (good.w_m, good.h_m, good.d_m)
         if key not in cache:
-            cache[key] = _fitting_windows(hm, good, margin_m, yaws)
+            if lowest_m + good.d_m > hm.H_max_m + 1e-9:  # too tall for the lowest cell: no image pass
+                cache[key] = []
+            else:
+                if good.d_m not in too_high:
+                    too_high[good.d_m] = hm.heights_m + good.d_m > hm.H_max_m + 1e-9
+                cache[key] = _fitting_windows(too_high[good.d_m], good, margin_m, hm.resolution_m, yaws)
         return cache[key]
 
-    return [e for good in demanding_goods(goods, n, fits=lambda good: bool(entries(good))) for e in entries(good)]
+    chosen = demanding_goods(goods, per_ranking, fits=lambda good: bool(entries(good)))
+    return [e for good in chosen for e in entries(good)]
 
 
-def _fitting_windows(hm: HeightMap, good: Item, margin_m: float, yaws: str) -> list[_RoomFor]:
-    """The windows where ``good`` fits under H_max on ``hm``, one entry per yaw with any."""
+def _fitting_windows(
+    too_high: np.ndarray, good: Item, margin_m: float, resolution_m: float, yaws: str
+) -> list[_RoomFor]:
+    """The windows where ``good`` fits, given ``too_high`` ((rows, cols) bool: the cells it cannot
+    stand over): one entry per yaw with any."""
     out = []
-    too_high = hm.heights_m + good.d_m > hm.H_max_m + 1e-9  # cells the good cannot stand over
-    for _, _, _, kx, ky in footprints(good, margin_m, hm.resolution_m, yaws):
+    for _, _, _, kx, ky in footprints(good, margin_m, resolution_m, yaws):
         if ky > too_high.shape[0] or kx > too_high.shape[1]:
             continue
         fits = window_sum(too_high, kx, ky) == 0  # windows with no such cell

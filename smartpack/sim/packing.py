@@ -126,6 +126,8 @@ def pack_container(
     reason = "no more items"
     unstable = skipped = in_a_row = 0
     if order_known:
+        if goods:
+            raise ValueError("pack_container: order_known tells the planner the rest of the order; goods must be empty")
         items = list(items)
     for n, item in enumerate(items):
         if n >= max_items:
