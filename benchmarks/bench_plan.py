@@ -35,7 +35,7 @@ import numpy as np
 from smartpack.items import catalog_goods, catalog_stream, cube_goods, random_cube_items
 from smartpack.planning import PLANNERS
 from smartpack.sim.d435 import D435Model
-from smartpack.sim.packing import pack_container, station_for
+from smartpack.sim.packing import TOP_RULES, pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
 
@@ -62,6 +62,12 @@ def stats(values) -> dict:
             "median": float(np.median(a))}
 
 
+def volume_inside(boxes, size_m) -> float:
+    """m^3 of the placed boxes below the container's top (all of it unless ``--top-rule paper``)."""
+    H = size_m[2]
+    return sum(b.volume_m3 * min(max(H - b.z_bottom_m, 0.0), b.sz_m) / b.sz_m for b in boxes)
+
+
 def with_depth_mode(config: StationConfig, mode: str) -> StationConfig:
     """The container camera at another D435 depth mode (e.g. ``848x480``): intrinsics scaled."""
     w, h = (int(v) for v in mode.lower().split("x"))
@@ -76,7 +82,8 @@ def with_depth_mode(config: StationConfig, mode: str) -> StationConfig:
 
 
 def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool,
-                 depth_mode: str = "1280x720", catalog_sensing: str = "rendered", set_aside: str = "none") -> dict:
+                 depth_mode: str = "1280x720", catalog_sensing: str = "rendered", set_aside: str = "none",
+                 top_rule: str = "item") -> dict:
     cv2.setNumThreads(1)  # one core per workload: decision times comparable, CPU time = the decision's
     camera_model = None
     base = with_depth_mode(StationConfig(), depth_mode)
@@ -102,7 +109,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         if variant == "literal":  # eq. (1) read literally: no wall segments
             run_config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, eq1_walls="none"))
         t0 = time.perf_counter()
-        occ, dec, cpu, hmt, placed, reasons, unstable, aside = [], [], [], [], [], [], 0, 0
+        occ, inside, dec, cpu, hmt, placed, reasons, unstable, aside = [], [], [], [], [], [], [], 0, 0
         for c, ss in enumerate(streams):
             items_ss, run_ss = ss.spawn(2)
             if name == "catalog":
@@ -111,8 +118,9 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
                 items = random_cube_items(200, np.random.default_rng(items_ss))
             r = pack_container(items, run_config, planner, operator=operator, sensing=sensing, goods=run_goods,
                                rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model,
-                               set_aside=SET_ASIDE[set_aside])
+                               set_aside=SET_ASIDE[set_aside], top_rule=top_rule)
             occ.append(r.occupancy)
+            inside.append(volume_inside(r.boxes, size) / (size[0] * size[1] * size[2]))
             dec.extend(r.decision_s)
             cpu.extend(r.decision_cpu_s)
             hmt.extend(r.heightmap_s)
@@ -125,6 +133,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
                       file=sys.stderr, flush=True)
         out[spec] = {
             "occupancy": stats(occ),
+            "occupancy_inside": stats(inside),
             "decision_ms": stats(np.asarray(dec) * 1e3),
             "decision_cpu_ms": stats(np.asarray(cpu) * 1e3),
             "heightmap_ms": stats(np.asarray(hmt) * 1e3),
@@ -138,7 +147,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         }
     if camera_model is not None:
         sensing = "rendered (artefact-free camera)"
-    return {"containers": n, "sensing": sensing, "depth_mode": depth_mode, "set_aside": set_aside,
+    return {"containers": n, "sensing": sensing, "depth_mode": depth_mode, "set_aside": set_aside, "top_rule": top_rule,
             "container_mm": [round(v * 1e3) for v in size],
             "margin_mm": config.planning.margin_m * 1e3, "error_mm": operator.error_m * 1e3,
             "error_deg": math.degrees(operator.error_rad), "resolution_mm": resolution_m * 1e3,
@@ -154,12 +163,17 @@ def markdown(results: dict) -> str:
                      + (f" ({w['depth_mode']} depth)" if w["sensing"].startswith("rendered") else "")
                      + f", {w['resolution_mm']:g} mm cells"
                      + ("" if w.get("set_aside", "none") == "none" else
-                        f"; analysis, not the benchmark: {w['set_aside']} items that do not fit set aside"))
-        analysis = w.get("set_aside", "none") != "none"
+                        f"; analysis, not the benchmark: {w['set_aside']} items that do not fit set aside")
+                     + ("" if w.get("top_rule", "item") == "item" else
+                        "; analysis, not the benchmark: the paper's top rule (items may stick out of the top)"))
+        paper_top = w.get("top_rule", "item") == "paper"
+        analysis = w.get("set_aside", "none") != "none" or paper_top
         lines.append("")
         lines.append("| planner | occupancy mean | std | min | max | decision ms mean | std | min | max | median |"
-                     " CPU ms median | items/container | would tip |" + (" set aside/container |" if analysis else ""))
-        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if analysis else ""))
+                     " CPU ms median | items/container | would tip |" + (" set aside/container |" if analysis else "")
+                     + (" occupancy inside H_max |" if paper_top else ""))
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if analysis else "")
+                     + ("---|" if paper_top else ""))
         for planner, r in w["planners"].items():
             o, d = r["occupancy"], r["decision_ms"]
             lines.append(
@@ -167,6 +181,7 @@ def markdown(results: dict) -> str:
                 f"{100 * o['max']:.1f} | {d['mean']:.1f} | {d['std']:.1f} | {d['min']:.1f} | {d['max']:.1f} | "
                 f"{d['median']:.1f} | {r['decision_cpu_ms']['median']:.1f} | {r['items_placed']['mean']:.1f} | "
                 f"{100 * r['unstable_share']:.1f}% |" + (f" {r['set_aside_per_container']:.1f} |" if analysis else "")
+                + (f" {100 * r['occupancy_inside']['mean']:.1f}% |" if paper_top else "")
             )
         if name == "catalog" and not analysis:
             lines.append(f"| paper (DE, Table 2) | {100 * PAPER['occupancy_mean']:.1f}% | | | | "
@@ -196,6 +211,9 @@ def main(argv=None) -> int:
     parser.add_argument("--set-aside", choices=tuple(SET_ASIDE), default="none",
                         help="analysis: set aside tall (>= 190 mm) or any items that do not fit instead of "
                              "closing the container (default none: the benchmark)")
+    parser.add_argument("--top-rule", choices=TOP_RULES, default="item",
+                        help="analysis: paper = the paper's section 5.2 rule, an item is feasible while it rests "
+                             "below H_max and may stick out of the top (default item: its top stays under H_max)")
     parser.add_argument("--resolution-mm", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write all results as JSON here")
@@ -214,7 +232,7 @@ def main(argv=None) -> int:
                            "python": platform.python_version()},
                "seed": args.seed, "workloads": {}}
     jobs = [(name, pl, n, args.seed, args.resolution_mm / 1e3, not args.quiet, args.depth_mode, args.catalog_sensing,
-             args.set_aside)
+             args.set_aside, args.top_rule)
             for name, pl, n in (("catalog", planners, args.catalog_containers), ("rs", rs_planners, args.rs_sequences))
             if n > 0]
     if args.jobs > 1 and len(jobs) > 1:

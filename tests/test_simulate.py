@@ -145,6 +145,20 @@ def test_an_order_tells_the_planner_the_items_still_to_come(monkeypatch):
                        goods=[by_name["tofu 300 g"]])
 
 
+@pytest.mark.parametrize("name", ["smart", "de", "dbl"])
+def test_the_papers_top_rule_lets_items_stick_out_until_one_rests_at_h_max(name):
+    """Analysis only: the paper packs "until h_thres >= H_max"; the issue keeps the item's top under H_max."""
+    cfg = station_for(station_for_default(), (0.2, 0.2, 0.1), margin_m=0.0)
+    items = [Item(0.2, 0.2, 0.12, name="sticks out"), Item(0.1, 0.1, 0.05, name="on top")]
+    as_specified = pack_container(items, cfg, name, sensing="ideal", rng=0)
+    assert as_specified.items_placed == 0 and "sticks out" in as_specified.closed_reason
+    paper = pack_container(items, cfg, name, sensing="ideal", rng=0, top_rule="paper")
+    assert paper.items_placed == 1 and "on top" in paper.closed_reason  # it would rest at 120 mm >= H_max
+    assert paper.occupancy == pytest.approx(1.2)  # the whole volume counts
+    with pytest.raises(ValueError, match="top_rule"):
+        pack_container(items, cfg, name, sensing="ideal", top_rule="lid")
+
+
 def test_an_artefact_free_camera_sees_the_empty_crate_flat():
     # The camera model reaches the rendered sensing: without noise the empty crate is flat to the
     # z16 unit; a D435's noise is not.

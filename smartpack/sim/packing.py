@@ -23,6 +23,7 @@ if TYPE_CHECKING:  # the simulated camera is imported only for rendered sensing 
 
 SENSING = ("rendered", "ideal")
 SET_ASIDE_IN_A_ROW = 10  # pack_container(set_aside=...): this many items in a row set aside close the container
+TOP_RULES = ("item", "paper")  # pack_container(top_rule=...)
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,7 @@ def pack_container(
     set_aside: Callable[[Item], bool] | None = None,
     goods: Sequence[Item] = (),
     order_known: bool = False,
+    top_rule: str = "item",
 ) -> ContainerResult:
     """Pack ``items`` in arrival order until one has no feasible placement (no skipping, unless ``set_aside``).
 
@@ -102,9 +104,15 @@ def pack_container(
         set_aside: for analysis only (``benchmarks/bench_plan.py --set-aside``), never on the station: an item
             with no feasible placement for which this is true is set aside, not counted, and packing
             goes on; ``SET_ASIDE_IN_A_ROW`` such items in a row close the container.
+        top_rule: ``"item"`` (the issue's rule): the item's top must stay under H_max. ``"paper"``,
+            for analysis only (``bench_plan.py --top-rule paper``): the paper's section 5.2, "packed
+            until h_thres >= H_max": an item is feasible while it rests below H_max, its top may
+            stick out, and occupancy counts its whole volume.
     """
     if sensing not in SENSING:
         raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
+    if top_rule not in TOP_RULES:
+        raise ValueError(f"top_rule must be one of {', '.join(TOP_RULES)}, got {top_rule!r}")
     plan = get_planner(planner or config.planning.planner)
     operator = operator or SimulatedOperator(0.0, 0.0)
     op_rng, cam_rng, plan_rng = np.random.default_rng(rng).spawn(3)
@@ -139,7 +147,10 @@ def pack_container(
         else:
             hm = build_heightmap(camera.render(world.shapes()), config)
         t1, c1 = time.perf_counter(), time.thread_time()
-        p = plan(hm, item, config.planning, rng=plan_rng, goods=items[n + 1 :] if order_known else goods)
+        plan_hm = hm
+        if top_rule == "paper":  # the planners test the item's top against H_max: raise it by the item's height
+            plan_hm = dataclasses.replace(hm, container_size_m=(size[0], size[1], H + item.d_m))
+        p = plan(plan_hm, item, config.planning, rng=plan_rng, goods=items[n + 1 :] if order_known else goods)
         t2, c2 = time.perf_counter(), time.thread_time()
         hm_times.append(t1 - t0)
         decisions.append(t2 - t1)
@@ -154,7 +165,7 @@ def pack_container(
             break
         in_a_row = 0
         box = operator.place(world, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.yaw_rad, op_rng, item.name)
-        if box.z_top_m > H + 1e-6:
+        if box.z_top_m > H + 1e-6 and top_rule == "item":
             reason = (
                 f"item {n + 1} ({item.name or 'unnamed'}) came to rest {1e3 * (box.z_top_m - H):.1f} mm "
                 "above H_max"
