@@ -101,7 +101,7 @@ class _RoomFor:
 def _room_for(hm: HeightMap, goods: Sequence[Item], margin_m: float, yaws: str, per_ranking: int) -> list[_RoomFor]:
     """Where the demanding goods (``demanding_goods(goods, per_ranking)`` among those that still
     fit somewhere) fit under H_max on ``hm``: one entry per good and yaw that fits."""
-    lowest_m = float(hm.heights_m.min()) if hm.heights_m.size else 0.0
+    lowest_m = float(hm.heights_m.min())  # a HeightMap is never empty
     too_high: dict[float, np.ndarray] = {}  # per height of good: the cells it cannot stand over
     cache: dict[tuple[float, float, float], list[_RoomFor]] = {}
 
