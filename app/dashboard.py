@@ -18,8 +18,8 @@ from app import view
 from app.calibration_panel import add_calibration_panel
 from app.security import AccessPolicy, access_token, guarded_viser
 from app.view import PROPOSAL_RGB, StationView
-from smartpack.commands.calibrate import write_config
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, Station, StationState
+from smartpack.station import write_config
 
 __all__ = ["Dashboard", "PROPOSAL_RGB", "start_guarded_server"]
 

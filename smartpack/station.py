@@ -9,7 +9,10 @@ release (``_ADDED_KEYS``) may be missing, and then take their default.
 from __future__ import annotations
 
 import dataclasses
+import datetime as _dt
 import math
+import os
+import shutil
 import tomllib
 import types
 import typing
@@ -244,3 +247,22 @@ def load_config(path: str | Path | None) -> StationConfig:
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: cannot read ({exc})") from None
     return loads_config(text, str(path))
+
+
+def write_config(path: Path, config: StationConfig) -> Path | None:
+    """Write ``config`` to ``path`` atomically; the previous file is kept as ``path.bak-<UTC>``. The backup's path."""
+    backup = None
+    if path.exists():
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
+        backup = path.with_name(f"{path.name}.bak-{stamp}")
+        n = 1
+        while backup.exists():
+            n += 1
+            backup = path.with_name(f"{path.name}.bak-{stamp}-{n}")
+        shutil.copy2(path, backup)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(config.to_toml())
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return backup

@@ -10,11 +10,8 @@ writes nothing. Exit codes: 0 calibrated, 1 refused (one line on stderr saying w
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import math
-import os
-import shutil
 import sys
 from pathlib import Path
 
@@ -29,7 +26,7 @@ from smartpack.calibration import (
 )
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.realsense import RealSenseUnavailable
-from smartpack.station import StationConfig, load_config
+from smartpack.station import load_config, write_config
 
 LIVE_WARMUP_FRAMES = 30  # let the D435's auto exposure settle (1 s at 30 fps)
 LIVE_TIMEOUT_MS = 5000
@@ -159,25 +156,6 @@ def picker_report(cal: PickerCalibration, reference_m) -> dict:
             "d_mm": _r(cal.residual_m[2] * 1000, 3),
         },
     }
-
-
-def write_config(path: Path, config: StationConfig) -> Path | None:
-    """Write ``config`` to ``path`` atomically; the previous file is kept as ``path.bak-<UTC>``. The backup's path."""
-    backup = None
-    if path.exists():
-        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
-        backup = path.with_name(f"{path.name}.bak-{stamp}")
-        n = 1
-        while backup.exists():
-            n += 1
-            backup = path.with_name(f"{path.name}.bak-{stamp}-{n}")
-        shutil.copy2(path, backup)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(config.to_toml())
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    return backup
 
 
 def run(args: argparse.Namespace) -> int:
