@@ -21,6 +21,7 @@ COMMAND_MODULES = [
     "app.commands",
     "smartpack.commands.simulate",
     "smartpack.commands.calibrate",
+    "smartpack.commands.assortment",
     "smartpack.commands.record",
     "smartpack.commands.replay",
     "smartpack.commands.export",

@@ -76,3 +76,26 @@ def test_bad_transform_is_refused():
 def test_missing_file(tmp_path):
     with pytest.raises(ValueError, match="no such configuration file"):
         load_config(tmp_path / "nope.toml")
+
+
+def test_assortment_command_sets_goods_m_and_keeps_a_backup(tmp_path, capsys):
+    from smartpack.cli import main
+
+    items = tmp_path / "order.csv"
+    items.write_text("seq,name,w_mm,h_mm,d_mm\n1,milk,71,71,235\n1,tray,195,270,60\n2,milk again,71,71,235\n")
+    cfg = tmp_path / "station.toml"
+    StationConfig().save(cfg)
+    assert main(["assortment", str(items), "--config", str(cfg), "--write"]) == 0
+    out = capsys.readouterr()
+    assert "2 goods" in out.out and "previous file kept" in out.err
+    goods = load_config(cfg).planning.goods()
+    assert [(g.w_m, g.h_m, g.d_m) for g in goods] == [(0.071, 0.071, 0.235), (0.27, 0.195, 0.06)]
+    backups = list(tmp_path.glob("station.toml.bak-*"))
+    assert len(backups) == 1 and load_config(backups[0]) == StationConfig()
+    # Bad input: one line, exit 2, nothing written.
+    before = cfg.read_text()
+    items.write_text("seq,name,w_mm,h_mm,d_mm\n1,huge,900,71,235\n")
+    assert main(["assortment", str(items), "--config", str(cfg), "--write"]) == 2
+    assert "larger than the container" in capsys.readouterr().err and cfg.read_text() == before
+    assert main(["assortment", str(items), "--write"]) == 2
+    assert "--write needs --config" in capsys.readouterr().err
