@@ -17,7 +17,7 @@ import viser
 from app import view
 from app.calibration_panel import add_calibration_panel
 from app.security import AccessPolicy, access_token, guarded_viser
-from app.view import PROPOSAL_RGB, StationView
+from app.view import PROPOSAL_RGB, StationView, planner_text
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, Station, StationState
 from smartpack.station import write_config
 
@@ -57,7 +57,7 @@ class Dashboard:
         self._draw_lock = threading.Lock()
         self._shown: StationState | None = None
         self._stop = threading.Event()
-        self.view = StationView(self.server, station.config)
+        self.view = StationView(self.server, station.config, planner_text(station.planner_name, len(station.goods)))
         self._build_controls()
         self.config_path = config_path
         self.calibration = add_calibration_panel(self.server, station.config, self._capture_container,

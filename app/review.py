@@ -8,7 +8,7 @@ import viser
 
 from app.dashboard import dashboard_url, start_guarded_server
 from app.security import access_token
-from app.view import StationView
+from app.view import StationView, planner_text
 from smartpack.review_states import RecordedSession
 
 PLAY_PERIOD_S = 1.5
@@ -23,7 +23,8 @@ class Review:
         self.token = access_token(host, token)
         self.server = start_guarded_server(host, port, token, allowed_origins)
         self.port = self.server.get_port()
-        self.view = StationView(self.server, session.config)
+        goods = None if session.goods is None else len(session.goods)
+        self.view = StationView(self.server, session.config, planner_text(session.planner, goods))
         self._lock = threading.Lock()
         self._shown = None
         self._index = -1

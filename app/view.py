@@ -27,6 +27,21 @@ PHASE_TEXT = {
 }
 
 
+def planner_text(planner: str, goods: int | None) -> str:
+    """The Plan panel's planner line: which planner, and whether ``smart`` knows the assortment.
+
+    ``goods``: how many goods it was told (0: none, it plans blind); None: not recorded.
+    """
+    if planner != "smart":
+        return f"planner **{planner}**" if planner else ""
+    if goods is None:
+        return "planner **smart** (whether it knew the assortment was not recorded)"
+    if goods:
+        return f"planner **smart**, keeping room for the most demanding of {goods} known good{'s' * (goods != 1)}"
+    return ("planner **smart**, blind: no assortment known "
+            "(`smartpack assortment ITEMS.csv --config station.toml --write` sets one)")
+
+
 def configure(server: viser.ViserServer) -> None:
     # No share button: viser's share tunnel would expose the station beyond this network.
     server.gui.configure_theme(control_width="large", dark_mode=False, brand_color=(40, 110, 190),
@@ -36,7 +51,8 @@ def configure(server: viser.ViserServer) -> None:
 class StationView:
     """The scene nodes and panels for one station configuration; ``draw`` updates them."""
 
-    def __init__(self, server: viser.ViserServer, config: StationConfig):
+    def __init__(self, server: viser.ViserServer, config: StationConfig, planner: str = ""):
+        """``planner``: the Plan panel's planner line (``planner_text``)."""
         self.server, self.config = server, config
         self.nodes: dict[str, object] = {}
         gui = server.gui
@@ -46,6 +62,7 @@ class StationView:
             self.measure_md = gui.add_markdown("–")
             self.picker_img = gui.add_image(np.zeros((270, 480, 3), np.uint8), label="picker camera (depth band)")
         with gui.add_folder("Plan", order=3):
+            self.planner_md = gui.add_markdown(planner or "–")
             self.plan_md = gui.add_markdown("–")
             self.hm_img = gui.add_image(np.zeros((200, 300, 3), np.uint8), label="height map (top view)")
         with gui.add_folder("History", order=4):

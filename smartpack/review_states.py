@@ -18,8 +18,8 @@ import numpy as np
 from smartpack.geometry import DepthFrame
 from smartpack.heightmap import build_heightmap
 from smartpack.measure import ObjectMeasurement
-from smartpack.planning.cost import Placement
-from smartpack.recording import read_journal, resolve_session
+from smartpack.planning.cost import Item, Placement
+from smartpack.recording import journal_goods, read_journal, resolve_session
 from smartpack.session import AWAIT_ITEM, NO_PLACEMENT, PLANNED, PlacedItem, StationState, StepRecord
 from smartpack.sources.playback import RecordingError, read_depth_frames
 from smartpack.station import StationConfig, load_config
@@ -69,6 +69,10 @@ class RecordedSession:
     seqs: list[int] = field(default_factory=list)
     """The journal ``seq`` of the event each snapshot shows."""
     warnings: list[str] = field(default_factory=list)
+    planner: str = ""
+    """The planner the session ran (``session_start``); empty if not recorded."""
+    goods: tuple[Item, ...] | None = None
+    """The assortment the planner was told; None if not recorded (sessions before 2026-12-12)."""
 
 
 def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedSession:
@@ -81,6 +85,13 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
     config = load_config(path / "station.toml")
     records, warnings = read_journal(path / "journal.jsonl")
     session = RecordedSession(path, config, warnings=list(warnings))
+    start = next((r for r in records if r.get("event") == "session_start"), {})
+    session.planner = str(start.get("planner") or "")
+    if "goods" in start:
+        try:
+            session.goods = journal_goods(records)
+        except ValueError as exc:
+            session.warnings.append(str(exc))
     picker = _Frames(path / "picker.db3", session.warnings)
     container = _Frames(path / "container.db3", session.warnings)
     volume = math.prod(config.container.inner_size_m)

@@ -1,4 +1,7 @@
-"""The calibration panel inside the live dashboard: capture through the station, Apply saves and reconfigures."""
+"""The live dashboard without a browser: the calibration panel (capture through the station, Apply saves and
+reconfigures) and the planner line."""
+
+import dataclasses
 
 import numpy as np
 
@@ -34,3 +37,16 @@ def test_apply_saves_station_toml_and_reconfigures_the_station(tmp_path):
         assert sum('"event":"reconfigure"' in line for line in journal) == 1
     finally:
         dash.stop()
+
+
+def test_the_plan_panel_says_whether_smart_knows_the_assortment(tmp_path):
+    cfg = StationConfig()
+    told = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, goods_m=((0.2, 0.1, 0.1),)))
+    for config, expected in ((cfg, "blind: no assortment known"), (told, "most demanding of 1 known good")):
+        source = SimSource(config, rng=2)
+        source.goods = ()  # as live cameras: they do not know the assortment, station.toml may
+        dash = Dashboard(Station(config, source), port=free_port())
+        try:
+            assert expected in dash.view.planner_md.content
+        finally:
+            dash.stop()

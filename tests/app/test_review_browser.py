@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from app.review import Review
+from app.view import planner_text
 from smartpack.recording import SessionRecorder
 from smartpack.review_states import load_session
 from smartpack.session import Station
@@ -39,6 +40,24 @@ def test_session_reads_back_as_recorded(recorded):
     assert "skipped" in session.states[-1].message
     assert all(s.picker_frame is not None and s.container_frame is not None for s in session.states)
     assert session.states[1].placed[0].x_m == pytest.approx(session.states[0].placement.x_m)
+    # The simulated station tells the planner its catalog, and the journal records it.
+    assert session.planner == "smart" and session.goods and len(session.goods) == len(SimSource(StationConfig()).goods)
+
+
+def test_sessions_before_goods_were_recorded_say_so(recorded, tmp_path):
+    import json
+    import shutil
+
+    old = tmp_path / "old-session"
+    shutil.copytree(recorded, old)
+    journal = old / "journal.jsonl"
+    records = [json.loads(line) for line in journal.read_text().splitlines()]
+    for r in records:
+        r.pop("goods", None)
+    journal.write_text("".join(json.dumps(r) + "\n" for r in records))
+    session = load_session(old)
+    assert session.goods is None and session.planner == "smart"
+    assert "not recorded" in planner_text(session.planner, None)
 
 
 def review_page(browser, session):
@@ -55,6 +74,7 @@ def test_review_steps_through_a_session(browser, recorded, artifacts):
         page.get_by_role("button", name="Next").click()
         page.get_by_text(f"decision 2 of {n}").first.wait_for()
         page.get_by_text("step 0 confirmed").first.wait_for()
+        page.get_by_text("keeping room for the most demanding of", exact=False).first.wait_for()
         assert "proposal" in review.view.nodes and "container_cloud" in review.view.nodes
         # Read-only: none of the operator's buttons exist in review mode.
         assert page.get_by_role("button", name="Confirm placed").count() == 0
