@@ -13,7 +13,9 @@ Every planner packs the same item sequences with the same operator-error and sen
 ``--set-aside tall|any`` is an analysis of what closes the containers, not the benchmark: an item
 with no feasible placement that is tall (190 mm or more: bottles and litre cartons, which need the
 crate's lowest 110 mm) or any item is set aside instead of closing the container, and ten such
-items in a row close it (``pack_container(set_aside=...)``).
+items in a row close it (``pack_container(set_aside=...)``). ``--top-rule paper`` lets items stick
+out of the top, as the paper's section 5.2 does; ``--faces any`` lets the operator lay each item on
+any face (the planner plans each and keeps its lowest cost). Both are analyses too.
 
     .venv/bin/python benchmarks/bench_plan.py --catalog-containers 10 --rs-sequences 100 --out bench_plan.json
 """
@@ -35,7 +37,7 @@ import numpy as np
 from smartpack.items import catalog_goods, catalog_stream, cube_goods, random_cube_items
 from smartpack.planning import PLANNERS
 from smartpack.sim.d435 import D435Model
-from smartpack.sim.packing import TOP_RULES, pack_container, station_for
+from smartpack.sim.packing import FACES, TOP_RULES, pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
 
@@ -83,7 +85,7 @@ def with_depth_mode(config: StationConfig, mode: str) -> StationConfig:
 
 def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool,
                  depth_mode: str = "1280x720", catalog_sensing: str = "rendered", set_aside: str = "none",
-                 top_rule: str = "item") -> dict:
+                 top_rule: str = "item", faces: str = "held") -> dict:
     cv2.setNumThreads(1)  # one core per workload: decision times comparable, CPU time = the decision's
     camera_model = None
     base = with_depth_mode(StationConfig(), depth_mode)
@@ -118,7 +120,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
                 items = random_cube_items(200, np.random.default_rng(items_ss))
             r = pack_container(items, run_config, planner, operator=operator, sensing=sensing, goods=run_goods,
                                rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model,
-                               set_aside=SET_ASIDE[set_aside], top_rule=top_rule)
+                               set_aside=SET_ASIDE[set_aside], top_rule=top_rule, faces=faces)
             occ.append(r.occupancy)
             inside.append(volume_inside(r.boxes, size) / (size[0] * size[1] * size[2]))
             dec.extend(r.decision_s)
@@ -148,6 +150,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
     if camera_model is not None:
         sensing = "rendered (artefact-free camera)"
     return {"containers": n, "sensing": sensing, "depth_mode": depth_mode, "set_aside": set_aside, "top_rule": top_rule,
+            "faces": faces,
             "container_mm": [round(v * 1e3) for v in size],
             "margin_mm": config.planning.margin_m * 1e3, "error_mm": operator.error_m * 1e3,
             "error_deg": math.degrees(operator.error_rad), "resolution_mm": resolution_m * 1e3,
@@ -165,9 +168,11 @@ def markdown(results: dict) -> str:
                      + ("" if w.get("set_aside", "none") == "none" else
                         f"; analysis, not the benchmark: {w['set_aside']} items that do not fit set aside")
                      + ("" if w.get("top_rule", "item") == "item" else
-                        "; analysis, not the benchmark: the paper's top rule (items may stick out of the top)"))
+                        "; analysis, not the benchmark: the paper's top rule (items may stick out of the top)")
+                     + ("" if w.get("faces", "held") == "held" else
+                        "; analysis, not the benchmark: items may be laid on any face"))
         paper_top = w.get("top_rule", "item") == "paper"
-        analysis = w.get("set_aside", "none") != "none" or paper_top
+        analysis = w.get("set_aside", "none") != "none" or paper_top or w.get("faces", "held") != "held"
         lines.append("")
         lines.append("| planner | occupancy mean | std | min | max | decision ms mean | std | min | max | median |"
                      " CPU ms median | items/container | would tip |" + (" set aside/container |" if analysis else "")
@@ -214,6 +219,9 @@ def main(argv=None) -> int:
     parser.add_argument("--top-rule", choices=TOP_RULES, default="item",
                         help="analysis: paper = the paper's section 5.2 rule, an item is feasible while it rests "
                              "below H_max and may stick out of the top (default item: its top stays under H_max)")
+    parser.add_argument("--faces", choices=FACES, default="held",
+                        help="analysis: any = the operator may lay each item on any face, the planner picks "
+                             "(default held: as held, as the station places them)")
     parser.add_argument("--resolution-mm", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write all results as JSON here")
@@ -232,7 +240,7 @@ def main(argv=None) -> int:
                            "python": platform.python_version()},
                "seed": args.seed, "workloads": {}}
     jobs = [(name, pl, n, args.seed, args.resolution_mm / 1e3, not args.quiet, args.depth_mode, args.catalog_sensing,
-             args.set_aside, args.top_rule)
+             args.set_aside, args.top_rule, args.faces)
             for name, pl, n in (("catalog", planners, args.catalog_containers), ("rs", rs_planners, args.rs_sequences))
             if n > 0]
     if args.jobs > 1 and len(jobs) > 1:

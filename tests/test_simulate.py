@@ -15,7 +15,7 @@ from smartpack.planning import PLANNERS
 from smartpack.planning.cost import Item
 from smartpack.planning.support import SupportRule
 from smartpack.sim.d435 import D435Model
-from smartpack.sim.packing import SET_ASIDE_IN_A_ROW, pack_container, station_for
+from smartpack.sim.packing import SET_ASIDE_IN_A_ROW, on_each_face, pack_container, station_for
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World, footprints_overlap
 
 CRATE = (0.6, 0.4, 0.3)
@@ -157,6 +157,28 @@ def test_the_papers_top_rule_lets_items_stick_out_until_one_rests_at_h_max(name)
     assert paper.occupancy == pytest.approx(1.2)  # the whole volume counts
     with pytest.raises(ValueError, match="top_rule"):
         pack_container(items, cfg, name, sensing="ideal", top_rule="lid")
+
+
+def test_each_face_is_listed_once_held_first():
+    faces = on_each_face(Item(0.2, 0.1, 0.05, name="brick"))
+    assert [(f.w_m, f.h_m, f.d_m) for f in faces] == [(0.2, 0.1, 0.05), (0.1, 0.05, 0.2), (0.2, 0.05, 0.1)]
+    assert all(f.name == "brick" for f in faces)
+    assert len(on_each_face(Item(0.1, 0.1, 0.2))) == 2 and len(on_each_face(Item(0.1, 0.1, 0.1))) == 1
+
+
+@pytest.mark.parametrize("name", ["smart", "exact", "dbl"])
+def test_on_any_face_a_bottle_too_tall_to_stand_is_laid_down_for_analysis_only(name):
+    # A 250 mm bottle does not stand in a 100 mm deep tray; laid on its side it fits.
+    cfg = station_for(station_for_default(), (0.3, 0.2, 0.1), margin_m=0.0)
+    items = [Item(0.08, 0.08, 0.25, name="bottle")]
+    held = pack_container(items, cfg, name, sensing="ideal", rng=0)
+    assert held.items_placed == 0 and "bottle" in held.closed_reason
+    laid = pack_container(items, cfg, name, sensing="ideal", rng=0, faces="any")
+    assert laid.items_placed == 1
+    box = laid.boxes[0]
+    assert box.sz_m == pytest.approx(0.08) and sorted((box.sx_m, box.sy_m)) == pytest.approx([0.08, 0.25])
+    with pytest.raises(ValueError, match="faces"):
+        pack_container(items, cfg, name, sensing="ideal", faces="upside down")
 
 
 def test_an_artefact_free_camera_sees_the_empty_crate_flat():

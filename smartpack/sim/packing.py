@@ -24,6 +24,18 @@ if TYPE_CHECKING:  # the simulated camera is imported only for rendered sensing 
 SENSING = ("rendered", "ideal")
 SET_ASIDE_IN_A_ROW = 10  # pack_container(set_aside=...): this many items in a row set aside close the container
 TOP_RULES = ("item", "paper")  # pack_container(top_rule=...)
+FACES = ("held", "any")  # pack_container(faces=...)
+
+
+def on_each_face(item: Item) -> list[Item]:
+    """``item`` as held, then resting on each of its other distinct faces (``w_m >= h_m`` kept)."""
+    sides = (item.w_m, item.h_m, item.d_m)
+    out: list[Item] = []
+    for k in (2, 0, 1):  # the held vertical first
+        w, h = sorted((sides[j] for j in range(3) if j != k), reverse=True)
+        if not any(math.isclose(o.d_m, sides[k]) and math.isclose(o.w_m, w) for o in out):
+            out.append(dataclasses.replace(item, w_m=w, h_m=h, d_m=sides[k]))
+    return out
 
 
 @dataclass(frozen=True)
@@ -81,6 +93,7 @@ def pack_container(
     goods: Sequence[Item] = (),
     order_known: bool = False,
     top_rule: str = "item",
+    faces: str = "held",
 ) -> ContainerResult:
     """Pack ``items`` in arrival order until one has no feasible placement (no skipping, unless ``set_aside``).
 
@@ -108,11 +121,16 @@ def pack_container(
             for analysis only (``bench_plan.py --top-rule paper``): the paper's section 5.2, "packed
             until h_thres >= H_max": an item is feasible while it rests below H_max, its top may
             stick out, and occupancy counts its whole volume.
+        faces: ``"held"`` (the issue's setting): the item goes down as it was held. ``"any"``, for
+            analysis only (``bench_plan.py --faces any``): the operator may lay it on any face; the
+            planner plans each and the placement with its lowest cost is kept.
     """
     if sensing not in SENSING:
         raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
     if top_rule not in TOP_RULES:
         raise ValueError(f"top_rule must be one of {', '.join(TOP_RULES)}, got {top_rule!r}")
+    if faces not in FACES:
+        raise ValueError(f"faces must be one of {', '.join(FACES)}, got {faces!r}")
     plan = get_planner(planner or config.planning.planner)
     operator = operator or SimulatedOperator(0.0, 0.0)
     op_rng, cam_rng, plan_rng = np.random.default_rng(rng).spawn(3)
@@ -147,10 +165,15 @@ def pack_container(
         else:
             hm = build_heightmap(camera.render(world.shapes()), config)
         t1, c1 = time.perf_counter(), time.thread_time()
-        plan_hm = hm
-        if top_rule == "paper":  # the planners test the item's top against H_max: raise it by the item's height
-            plan_hm = dataclasses.replace(hm, container_size_m=(size[0], size[1], H + item.d_m))
-        p = plan(plan_hm, item, config.planning, rng=plan_rng, goods=items[n + 1 :] if order_known else goods)
+        told = items[n + 1 :] if order_known else goods
+        p = None
+        for it in on_each_face(item) if faces == "any" else [item]:  # held first: kept on a tie in cost
+            plan_hm = hm
+            if top_rule == "paper":  # the planners test the item's top against H_max: raise it by its height
+                plan_hm = dataclasses.replace(hm, container_size_m=(size[0], size[1], H + it.d_m))
+            q = plan(plan_hm, it, config.planning, rng=plan_rng, goods=told)
+            if p is None or (q and (not p or q.cost < p.cost)):
+                p = q
         t2, c2 = time.perf_counter(), time.thread_time()
         hm_times.append(t1 - t0)
         decisions.append(t2 - t1)
