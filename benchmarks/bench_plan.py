@@ -110,6 +110,9 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         run_goods = () if variant == "blind" else goods  # blind: the planner is not told the assortment
         if variant == "literal":  # eq. (1) read literally: no wall segments
             run_config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, eq1_walls="none"))
+        if variant == "penalty":  # DE with the 1,000,000 penalty alone, no constraint handling
+            run_config = dataclasses.replace(config, planning=dataclasses.replace(config.planning,
+                                                                                   de_constraint="penalty"))
         t0 = time.perf_counter()
         occ, inside, dec, cpu, hmt, placed, reasons, unstable, aside = [], [], [], [], [], [], [], 0, 0
         for c, ss in enumerate(streams):
@@ -204,7 +207,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--planners", default=",".join(PLANNERS),
                         help="comma-separated; NAME:literal reads eq. (1) literally, NAME:blind is not told the "
-                             "assortment (default: all)")
+                             "assortment, de:penalty has no constraint handling (default: all)")
     parser.add_argument("--rs-planners", default=None, help="planners of the RS-like workload (default: --planners)")
     parser.add_argument("--depth-mode", default="1280x720",
                         help="container camera depth stream for rendered sensing (D435 modes: 1280x720, 848x480)")
@@ -231,7 +234,7 @@ def main(argv=None) -> int:
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     rs_planners = [p.strip() for p in (args.rs_planners or args.planners).split(",") if p.strip()]
     unknown = [p for p in planners + rs_planners
-               if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal", "blind")]
+               if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal", "blind", "penalty")]
     if unknown:
         print(f"bench_plan: unknown planner {unknown[0]!r} (expected: {', '.join(PLANNERS)})", file=sys.stderr)
         return 2

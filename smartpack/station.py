@@ -96,6 +96,9 @@ class PlanningConfig:
     eq1_walls: str = "corner"  # "corner": walls x=0, y=0 count as segments; "none": literal (docs/planning.md)
     yaws: str = "axis"  # "axis": 0/90 deg in the container; "zero": w along x only (docs/planning.md)
     de_runs: int = 3  # DE runs, best kept (paper section 4.2.4)
+    # "lampinen": A_f as a constraint handled as in the paper's DE reference [27] (SciPy's constraints);
+    # "penalty": 1,000,000 for every infeasible candidate and nothing else (docs/planning.md). Added later.
+    de_constraint: str = "lampinen"
     # The station's assortment, (w, h, d) of each good as held (metres): smart keeps room for its
     # most demanding goods (docs/planning.md). Empty: not known. Added after the first release.
     goods_m: tuple[tuple[float, float, float], ...] = ()
@@ -124,8 +127,8 @@ class StationConfig:
 
 
 # Keys added after the first release: files written before them (older recordings) may lack them,
-# and the default, which keeps the old behaviour, applies.
-_ADDED_KEYS = {"planning.goods_m"}
+# and then get the value that keeps the behaviour they were written under (not always the default).
+_ADDED_KEYS = {"planning.goods_m": (), "planning.de_constraint": "penalty"}
 
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {
@@ -133,7 +136,7 @@ _POSITIVE = {
     "a_min_m2", "inner_size_m", "resolution_m", "h_quantum_m", "de_runs",
 }
 _NON_NEGATIVE = {"margin_m", "subpixel_rms_px", "k1", "k2"}
-_CHOICES = {"eq1_walls": ("corner", "none"), "yaws": ("axis", "zero")}
+_CHOICES = {"eq1_walls": ("corner", "none"), "yaws": ("axis", "zero"), "de_constraint": ("lampinen", "penalty")}
 
 
 def _is_size(v: Any) -> bool:
@@ -219,6 +222,7 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
         expected = ", ".join(sorted(names))
         raise ValueError(f"station config: unknown key {prefix}{unknown[0]} (expected one of: {expected})")
     kwargs = {name: _convert(hints[name], value, prefix + name) for name, value in data.items()}
+    kwargs |= {n: _ADDED_KEYS[prefix + n] for n in names - set(data)}
     return cls(**kwargs)
 
 

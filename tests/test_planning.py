@@ -100,8 +100,8 @@ def test_eq1_walls_pull_toward_the_home_corner():
 
 
 @pytest.mark.parametrize("seed", range(4))
-@pytest.mark.parametrize("walls", ["corner", "none"])
-def test_exact_is_never_worse_than_de(seed, walls):
+@pytest.mark.parametrize("walls, constraint", [("corner", "lampinen"), ("none", "lampinen"), ("corner", "penalty")])
+def test_exact_is_never_worse_than_de(seed, walls, constraint):
     """cost(exact) <= cost(de) + K2 * (sqrt(2) * n_segments + 2 * walls) * r  (lengths in mm).
 
     DE's p is continuous; the lattice window at the cell where DE's grown footprint starts is
@@ -109,7 +109,7 @@ def test_exact_is_never_worse_than_de(seed, walls):
     one cell along x and y: each distance term changes by less than sqrt(2) r, the wall term by 2 r.
     """
     hm = HeightMap(random_scene(seed), R, CRATE)
-    config = PlanningConfig(eq1_walls=walls)
+    config = PlanningConfig(eq1_walls=walls, de_constraint=constraint)
     item = Item(0.16, 0.11, 0.08)
     de = get_planner("de")(hm, item, config, rng=seed)
     ex = get_planner("exact")(hm, item, config)
@@ -250,6 +250,35 @@ def test_room_is_kept_for_the_tallest_good_that_still_fits():
              Item(0.04, 0.03, 0.05, name="flat")]
     room = _room_for(HeightMap(heights, 0.002, size), goods, 0.0, "axis", 1)
     assert sorted((g.kx, g.ky, g.d_m) for g in room) == [(10, 15, 0.25), (15, 10, 0.25), (15, 20, 0.05), (20, 15, 0.05)]
+
+
+def test_de_finds_a_rare_feasible_spot_that_the_penalty_alone_misses():
+    """A crate filled to 250 mm but for a 120 x 120 mm hole to the floor: a 100 mm cube fits only in
+    the hole (on top it would rise to 350 mm). Almost no initial candidate is feasible; with the
+    1,000,000 penalty alone their costs are all equal and DE stops at once. Ranked by how far the
+    footprint's highest cell rises above h_thres (the constraint handling of the paper's [27]), the
+    population moves into the hole."""
+    heights = flat(0.25)
+    heights[-60:, -60:] = 0.0
+    hm = HeightMap(heights, R, CRATE)
+    item = Item(0.09, 0.09, 0.1)
+    found = [get_planner("de")(hm, item, PlanningConfig(), rng=seed) for seed in range(3)]
+    assert all(found), [p.reason for p in found]
+    for p in found:
+        assert p.h_thres_m == 0.0 and p.x_m > CRATE[0] - 0.12 and p.y_m > CRATE[1] - 0.12
+    missed = [get_planner("de")(hm, item, PlanningConfig(de_constraint="penalty"), rng=seed) for seed in range(3)]
+    assert not any(missed)
+
+
+def test_de_gives_up_after_a_while_without_a_feasible_candidate(monkeypatch):
+    import smartpack.planning.de as de
+
+    runs = []
+    real = de.differential_evolution
+    monkeypatch.setattr(de, "differential_evolution", lambda *a, **k: runs.append(real(*a, **k)) or runs[-1])
+    p = get_planner("de")(HeightMap(flat(0.15), R, CRATE), Item(0.2, 0.2, 0.2), PlanningConfig(), rng=0)
+    assert not p and "no feasible placement" in p.reason
+    assert [r.nit for r in runs] == [de.GIVE_UP_GENERATIONS] * 3  # not SciPy's maxiter, 1000
 
 
 def test_de_is_reproducible_with_a_seed():

@@ -7,7 +7,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from scipy.optimize import differential_evolution
+from scipy.optimize import NonlinearConstraint, differential_evolution
 
 from smartpack.heightmap import HeightMap
 from smartpack.planning.cost import (
@@ -20,6 +20,13 @@ from smartpack.planning.cost import (
     window_max,
 )
 from smartpack.planning.exact import eq1_from_config
+
+# With constraint handling, a run whose population holds no feasible candidate never passes SciPy's
+# convergence test and would go on for maxiter (1000) generations, about 2 s: an item that fits
+# nowhere would wait 7 s for its "no placement". On catalog containers the first feasible candidate
+# appeared by generation 24 at the latest (benchmarks/de_first_feasible.py, docs/planning.md), so a
+# run gives up after 50 generations without one.
+GIVE_UP_GENERATIONS = 50
 
 
 class _Yaw:
@@ -70,11 +77,18 @@ def plan_de(
 ) -> Placement:
     """Minimise eq. (1) over (h_thres, p[, yaw]) with SciPy's differential evolution.
 
-    DE settings are SciPy's defaults (the paper: "the default settings in [27]"), except that the
-    population is evaluated at once (``vectorized``, which implies ``updating="deferred"``) and the
-    final L-BFGS-B polish is off (the cost is piecewise constant in h_thres and feasibility).
-    ``config.de_runs`` runs (3 in the paper), the lowest cost kept. h_thres is rounded to the
-    quantum; p is continuous, feasibility uses every cell the grown footprint touches.
+    DE settings are SciPy's defaults, except that the population is evaluated at once
+    (``vectorized``, which implies ``updating="deferred"``) and the final L-BFGS-B polish is off
+    (the cost is piecewise constant in h_thres and feasibility). ``config.de_runs`` runs (3 in the
+    paper), the lowest cost kept. h_thres is rounded to the quantum; p is continuous, feasibility
+    uses every cell the grown footprint touches.
+
+    ``config.de_constraint``: ``"lampinen"`` makes ``A_f`` non-empty a constraint, handled as in the
+    paper's DE reference [27] (Lampinen 2002, which SciPy's ``constraints`` implement): of two
+    infeasible candidates the one whose footprint's highest cell rises less above h_thres wins, so
+    an infeasible population still moves toward the feasible ones. ``"penalty"``: every infeasible
+    candidate costs 1,000,000 and nothing else; a wholly infeasible population then passes SciPy's
+    convergence test at once and DE gives up although a placement exists (docs/planning.md).
     """
     t0 = time.perf_counter()
     rng = np.random.default_rng(rng)
@@ -101,15 +115,31 @@ def plan_de(
             y[sel] = yw.y_lo + v[2, sel] * (yw.y_hi - yw.y_lo)
         return h, x, y, k
 
-    def cost(v: np.ndarray) -> np.ndarray:
-        h, x, y, k = decode(v)
+    def rise_m(h, x, y, k) -> np.ndarray:
+        """How far the grown footprint's highest cell rises above h_thres (feasible: <= 0), metres."""
         m = np.empty_like(h)
         for n, yw in enumerate(yaws):
             sel = k == n
             if sel.any():
                 m[sel] = yw.max_under(x[sel], y[sel])
-        feasible = (m <= h + 1e-6) & (h + item.d_m <= H + 1e-9) & (h >= 0)
+        return m - h
+
+    def cost(v: np.ndarray) -> np.ndarray:
+        h, x, y, k = decode(v)
+        feasible = (rise_m(h, x, y, k) <= 1e-6) & (h + item.d_m <= H + 1e-9) & (h >= 0)
         return np.where(feasible, eq1_cost(h, x, y, segs, eq), INFEASIBLE_COST)
+
+    def rise_of(v: np.ndarray) -> np.ndarray:  # SciPy passes one candidate (N,) or a population (N, S)
+        r = rise_m(*decode(v.reshape(v.shape[0], -1)))
+        return r[None, :] if v.ndim > 1 else r
+
+    def give_up(intermediate_result) -> None:  # infeasible members have an infinite energy
+        if intermediate_result.nit >= GIVE_UP_GENERATIONS and np.isinf(intermediate_result.population_energies).all():
+            raise StopIteration
+
+    constraints, callback = (), None
+    if config.de_constraint == "lampinen":  # SciPy evaluates cost() only where this holds
+        constraints, callback = NonlinearConstraint(rise_of, -np.inf, 1e-6), give_up
 
     bounds = [(0.0, max(H - item.d_m, 0.0)), (0.0, 1.0), (0.0, 1.0)]
     integrality = None
@@ -120,13 +150,13 @@ def plan_de(
     for _ in range(config.de_runs):
         res = differential_evolution(
             cost, bounds, rng=rng, polish=False, vectorized=True, updating="deferred",
-            integrality=integrality,
+            integrality=integrality, constraints=constraints, callback=callback,
         )
         if best is None or res.fun < best.fun:
             best = res
     dt = time.perf_counter() - t0
     h, x, y, k = decode(best.x.reshape(-1, 1))
-    if best.fun >= INFEASIBLE_COST:
+    if best.fun >= INFEASIBLE_COST or not np.isfinite(best.fun):  # with constraints, infeasible is inf
         p = Placement.none("no feasible placement found by DE", item, "de")
         return replace(p, decision_s=dt)
     return Placement(
