@@ -27,10 +27,11 @@ PHASE_TEXT = {
 }
 
 
-def planner_text(planner: str, goods: int | None) -> str:
+def planner_text(planner: str, goods: int | None, live: bool = True) -> str:
     """The Plan panel's planner line: which planner, and whether ``smart`` knows the assortment.
 
     ``goods``: how many goods it was told (0: none, it plans blind); None: not recorded.
+    ``live``: a running station (the line says how to set the assortment), not a review.
     """
     if planner != "smart":
         return f"planner **{planner}**" if planner else ""
@@ -38,8 +39,10 @@ def planner_text(planner: str, goods: int | None) -> str:
         return "planner **smart** (whether it knew the assortment was not recorded)"
     if goods:
         return f"planner **smart**, keeping room for the most demanding of {goods} known good{'s' * (goods != 1)}"
-    return ("planner **smart**, blind: no assortment known "
-            "(`smartpack assortment ITEMS.csv --config station.toml --write` sets one)")
+    text = "planner **smart**, blind: no assortment known"
+    if live:
+        text += " (`smartpack assortment ITEMS.csv --config station.toml --write` sets one; then restart)"
+    return text
 
 
 def configure(server: viser.ViserServer) -> None:

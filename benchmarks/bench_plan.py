@@ -234,9 +234,14 @@ def main(argv=None) -> int:
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     rs_planners = [p.strip() for p in (args.rs_planners or args.planners).split(",") if p.strip()]
     unknown = [p for p in planners + rs_planners
-               if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal", "blind", "penalty")]
+               if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal", "blind", "penalty")
+               or p.partition(":")[2] == "penalty" and p.partition(":")[0] != "de"]
     if unknown:
-        print(f"bench_plan: unknown planner {unknown[0]!r} (expected: {', '.join(PLANNERS)})", file=sys.stderr)
+        print(f"bench_plan: unknown planner {unknown[0]!r} (expected: {', '.join(PLANNERS)}; "
+              "variants :literal, :blind, de:penalty)", file=sys.stderr)
+        return 2
+    if args.faces == "any" and args.top_rule == "paper":
+        print("bench_plan: --faces any and --top-rule paper cannot be combined", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     results = {"machine": {"cpu": cpu_model(), "cores": __import__("os").cpu_count(),

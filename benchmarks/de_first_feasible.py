@@ -5,7 +5,8 @@ every DE run, the generation whose population first held a feasible candidate (S
 sees infeasible members with an infinite energy; this set GIVE_UP_GENERATIONS), whether the
 decision was its container's last (the item that closed it), and, for every decision where `de`
 found no placement, whether `exact` finds one on the same height map (then DE gave up wrongly and
-closed the container early). ``--constraint penalty`` runs DE without constraint handling.
+closed the container early). ``--constraint penalty`` runs DE without constraint handling;
+``--give-up 1000`` lets every run go on to SciPy's maxiter.
 
     .venv/bin/python benchmarks/de_first_feasible.py --containers 20 --seed 7
 """
@@ -33,7 +34,10 @@ def main(argv=None) -> int:
     parser.add_argument("--containers", type=int, default=5)
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--constraint", choices=("lampinen", "penalty"), default="lampinen")
+    parser.add_argument("--give-up", type=int, default=de.GIVE_UP_GENERATIONS,
+                        help="generations without a feasible candidate before a run gives up (SciPy's maxiter: 1000)")
     args = parser.parse_args(argv)
+    de.GIVE_UP_GENERATIONS = args.give_up
     runs: list[tuple[int, int | None]] = []  # (decision, first feasible generation or None)
     decision = [0]
     gave_up, wrongly = [0], [0]
@@ -75,7 +79,8 @@ def main(argv=None) -> int:
         last.add(decision[0])
     found = np.array([g for _, g in runs if g is not None])
     none = [d for d, g in runs if g is None]
-    print(f"{len(runs)} DE runs in {decision[0]} decisions, {args.containers} containers (seed {args.seed})")
+    print(f"{len(runs)} DE runs in {decision[0]} decisions, {args.containers} containers (seed {args.seed}), "
+          f"{args.constraint}, giving up after {args.give_up} generations")
     if found.size and args.constraint == "lampinen":  # with the penalty alone every energy is finite
         print(f"first feasible generation, runs that found one ({found.size}): "
               f"median {np.median(found):g}, 90% {np.percentile(found, 90):g}, 99% {np.percentile(found, 99):g}, "

@@ -97,7 +97,8 @@ class PlanningConfig:
     yaws: str = "axis"  # "axis": 0/90 deg in the container; "zero": w along x only (docs/planning.md)
     de_runs: int = 3  # DE runs, best kept (paper section 4.2.4)
     # "lampinen": A_f as a constraint handled as in the paper's DE reference [27] (SciPy's constraints);
-    # "penalty": 1,000,000 for every infeasible candidate and nothing else (docs/planning.md). Added later.
+    # "penalty": 1,000,000 for every infeasible candidate and nothing else (docs/planning.md). Added
+    # after the first release.
     de_constraint: str = "lampinen"
     # The station's assortment, (w, h, d) of each good as held (metres): smart keeps room for its
     # most demanding goods (docs/planning.md). Empty: not known. Added after the first release.
@@ -127,8 +128,10 @@ class StationConfig:
 
 
 # Keys added after the first release: files written before them (older recordings) may lack them,
-# and then get the value that keeps the behaviour they were written under (not always the default).
-_ADDED_KEYS = {"planning.goods_m": (), "planning.de_constraint": "penalty"}
+# and the default applies. For goods_m that is the old behaviour (no goods known); for
+# de_constraint it is not (files of its day meant "penalty"): de sessions recorded before it
+# replay with differences, as smart's do since the support tolerance changed (docs/recordings.md).
+_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint"}
 
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {
@@ -222,7 +225,6 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
         expected = ", ".join(sorted(names))
         raise ValueError(f"station config: unknown key {prefix}{unknown[0]} (expected one of: {expected})")
     kwargs = {name: _convert(hints[name], value, prefix + name) for name, value in data.items()}
-    kwargs |= {n: _ADDED_KEYS[prefix + n] for n in names - set(data)}
     return cls(**kwargs)
 
 

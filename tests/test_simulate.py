@@ -179,6 +179,8 @@ def test_on_any_face_a_bottle_too_tall_to_stand_is_laid_down_for_analysis_only(n
     assert box.sz_m == pytest.approx(0.08) and sorted((box.sx_m, box.sy_m)) == pytest.approx([0.08, 0.25])
     with pytest.raises(ValueError, match="faces"):
         pack_container(items, cfg, name, sensing="ideal", faces="upside down")
+    with pytest.raises(ValueError, match="cannot be combined"):
+        pack_container(items, cfg, name, sensing="ideal", faces="any", top_rule="paper")
 
 
 def test_an_artefact_free_camera_sees_the_empty_crate_flat():

@@ -55,15 +55,11 @@ def test_bad_config_names_the_key(old, new, match):
         loads_config(DEFAULT_TOML.replace(old, new, 1))
 
 
-def test_a_file_written_before_an_added_key_loads_with_the_behaviour_of_its_day():
-    """Recordings keep the station.toml of their day: keys added later may be missing, and then mean
-    what the station did when the file was written (no goods known; DE's 1,000,000 penalty alone)."""
+def test_a_file_written_before_an_added_key_loads_with_its_default():
+    """Recordings keep the station.toml of their day: keys added later may be missing."""
     old = DEFAULT_TOML.replace("goods_m = []\n", "").replace('de_constraint = "lampinen"\n', "")
     assert old.count("\n") == DEFAULT_TOML.count("\n") - 2
-    then = StationConfig()
-    assert loads_config(old) == dataclasses.replace(then, planning=dataclasses.replace(then.planning,
-                                                                                     de_constraint="penalty"))
-    assert loads_config(DEFAULT_TOML) == StationConfig()
+    assert loads_config(old) == StationConfig()
     told = DEFAULT_TOML.replace("goods_m = []", "goods_m = [[0.071, 0.071, 0.235], [0.3, 0.22, 0.06]]")
     goods = loads_config(told.replace("[0.3, 0.22, 0.06]", "[0.22, 0.3, 0.06]")).planning.goods()
     # w is the longer footprint side, as in measured items.

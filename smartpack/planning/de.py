@@ -23,7 +23,7 @@ from smartpack.planning.exact import eq1_from_config
 
 # With constraint handling, a run whose population holds no feasible candidate never passes SciPy's
 # convergence test and would go on for maxiter (1000) generations, about 2 s: an item that fits
-# nowhere would wait 7 s for its "no placement". On catalog containers the first feasible candidate
+# nowhere would wait about 6 s for its "no placement". On catalog containers the first feasible candidate
 # appeared by generation 24 at the latest (benchmarks/de_first_feasible.py, docs/planning.md), so a
 # run gives up after 50 generations without one.
 GIVE_UP_GENERATIONS = 50
@@ -129,17 +129,22 @@ def plan_de(
         feasible = (rise_m(h, x, y, k) <= 1e-6) & (h + item.d_m <= H + 1e-9) & (h >= 0)
         return np.where(feasible, eq1_cost(h, x, y, segs, eq), INFEASIBLE_COST)
 
-    def rise_of(v: np.ndarray) -> np.ndarray:  # SciPy passes one candidate (N,) or a population (N, S)
-        r = rise_m(*decode(v.reshape(v.shape[0], -1)))
+    def violation_m(v: np.ndarray) -> np.ndarray:  # SciPy passes one candidate (N,) or a population (N, S)
+        h, x, y, k = decode(v.reshape(v.shape[0], -1))
+        # Rounding h_thres to the quantum can lift the item's top over H_max: that violates too.
+        r = np.maximum(rise_m(h, x, y, k), h + item.d_m - H)
         return r[None, :] if v.ndim > 1 else r
 
     def give_up(intermediate_result) -> None:  # infeasible members have an infinite energy
         if intermediate_result.nit >= GIVE_UP_GENERATIONS and np.isinf(intermediate_result.population_energies).all():
             raise StopIteration
 
-    constraints, callback = (), None
     if config.de_constraint == "lampinen":  # SciPy evaluates cost() only where this holds
-        constraints, callback = NonlinearConstraint(rise_of, -np.inf, 1e-6), give_up
+        constraints, callback = NonlinearConstraint(violation_m, -np.inf, 1e-6), give_up
+    elif config.de_constraint == "penalty":
+        constraints, callback = (), None
+    else:
+        raise ValueError(f"planning.de_constraint must be lampinen or penalty, got {config.de_constraint!r}")
 
     bounds = [(0.0, max(H - item.d_m, 0.0)), (0.0, 1.0), (0.0, 1.0)]
     integrality = None
@@ -156,7 +161,7 @@ def plan_de(
             best = res
     dt = time.perf_counter() - t0
     h, x, y, k = decode(best.x.reshape(-1, 1))
-    if best.fun >= INFEASIBLE_COST or not np.isfinite(best.fun):  # with constraints, infeasible is inf
+    if best.fun >= INFEASIBLE_COST:  # with constraints an infeasible result's cost is inf
         p = Placement.none("no feasible placement found by DE", item, "de")
         return replace(p, decision_s=dt)
     return Placement(

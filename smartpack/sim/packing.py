@@ -131,6 +131,8 @@ def pack_container(
         raise ValueError(f"top_rule must be one of {', '.join(TOP_RULES)}, got {top_rule!r}")
     if faces not in FACES:
         raise ValueError(f"faces must be one of {', '.join(FACES)}, got {faces!r}")
+    if faces == "any" and top_rule == "paper":  # each face would be planned in a crate of another height,
+        raise ValueError("faces='any' and top_rule='paper' cannot be combined")  # smart's costs then differ in scale
     plan = get_planner(planner or config.planning.planner)
     operator = operator or SimulatedOperator(0.0, 0.0)
     op_rng, cam_rng, plan_rng = np.random.default_rng(rng).spawn(3)
@@ -167,10 +169,10 @@ def pack_container(
         t1, c1 = time.perf_counter(), time.thread_time()
         told = items[n + 1 :] if order_known else goods
         p = None
+        plan_hm = hm
+        if top_rule == "paper":  # the planners test the item's top against H_max: raise it by the item's height
+            plan_hm = dataclasses.replace(hm, container_size_m=(size[0], size[1], H + item.d_m))
         for it in on_each_face(item) if faces == "any" else [item]:  # held first: kept on a tie in cost
-            plan_hm = hm
-            if top_rule == "paper":  # the planners test the item's top against H_max: raise it by its height
-                plan_hm = dataclasses.replace(hm, container_size_m=(size[0], size[1], H + it.d_m))
             q = plan(plan_hm, it, config.planning, rng=plan_rng, goods=told)
             if p is None or (q and (not p or q.cost < p.cost)):
                 p = q

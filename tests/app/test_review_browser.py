@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 
 from app.review import Review
-from app.view import planner_text
 from smartpack.recording import SessionRecorder
 from smartpack.review_states import load_session
 from smartpack.session import Station
@@ -57,7 +56,11 @@ def test_sessions_before_goods_were_recorded_say_so(recorded, tmp_path):
     journal.write_text("".join(json.dumps(r) + "\n" for r in records))
     session = load_session(old)
     assert session.goods is None and session.planner == "smart"
-    assert "not recorded" in planner_text(session.planner, None)
+    review = Review(session, port=free_port())
+    try:
+        assert "not recorded" in review.view.planner_md.content
+    finally:
+        review.stop()
 
 
 def review_page(browser, session):
