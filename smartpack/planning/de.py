@@ -23,9 +23,10 @@ from smartpack.planning.exact import eq1_from_config
 
 # With constraint handling, a run whose population holds no feasible candidate never passes SciPy's
 # convergence test and would go on for maxiter (1000) generations, about 2 s: an item that fits
-# nowhere would wait about 6 s for its "no placement". On catalog containers the first feasible candidate
-# appeared by generation 24 at the latest (benchmarks/de_first_feasible.py, docs/planning.md), so a
-# run gives up after 50 generations without one.
+# nowhere would wait about 6 s for its "no placement". On catalog containers 99% of the runs that
+# found a feasible candidate found it by the eighth generation (benchmarks/de_first_feasible.py,
+# docs/planning.md), so a run gives up after 50 without one; that closes about one container in
+# 40 early.
 GIVE_UP_GENERATIONS = 50
 
 
@@ -85,8 +86,9 @@ def plan_de(
 
     ``config.de_constraint``: ``"lampinen"`` makes ``A_f`` non-empty a constraint, handled as in the
     paper's DE reference [27] (Lampinen 2002, which SciPy's ``constraints`` implement): of two
-    infeasible candidates the one whose footprint's highest cell rises less above h_thres wins, so
-    an infeasible population still moves toward the feasible ones. ``"penalty"``: every infeasible
+    infeasible candidates the one whose footprint's highest cell rises less above h_thres (or whose
+    top rises less over H_max) wins, so an infeasible population still moves toward the feasible
+    ones. ``"penalty"``: every infeasible
     candidate costs 1,000,000 and nothing else; a wholly infeasible population then passes SciPy's
     convergence test at once and DE gives up although a placement exists (docs/planning.md).
     """
