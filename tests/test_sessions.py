@@ -231,15 +231,17 @@ def test_kill_9_of_a_recording_process_loses_nothing_it_reported(tmp_path, trial
     cams = ("picker", "container")
     proc = subprocess.Popen(
         [sys.executable, str(script), str(tmp_path), "s", *(str(SAMPLE / f"{c}.db3") for c in cams)],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
-        assert proc.stdout.readline() == "ready\n"
-        first = proc.stdout.readline()  # the delay runs from the first frame, however loaded the machine
-        time.sleep(delay_s)
+        ready = proc.stdout.readline()
+        first = proc.stdout.readline() if ready == "ready\n" else ""  # the delay runs from the first frame,
+        time.sleep(delay_s if first else 0.0)  # however loaded the machine
     finally:
         os.kill(proc.pid, signal.SIGKILL)
-        out, _ = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=30)
+    # Once it failed here (CI beside two benchmarks, 2026-12-12): say why the script did not start.
+    assert ready == "ready\n", f"record_stress.py exited {proc.returncode} before 'ready': {err.strip()[-1500:]}"
     reported = [line.split() for line in (first + out).splitlines(keepends=True) if line.endswith("\n")]
     assert reported and reported[0][0] == "picker", first
     session = tmp_path / "s"
