@@ -6,6 +6,7 @@ import re
 import shutil
 import sqlite3
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -131,8 +132,19 @@ def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
                 serial=serial,
                 frame_number=int(depth.get_frame_number()),
             )
+        frames = depth = None  # noqa: F841 - release the SDK's frames before the pipeline stops
+        _wait_until_stopped(playback, lib)
     finally:
         pipeline.stop()
+
+
+def _wait_until_stopped(playback, lib, timeout_s: float = 1.0) -> None:
+    """Let the player reach the end of the file before the pipeline stops: stopping it while its
+    reader thread still runs crashed 3-7 of 30 processes of 20 reads each (benchmarks/playback_stress.py,
+    docs/recordings.md); waiting for "stopped" crashed none of 90."""
+    t_end = time.monotonic() + timeout_s
+    while playback.current_status() != lib.playback_status.stopped and time.monotonic() < t_end:
+        time.sleep(POLL_MS / 1000)
 
 
 # The player also reports "stopped" for a moment right after it starts (2 of 40 starts here): the
