@@ -168,14 +168,13 @@ def pack_container(
             hm = build_heightmap(camera.render(world.shapes()), config)
         t1, c1 = time.perf_counter(), time.thread_time()
         told = items[n + 1 :] if order_known else goods
-        p = None
         plan_hm = hm
         if top_rule == "paper":  # the planners test the item's top against H_max: raise it by the item's height
             plan_hm = dataclasses.replace(hm, container_size_m=(size[0], size[1], H + item.d_m))
-        for it in on_each_face(item) if faces == "any" else [item]:  # held first: kept on a tie in cost
-            q = plan(plan_hm, it, config.planning, rng=plan_rng, goods=told)
-            if p is None or (q and (not p or q.cost < p.cost)):
-                p = q
+        plans = [plan(plan_hm, it, config.planning, rng=plan_rng, goods=told)
+                 for it in (on_each_face(item) if faces == "any" else [item])]
+        # The lowest cost of the feasible ones, the held face first on a tie; none: the held face's reason.
+        p = min((q for q in plans if q), key=lambda q: q.cost, default=plans[0])
         t2, c2 = time.perf_counter(), time.thread_time()
         hm_times.append(t1 - t0)
         decisions.append(t2 - t1)
