@@ -133,15 +133,16 @@ def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
                 frame_number=int(depth.get_frame_number()),
             )
         frames = depth = None  # noqa: F841 - release the SDK's frames before the pipeline stops
-        _wait_until_stopped(playback, lib)
+        wait_until_stopped(playback)
     finally:
         pipeline.stop()
 
 
-def _wait_until_stopped(playback, lib, timeout_s: float = 1.0) -> None:
+def wait_until_stopped(playback, timeout_s: float = 1.0) -> None:
     """Let the player reach the end of the file before the pipeline stops: stopping it while its
     reader thread still runs crashed 3-7 of 30 processes of 20 reads each (benchmarks/playback_stress.py,
     docs/recordings.md); waiting for "stopped" crashed none of 90."""
+    lib = rs()
     t_end = time.monotonic() + timeout_s
     while playback.current_status() != lib.playback_status.stopped and time.monotonic() < t_end:
         time.sleep(POLL_MS / 1000)

@@ -152,6 +152,10 @@ class RsCamera:
     def close(self) -> None:
         if self._started:
             self._started = False
+            if self.playback is not None and self._expected is not None and self.frames_delivered >= self._expected:
+                from smartpack.sources.playback import wait_until_stopped
+
+                wait_until_stopped(self.playback)  # the same teardown crash as read_depth_frames' (SIGABRT here)
             try:
                 self._pipeline.stop()
             except RuntimeError:
