@@ -131,6 +131,9 @@ def plan_de(
         feasible = (rise_m(h, x, y, k) <= 1e-6) & (h + item.d_m <= H + 1e-9) & (h >= 0)
         return np.where(feasible, eq1_cost(h, x, y, segs, eq), INFEASIBLE_COST)
 
+    def feasible_cost(v: np.ndarray) -> np.ndarray:  # SciPy calls it only for candidates that meet the constraint
+        return eq1_cost(*decode(v)[:3], segs, eq)
+
     def violation_m(v: np.ndarray) -> np.ndarray:  # SciPy passes one candidate (N,) or a population (N, S)
         h, x, y, k = decode(v.reshape(v.shape[0], -1))
         # Rounding h_thres to the quantum can lift the item's top over H_max: that violates too.
@@ -141,10 +144,10 @@ def plan_de(
         if intermediate_result.nit >= GIVE_UP_GENERATIONS and np.isinf(intermediate_result.population_energies).all():
             raise StopIteration
 
-    if config.de_constraint == "lampinen":  # SciPy evaluates cost() only where this holds
-        constraints, callback = NonlinearConstraint(violation_m, -np.inf, 1e-6), give_up
+    if config.de_constraint == "lampinen":
+        objective, constraints, callback = feasible_cost, NonlinearConstraint(violation_m, -np.inf, 1e-6), give_up
     elif config.de_constraint == "penalty":
-        constraints, callback = (), None
+        objective, constraints, callback = cost, (), None
     else:
         raise ValueError(f"planning.de_constraint must be lampinen or penalty, got {config.de_constraint!r}")
 
@@ -156,7 +159,7 @@ def plan_de(
     best = None
     for _ in range(config.de_runs):
         res = differential_evolution(
-            cost, bounds, rng=rng, polish=False, vectorized=True, updating="deferred",
+            objective, bounds, rng=rng, polish=False, vectorized=True, updating="deferred",
             integrality=integrality, constraints=constraints, callback=callback,
         )
         if best is None or res.fun < best.fun:
