@@ -29,7 +29,7 @@ import numpy as np
 
 from smartpack.geometry import DepthFrame, invert_T, make_T
 from smartpack.measure import NO_OBJECT, ObjectMeasurement, measure_object
-from smartpack.station import StationConfig
+from smartpack.station import EDGE_BIAS_RANGE_PX, StationConfig
 
 
 @dataclass(frozen=True)
@@ -612,7 +612,7 @@ class PickerLimits:
 
     size_tolerance: float = 0.10  # measured footprint vs the reference, share; beyond: not the reference
     max_z_spread_m: float = 0.002  # spread (std) of Z_picker over the frames; beyond: the box swings
-    bias_range_px: tuple[float, float] = (-1.0, 3.0)  # stereo edge fattening is 0-1 px; beyond: something else
+    bias_range_px: tuple[float, float] = EDGE_BIAS_RANGE_PX  # what station.toml accepts
     z_range_m: tuple[float, float] = (0.30, 3.0)  # D435 working range at 1280x720 (min Z 0.28 m, datasheet)
 
 

@@ -42,15 +42,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    command = "smartpack"
     try:
+        args = build_parser().parse_args(argv)  # importing the commands takes a second: Ctrl-C may come here
+        command = f"smartpack {args.command}"
         return int(args.handler(args) or 0)
-    except (CliError, ValueError, FileNotFoundError, SourceError, RealSenseUnavailable) as exc:
-        print(f"smartpack {args.command}: error: {exc}", file=sys.stderr)
+    except (CliError, ValueError, SourceError, RealSenseUnavailable) as exc:
+        print(f"{command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a path that cannot be read or written: a file for a folder, no permission, full disk
+        print(f"{command}: error: {exc.strerror or exc}{f': {exc.filename}' if exc.filename else ''}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"smartpack {args.command}: interrupted", file=sys.stderr)
+        print(f"{command}: interrupted", file=sys.stderr)
         return 130
 
 

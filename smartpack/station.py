@@ -1,9 +1,10 @@
 """Station configuration: cameras, extrinsics, picker geometry, container and planning defaults.
 
 Loaded from ``station.toml`` into frozen dataclasses. Every quantity is SI (metres, radians) and
-its key carries the unit (``z_picker_m``). Unknown keys, missing keys, wrong types and
-non-positive sizes fail at load with a message naming the key; only keys added after the first
-release (``_ADDED_KEYS``) may be missing, and then take their default.
+its key carries the unit (``z_picker_m``). Unknown keys, missing keys, wrong types, values that
+are not finite, non-positive sizes and values past a sanity bound (``MAX_*``) fail at load with a
+message naming the key; only keys added after the first release (``_ADDED_KEYS``) may be missing,
+and then take their default.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 import tomli_w
 
 from smartpack.geometry import Intrinsics, check_transform, make_T
+from smartpack.planning import get_planner
 from smartpack.planning.cost import Item
 
 # A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
@@ -140,6 +142,12 @@ _POSITIVE = {
 }
 _NON_NEGATIVE = {"margin_m", "subpixel_rms_px", "k1", "k2"}
 _CHOICES = {"eq1_walls": ("corner", "none"), "yaws": ("axis", "zero"), "de_constraint": ("lampinen", "penalty")}
+# Upper bounds: a value past these is a typo, and some would exhaust memory or never finish (a
+# 100 m crate's height map at 2 mm is 2.5e9 cells).
+MAX_CONTAINER_SIDE_M = 2.0  # beyond any packing-station container (a Euro pallet is 1.2 x 0.8 m)
+MAX_IMAGE_SIDE_PX = 4096  # beyond any RealSense depth stream (the D435's largest is 1280 x 720)
+EDGE_BIAS_RANGE_PX = (-1.0, 3.0)  # stereo edge fattening is 0-1 px; beyond: something else (calibration's range)
+MAX_DE_RUNS = 100  # the paper runs DE 3 times; each run takes about 0.1 s
 
 
 def _is_size(v: Any) -> bool:
@@ -154,14 +162,16 @@ def _validate(cfg: StationConfig) -> None:
                 walk(value, key + ".")
                 continue
             values = value if isinstance(value, tuple) else (value,)
-            if f.name in _POSITIVE and not all(isinstance(v, int | float) and v > 0 for v in values):
-                raise ValueError(f"station config: {key} must be positive, got {value!r}")
-            if f.name in _NON_NEGATIVE and not all(v >= 0 for v in values):
-                raise ValueError(f"station config: {key} must be >= 0, got {value!r}")
             if f.name == "goods_m":
                 for n, good in enumerate(value):
                     if len(good) != 3 or not all(_is_size(v) for v in good):
                         raise ValueError(f"station config: {key}[{n}] must be three positive sizes, got {list(good)}")
+            if not all(math.isfinite(v) for v in _numbers(values)):
+                raise ValueError(f"station config: {key} must be finite, got {value!r}")
+            if f.name in _POSITIVE and not all(isinstance(v, int | float) and v > 0 for v in values):
+                raise ValueError(f"station config: {key} must be positive, got {value!r}")
+            if f.name in _NON_NEGATIVE and not all(v >= 0 for v in values):
+                raise ValueError(f"station config: {key} must be >= 0, got {value!r}")
             if f.name in _CHOICES and value not in _CHOICES[f.name]:
                 raise ValueError(f"station config: {key} must be one of {', '.join(_CHOICES[f.name])}, got {value!r}")
 
@@ -177,8 +187,43 @@ def _validate(cfg: StationConfig) -> None:
         )
     if cfg.planning.resolution_m > 0.005 or cfg.planning.resolution_m < 0.001:
         raise ValueError(f"station config: planning.resolution_m must be 0.001-0.005, got {cfg.planning.resolution_m}")
-    if not all(math.isfinite(v) for v in cfg.container.inner_size_m):
-        raise ValueError("station config: container.inner_size_m must be finite")
+    size = cfg.container.inner_size_m
+    if max(size) > MAX_CONTAINER_SIDE_M:
+        raise ValueError(
+            f"station config: container.inner_size_m must be at most {MAX_CONTAINER_SIDE_M:g} m a side, "
+            f"got {list(size)}"
+        )
+    for role in ("picker_camera", "container_camera"):
+        i = getattr(cfg, role).intrinsics
+        if max(i.width, i.height) > MAX_IMAGE_SIDE_PX:
+            raise ValueError(
+                f"station config: {role}.intrinsics is {i.width} x {i.height} px, at most {MAX_IMAGE_SIDE_PX} a side"
+            )
+        if not (0 <= i.ppx <= i.width and 0 <= i.ppy <= i.height):
+            raise ValueError(
+                f"station config: {role}.intrinsics principal point ({i.ppx}, {i.ppy}) is outside the "
+                f"{i.width} x {i.height} image"
+            )
+    lo, hi = EDGE_BIAS_RANGE_PX
+    if not lo <= p.edge_bias_px <= hi:
+        raise ValueError(f"station config: picker.edge_bias_px must be {lo:g} to {hi:g}, got {p.edge_bias_px}")
+    if cfg.planning.de_runs > MAX_DE_RUNS:
+        raise ValueError(f"station config: planning.de_runs must be at most {MAX_DE_RUNS}, got {cfg.planning.de_runs}")
+    try:
+        get_planner(cfg.planning.planner)
+    except ValueError as exc:
+        raise ValueError(f"station config: planning.planner: {exc}") from None
+
+
+def _numbers(values: tuple) -> list[float]:
+    """The numbers in ``values``, nested tuples flattened (a matrix, a list of sizes)."""
+    out: list[float] = []
+    for v in values:
+        if isinstance(v, tuple):
+            out += _numbers(v)
+        elif isinstance(v, int | float) and not isinstance(v, bool):
+            out.append(v)
+    return out
 
 
 def _convert(tp: Any, value: Any, key: str) -> Any:
@@ -256,7 +301,13 @@ def load_config(path: str | Path | None) -> StationConfig:
 
 
 def write_config(path: Path, config: StationConfig) -> Path | None:
-    """Write ``config`` to ``path`` atomically; the previous file is kept as ``path.bak-<UTC>``. The backup's path."""
+    """Write ``config`` to ``path`` atomically; the previous file is kept as ``path.bak-<UTC>``. The backup's path.
+
+    Refuses the station.toml of a recorded session (a folder with a journal.jsonl): replay reads it.
+    """
+    if (path.parent / "journal.jsonl").exists():
+        raise ValueError(f"{path}: the configuration of a recorded session (recordings stay as recorded); "
+                         "write a copy of it instead")
     backup = None
     if path.exists():
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
@@ -267,8 +318,12 @@ def write_config(path: Path, config: StationConfig) -> Path | None:
             backup = path.with_name(f"{path.name}.bak-{stamp}-{n}")
         shutil.copy2(path, backup)
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(config.to_toml())
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(config.to_toml())
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # the file itself is untouched
+        raise
     return backup

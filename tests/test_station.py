@@ -47,6 +47,21 @@ def test_defaults_match_the_paper_and_architecture():
         ("goods_m = []", "goods_m = [[0.07, 0.0, 0.2]]", r"planning.goods_m\[0\] must be three positive sizes"),
         ("goods_m = []", "goods_m = [[0.07, nan, 0.2]]", r"planning.goods_m\[0\] must be three positive sizes"),
         ("goods_m = []", "goods_m = 0.07", "planning.goods_m must be an array"),
+        # Values that loaded before and then crashed, hung or exhausted memory (tracebacks, an
+        # endless record loop, the OOM killer at 24 GB).
+        ("margin_m = 0.005", "margin_m = inf", "planning.margin_m must be finite"),
+        ("z_picker_m = 1.0", "z_picker_m = inf", "picker.z_picker_m must be finite"),
+        ("k1 = 1000.0", "k1 = inf", "planning.k1 must be finite"),
+        ("depth_scale_m = 0.001", "depth_scale_m = inf", "picker_camera.depth_scale_m must be finite"),
+        ("fx = 642.5999755859375", "fx = inf", "picker_camera.intrinsics.fx must be finite"),
+        ("ppx = 637.4000244140625", "ppx = nan", "picker_camera.intrinsics.ppx must be finite"),
+        ("ppx = 637.4000244140625", "ppx = -1e9", r"picker_camera.intrinsics principal point .* outside"),
+        ("width = 1280", "width = 100000", r"picker_camera.intrinsics is 100000 x 720 px, at most 4096"),
+        ("inner_size_m = [\n    0.6,", "inner_size_m = [\n    100.0,", "container.inner_size_m must be at most 2 m"),
+        ("edge_bias_px = 0.5", "edge_bias_px = nan", "picker.edge_bias_px must be finite"),
+        ("edge_bias_px = 0.5", "edge_bias_px = -100.0", "picker.edge_bias_px must be -1 to 3"),
+        ("de_runs = 3", "de_runs = 1000000000", "planning.de_runs must be at most 100"),
+        ('planner = "smart"', 'planner = "foo"', "planning.planner: unknown planner 'foo'"),
     ],
 )
 def test_bad_config_names_the_key(old, new, match):
@@ -99,3 +114,19 @@ def test_assortment_command_sets_goods_m_and_keeps_a_backup(tmp_path, capsys):
     assert "larger than the container" in capsys.readouterr().err and cfg.read_text() == before
     assert main(["assortment", str(items), "--write"]) == 2
     assert "--write needs --config" in capsys.readouterr().err
+
+
+def test_a_recorded_sessions_station_toml_is_never_rewritten(tmp_path, capsys):
+    import shutil
+
+    from smartpack.cli import main
+
+    session = tmp_path / "sample"
+    shutil.copytree(REPO / "recordings" / "sample", session)
+    before = (session / "station.toml").read_bytes()
+    items = tmp_path / "order.csv"
+    items.write_text("seq,name,w_mm,h_mm,d_mm\n1,milk,71,71,235\n")
+    assert main(["assortment", str(items), "--config", str(session / "station.toml"), "--write"]) == 2
+    assert "recordings stay as recorded" in capsys.readouterr().err
+    assert (session / "station.toml").read_bytes() == before
+    assert sorted(p.name for p in session.iterdir()) == ["container.db3", "journal.jsonl", "picker.db3", "station.toml"]

@@ -68,6 +68,8 @@ def _stats(values: list[float]) -> tuple[float, float, float, float]:
 def run_measure(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise ValueError(f"--frames must be at least 1, got {args.frames}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     config = load_config(args.config)
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # "on one core"

@@ -23,6 +23,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.items < 1:
+        raise ValueError(f"--items must be at least 1, got {args.items}")
+    if args.seed is not None and args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     config = load_config(args.config)
     rng = np.random.default_rng(args.seed)
     camera = SimulatedD435(config.picker_camera.intrinsics.to_intrinsics(), np.eye(4), rng=rng)

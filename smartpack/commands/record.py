@@ -15,6 +15,7 @@ from pathlib import Path
 from smartpack.sources import SOURCES, open_source_from_args
 
 MAX_RETRIES = 3  # measurement errors in a row before the automatic operator skips the item
+MAX_SKIPS = 10  # items skipped in a row: nothing can be measured (a wrong configuration), the run stops
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,13 +34,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from smartpack.planning import get_planner
     from smartpack.recording import SessionRecorder
     from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, Station
     from smartpack.station import load_config
 
     if args.steps < 1:
         raise ValueError(f"--steps must be at least 1, got {args.steps}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     config = load_config(args.config)
+    if args.planner is not None:
+        get_planner(args.planner)  # before the session folder is made
     source = open_source_from_args(args, config)
     try:
         recorder = SessionRecorder(args.recordings, args.session, config)
@@ -51,21 +57,30 @@ def run(args: argparse.Namespace) -> int:
     try:
         station = Station(config, source, recorder, planner=args.planner, rng=args.seed)
         state = station.start()
-        failures = 0
+        failures = skips = 0
         while state.step < args.steps:
             if not args.quiet:
                 print(f"step {state.step}: {state.phase}: {state.message}", flush=True)
             if state.phase == PLANNED:
-                state, failures = station.confirm(state.step), 0
+                state, failures, skips = station.confirm(state.step), 0, 0
             elif state.phase == NO_PLACEMENT:
-                state = station.new_container()
+                state, skips = station.new_container(), 0
             elif state.phase == CAMERA_LOST:
                 print(f"smartpack record: stopped: {state.message}", file=sys.stderr)
-                code = 1 if args.source != "playback" else 0  # the end of a playback ends the session
+                # The end of a playback ends the session; one that recorded nothing is an error (swapped files?).
+                code = 1 if args.source != "playback" or state.step == 0 else 0
+                break
+            elif skips >= MAX_SKIPS:
+                print(f"smartpack record: stopped: {skips} items in a row could not be measured ({state.message})",
+                      file=sys.stderr)
+                code = 1
                 break
             else:
                 failures += 1
-                state = station.skip() if failures >= MAX_RETRIES else station.retry()
+                if failures >= MAX_RETRIES:
+                    state, failures, skips = station.skip(), 0, skips + 1
+                else:
+                    state = station.retry()
         if not args.quiet:
             print(f"recorded {state.step} steps in {recorder.path}", flush=True)
     finally:

@@ -75,7 +75,7 @@ def parse_container(text: str) -> tuple[float, float, float]:
 
 def run(args) -> int:
     config = load_config(args.config)
-    planner = args.planner or config.planning.planner
+    planner = config.planning.planner if args.planner is None else args.planner
     if planner not in PLANNERS:
         raise CliError(f"--planner: unknown planner {planner!r} (expected one of: {', '.join(PLANNERS)})")
     if args.sensing not in SENSING:

@@ -1,0 +1,74 @@
+"""Bad input at the command line: one line on stderr, a non-zero exit, nothing left behind.
+
+Each case was found by trying the commands as a user would; before its fix it gave a traceback,
+ran forever or left an empty session behind.
+"""
+
+from pathlib import Path
+
+from smartpack.cli import main
+from smartpack.station import StationConfig
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "recordings" / "sample"
+
+
+def _one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def test_record_with_an_unknown_planner_makes_no_session(tmp_path, capsys):
+    for planner in ("foo", ""):
+        assert main(["record", "--steps", "1", "--recordings", str(tmp_path / "rec"), "--session", "s",
+                     "--planner", planner, "--quiet"]) == 2
+        assert "unknown planner" in _one_line(capsys.readouterr().err)
+    assert not (tmp_path / "rec" / "s").exists()
+
+
+def test_record_into_a_file_or_an_unwritable_folder(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["record", "--steps", "1", "--recordings", str(afile), "--session", "s", "--quiet"]) == 2
+    assert _one_line(capsys.readouterr().err) == f"smartpack record: error: File exists: {afile}"
+    assert main(["export", str(SAMPLE), "--out", str(afile / "sub")]) == 2
+    assert "Not a directory" in _one_line(capsys.readouterr().err)
+
+
+def test_record_stops_when_nothing_can_be_measured(tmp_path, capsys):
+    """A configuration under which no item is ever measurable (here A_min of 100 m2) once made
+    ``record`` skip items forever; it now stops after MAX_SKIPS items in a row."""
+    from smartpack.commands.record import MAX_SKIPS
+
+    text = StationConfig().to_toml().replace("a_min_m2 = 0.0004", "a_min_m2 = 100.0")
+    assert "a_min_m2 = 100.0" in text
+    cfg = tmp_path / "amin.toml"
+    cfg.write_text(text)
+    rec = tmp_path / "rec"
+    assert main(["record", "--steps", "1", "--recordings", str(rec), "--session", "s", "--config", str(cfg),
+                 "--quiet"]) == 1
+    assert f"stopped: {MAX_SKIPS} items in a row could not be measured" in capsys.readouterr().err
+    assert (rec / "s" / "journal.jsonl").read_text().count('"event":"skip"') == MAX_SKIPS
+
+
+def test_record_from_playback_that_records_no_step_fails(tmp_path, capsys):
+    """The two recordings swapped: the session ends at the end of the playback with no step."""
+    assert main(["record", "--source", "playback", "--picker-recording", str(SAMPLE / "container.db3"),
+                 "--container-recording", str(SAMPLE / "picker.db3"), "--steps", "2",
+                 "--recordings", str(tmp_path), "--session", "swap", "--quiet"]) == 1
+    assert "end of recording" in capsys.readouterr().err
+
+
+def test_a_container_too_large_for_memory_is_refused(capsys):
+    assert main(["simulate", "--container", "6000x4000x3000", "--containers", "1", "--sensing", "ideal",
+                 "--quiet"]) == 2
+    assert "container.inner_size_m must be at most 2 m a side" in _one_line(capsys.readouterr().err)
+
+
+def test_count_and_seed_flags_name_themselves(capsys):
+    assert main(["demo", "--items", "0"]) == 2
+    assert _one_line(capsys.readouterr().err) == "smartpack demo: error: --items must be at least 1, got 0"
+    for argv in (["demo", "--seed", "-1"], ["record", "--seed", "-1"], ["bench", "measure", "--seed", "-1"]):
+        assert main(argv) == 2
+        assert "--seed must be >= 0, got -1" in _one_line(capsys.readouterr().err)
