@@ -18,6 +18,7 @@ append leaves a hot journal, which ``sources.playback`` rolls back on a private 
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import json
 import math
 import os
@@ -166,6 +167,13 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _no_frame_written(segment: Path) -> Exception:
+    """The error for a segment the SDK left without a frame: on a full disk it fails silently."""
+    if shutil.disk_usage(segment.parent).free < 64 * 2**20:  # less than a few frames' room
+        return OSError(errno.ENOSPC, "no space left on the device to record a frame", str(segment.parent))
+    return RuntimeError(f"{segment}: the SDK wrote no frame into the segment")
+
+
 class DurableRecording:
     """A RealSense recording of one camera that grows one frame at a time and survives a kill.
 
@@ -237,7 +245,7 @@ class DurableRecording:
             ).fetchone()
         db.close()
         if not n:
-            raise RuntimeError(f"{path}: the SDK wrote no frame into the segment")
+            raise _no_frame_written(path)
         return n, lo, hi
 
     def _append_segment(self) -> None:
@@ -250,7 +258,7 @@ class DurableRecording:
             ).fetchall()
         seg.close()
         if not rows:
-            raise RuntimeError(f"{self._segment}: the SDK wrote no frame into the segment")
+            raise _no_frame_written(self._segment)
         if self._db is None:
             self._db = sqlite3.connect(self.path, isolation_level=None)
             self._db.execute("pragma journal_mode=delete")
