@@ -55,6 +55,9 @@ def read_items_csv(path: str | Path, container_size_m=None) -> list[tuple[str, l
         raise ValueError(f"{path}: empty items file (expected a header {','.join(ITEMS_COLUMNS)})")
     reader = csv.DictReader(text.splitlines())
     header = [c.strip() for c in (reader.fieldnames or [])]
+    twice = [c for c in ITEMS_COLUMNS if header.count(c) > 1]
+    if twice:
+        raise ValueError(f"{path}: column {twice[0]} appears twice in the header")
     missing = [c for c in ITEMS_COLUMNS if c not in header]
     if missing:
         raise ValueError(
@@ -69,6 +72,8 @@ def read_items_csv(path: str | Path, container_size_m=None) -> list[tuple[str, l
         seq = (row["seq"] or "").strip()
         if not seq:
             raise ValueError(f"{where}: seq is empty")
+        if seq.lstrip("+-").isdigit():
+            seq = str(int(seq))  # "01" and "1" are one container
         w, h, d = (_size(row, k, where) / 1000.0 for k in ("w_mm", "h_mm", "d_mm"))
         name = (row["name"] or "").strip()
         if container_size_m is not None and not fits_container(w, h, d, container_size_m):

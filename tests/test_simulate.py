@@ -246,9 +246,10 @@ def write(tmp_path, text: str):
         ("seq,name,w_mm,h_mm,d_mm\n1,tall,100,100,301\n", "row 2: item 'tall' .* larger than the container"),
         ("seq,name,w_mm,h_mm,d_mm\n,a,100,80,50\n", "row 2: seq is empty"),
         ("seq,name,w_mm,h_mm,d_mm\n1,a,100,80,50,7\n", "row 2: more fields"),
+        ("seq,name,w_mm,h_mm,d_mm,w_mm\n1,a,100,80,50,300\n", "column w_mm appears twice"),
     ],
     ids=["empty", "header-only", "missing-column", "non-numeric", "zero", "negative", "blank", "nan",
-         "too-wide", "too-tall", "no-seq", "extra-field"],
+         "too-wide", "too-tall", "no-seq", "extra-field", "column-twice"],
 )
 def test_items_csv_errors_name_the_row_and_field(tmp_path, text, match):
     with pytest.raises(ValueError, match=match):
@@ -261,6 +262,9 @@ def test_items_csv_groups_containers_in_order(tmp_path):
     assert [s for s, _ in rows] == ["7", "3"]
     assert [i.name for i in rows[0][1]] == ["a", "c"]
     assert rows[0][1][0].w_m == pytest.approx(0.1) and rows[0][1][0].h_m == pytest.approx(0.08)  # w >= h
+    # "07" is container 7 (it was a third container, reported as seq 7 too).
+    p.write_text(p.read_text() + "07,d,60,60,60\n")
+    assert [(s, len(items)) for s, items in read_items_csv(p, CRATE)] == [("7", 3), ("3", 1)]
 
 
 def test_simulate_json_contract(capsys):
