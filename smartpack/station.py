@@ -292,7 +292,7 @@ def load_config(path: str | Path | None) -> StationConfig:
         return StationConfig()
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark from a Windows editor is not TOML
     except FileNotFoundError:
         raise ValueError(f"{path}: no such configuration file") from None
     except (OSError, UnicodeDecodeError) as exc:

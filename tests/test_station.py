@@ -17,6 +17,8 @@ def test_round_trip(tmp_path):
     cfg = dataclasses.replace(StationConfig(), picker=dataclasses.replace(StationConfig().picker, z_picker_m=0.95))
     cfg.save(tmp_path / "s.toml")
     assert load_config(tmp_path / "s.toml") == cfg
+    (tmp_path / "bom.toml").write_text(cfg.to_toml(), encoding="utf-8-sig")
+    assert load_config(tmp_path / "bom.toml") == cfg
 
 
 def test_defaults_match_the_paper_and_architecture():
