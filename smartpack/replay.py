@@ -127,8 +127,9 @@ class _Frames:
     def get(self, index: int) -> DepthFrame:
         if self._last is not None and self._last[0] == index:
             return self._last[1]
-        if not self.path.exists():
-            raise FrameUnavailable(f"{self.path.name}: missing (the journal refers to its frame {index})")
+        if not self.path.is_file():
+            what = "not a file" if self.path.exists() else "missing"
+            raise FrameUnavailable(f"{self.path.name}: {what} (the journal refers to its frame {index})")
         t0 = time.perf_counter()
         try:
             while True:

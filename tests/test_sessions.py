@@ -335,6 +335,18 @@ def test_damaged_picker_recording_replays_up_to_it(session_copy, damage, match):
     assert out.returncode == 0 and match in out.stderr  # nothing differs in what could be replayed
 
 
+@pytest.mark.parametrize(("camera", "event"), [("picker", "measurement"), ("container", "plan")])
+def test_a_recording_that_is_a_directory_is_damage_not_a_traceback(session_copy, camera, event):
+    db3 = session_copy / f"{camera}.db3"
+    db3.unlink()
+    db3.mkdir()
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == events(session_copy, event)[0]["seq"]
+    assert len(report.warnings) == 1 and f"{camera}.db3: not a file" in report.warnings[0]
+    out = smartpack("replay", str(session_copy))
+    assert out.returncode == 0 and "Traceback" not in out.stderr and out.stderr.count("\n") == 1, out.stderr
+
+
 def test_truncated_recording_replays_the_frames_before_the_damage(session_copy):
     db3 = session_copy / "picker.db3"
     n = len(list(read_depth_frames(db3)))
