@@ -43,6 +43,8 @@ _SESSION_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 # Topics of the per-frame messages in the SDK's rosbag2 layout; everything else is the device
 # description, written once at the start of a recording.
 _FRAME_TOPIC = "%/image/%"
+# read_journal's reason for a last line a kill cut short (everything before it is intact).
+TORN_LINE = "incomplete line (torn by a kill?)"
 
 
 class _SoftwareCamera:
@@ -491,7 +493,7 @@ def read_journal(path: str | Path) -> tuple[list[dict], list[str]]:
             elif rec["seq"] != len(records):
                 problem = f"seq {rec['seq']} where {len(records)} was expected"
         except (UnicodeDecodeError, json.JSONDecodeError):
-            problem = "incomplete line (torn by a kill?)" if torn_tail and n == len(lines) else "not valid JSON"
+            problem = TORN_LINE if torn_tail and n == len(lines) else "not valid JSON"
         if problem:
             rest = len(lines) - n
             more = f"; {rest} later line(s) ignored" if rest else ""

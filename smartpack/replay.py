@@ -23,7 +23,7 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import measure_object
 from smartpack.planning import get_planner
 from smartpack.planning.cost import Item
-from smartpack.recording import journal_goods, read_journal
+from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal
 from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
 from smartpack.station import StationConfig, load_config
 
@@ -69,7 +69,8 @@ class ReplayReport:
     """Changes that leave the decisions as recorded (the plan's cost)."""
     warnings: list[str] = field(default_factory=list)
     stopped_at_seq: int | None = None
-    """The first event that could not be replayed (its frame is missing or unreadable), if any."""
+    """The first event that could not be replayed (a damaged journal line, no journal header, a missing or
+    unreadable frame); None when every event was replayed."""
     ended_cleanly: bool = False
     """The journal ends with ``session_end`` (the recorder was closed, not killed)."""
     replay_s: float = 0.0
@@ -80,6 +81,11 @@ class ReplayReport:
     @property
     def intact(self) -> bool:
         return not self.warnings
+
+    @property
+    def complete(self) -> bool:
+        """Every recorded decision was replayed (a check that stopped early has not checked the rest)."""
+        return self.stopped_at_seq is None
 
     def to_dict(self) -> dict:
         return {
@@ -206,6 +212,13 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
     config = load_session_config(session)
     report = ReplayReport(session, events=len(records), warnings=list(warnings))
     report.ended_cleanly = bool(records) and records[-1]["event"] == "session_end"
+    if warnings and TORN_LINE not in warnings[0]:
+        report.stopped_at_seq = len(records)  # a damaged line; a torn last line is an event a kill cut short
+    header = records[0] if records else {}
+    if records and (header["event"] != "journal" or header.get("format") != JOURNAL_FORMAT):
+        report.warnings.append(f"{session / 'journal.jsonl'}: line 1 is not a format {JOURNAL_FORMAT} journal "
+                               f"header (event {header['event']!r}, format {header.get('format')!r}); nothing replayed")
+        report.stopped_at_seq, records = 0, []
     cams = {"picker": _Frames(session / "picker.db3"), "container": _Frames(session / "container.db3")}
     heightmaps: dict[int, HeightMap] = {}
     last_m, item_name = None, ""

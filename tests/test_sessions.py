@@ -298,6 +298,7 @@ def test_torn_last_journal_line_replays_the_rest(session_copy):
     report = replay_session(session_copy)
     assert report.events == n and not report.differences
     assert len(report.warnings) == 1 and f"line {n + 1}: incomplete line" in report.warnings[0]
+    assert report.complete  # the line a kill cut short was never a logged event: --check passes
 
 
 def test_damaged_journal_line_ends_the_replay_there(session_copy):
@@ -309,6 +310,29 @@ def test_damaged_journal_line_ends_the_replay_there(session_copy):
     report = replay_session(session_copy)
     assert report.events == k and report.plans == 0 and not report.differences
     assert "not valid JSON" in report.warnings[0] and "later line(s) ignored" in report.warnings[0]
+    assert report.stopped_at_seq == k and not report.complete
+
+
+@pytest.mark.parametrize(
+    ("damage", "match"),
+    [("text", "line 1: not valid JSON"), ("no header", "line 1: seq 1 where 0 was expected"),
+     ("format 2", "line 1 is not a format 1 journal header")],
+)
+def test_replay_check_fails_on_a_journal_with_nothing_to_check(session_copy, damage, match):
+    journal = session_copy / "journal.jsonl"
+    lines = journal.read_text().splitlines(keepends=True)
+    if damage == "text":
+        journal.write_text("hello world\n")
+    elif damage == "no header":
+        journal.write_text("".join(lines[1:]))
+    else:
+        journal.write_text(lines[0].replace('"format":1', '"format":2') + "".join(lines[1:]))
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == 0 and report.measurements == report.plans == 0 and not report.complete
+    assert any(match in w for w in report.warnings), report.warnings
+    out = smartpack("replay", str(session_copy), "--check", "--json")
+    assert out.returncode == 1 and json.loads(out.stdout)["stopped_at_seq"] == 0, out.stderr
+    assert "check failed: the replay stopped at seq 0" in out.stderr and "Traceback" not in out.stderr
 
 
 @pytest.mark.parametrize(
@@ -332,7 +356,25 @@ def test_damaged_picker_recording_replays_up_to_it(session_copy, damage, match):
     assert report.stopped_at_seq == first and report.measurements == 0
     assert len(report.warnings) == 1 and match in report.warnings[0] and "\n" not in report.warnings[0]
     out = smartpack("replay", str(session_copy), "--check")
-    assert out.returncode == 0 and match in out.stderr  # nothing differs in what could be replayed
+    # Nothing differs in what could be replayed, but nothing was checked either.
+    assert out.returncode == 1 and match in out.stderr and "check failed" in out.stderr, out.stderr
+    assert "the rest is not checked" in out.stdout
+    out = smartpack("replay", str(session_copy))
+    assert out.returncode == 0 and match in out.stderr  # without --check: the partial replay, with its warning
+
+
+@pytest.mark.parametrize("damage", ["missing", "truncated"])
+def test_replay_check_fails_when_the_container_recording_is_damaged(session_copy, damage):
+    db3 = session_copy / "container.db3"
+    if damage == "missing":
+        db3.unlink()
+    else:
+        db3.write_bytes(db3.read_bytes()[:100_000])
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == events(session_copy, "plan")[0]["seq"] and report.plans == 0
+    assert report.measurements == 1 and not report.complete and len(report.warnings) == 1
+    out = smartpack("replay", str(session_copy), "--check")
+    assert out.returncode == 1 and "container.db3" in out.stderr and "check failed" in out.stderr, out.stderr
 
 
 @pytest.mark.parametrize(("camera", "event"), [("picker", "measurement"), ("container", "plan")])

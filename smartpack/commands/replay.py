@@ -12,7 +12,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="re-run measurement and planning on a recorded session")
     p.add_argument("session", help="a session name in --recordings, or a session directory")
     p.add_argument("--recordings", type=Path, default=Path("recordings"), help="where sessions are")
-    p.add_argument("--check", action="store_true", help="exit 1 when any decision differs from the recorded one")
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 when any decision differs from the recorded one, or could not be replayed (damage)")
     p.add_argument("--planner", default=None, help="plan with another planner (what-if; plans will differ)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(handler=run)
@@ -34,10 +35,17 @@ def run(args: argparse.Namespace) -> int:
             print(f"note: {d} (the placement is as recorded)")
         state = "ended cleanly" if report.ended_cleanly else "no session_end (still running, or killed)"
         verdict = f"{len(report.differences)} difference(s)" if report.differences else "no difference"
+        if not report.complete:
+            verdict += f" in what was replayed; stopped at seq {report.stopped_at_seq}, the rest is not checked"
         print(
             f"{session}: {report.events} events ({state}); replayed {report.measurements} measurements and "
             f"{report.plans} plans in {report.replay_s:.2f} s: {verdict}"
         )
     for w in report.warnings:
         print(f"smartpack replay: warning: {w}", file=sys.stderr)
+    if args.check and not report.complete:
+        # Nothing differing in the part that could be replayed says nothing about the rest.
+        print(f"smartpack replay: check failed: the replay stopped at seq {report.stopped_at_seq} (damage, see the "
+              "warning), so not every decision was checked", file=sys.stderr)
+        return 1
     return 1 if (args.check and report.differences) else 0
