@@ -101,6 +101,27 @@ class FrameUnavailable(Exception):
     """A frame the journal refers to that the recording does not hold (one-line reason)."""
 
 
+class DamagedEvent(Exception):
+    """A measurement or plan event that lacks what replaying it takes (one-line reason)."""
+
+
+def _checked_event(rec: dict, frame_key: str, keys: tuple[str, ...]) -> int:
+    """The event's frame index, after checking its decision fields are there (numbers or null)."""
+    where = f"journal seq {rec['seq']}: {rec['event']}"
+    index = rec.get(frame_key)
+    # The recorder writes every frame before the event that names it, so -1 (not recorded) never
+    # comes from a session recorder either.
+    if isinstance(index, bool) or not isinstance(index, int) or index < 0:
+        raise DamagedEvent(f"{where} {frame_key} must be a frame index (0 or more), got {index!r}")
+    for key in keys:
+        if key not in rec:
+            raise DamagedEvent(f"{where} lacks {key}")
+        value = rec[key]
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
+            raise DamagedEvent(f"{where} {key} must be a number or null, got {value!r}")
+    return index
+
+
 class _Frames:
     """Sequential access to one camera's recording by frame index (restarts to go back)."""
 
@@ -230,21 +251,26 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
                 if event == "item_presented":
                     item_name, last_m = rec.get("name") or "", None
                 elif event == "measurement":
-                    index = rec.get("picker_frame")
-                    if not isinstance(index, int) or index < 0:
-                        continue  # measured without recording the frame: nothing to replay
+                    index = _checked_event(rec, "picker_frame", MEASUREMENT_KEYS)
+                    code = rec.get("code")
+                    if isinstance(code, bool) or not isinstance(code, int):
+                        raise DamagedEvent(f"journal seq {seq}: measurement code must be an integer, got {code!r}")
                     m = measure_object(cams["picker"].get(index), config)
                     report.measurements += 1
                     _compare_measurement(report, rec, m, step)
                     last_m = m
                 elif event == "plan":
-                    index = rec.get("container_frame")
-                    if not isinstance(index, int) or index < 0 or last_m is None:
-                        continue
+                    index = _checked_event(rec, "container_frame", (*PLAN_KEYS, *NOTE_KEYS))
+                    if not isinstance(rec.get("ok"), bool):
+                        raise DamagedEvent(f"journal seq {seq}: plan ok must be true or false, got {rec.get('ok')!r}")
+                    if isinstance(rec.get("seed"), bool) or not isinstance(rec.get("seed", DEFAULT_SEED), int):
+                        raise DamagedEvent(f"journal seq {seq}: plan seed must be an integer, got {rec.get('seed')!r}")
+                    if last_m is None:
+                        raise DamagedEvent(f"journal seq {seq}: plan with no measurement of the item before it")
                     if index not in heightmaps:
                         heightmaps = {index: build_heightmap(cams["container"].get(index), config)}
                     _replay_plan(report, rec, heightmaps[index], last_m, item_name, config, planner, step, goods)
-            except FrameUnavailable as exc:
+            except (FrameUnavailable, DamagedEvent) as exc:
                 report.warnings.append(f"{exc}; replayed up to seq {seq - 1}")
                 report.stopped_at_seq = seq
                 break

@@ -336,6 +336,35 @@ def test_replay_check_fails_on_a_journal_with_nothing_to_check(session_copy, dam
 
 
 @pytest.mark.parametrize(
+    ("event", "key", "value", "match"),
+    [
+        ("measurement", "picker_frame", "x", "picker_frame must be a frame index (0 or more), got 'x'"),
+        ("measurement", "picker_frame", -1, "picker_frame must be a frame index (0 or more), got -1"),
+        ("measurement", "w_m", None, "measurement lacks w_m"),  # None: the key is deleted
+        ("measurement", "w_m", "abc", "w_m must be a number or null, got 'abc'"),
+        ("plan", "container_frame", "x", "container_frame must be a frame index (0 or more), got 'x'"),
+    ],
+)
+def test_an_event_replay_cannot_use_is_damage(session_copy, event, key, value, match):
+    journal = session_copy / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    k = [i for i, line in enumerate(lines) if f'"event":"{event}"' in line][1]  # the second step's
+    rec = json.loads(lines[k])
+    if value is None:
+        del rec[key]
+    else:
+        rec[key] = value
+    lines[k] = json.dumps(rec)
+    journal.write_text("\n".join(lines) + "\n")
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == rec["seq"] and not report.differences
+    assert len(report.warnings) == 1 and f"journal seq {rec['seq']}: " in report.warnings[0]
+    assert match in report.warnings[0], report.warnings
+    out = smartpack("replay", str(session_copy), "--check")
+    assert out.returncode == 1 and match in out.stderr and "check failed" in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize(
     ("damage", "match"),
     [
         ("missing", "picker.db3: missing"),
