@@ -466,11 +466,28 @@ def journal_goods(records: list[dict]) -> tuple[Item, ...]:
         raise ValueError(f"journal seq {seq}: session_start goods must be [w_m, h_m, d_m] lists ({exc})") from None
 
 
+class _NonFinite(ValueError):
+    """A NaN or infinite number in a journal line (the recorder writes null: it is not strict JSON)."""
+
+
+def _finite(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):  # "1e400" parses as inf
+        raise _NonFinite(text)
+    return value
+
+
+def _no_constant(text: str) -> float:
+    raise _NonFinite(text)
+
+
 def read_journal(path: str | Path) -> tuple[list[dict], list[str]]:
     """The journal's records up to the first damaged line, and one warning per problem found.
 
     A torn last line (a kill in the middle of a write) or any later damage ends the readable part;
-    nothing after the first bad line is trusted. Raises ValueError for a missing or empty journal.
+    nothing after the first bad line is trusted. A NaN or infinite number is damage too: the
+    recorder writes null for those, and what is read here goes on into strict JSON (export).
+    Raises ValueError for a missing or empty journal.
     """
     path = Path(path)
     try:
@@ -487,11 +504,13 @@ def read_journal(path: str | Path) -> tuple[list[dict], list[str]]:
     for n, raw in enumerate(lines, start=1):
         problem = ""
         try:
-            rec = json.loads(raw.decode("utf-8"))
+            rec = json.loads(raw.decode("utf-8"), parse_float=_finite, parse_constant=_no_constant)
             if not (isinstance(rec, dict) and isinstance(rec.get("event"), str) and isinstance(rec.get("seq"), int)):
                 problem = "not a journal record"
             elif rec["seq"] != len(records):
                 problem = f"seq {rec['seq']} where {len(records)} was expected"
+        except _NonFinite as exc:
+            problem = f"non-finite number {exc} (not strict JSON; the recorder writes null)"
         except (UnicodeDecodeError, json.JSONDecodeError):
             problem = TORN_LINE if torn_tail and n == len(lines) else "not valid JSON"
         if problem:

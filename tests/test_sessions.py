@@ -335,6 +335,20 @@ def test_replay_check_fails_on_a_journal_with_nothing_to_check(session_copy, dam
     assert "check failed: the replay stopped at seq 0" in out.stderr and "Traceback" not in out.stderr
 
 
+@pytest.mark.parametrize("number", ["NaN", "-Infinity", "1e400"])
+def test_a_non_finite_number_in_the_journal_is_damage(session_copy, number):
+    journal = session_copy / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if '"event":"measurement"' in line)
+    rec = json.loads(lines[k])
+    lines[k] = json.dumps(rec).replace(json.dumps(rec["w_m"]), number, 1)
+    journal.write_text("\n".join(lines) + "\n")
+    records, warnings = read_journal(journal)
+    assert len(records) == k and len(warnings) == 1 and f"line {k + 1}: non-finite number {number}" in warnings[0]
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == k and report.measurements == 0 and not report.differences
+
+
 @pytest.mark.parametrize(
     ("event", "key", "value", "match"),
     [

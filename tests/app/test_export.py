@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -78,3 +79,28 @@ def test_export_refuses_to_write_into_the_session(session):
     assert main(["export", str(session), "--out", str(session), "--no-html"]) == 2
     assert main(["export", str(session), "--out", str(session / "review"), "--no-html"]) == 2
     assert sorted(p.name for p in session.iterdir()) == ["container.db3", "journal.jsonl", "picker.db3", "station.toml"]
+
+
+SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
+
+
+def test_export_writes_strict_json_for_a_nan_in_the_journal(tmp_path, capsys):
+    from smartpack.cli import main
+
+    session = tmp_path / "nan"
+    shutil.copytree(SAMPLE, session)
+    journal = session / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if '"event":"measurement"' in line)
+    rec = json.loads(lines[k])
+    lines[k] = json.dumps(rec).replace(json.dumps(rec["w_m"]), "NaN", 1)
+    journal.write_text("\n".join(lines) + "\n")
+    assert main(["export", str(session), "--out", str(tmp_path / "out"), "--no-html"]) == 0
+
+    def refuse(constant):
+        raise AssertionError(f"{constant} in the exported JSON")
+
+    summary = json.loads((tmp_path / "out" / "nan.json").read_text(), parse_constant=refuse)
+    assert summary["items"] == [] and f"line {k + 1}: non-finite number NaN" in summary["warnings"][0]
+    out, err = capsys.readouterr()
+    assert "non-finite number NaN" in out + err
