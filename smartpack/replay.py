@@ -192,6 +192,28 @@ class _Frames:
             self._tmp = None
 
 
+def check_recordings(session: Path, records: list[dict]) -> list[str]:
+    """One warning line per problem with a recording that lacks frames ``records`` refer to (missing, damaged, short).
+
+    Reads each recording up to the last frame the journal names, as ``replay_session`` would.
+    """
+    warnings = []
+    for camera in ("picker", "container"):
+        key = f"{camera}_frame"
+        indices = [r[key] for r in records if type(r.get(key)) is int and r[key] >= 0]
+        if not indices:
+            continue
+        frames, failed = _Frames(session / f"{camera}.db3"), []
+        try:
+            frames.get(max(indices))
+        except FrameUnavailable as exc:
+            failed = [str(exc)]
+        finally:
+            frames.close()
+        warnings += frames.warnings + failed
+    return warnings
+
+
 def _same(a: Any, b: Any) -> bool:
     if a is None or b is None:
         return a is None and b is None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -33,13 +34,15 @@ def _last_container_frame(session: Path):
 
 
 def run(args: argparse.Namespace) -> int:
-    from smartpack.recording import resolve_session
-    from smartpack.replay import load_session_config
+    from smartpack.recording import read_journal, resolve_session
+    from smartpack.replay import check_recordings, load_session_config
     from smartpack.summary import session_summary, summary_csv
 
     session = resolve_session(args.session, args.recordings)
     config = load_session_config(session)
     summary = session_summary(session)
+    # The summary comes from the journal alone; a recording that lacks the frames it names is damage to say.
+    summary["warnings"] += check_recordings(session, read_journal(session / "journal.jsonl")[0])
     out = args.out
     if session.resolve() in (out.resolve(), *out.resolve().parents):
         raise ValueError(f"--out {out}: write the review outside the session directory (recordings stay as recorded)")
@@ -54,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         (out / f"{name}.html").write_text(review_html(summary, config, _last_container_frame(session)))
         written.insert(0, out / f"{name}.html")
     for w in summary["warnings"]:
-        print(f"smartpack export: warning: {w}")
+        print(f"smartpack export: warning: {w}", file=sys.stderr)
     for path in written:
         print(path)
     return 0

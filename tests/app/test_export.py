@@ -103,4 +103,32 @@ def test_export_writes_strict_json_for_a_nan_in_the_journal(tmp_path, capsys):
     summary = json.loads((tmp_path / "out" / "nan.json").read_text(), parse_constant=refuse)
     assert summary["items"] == [] and f"line {k + 1}: non-finite number NaN" in summary["warnings"][0]
     out, err = capsys.readouterr()
-    assert "non-finite number NaN" in out + err
+    assert "non-finite number NaN" in err and "warning" not in out  # warnings go to stderr, as replay's do
+
+
+@pytest.mark.parametrize("camera", ["picker", "container"])
+@pytest.mark.parametrize(("damage", "match"), [("missing", "missing"), ("empty", "empty file"),
+                                               ("text", "not a readable RealSense recording"),
+                                               ("truncated", "not a readable RealSense recording")])
+def test_export_warns_of_a_damaged_recording(tmp_path, capsys, camera, damage, match):
+    from smartpack.cli import main
+
+    session = tmp_path / "dmg"
+    shutil.copytree(SAMPLE, session)
+    db3 = session / f"{camera}.db3"
+    if damage == "missing":
+        db3.unlink()
+    elif damage == "empty":
+        db3.write_bytes(b"")
+    elif damage == "text":
+        db3.write_text("hello world\n")
+    else:
+        db3.write_bytes(db3.read_bytes()[:100_000])
+    assert main(["export", str(session), "--out", str(tmp_path / "out"), "--no-html"]) == 0
+    out, err = capsys.readouterr()
+    assert out.split() == [str(tmp_path / "out" / f"dmg.{ext}") for ext in ("json", "csv")]
+    assert err.count("\n") == 1 and err.startswith("smartpack export: warning: ") and f"{camera}.db3" in err, err
+    assert match in err
+    summary = json.loads((tmp_path / "out" / "dmg.json").read_text())
+    assert len(summary["warnings"]) == 1 and match in summary["warnings"][0]
+    assert len(summary["items"]) == 4  # the journal is intact: everything it holds is still exported
