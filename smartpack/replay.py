@@ -185,6 +185,13 @@ class _Frames:
 
     def close(self) -> None:
         if self._it is not None:
+            # Read to the end: closing the reader mid-recording stops the pipeline while the player's
+            # thread still runs, which crashes the process now and then (SIGSEGV, docs/recordings.md).
+            try:
+                for _ in self._it:
+                    pass
+            except RecordingError:
+                pass  # the damage was reported where it was met, or lies past what the journal names
             self._it.close()
             self._it = None
         if self._tmp is not None:
