@@ -23,7 +23,7 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import measure_object
 from smartpack.planning import get_planner
 from smartpack.planning.cost import Item
-from smartpack.recording import journal_goods, read_journal
+from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal
 from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
 from smartpack.station import StationConfig, load_config
 
@@ -69,7 +69,8 @@ class ReplayReport:
     """Changes that leave the decisions as recorded (the plan's cost)."""
     warnings: list[str] = field(default_factory=list)
     stopped_at_seq: int | None = None
-    """The first event that could not be replayed (its frame is missing or unreadable), if any."""
+    """The first event that could not be replayed (a damaged journal line, no journal header, a missing or
+    unreadable frame); None when every event was replayed."""
     ended_cleanly: bool = False
     """The journal ends with ``session_end`` (the recorder was closed, not killed)."""
     replay_s: float = 0.0
@@ -80,6 +81,11 @@ class ReplayReport:
     @property
     def intact(self) -> bool:
         return not self.warnings
+
+    @property
+    def complete(self) -> bool:
+        """Every recorded decision was replayed (a check that stopped early has not checked the rest)."""
+        return self.stopped_at_seq is None
 
     def to_dict(self) -> dict:
         return {
@@ -93,6 +99,27 @@ class ReplayReport:
 
 class FrameUnavailable(Exception):
     """A frame the journal refers to that the recording does not hold (one-line reason)."""
+
+
+class DamagedEvent(Exception):
+    """A measurement or plan event that lacks what replaying it takes (one-line reason)."""
+
+
+def _checked_event(rec: dict, frame_key: str, keys: tuple[str, ...]) -> int:
+    """The event's frame index, after checking its decision fields are there (numbers or null)."""
+    where = f"journal seq {rec['seq']}: {rec['event']}"
+    index = rec.get(frame_key)
+    # The recorder writes every frame before the event that names it, so -1 (not recorded) never
+    # comes from a session recorder either.
+    if isinstance(index, bool) or not isinstance(index, int) or index < 0:
+        raise DamagedEvent(f"{where} {frame_key} must be a frame index (0 or more), got {index!r}")
+    for key in keys:
+        if key not in rec:
+            raise DamagedEvent(f"{where} lacks {key}")
+        value = rec[key]
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
+            raise DamagedEvent(f"{where} {key} must be a number or null, got {value!r}")
+    return index
 
 
 class _Frames:
@@ -127,8 +154,9 @@ class _Frames:
     def get(self, index: int) -> DepthFrame:
         if self._last is not None and self._last[0] == index:
             return self._last[1]
-        if not self.path.exists():
-            raise FrameUnavailable(f"{self.path.name}: missing (the journal refers to its frame {index})")
+        if not self.path.is_file():
+            what = "not a file" if self.path.exists() else "missing"
+            raise FrameUnavailable(f"{self.path.name}: {what} (the journal refers to its frame {index})")
         t0 = time.perf_counter()
         try:
             while True:
@@ -157,11 +185,40 @@ class _Frames:
 
     def close(self) -> None:
         if self._it is not None:
+            # Read to the end: closing the reader mid-recording stops the pipeline while the player's
+            # thread still runs, which crashes the process now and then (SIGSEGV, docs/recordings.md).
+            try:
+                for _ in self._it:
+                    pass
+            except RecordingError:
+                pass  # the damage was reported where it was met, or lies past what the journal names
             self._it.close()
             self._it = None
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
+
+
+def check_recordings(session: Path, records: list[dict]) -> list[str]:
+    """One warning line per problem with a recording that lacks frames ``records`` refer to (missing, damaged, short).
+
+    Reads each recording up to the last frame the journal names, as ``replay_session`` would.
+    """
+    warnings = []
+    for camera in ("picker", "container"):
+        key = f"{camera}_frame"
+        indices = [r[key] for r in records if type(r.get(key)) is int and r[key] >= 0]
+        if not indices:
+            continue
+        frames, failed = _Frames(session / f"{camera}.db3"), []
+        try:
+            frames.get(max(indices))
+        except FrameUnavailable as exc:
+            failed = [str(exc)]
+        finally:
+            frames.close()
+        warnings += frames.warnings + failed
+    return warnings
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -205,6 +262,13 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
     config = load_session_config(session)
     report = ReplayReport(session, events=len(records), warnings=list(warnings))
     report.ended_cleanly = bool(records) and records[-1]["event"] == "session_end"
+    if warnings and TORN_LINE not in warnings[0]:
+        report.stopped_at_seq = len(records)  # a damaged line; a torn last line is an event a kill cut short
+    header = records[0] if records else {}
+    if records and (header["event"] != "journal" or header.get("format") != JOURNAL_FORMAT):
+        report.warnings.append(f"{session / 'journal.jsonl'}: line 1 is not a format {JOURNAL_FORMAT} journal "
+                               f"header (event {header['event']!r}, format {header.get('format')!r}); nothing replayed")
+        report.stopped_at_seq, records = 0, []
     cams = {"picker": _Frames(session / "picker.db3"), "container": _Frames(session / "container.db3")}
     heightmaps: dict[int, HeightMap] = {}
     last_m, item_name = None, ""
@@ -216,21 +280,26 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
                 if event == "item_presented":
                     item_name, last_m = rec.get("name") or "", None
                 elif event == "measurement":
-                    index = rec.get("picker_frame")
-                    if not isinstance(index, int) or index < 0:
-                        continue  # measured without recording the frame: nothing to replay
+                    index = _checked_event(rec, "picker_frame", MEASUREMENT_KEYS)
+                    code = rec.get("code")
+                    if isinstance(code, bool) or not isinstance(code, int):
+                        raise DamagedEvent(f"journal seq {seq}: measurement code must be an integer, got {code!r}")
                     m = measure_object(cams["picker"].get(index), config)
                     report.measurements += 1
                     _compare_measurement(report, rec, m, step)
                     last_m = m
                 elif event == "plan":
-                    index = rec.get("container_frame")
-                    if not isinstance(index, int) or index < 0 or last_m is None:
-                        continue
+                    index = _checked_event(rec, "container_frame", (*PLAN_KEYS, *NOTE_KEYS))
+                    if not isinstance(rec.get("ok"), bool):
+                        raise DamagedEvent(f"journal seq {seq}: plan ok must be true or false, got {rec.get('ok')!r}")
+                    if isinstance(rec.get("seed"), bool) or not isinstance(rec.get("seed", DEFAULT_SEED), int):
+                        raise DamagedEvent(f"journal seq {seq}: plan seed must be an integer, got {rec.get('seed')!r}")
+                    if last_m is None:
+                        raise DamagedEvent(f"journal seq {seq}: plan with no measurement of the item before it")
                     if index not in heightmaps:
                         heightmaps = {index: build_heightmap(cams["container"].get(index), config)}
                     _replay_plan(report, rec, heightmaps[index], last_m, item_name, config, planner, step, goods)
-            except FrameUnavailable as exc:
+            except (FrameUnavailable, DamagedEvent) as exc:
                 report.warnings.append(f"{exc}; replayed up to seq {seq - 1}")
                 report.stopped_at_seq = seq
                 break

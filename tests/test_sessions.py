@@ -298,6 +298,7 @@ def test_torn_last_journal_line_replays_the_rest(session_copy):
     report = replay_session(session_copy)
     assert report.events == n and not report.differences
     assert len(report.warnings) == 1 and f"line {n + 1}: incomplete line" in report.warnings[0]
+    assert report.complete  # the line a kill cut short was never a logged event: --check passes
 
 
 def test_damaged_journal_line_ends_the_replay_there(session_copy):
@@ -309,6 +310,72 @@ def test_damaged_journal_line_ends_the_replay_there(session_copy):
     report = replay_session(session_copy)
     assert report.events == k and report.plans == 0 and not report.differences
     assert "not valid JSON" in report.warnings[0] and "later line(s) ignored" in report.warnings[0]
+    assert report.stopped_at_seq == k and not report.complete
+
+
+@pytest.mark.parametrize(
+    ("damage", "match"),
+    [("text", "line 1: not valid JSON"), ("no header", "line 1: seq 1 where 0 was expected"),
+     ("format 2", "line 1 is not a format 1 journal header")],
+)
+def test_replay_check_fails_on_a_journal_with_nothing_to_check(session_copy, damage, match):
+    journal = session_copy / "journal.jsonl"
+    lines = journal.read_text().splitlines(keepends=True)
+    if damage == "text":
+        journal.write_text("hello world\n")
+    elif damage == "no header":
+        journal.write_text("".join(lines[1:]))
+    else:
+        journal.write_text(lines[0].replace('"format":1', '"format":2') + "".join(lines[1:]))
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == 0 and report.measurements == report.plans == 0 and not report.complete
+    assert any(match in w for w in report.warnings), report.warnings
+    out = smartpack("replay", str(session_copy), "--check", "--json")
+    assert out.returncode == 1 and json.loads(out.stdout)["stopped_at_seq"] == 0, out.stderr
+    assert "check failed: the replay stopped at seq 0" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize("number", ["NaN", "-Infinity", "1e400"])
+def test_a_non_finite_number_in_the_journal_is_damage(session_copy, number):
+    journal = session_copy / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if '"event":"measurement"' in line)
+    rec = json.loads(lines[k])
+    lines[k] = json.dumps(rec).replace(json.dumps(rec["w_m"]), number, 1)
+    journal.write_text("\n".join(lines) + "\n")
+    records, warnings = read_journal(journal)
+    assert len(records) == k and len(warnings) == 1 and f"line {k + 1}: non-finite number {number}" in warnings[0]
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == k and report.measurements == 0 and not report.differences
+
+
+@pytest.mark.parametrize(
+    ("event", "key", "value", "match"),
+    [
+        ("measurement", "picker_frame", "x", "picker_frame must be a frame index (0 or more), got 'x'"),
+        ("measurement", "picker_frame", -1, "picker_frame must be a frame index (0 or more), got -1"),
+        ("measurement", "w_m", None, "measurement lacks w_m"),  # None: the key is deleted
+        ("measurement", "w_m", "abc", "w_m must be a number or null, got 'abc'"),
+        ("plan", "container_frame", "x", "container_frame must be a frame index (0 or more), got 'x'"),
+    ],
+)
+def test_an_event_replay_cannot_use_is_damage(session_copy, event, key, value, match):
+    journal = session_copy / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    k = [i for i, line in enumerate(lines) if f'"event":"{event}"' in line][1]  # the second step's
+    rec = json.loads(lines[k])
+    if value is None:
+        del rec[key]
+    else:
+        rec[key] = value
+    lines[k] = json.dumps(rec)
+    journal.write_text("\n".join(lines) + "\n")
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == rec["seq"] and not report.differences
+    assert len(report.warnings) == 1 and f"journal seq {rec['seq']}: " in report.warnings[0]
+    assert match in report.warnings[0], report.warnings
+    out = smartpack("replay", str(session_copy), "--check")
+    assert out.returncode == 1 and match in out.stderr and "check failed" in out.stderr, out.stderr
 
 
 @pytest.mark.parametrize(
@@ -332,7 +399,37 @@ def test_damaged_picker_recording_replays_up_to_it(session_copy, damage, match):
     assert report.stopped_at_seq == first and report.measurements == 0
     assert len(report.warnings) == 1 and match in report.warnings[0] and "\n" not in report.warnings[0]
     out = smartpack("replay", str(session_copy), "--check")
-    assert out.returncode == 0 and match in out.stderr  # nothing differs in what could be replayed
+    # Nothing differs in what could be replayed, but nothing was checked either.
+    assert out.returncode == 1 and match in out.stderr and "check failed" in out.stderr, out.stderr
+    assert "the rest is not checked" in out.stdout
+    out = smartpack("replay", str(session_copy))
+    assert out.returncode == 0 and match in out.stderr  # without --check: the partial replay, with its warning
+
+
+@pytest.mark.parametrize("damage", ["missing", "truncated"])
+def test_replay_check_fails_when_the_container_recording_is_damaged(session_copy, damage):
+    db3 = session_copy / "container.db3"
+    if damage == "missing":
+        db3.unlink()
+    else:
+        db3.write_bytes(db3.read_bytes()[:100_000])
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == events(session_copy, "plan")[0]["seq"] and report.plans == 0
+    assert report.measurements == 1 and not report.complete and len(report.warnings) == 1
+    out = smartpack("replay", str(session_copy), "--check")
+    assert out.returncode == 1 and "container.db3" in out.stderr and "check failed" in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize(("camera", "event"), [("picker", "measurement"), ("container", "plan")])
+def test_a_recording_that_is_a_directory_is_damage_not_a_traceback(session_copy, camera, event):
+    db3 = session_copy / f"{camera}.db3"
+    db3.unlink()
+    db3.mkdir()
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == events(session_copy, event)[0]["seq"]
+    assert len(report.warnings) == 1 and f"{camera}.db3: not a file" in report.warnings[0]
+    out = smartpack("replay", str(session_copy))
+    assert out.returncode == 0 and "Traceback" not in out.stderr and out.stderr.count("\n") == 1, out.stderr
 
 
 def test_truncated_recording_replays_the_frames_before_the_damage(session_copy):

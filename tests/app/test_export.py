@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -78,3 +79,56 @@ def test_export_refuses_to_write_into_the_session(session):
     assert main(["export", str(session), "--out", str(session), "--no-html"]) == 2
     assert main(["export", str(session), "--out", str(session / "review"), "--no-html"]) == 2
     assert sorted(p.name for p in session.iterdir()) == ["container.db3", "journal.jsonl", "picker.db3", "station.toml"]
+
+
+SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
+
+
+def test_export_writes_strict_json_for_a_nan_in_the_journal(tmp_path, capsys):
+    from smartpack.cli import main
+
+    session = tmp_path / "nan"
+    shutil.copytree(SAMPLE, session)
+    journal = session / "journal.jsonl"
+    lines = journal.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if '"event":"measurement"' in line)
+    rec = json.loads(lines[k])
+    lines[k] = json.dumps(rec).replace(json.dumps(rec["w_m"]), "NaN", 1)
+    journal.write_text("\n".join(lines) + "\n")
+    assert main(["export", str(session), "--out", str(tmp_path / "out"), "--no-html"]) == 0
+
+    def refuse(constant):
+        raise AssertionError(f"{constant} in the exported JSON")
+
+    summary = json.loads((tmp_path / "out" / "nan.json").read_text(), parse_constant=refuse)
+    assert summary["items"] == [] and f"line {k + 1}: non-finite number NaN" in summary["warnings"][0]
+    out, err = capsys.readouterr()
+    assert "non-finite number NaN" in err and "warning" not in out  # warnings go to stderr, as replay's do
+
+
+@pytest.mark.parametrize("camera", ["picker", "container"])
+@pytest.mark.parametrize(("damage", "match"), [("missing", "missing"), ("empty", "empty file"),
+                                               ("text", "not a readable RealSense recording"),
+                                               ("truncated", "not a readable RealSense recording")])
+def test_export_warns_of_a_damaged_recording(tmp_path, capsys, camera, damage, match):
+    from smartpack.cli import main
+
+    session = tmp_path / "dmg"
+    shutil.copytree(SAMPLE, session)
+    db3 = session / f"{camera}.db3"
+    if damage == "missing":
+        db3.unlink()
+    elif damage == "empty":
+        db3.write_bytes(b"")
+    elif damage == "text":
+        db3.write_text("hello world\n")
+    else:
+        db3.write_bytes(db3.read_bytes()[:100_000])
+    assert main(["export", str(session), "--out", str(tmp_path / "out"), "--no-html"]) == 0
+    out, err = capsys.readouterr()
+    assert out.split() == [str(tmp_path / "out" / f"dmg.{ext}") for ext in ("json", "csv")]
+    assert err.count("\n") == 1 and err.startswith("smartpack export: warning: ") and f"{camera}.db3" in err, err
+    assert match in err
+    summary = json.loads((tmp_path / "out" / "dmg.json").read_text())
+    assert len(summary["warnings"]) == 1 and match in summary["warnings"][0]
+    assert len(summary["items"]) == 4  # the journal is intact: everything it holds is still exported
