@@ -328,7 +328,7 @@ def _replay_plan(
     report: ReplayReport, rec: dict, hm: HeightMap, m, item_name: str, config, planner, step, goods=()
 ) -> None:
     seq = rec["seq"]
-    name = planner or rec.get("planner") or config.planning.planner
+    name = planner if planner is not None else rec.get("planner") or config.planning.planner
     report.plans += 1
     if not m:
         report.differences.append(Difference(seq, "plan", step, "measurement", "ok", f"code {m.code}"))

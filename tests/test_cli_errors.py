@@ -72,3 +72,8 @@ def test_count_and_seed_flags_name_themselves(capsys):
     for argv in (["demo", "--seed", "-1"], ["record", "--seed", "-1"], ["bench", "measure", "--seed", "-1"]):
         assert main(argv) == 2
         assert "--seed must be >= 0, got -1" in _one_line(capsys.readouterr().err)
+
+
+def test_replay_with_an_empty_planner_name_is_refused(capsys):
+    assert main(["replay", str(SAMPLE), "--planner", ""]) == 2
+    assert "unknown planner ''" in _one_line(capsys.readouterr().err)

@@ -20,9 +20,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from smartpack.planning import get_planner
     from smartpack.recording import resolve_session
     from smartpack.replay import replay_session
 
+    if args.planner is not None:
+        get_planner(args.planner)  # "" too: it would silently replay with the recorded planner
     session = resolve_session(args.session, args.recordings)
     report = replay_session(session, planner=args.planner)
     if args.json:
