@@ -15,12 +15,23 @@ from pathlib import Path
 from smartpack.sources import SOURCES, open_source_from_args
 
 
+def port_number(text: str) -> int:
+    """argparse type of ``--port``: a TCP port 0-65535 (0: any free port)."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = None
+    if port is None or not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number 0-65535, got {text!r}")
+    return port
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="start the station dashboard (viser) in the browser")
     p.add_argument("--source", choices=SOURCES, default="sim", help="sim (default), playback or realsense")
     p.add_argument("--config", type=Path, default=None, help="station.toml (default: the built-in station)")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this PC only)")
-    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--port", type=port_number, default=8080, help="TCP port (default 8080; 0: any free port)")
     p.add_argument("--token", default=None, help="access token (generated when --host is not loopback)")
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="another origin allowed to open the websocket, e.g. https://cell-pc.example:8443")
@@ -37,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("session", help="a session name under --recordings, or a session directory")
     r.add_argument("--recordings", type=Path, default=Path("recordings"))
     r.add_argument("--host", default="127.0.0.1")
-    r.add_argument("--port", type=int, default=8080)
+    r.add_argument("--port", type=port_number, default=8080, help="TCP port (default 8080; 0: any free port)")
     r.add_argument("--token", default=None, help="access token (generated when --host is not loopback)")
     r.add_argument("--allow-origin", action="append", default=[], metavar="URL")
     r.set_defaults(handler=run_review)
