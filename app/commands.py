@@ -81,13 +81,15 @@ def _wait_for_stop() -> None:
 
 
 def run_review(args: argparse.Namespace) -> int:
+    from app.dashboard import check_listen
+    from app.review import Review
     from smartpack.review_states import load_session
 
     session = load_session(args.session, args.recordings)
+    check_listen(args.host, args.port)
     for warning in session.warnings:
         print(f"smartpack review: warning: {warning}", file=sys.stderr)
     _warn_remote(args)
-    from app.review import Review
 
     review = Review(session, host=args.host, port=args.port, token=args.token,
                     allowed_origins=tuple(args.allow_origin))
@@ -100,21 +102,21 @@ def run_review(args: argparse.Namespace) -> int:
 
 
 def run_serve(args: argparse.Namespace) -> int:
+    from app.dashboard import Dashboard, check_listen
     from smartpack.session import Station
     from smartpack.station import load_config
 
     config = load_config(args.config)
+    check_listen(args.host, args.port)  # before the cameras open and the session folder exists
     _warn_remote(args)
     source = open_source_from_args(args, config)
     recorder = _open_recorder(args, config)
     station = Station(config, source, recorder, planner=args.planner)
 
-    from app.dashboard import Dashboard
-
     dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
                      allowed_origins=tuple(args.allow_origin), config_path=args.config)
     print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
-    if dash.port != args.port:
+    if args.port and dash.port != args.port:  # taken since check_listen: viser moved to the next one
         print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
     dash.start()
     try:

@@ -7,6 +7,10 @@ every new ``StationState`` is drawn for all connected browsers at once.
 
 from __future__ import annotations
 
+import asyncio
+import errno
+import os
+import socket
 import sys
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -21,13 +25,42 @@ from app.view import PROPOSAL_RGB, StationView, planner_text
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, Station, StationState
 from smartpack.station import write_config
 
-__all__ = ["Dashboard", "PROPOSAL_RGB", "start_guarded_server"]
+__all__ = ["Dashboard", "PROPOSAL_RGB", "check_listen", "start_guarded_server"]
 
 POLL_S = 0.5  # how often to look for an item while waiting for one
 
 
+def check_listen(host: str, port: int) -> None:
+    """Raise ValueError (one line) unless a server can listen on ``host:port`` now.
+
+    viser binds in its own thread and never reports failing: a bad port kills that thread, a host
+    it cannot bind (or a taken port) sends it through the next 1000 ports, and ``ViserServer()``
+    waits for it forever. So bind first as viser will (asyncio's ``create_server``, which websockets
+    calls: the same name resolution, every address of the host, the same socket options).
+    """
+
+    async def bind_and_close() -> None:
+        server = await asyncio.get_running_loop().create_server(asyncio.Protocol, host, port)
+        server.close()
+        await server.wait_closed()
+
+    try:
+        with ThreadPoolExecutor(max_workers=1) as pool:  # a thread of its own: the caller may run an event loop
+            pool.submit(lambda: asyncio.run(bind_and_close())).result()
+    except socket.gaierror as exc:
+        raise ValueError(f"cannot listen on {host}:{port}: unknown host ({exc.strerror})") from None
+    except (OSError, OverflowError) as exc:
+        code = getattr(exc, "errno", None)
+        reason = {
+            errno.EADDRINUSE: "port in use (another dashboard running? --port 0 takes any free port)",
+            errno.EADDRNOTAVAIL: "not an address of this machine",
+        }.get(code) or (os.strerror(code) if code else str(exc))
+        raise ValueError(f"cannot listen on {host}:{port}: {reason}") from None
+
+
 def start_guarded_server(host: str, port: int, token: str, allowed_origins: tuple[str, ...]):
-    """A viser server behind the access guard (``app.security``); returns (server, policy)."""
+    """A viser server behind the access guard (``app.security``); ValueError when it cannot listen."""
+    check_listen(host, port)
     policies: list[AccessPolicy] = []
 
     def policy_for_port(p: int) -> AccessPolicy:

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from .conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "recordings" / "sample"
@@ -32,3 +35,28 @@ def test_a_port_out_of_range_is_refused(args):
     proc = smartpack(*args)
     assert proc.returncode == 2
     assert error_line(proc).endswith(f"argument --port: expected a port number 0-65535, got '{args[-1]}'")
+
+
+@pytest.mark.parametrize("args, reason", [
+    (("serve", "--no-record", "--host", "999.1.1.1"), "999.1.1.1:{port}: unknown host"),
+    (("serve", "--no-record", "--host", "nonexistent.invalid"), "nonexistent.invalid:{port}: unknown host"),
+    (("review", str(SAMPLE), "--host", "999.1.1.1"), "999.1.1.1:{port}: unknown host"),
+    (("serve", "--no-record", "--host", "192.0.2.1"), "192.0.2.1:{port}: not an address of this machine"),
+])
+def test_an_address_that_cannot_be_bound_is_refused(args, reason):
+    port = free_port()
+    proc = smartpack(*args, "--port", str(port))
+    assert proc.returncode == 2
+    assert f"error: cannot listen on {reason.format(port=port)}" in error_line(proc)
+    assert "warning" not in proc.stderr  # refused before anything else happened
+
+
+@pytest.mark.parametrize("command", [("serve", "--no-record"), ("review", str(SAMPLE))])
+def test_a_port_in_use_is_refused(command):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = smartpack(*command, "--port", str(port))
+    assert proc.returncode == 2
+    assert f"error: cannot listen on 127.0.0.1:{port}: port in use" in error_line(proc)
