@@ -103,11 +103,14 @@ def run_review(args: argparse.Namespace) -> int:
 
 def run_serve(args: argparse.Namespace) -> int:
     from app.dashboard import Dashboard, check_listen
+    from smartpack.planning import get_planner
     from smartpack.session import Station
     from smartpack.station import load_config
 
     config = load_config(args.config)
-    check_listen(args.host, args.port)  # before the cameras open and the session folder exists
+    # Bad input fails before the cameras open and the session folder exists.
+    get_planner(args.planner or config.planning.planner)
+    check_listen(args.host, args.port)
     _warn_remote(args)
     source = open_source_from_args(args, config)
     recorder = _open_recorder(args, config)

@@ -60,3 +60,10 @@ def test_a_port_in_use_is_refused(command):
         proc = smartpack(*command, "--port", str(port))
     assert proc.returncode == 2
     assert f"error: cannot listen on 127.0.0.1:{port}: port in use" in error_line(proc)
+
+
+def test_an_unknown_planner_leaves_no_session_folder(tmp_path):
+    proc = smartpack("serve", "--planner", "foo", "--recordings", str(tmp_path / "recordings"), "--port", "0")
+    assert proc.returncode == 2
+    assert "error: unknown planner 'foo'" in error_line(proc)
+    assert not (tmp_path / "recordings").exists()
