@@ -118,11 +118,15 @@ def run_serve(args: argparse.Namespace) -> int:
 
     dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
                      allowed_origins=tuple(args.allow_origin), config_path=args.config)
-    print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
-    if args.port and dash.port != args.port:  # taken since check_listen: viser moved to the next one
-        print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
-    dash.start()
     try:
+        try:
+            dash.start()
+        except Exception as exc:  # noqa: BLE001 - whatever stopped it, nothing on the page could work
+            print(f"smartpack serve: error: the station did not start: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 1
+        print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
+        if args.port and dash.port != args.port:  # taken since check_listen: viser moved to the next one
+            print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
         _wait_for_stop()
     finally:
         dash.stop()

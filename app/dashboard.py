@@ -107,10 +107,15 @@ class Dashboard:
         return dashboard_url(self.port, self.token)
 
     # -- life cycle --------------------------------------------------------------------------
-    def start(self) -> None:
-        """Start the station (capture, first item) off the event loop, then keep polling."""
-        self._run(self.station.start)
+    def start(self) -> StationState:
+        """Start the station (capture, first item) on the worker, then keep polling.
+
+        Raises what ``Station.start`` raised: a station that cannot start has no state to show or
+        act on, so the caller stops rather than serve a page whose every button fails.
+        """
+        state = self._executor.submit(self.station.start).result()
         self._poller.start()
+        return state
 
     def stop(self) -> None:
         """Stop polling and serving; the session's recording is closed by the thread that wrote it."""

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from app.dashboard import Dashboard
+from smartpack.session import Station
+from smartpack.sources.sim import SimSource
+from smartpack.station import StationConfig
 
 from .conftest import free_port
 
@@ -67,3 +74,29 @@ def test_an_unknown_planner_leaves_no_session_folder(tmp_path):
     assert proc.returncode == 2
     assert "error: unknown planner 'foo'" in error_line(proc)
     assert not (tmp_path / "recordings").exists()
+
+
+def test_a_station_that_cannot_start_ends_serve(tmp_path):
+    """``planning.margin_m = inf`` used to fail in ``Station.start`` and leave a dead dashboard running.
+
+    Once station.toml's loader refuses inf it fails at load instead; either way serve must end.
+    """
+    config = tmp_path / "station.toml"
+    text = (ROOT / "station.toml").read_text()
+    assert "margin_m = 0.005" in text
+    config.write_text(text.replace("margin_m = 0.005", "margin_m = inf"))
+    proc = smartpack("serve", "--config", str(config), "--port", "0", "--recordings", str(tmp_path / "rec"))
+    assert proc.returncode != 0
+    assert error_line(proc).startswith("smartpack serve: error: ")
+    assert "Smart Pack dashboard" not in proc.stdout  # no URL of a dashboard that cannot work
+
+
+def test_dashboard_start_raises_what_the_station_start_raised():
+    cfg = StationConfig()
+    cfg = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, margin_m=math.inf))
+    dash = Dashboard(Station(cfg, SimSource(cfg, rng=0)), port=free_port())
+    try:
+        with pytest.raises(OverflowError, match="infinity"):
+            dash.start()
+    finally:
+        dash.stop()
