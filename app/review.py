@@ -21,7 +21,7 @@ class Review:
                  allowed_origins: tuple[str, ...] = ()):
         self.session = session
         self.token = access_token(host, token)
-        self.server = start_guarded_server(host, port, token, allowed_origins)
+        self.server = start_guarded_server(host, port, self.token, allowed_origins)
         self.port = self.server.get_port()
         goods = None if session.goods is None else len(session.goods)
         self.view = StationView(self.server, session.config, planner_text(session.planner, goods, live=False))

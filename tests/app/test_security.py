@@ -2,12 +2,15 @@
 
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 import pytest
 import websockets.sync.client
 from websockets.exceptions import InvalidStatus
 
 from app.dashboard import Dashboard
+from app.review import Review
+from smartpack.review_states import load_session
 from smartpack.session import Station
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
@@ -81,3 +84,14 @@ def test_remote_bind_generates_a_token():
         assert len(dash.token) >= 16 and dash.token in dash.url
     finally:
         dash.stop()
+
+
+def test_remote_review_requires_the_token_it_prints():
+    session = load_session(Path(__file__).resolve().parents[2] / "recordings" / "sample")
+    review = Review(session, host="0.0.0.0", port=free_port())
+    try:
+        base = f"http://127.0.0.1:{review.port}/"
+        assert review.token and get(base)[0] == 401
+        assert get(review.url)[0] == 200
+    finally:
+        review.stop()
