@@ -15,12 +15,23 @@ from pathlib import Path
 from smartpack.sources import SOURCES, open_source_from_args
 
 
+def port_number(text: str) -> int:
+    """argparse type of ``--port``: a TCP port 0-65535 (0: any free port)."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = None
+    if port is None or not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number 0-65535, got {text!r}")
+    return port
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="start the station dashboard (viser) in the browser")
     p.add_argument("--source", choices=SOURCES, default="sim", help="sim (default), playback or realsense")
     p.add_argument("--config", type=Path, default=None, help="station.toml (default: the built-in station)")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this PC only)")
-    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--port", type=port_number, default=8080, help="TCP port (default 8080; 0: any free port)")
     p.add_argument("--token", default=None, help="access token (generated when --host is not loopback)")
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="another origin allowed to open the websocket, e.g. https://cell-pc.example:8443")
@@ -37,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("session", help="a session name under --recordings, or a session directory")
     r.add_argument("--recordings", type=Path, default=Path("recordings"))
     r.add_argument("--host", default="127.0.0.1")
-    r.add_argument("--port", type=int, default=8080)
+    r.add_argument("--port", type=port_number, default=8080, help="TCP port (default 8080; 0: any free port)")
     r.add_argument("--token", default=None, help="access token (generated when --host is not loopback)")
     r.add_argument("--allow-origin", action="append", default=[], metavar="URL")
     r.set_defaults(handler=run_review)
@@ -70,13 +81,15 @@ def _wait_for_stop() -> None:
 
 
 def run_review(args: argparse.Namespace) -> int:
+    from app.dashboard import check_listen
+    from app.review import Review
     from smartpack.review_states import load_session
 
     session = load_session(args.session, args.recordings)
+    check_listen(args.host, args.port)
     for warning in session.warnings:
         print(f"smartpack review: warning: {warning}", file=sys.stderr)
     _warn_remote(args)
-    from app.review import Review
 
     review = Review(session, host=args.host, port=args.port, token=args.token,
                     allowed_origins=tuple(args.allow_origin))
@@ -89,24 +102,31 @@ def run_review(args: argparse.Namespace) -> int:
 
 
 def run_serve(args: argparse.Namespace) -> int:
+    from app.dashboard import Dashboard, check_listen
+    from smartpack.planning import get_planner
     from smartpack.session import Station
     from smartpack.station import load_config
 
     config = load_config(args.config)
+    # Bad input fails before the cameras open and the session folder exists.
+    get_planner(args.planner or config.planning.planner)
+    check_listen(args.host, args.port)
     _warn_remote(args)
     source = open_source_from_args(args, config)
     recorder = _open_recorder(args, config)
     station = Station(config, source, recorder, planner=args.planner)
 
-    from app.dashboard import Dashboard
-
     dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
                      allowed_origins=tuple(args.allow_origin), config_path=args.config)
-    print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
-    if dash.port != args.port:
-        print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
-    dash.start()
     try:
+        try:
+            dash.start()
+        except Exception as exc:  # noqa: BLE001 - whatever stopped it, nothing on the page could work
+            print(f"smartpack serve: error: the station did not start: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 1
+        print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
+        if args.port and dash.port != args.port:  # taken since check_listen: viser moved to the next one
+            print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
         _wait_for_stop()
     finally:
         dash.stop()

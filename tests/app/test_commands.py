@@ -1,0 +1,102 @@
+"""``smartpack serve`` and ``review`` on bad input: one line on stderr and an exit, never a hang or a traceback."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.dashboard import Dashboard
+from smartpack.session import Station
+from smartpack.sources.sim import SimSource
+from smartpack.station import StationConfig
+
+from .conftest import free_port
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = ROOT / "recordings" / "sample"
+
+
+def smartpack(*args: str, timeout_s: float = 60) -> subprocess.CompletedProcess:
+    """The command as a module of this checkout (the venv's ``smartpack`` script may run another one)."""
+    return subprocess.run([sys.executable, "-m", "smartpack.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout_s)
+
+
+def error_line(proc: subprocess.CompletedProcess) -> str:
+    assert "Traceback" not in proc.stderr, proc.stderr
+    return proc.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("args", [
+    ("review", str(SAMPLE), "--port", "99999"),
+    ("review", str(SAMPLE), "--port", "-1"),
+    ("serve", "--no-record", "--port", "70000"),
+])
+def test_a_port_out_of_range_is_refused(args):
+    proc = smartpack(*args)
+    assert proc.returncode == 2
+    assert error_line(proc).endswith(f"argument --port: expected a port number 0-65535, got '{args[-1]}'")
+
+
+@pytest.mark.parametrize("args, reason", [
+    (("serve", "--no-record", "--host", "999.1.1.1"), "999.1.1.1:{port}: unknown host"),
+    (("serve", "--no-record", "--host", "nonexistent.invalid"), "nonexistent.invalid:{port}: unknown host"),
+    (("review", str(SAMPLE), "--host", "999.1.1.1"), "999.1.1.1:{port}: unknown host"),
+    (("serve", "--no-record", "--host", "192.0.2.1"), "192.0.2.1:{port}: not an address of this machine"),
+])
+def test_an_address_that_cannot_be_bound_is_refused(args, reason):
+    port = free_port()
+    proc = smartpack(*args, "--port", str(port))
+    assert proc.returncode == 2
+    assert f"error: cannot listen on {reason.format(port=port)}" in error_line(proc)
+    assert "warning" not in proc.stderr  # refused before anything else happened
+
+
+@pytest.mark.parametrize("command", [("serve", "--no-record"), ("review", str(SAMPLE))])
+def test_a_port_in_use_is_refused(command):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = smartpack(*command, "--port", str(port))
+    assert proc.returncode == 2
+    assert f"error: cannot listen on 127.0.0.1:{port}: port in use" in error_line(proc)
+
+
+def test_an_unknown_planner_leaves_no_session_folder(tmp_path):
+    proc = smartpack("serve", "--planner", "foo", "--recordings", str(tmp_path / "recordings"), "--port", "0")
+    assert proc.returncode == 2
+    assert "error: unknown planner 'foo'" in error_line(proc)
+    assert not (tmp_path / "recordings").exists()
+
+
+def test_a_station_that_cannot_start_ends_serve(tmp_path):
+    """``planning.margin_m = inf`` used to fail in ``Station.start`` and leave a dead dashboard running.
+
+    Once station.toml's loader refuses inf it fails at load instead; either way serve must end.
+    """
+    config = tmp_path / "station.toml"
+    text = (ROOT / "station.toml").read_text()
+    assert "margin_m = 0.005" in text
+    config.write_text(text.replace("margin_m = 0.005", "margin_m = inf"))
+    proc = smartpack("serve", "--config", str(config), "--port", "0", "--recordings", str(tmp_path / "rec"))
+    assert proc.returncode != 0
+    assert error_line(proc).startswith("smartpack serve: error: ")
+    assert "Smart Pack dashboard" not in proc.stdout  # no URL of a dashboard that cannot work
+
+
+def test_dashboard_start_raises_what_the_station_start_raised():
+    cfg = StationConfig()
+    cfg = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, margin_m=math.inf))
+    dash = Dashboard(Station(cfg, SimSource(cfg, rng=0)), port=free_port())
+    try:
+        with pytest.raises(OverflowError, match="infinity"):
+            dash.start()
+    finally:
+        dash.stop()
