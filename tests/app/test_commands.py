@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import socket
 import subprocess
 import sys
@@ -76,27 +74,32 @@ def test_an_unknown_planner_leaves_no_session_folder(tmp_path):
     assert not (tmp_path / "recordings").exists()
 
 
-def test_a_station_that_cannot_start_ends_serve(tmp_path):
-    """``planning.margin_m = inf`` used to fail in ``Station.start`` and leave a dead dashboard running.
-
-    Once station.toml's loader refuses inf it fails at load instead; either way serve must end.
-    """
+def test_serve_with_a_config_that_cannot_work_ends_with_one_line(tmp_path):
+    """``planning.margin_m = inf`` once failed in ``Station.start`` and left a dead dashboard running;
+    the loader now refuses it, and serve ends before any dashboard starts."""
     config = tmp_path / "station.toml"
     text = (ROOT / "station.toml").read_text()
     assert "margin_m = 0.005" in text
     config.write_text(text.replace("margin_m = 0.005", "margin_m = inf"))
     proc = smartpack("serve", "--config", str(config), "--port", "0", "--recordings", str(tmp_path / "rec"))
-    assert proc.returncode != 0
-    assert error_line(proc).startswith("smartpack serve: error: ")
+    assert proc.returncode == 2
+    assert error_line(proc) == f"smartpack serve: error: {config}: planning.margin_m must be finite, got inf"
     assert "Smart Pack dashboard" not in proc.stdout  # no URL of a dashboard that cannot work
+
+
+class _FailingContainerCamera(SimSource):
+    """A simulated station whose container camera fails in a way the Station does not handle (a
+    driver bug: not a SourceError), so ``Station.start`` raises."""
+
+    def container_frame(self):
+        raise RuntimeError("driver bug")
 
 
 def test_dashboard_start_raises_what_the_station_start_raised():
     cfg = StationConfig()
-    cfg = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, margin_m=math.inf))
-    dash = Dashboard(Station(cfg, SimSource(cfg, rng=0)), port=free_port())
+    dash = Dashboard(Station(cfg, _FailingContainerCamera(cfg, rng=0)), port=free_port())
     try:
-        with pytest.raises(OverflowError, match="infinity"):
+        with pytest.raises(RuntimeError, match="driver bug"):
             dash.start()
     finally:
         dash.stop()
