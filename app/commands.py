@@ -107,9 +107,11 @@ def run_serve(args: argparse.Namespace) -> int:
     from smartpack.session import Station
     from smartpack.station import load_config
 
+    if args.seed is not None and args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
     config = load_config(args.config)
-    # Bad input fails before the cameras open and the session folder exists.
-    get_planner(args.planner or config.planning.planner)
+    # Bad input fails before the cameras open and the session folder exists ("" is no planner either).
+    get_planner(config.planning.planner if args.planner is None else args.planner)
     check_listen(args.host, args.port)
     _warn_remote(args)
     source = open_source_from_args(args, config)

@@ -69,7 +69,8 @@ def test_a_container_too_large_for_memory_is_refused(capsys):
 def test_count_and_seed_flags_name_themselves(capsys):
     assert main(["demo", "--items", "0"]) == 2
     assert _one_line(capsys.readouterr().err) == "smartpack demo: error: --items must be at least 1, got 0"
-    for argv in (["demo", "--seed", "-1"], ["record", "--seed", "-1"], ["bench", "measure", "--seed", "-1"]):
+    for argv in (["demo", "--seed", "-1"], ["record", "--seed", "-1"], ["bench", "measure", "--seed", "-1"],
+                 ["serve", "--seed", "-1", "--no-record"]):
         assert main(argv) == 2
         assert "--seed must be >= 0, got -1" in _one_line(capsys.readouterr().err)
 
