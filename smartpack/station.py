@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 import tomli_w
+import tomlkit
+import tomlkit.exceptions
 
 from smartpack.geometry import Intrinsics, check_transform, make_T
 from smartpack.planning import get_planner
@@ -300,8 +302,43 @@ def load_config(path: str | Path | None) -> StationConfig:
     return loads_config(text, str(path))
 
 
+def _plain(value: Any) -> Any:
+    """``dataclasses.asdict`` output with tuples as lists, as TOML documents hold them."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _merge(table: Any, values: dict[str, Any]) -> None:
+    """Set ``values`` in a tomlkit table, leaving equal values (and their comments) as they are."""
+    for key, value in values.items():
+        if isinstance(value, dict) and isinstance(table.get(key), dict):
+            _merge(table[key], value)
+        elif key not in table or table[key] != value:
+            table[key] = value
+
+
+def _updated_toml(path: Path, config: StationConfig) -> str:
+    """``config`` as TOML, written into the existing file's text so that its comments and layout stay
+    (tomlkit); the plain ``to_toml`` when there is no readable file to update."""
+    try:
+        doc = tomlkit.parse(path.read_text(encoding="utf-8-sig"))
+    except (OSError, UnicodeDecodeError, tomlkit.exceptions.TOMLKitError):
+        return config.to_toml()
+    _merge(doc, _plain(dataclasses.asdict(config)))
+    text = tomlkit.dumps(doc)
+    try:
+        same = loads_config(text) == config
+    except ValueError:  # e.g. a key of another build's that this one does not know
+        same = False
+    return text if same else config.to_toml()
+
+
 def write_config(path: Path, config: StationConfig) -> Path | None:
-    """Write ``config`` to ``path`` atomically; the previous file is kept as ``path.bak-<UTC>``. The backup's path.
+    """Write ``config`` to ``path`` atomically, keeping the comments of the file it replaces; the previous
+    file is kept as ``path.bak-<UTC>``. The backup's path.
 
     Refuses the station.toml of a recorded session (a folder with a journal.jsonl): replay reads it.
     """
@@ -319,7 +356,7 @@ def write_config(path: Path, config: StationConfig) -> Path | None:
         shutil.copy2(path, backup)
     tmp = path.with_name(f".{path.name}.tmp")
     try:
-        tmp.write_text(config.to_toml())
+        tmp.write_text(_updated_toml(path, config))
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)

@@ -132,3 +132,22 @@ def test_a_recorded_sessions_station_toml_is_never_rewritten(tmp_path, capsys):
     assert "recordings stay as recorded" in capsys.readouterr().err
     assert (session / "station.toml").read_bytes() == before
     assert sorted(p.name for p in session.iterdir()) == ["container.db3", "journal.jsonl", "picker.db3", "station.toml"]
+
+
+def test_write_config_keeps_the_files_comments(tmp_path):
+    """calibrate/assortment --write update station.toml; an operator's notes in it stay."""
+    from smartpack.station import write_config
+
+    path = tmp_path / "station.toml"
+    path.write_text("# cell 3, left station\n" + DEFAULT_TOML.replace("[picker]\n", "[picker]\n# box of 2026-11-02\n"))
+    base = StationConfig()
+    cfg = dataclasses.replace(base, picker=dataclasses.replace(base.picker, z_picker_m=0.987),
+                              planning=dataclasses.replace(base.planning, goods_m=((0.07, 0.07, 0.2),)))
+    write_config(path, cfg)
+    text = path.read_text()
+    assert text.startswith("# cell 3, left station\n") and "[picker]\n# box of 2026-11-02\n" in text
+    assert load_config(path) == cfg
+    # A file this build cannot read as TOML is replaced whole (its backup keeps it).
+    path.write_text("not toml [")
+    write_config(path, base)
+    assert path.read_text() == DEFAULT_TOML and load_config(path) == base
