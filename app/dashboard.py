@@ -30,8 +30,9 @@ __all__ = ["Dashboard", "PROPOSAL_RGB", "check_listen", "start_guarded_server"]
 POLL_S = 0.5  # how often to look for an item while waiting for one
 
 
-def check_listen(host: str, port: int) -> None:
-    """Raise ValueError (one line) unless a server can listen on ``host:port`` now.
+def check_listen(host: str, port: int) -> int:
+    """The port a server can listen on at ``host`` now: ``port``, or for 0 the one the system chose.
+    Raises ValueError (one line) when none can.
 
     viser binds in its own thread and never reports failing: a bad port kills that thread, a host
     it cannot bind (or a taken port) sends it through the next 1000 ports, and ``ViserServer()``
@@ -39,14 +40,16 @@ def check_listen(host: str, port: int) -> None:
     calls: the same name resolution, every address of the host, the same socket options).
     """
 
-    async def bind_and_close() -> None:
+    async def bind_and_close() -> int:
         server = await asyncio.get_running_loop().create_server(asyncio.Protocol, host, port)
+        bound = server.sockets[0].getsockname()[1]
         server.close()
         await server.wait_closed()
+        return bound
 
     try:
         with ThreadPoolExecutor(max_workers=1) as pool:  # a thread of its own: the caller may run an event loop
-            pool.submit(lambda: asyncio.run(bind_and_close())).result()
+            return pool.submit(lambda: asyncio.run(bind_and_close())).result()
     except socket.gaierror as exc:
         raise ValueError(f"cannot listen on {host}:{port}: unknown host ({exc.strerror})") from None
     except (OSError, OverflowError) as exc:
@@ -60,7 +63,8 @@ def check_listen(host: str, port: int) -> None:
 
 def start_guarded_server(host: str, port: int, token: str, allowed_origins: tuple[str, ...]):
     """A viser server behind the access guard (``app.security``); ValueError when it cannot listen."""
-    check_listen(host, port)
+    # A concrete port for 0: the guard allows the Host header of the port it is given.
+    port = check_listen(host, port)
     policies: list[AccessPolicy] = []
 
     def policy_for_port(p: int) -> AccessPolicy:

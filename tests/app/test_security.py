@@ -95,3 +95,18 @@ def test_remote_review_requires_the_token_it_prints():
         assert get(review.url)[0] == 200
     finally:
         review.stop()
+
+
+def test_port_0_serves_on_the_port_the_system_chose():
+    """``--port 0`` (any free port): the guard once allowed only "127.0.0.1:0" as Host, so every
+    request was refused (403, unknown Host)."""
+    from app.dashboard import start_guarded_server
+
+    server = start_guarded_server("127.0.0.1", 0, "", ())
+    try:
+        port = server.get_port()
+        assert port != 0
+        status, _, body = get(f"http://127.0.0.1:{port}/")
+        assert status == 200 and b"<html" in body.lower()
+    finally:
+        server.stop()
