@@ -168,6 +168,9 @@ class StationView:
                 )
         if st.heightmap is not None:
             self.hm_img.image = scene.heightmap_image(st.heightmap, st.placement)
+        elif prev is not None and prev.heightmap is not None:  # the container camera was lost: its view is stale
+            self._remove("heightmap")
+            self.hm_img.image = np.zeros((200, 300, 3), np.uint8)
         self._draw_placed(st)
         p = st.placement
         if p:

@@ -302,6 +302,9 @@ class Station:
             hm = build_heightmap(frame, self.config)
         except (SourceError, ValueError) as exc:
             s.phase, s.message = CAMERA_LOST, f"container camera: {exc}"
+            # The container has changed since its last capture: that height map and the plan made on
+            # it are stale (a skip once planned the next item onto the spot of the one just placed).
+            s.heightmap, s.placement = None, None
             self._log("error", camera="container", message=str(exc))
             return False
         s.container_frame, s.heightmap = frame, hm
@@ -330,6 +333,8 @@ class Station:
             s.phase, s.placement = AWAIT_ITEM, None
             s.message = f"measurement {m.code}: {m.reason}"
             return
+        if s.heightmap is None and not self._capture_container():
+            return  # no plan without a current view of the container
         item = Item.from_measurement(m, s.item_name)
         t0 = time.perf_counter()
         p = self._plan(s.heightmap, item, self.config.planning, rng=self._rng_seed, goods=self.goods)

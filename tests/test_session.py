@@ -71,6 +71,23 @@ def test_lost_camera_then_retry(station):
     assert st.phase == PLANNED
 
 
+def test_nothing_is_planned_on_the_view_from_before_the_container_camera_was_lost(station):
+    """Skip after a lost container camera once planned the next item on the height map from before
+    the last placement: on the very spot of the item just placed, and Confirm accepted it."""
+    station.start()
+    station.source.unplugged = True
+    st = station.confirm(0)
+    assert st.phase == CAMERA_LOST and st.heightmap is None and st.placement is None
+    for act in (station.skip, station.skip, station.new_container, station.undo, station.retry):
+        st = act()
+        assert st.phase == CAMERA_LOST and st.placement is None, act.__name__
+        assert "is not awaiting confirmation" in station.confirm(st.step).message
+    assert len(station.state().placed) == 0  # undo took the first item out; nothing else went in
+    station.source.unplugged = False
+    st = station.retry()
+    assert st.phase == PLANNED and st.heightmap is not None
+
+
 def test_item_that_fits_nowhere(station):
     cfg = station.config
     big = CatalogItem("pallet-sized tray", 0.55, 0.35, 0.29)
