@@ -152,16 +152,31 @@ class Dashboard:
         gui = self.server.gui
         self.confirm_btn = None
         self._confirm_key: tuple[int, bool] | None = None
+        self._actions: list = []
+        self._actions_version: int | None = None
+        with self.view.controls:
+            self.retry_btn = gui.add_button("Retry", icon=viser.Icon.REFRESH, hint="Measure and plan again", order=5)
+        self._arm_confirm(0, False)
+        self._arm_actions(-1)
+        self.retry_btn.on_click(lambda _: self._run(self.station.retry))
+
+    def _arm_actions(self, version: int) -> None:
+        """New Skip, New container and Undo buttons for every state, bound to its version (as "Confirm
+        placed" is to its step): a double-click, or a second browser pressing at the same moment, acts
+        once; the press on the state that is gone is ignored (by viser, or refused by the Station)."""
+        if self._actions_version == version:
+            return
+        self._actions_version = version
+        for button in self._actions:
+            button.remove()
+        gui, seen = self.server.gui, None if version < 0 else version
         with self.view.controls:
             self.skip_btn = gui.add_button("Skip item", icon=viser.Icon.PLAYER_SKIP_FORWARD, order=2)
             self.new_btn = gui.add_button("New container", icon=viser.Icon.BOX, order=3)
             self.undo_btn = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, order=4)
-            self.retry_btn = gui.add_button("Retry", icon=viser.Icon.REFRESH, hint="Measure and plan again", order=5)
-        self._arm_confirm(0, False)
-        self.skip_btn.on_click(lambda _: self._run(self.station.skip))
-        self.new_btn.on_click(lambda _: self._run(self.station.new_container))
-        self.undo_btn.on_click(lambda _: self._run(self.station.undo))
-        self.retry_btn.on_click(lambda _: self._run(self.station.retry))
+        self._actions = [self.skip_btn, self.new_btn, self.undo_btn]
+        for button, command in zip(self._actions, (self.station.skip, self.station.new_container, self.station.undo)):
+            button.on_click(lambda _, command=command: self._run(command, seen))
 
     def _capture_container(self):
         # On the station's worker, so the capture never races the station for the camera.
@@ -206,6 +221,7 @@ class Dashboard:
             with self.server.atomic():
                 self.view.draw(state, previous)
                 self._arm_confirm(state.step, state.phase == PLANNED)
+                self._arm_actions(state.version)
         fresh_error = previous is None or previous.phase != state.phase or previous.message != state.message
         if fresh_error and state.phase in (NO_PLACEMENT, CAMERA_LOST, AWAIT_ITEM) and state.message:
             if state.phase != AWAIT_ITEM or (state.measurement is not None and state.measurement.code != 0):

@@ -228,9 +228,10 @@ class Station:
         with self._lock:
             s = self._s
             if step != s.step or s.phase != PLANNED or not s.placement:
-                s.message = f"step {step} is not awaiting confirmation (current step {s.step}, {s.phase})"
                 self._log("confirm_refused", step=step, current_step=s.step, phase=s.phase)
-                return self._changed()
+                # Said to the caller only: on the screens the operator's instruction stays (a double-click).
+                return replace(self.state(), message=f"step {step} is not awaiting confirmation "
+                                                     f"(current step {s.step}, {s.phase})")
             p = s.placement
             self._simulated_operator("place", p)
             placed = PlacedItem(s.step, s.item_name, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.h_thres_m, p.yaw_rad)
@@ -241,18 +242,33 @@ class Station:
             s.need_item = True
             return self._container_changed(f"step {placed.step} confirmed ({placed.name or 'item'})")
 
-    def skip(self) -> StationState:
-        """Set the held item aside and present the next one."""
+    def _stale(self, command: str, seen_version: int | None) -> bool:
+        """A command pressed on a state that has changed since (a double-click, a second browser):
+        journalled and ignored."""
+        if seen_version is None or seen_version == self._version:
+            return False
+        self._log(f"{command}_refused", seen_version=seen_version, version=self._version, step=self._s.step)
+        return True
+
+    def skip(self, seen_version: int | None = None) -> StationState:
+        """Set the held item aside and present the next one. ``seen_version``: the ``StationState.version``
+        the operator acted on; a press on an older state changes nothing (as for ``confirm``)."""
         with self._lock:
+            if self._stale("skip", seen_version):
+                return self.state()
             skipped = self._s.item_name or "item"
             self._log("skip", step=self._s.step, name=self._s.item_name)
             self._next_item()
             self._s.message = f"skipped {skipped}. {self._s.message}"
             return self._changed()
 
-    def new_container(self) -> StationState:
-        """Close this container and start an empty one; the held item is planned again."""
+    def new_container(self, seen_version: int | None = None) -> StationState:
+        """Close this container and start an empty one; the held item is planned again.
+
+        ``seen_version``: as for ``skip``."""
         with self._lock:
+            if self._stale("new_container", seen_version):
+                return self.state()
             s = self._s
             self._log("new_container", closed=s.container, occupancy=self._occupancy(), items=len(s.placed))
             self._simulated_operator("new_container")
@@ -260,9 +276,13 @@ class Station:
             s.placed.clear()
             return self._container_changed(f"container {s.container} started")
 
-    def undo(self) -> StationState:
-        """Take the last confirmed item back out; the held item is planned again."""
+    def undo(self, seen_version: int | None = None) -> StationState:
+        """Take the last confirmed item back out; the held item is planned again.
+
+        ``seen_version``: as for ``skip``."""
         with self._lock:
+            if self._stale("undo", seen_version):
+                return self.state()
             s = self._s
             if not s.placed:
                 s.message = "nothing to undo in this container"

@@ -88,6 +88,22 @@ def test_nothing_is_planned_on_the_view_from_before_the_container_camera_was_los
     assert st.phase == PLANNED and st.heightmap is not None
 
 
+def test_skip_undo_new_container_pressed_on_an_older_state_change_nothing(station):
+    """A double-click on Undo took two items out; two browsers pressing Skip skipped an item nobody saw."""
+    station.start()
+    station.confirm(0)
+    seen = station.confirm(1)
+    assert len(seen.placed) == 2
+    first = station.undo(seen.version)
+    assert len(first.placed) == 1
+    for press in (station.undo, station.skip, station.new_container):
+        st = press(seen.version)  # the second press of the double-click: the state it was pressed on is gone
+        assert st.version == first.version and len(st.placed) == 1 and st.container == 1, press.__name__
+    st = station.skip(first.version)
+    assert st.version > first.version and "skipped" in st.message
+    assert station.undo().placed == ()  # without a version (the CLI's automatic operator): always acts
+
+
 def test_item_that_fits_nowhere(station):
     cfg = station.config
     big = CatalogItem("pallet-sized tray", 0.55, 0.35, 0.29)

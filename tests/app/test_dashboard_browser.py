@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 
@@ -106,32 +107,43 @@ def test_foreign_origin_websocket_is_refused(dashboard):
         assert ws.response.status_code == 101  # the handshake went through
 
 
-def test_a_stale_press_cannot_confirm_the_next_step(dashboard):
-    """A client that still shows step 0's button (its updates are late) presses it after another
-    client's confirmation moved the station to step 1: step 1 stays unconfirmed. The same message
-    for the current button does confirm, so the press itself gets through."""
-    import msgspec
+@contextlib.contextmanager
+def raw_client(dash):
+    """A websocket client of the dashboard that can press any button by its uuid, stale ones too."""
     import viser
-    from viser._messages import GuiUpdateMessage, ViewerCameraMessage
-
-    dash = dashboard
-    wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
-    stale_uuid = dash.confirm_btn._impl.uuid
-
-    def send(ws, message) -> None:
-        ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
-
-    def press(ws, uuid: str) -> None:
-        send(ws, GuiUpdateMessage(uuid, {"value": True}))
+    from viser._messages import ViewerCameraMessage
 
     with websockets.sync.client.connect(
         f"ws://127.0.0.1:{dash.port}/", origin=f"http://127.0.0.1:{dash.port}",
         subprotocols=[f"viser-v{viser.__version__}"], max_size=None, open_timeout=10,
     ) as ws:
         # viser counts a client as connected once it has reported its camera.
-        send(ws, ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 1.0, 0.01, 100.0, 480, 640,
-                                     (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)))
+        _send(ws, ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 1.0, 0.01, 100.0, 480, 640,
+                                      (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)))
         wait_for(lambda: len(dash.server.get_clients()) == 1, what="the raw client to register")
+        yield ws
+
+
+def _send(ws, message) -> None:
+    import msgspec
+
+    ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
+
+
+def press(ws, uuid: str) -> None:
+    from viser._messages import GuiUpdateMessage
+
+    _send(ws, GuiUpdateMessage(uuid, {"value": True}))
+
+
+def test_a_stale_press_cannot_confirm_the_next_step(dashboard):
+    """A client that still shows step 0's button (its updates are late) presses it after another
+    client's confirmation moved the station to step 1: step 1 stays unconfirmed. The same message
+    for the current button does confirm, so the press itself gets through."""
+    dash = dashboard
+    wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
+    stale_uuid = dash.confirm_btn._impl.uuid
+    with raw_client(dash) as ws:
         dash._run(dash.station.confirm, 0).result()  # the other client's confirmation
         wait_for(lambda: dash._shown.step == 1 and dash._shown.phase == PLANNED, what="step 1 planned")
         press(ws, stale_uuid)
@@ -140,3 +152,25 @@ def test_a_stale_press_cannot_confirm_the_next_step(dashboard):
         assert [e["step"] for e in journal(dash) if e["event"] == "confirm"] == [0]
         press(ws, dash.confirm_btn._impl.uuid)
         wait_for(lambda: dash.station.state().step == 2, what="the current button's confirmation")
+
+
+def test_a_double_press_on_undo_takes_one_item_out(dashboard):
+    """A double-click on Undo once emptied the container, two presses on Skip skipped an item nobody
+    saw: Skip, New container and Undo act on the state they were pressed on, once."""
+    dash = dashboard
+    wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
+    for step in (0, 1):
+        dash._run(dash.station.confirm, step).result()
+    wait_for(lambda: dash._shown.step == 2 and len(dash._shown.placed) == 2, what="two items placed")
+    with raw_client(dash) as ws:
+        undo, skip = dash.undo_btn._impl.uuid, dash.skip_btn._impl.uuid
+        press(ws, undo)
+        press(ws, undo)  # the double-click's second press
+        wait_for(lambda: len(dash.station.state().placed) == 1, what="the first undo")
+        press(ws, skip)  # pressed on the state before the undo
+        time.sleep(3)  # any second undo or the skip would have been processed by now
+        assert len(dash.station.state().placed) == 1
+        events = [e["event"] for e in journal(dash)]
+        assert events.count("undo") == 1 and events.count("skip") == 0
+        press(ws, dash.undo_btn._impl.uuid)  # the current button does act
+        wait_for(lambda: len(dash.station.state().placed) == 0, what="the current button's undo")
