@@ -38,6 +38,7 @@ class _Frames:
 
     def __init__(self, path: Path, warnings: list[str]):
         self._packed: list[tuple] = []  # (zlib bytes, frame metadata, intrinsics)
+        self._name, self._warnings, self._short = path.name, warnings, False
         if not path.exists():
             return
         try:
@@ -51,7 +52,13 @@ class _Frames:
         return len(self._packed)
 
     def get(self, index: int | None) -> DepthFrame | None:
-        if index is None or not (0 <= index < len(self._packed)):
+        if index is None:
+            return None
+        if not 0 <= index < len(self._packed):
+            if not self._short:  # once: a missing, empty or short recording shows as blank views
+                self._short = True
+                self._warnings.append(f"{self._name}: the journal names frame {index}, the recording holds "
+                                      f"{len(self._packed)} frames (missing or damaged?)")
             return None
         data, (scale, ts, serial, number), K = self._packed[index]
         raw = np.frombuffer(zlib.decompress(data), np.uint16).reshape(K.height, K.width)
