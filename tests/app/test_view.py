@@ -7,25 +7,15 @@ import numpy as np
 from app.dashboard import start_guarded_server
 from app.view import StationView
 from smartpack.session import CAMERA_LOST, PLANNED, Station
-from smartpack.sources.base import SourceError
-from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
-
-
-class UnpluggableSource(SimSource):
-    unplugged = False
-
-    def container_frame(self):
-        if self.unplugged:
-            raise SourceError("no frame for 5 s (unplugged?)")
-        return super().container_frame()
+from tests.test_session import FlakySource
 
 
 def test_no_proposal_is_shown_while_the_container_camera_is_lost():
     """The last proposal and the height map from before the loss stayed on screen: the operator
     could take them for the current plan."""
     cfg = StationConfig()
-    station = Station(cfg, UnpluggableSource(cfg, rng=5))
+    station = Station(cfg, FlakySource(cfg, rng=5))
     server = start_guarded_server("127.0.0.1", 0, "", ())
     try:
         view = StationView(server, cfg)
