@@ -15,6 +15,8 @@ def rs():
     try:
         import pyrealsense2
     except ImportError as exc:
+        if exc.__context__ is not None and isinstance(exc.__context__, KeyboardInterrupt):
+            raise KeyboardInterrupt from None  # Ctrl-C during the import: pybind11 reports "initialization failed"
         if "libusb" in str(exc):
             hint = "the system library libusb-1.0 is missing: sudo apt-get install libusb-1.0-0"
         else:
