@@ -15,7 +15,10 @@ with no feasible placement that is tall (190 mm or more: bottles and litre carto
 crate's lowest 110 mm) or any item is set aside instead of closing the container, and ten such
 items in a row close it (``pack_container(set_aside=...)``). ``--top-rule paper`` lets items stick
 out of the top, as the paper's section 5.2 does; ``--faces any`` lets the operator lay each item on
-any face (the planner plans each and keeps its lowest cost). Both are analyses too.
+any face (the planner plans each and keeps its lowest cost). ``--order height|volume`` packs each
+catalog container offline: a whole order of ``ORDER_ITEMS`` items, known in advance and sorted
+(tallest or largest first), every item tried and those that do not fit set aside. These are
+analyses too: they bound what an online planner could pack, not what the station does.
 
     .venv/bin/python benchmarks/bench_plan.py --catalog-containers 10 --rs-sequences 100 --out bench_plan.json
 """
@@ -43,6 +46,11 @@ from smartpack.station import StationConfig
 
 TALL_M = 0.190  # --set-aside tall: goods this tall need a rest height of at most 110 mm in the crate
 SET_ASIDE = {"none": None, "tall": lambda item: item.d_m >= TALL_M, "any": lambda item: True}
+ORDER_ITEMS = 120  # --order: items per offline order, over 1.5 crates' volume of catalog goods (1.17 L each)
+ORDERS = {  # --order: the sort key of an offline order (largest first)
+    "height": lambda item: (item.d_m, item.w_m * item.h_m),
+    "volume": lambda item: item.w_m * item.h_m * item.d_m,
+}
 PAPER = {"occupancy_mean": 0.632, "decision_ms_mean": 293.5, "decision_ms_max": 346.7}  # Table 2
 
 
@@ -85,7 +93,7 @@ def with_depth_mode(config: StationConfig, mode: str) -> StationConfig:
 
 def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool,
                  depth_mode: str = "1280x720", catalog_sensing: str = "rendered", set_aside: str = "none",
-                 top_rule: str = "item", faces: str = "held") -> dict:
+                 top_rule: str = "item", faces: str = "held", order: str = "arrival") -> dict:
     cv2.setNumThreads(1)  # one core per workload: decision times comparable, CPU time = the decision's
     camera_model = None
     base = with_depth_mode(StationConfig(), depth_mode)
@@ -117,13 +125,20 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         occ, inside, dec, cpu, hmt, placed, reasons, unstable, aside = [], [], [], [], [], [], [], 0, 0
         for c, ss in enumerate(streams):
             items_ss, run_ss = ss.spawn(2)
+            offline = {}
             if name == "catalog":
                 items = catalog_stream(np.random.default_rng(items_ss), size)
+                if order != "arrival":  # offline: the whole order sorted, every item tried, the rest set aside
+                    order_items = [next(items) for _ in range(ORDER_ITEMS)]
+                    items = sorted(order_items, key=ORDERS[order], reverse=True)
+                    offline = {"set_aside": SET_ASIDE["any"], "set_aside_in_a_row": ORDER_ITEMS + 1,
+                               "order_known": variant != "blind"}
+                    run_goods = ()  # told the order instead (order_known), unless blind
             else:
                 items = random_cube_items(200, np.random.default_rng(items_ss))
             r = pack_container(items, run_config, planner, operator=operator, sensing=sensing, goods=run_goods,
                                rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model,
-                               set_aside=SET_ASIDE[set_aside], top_rule=top_rule, faces=faces)
+                               **({"set_aside": SET_ASIDE[set_aside]} | offline), top_rule=top_rule, faces=faces)
             occ.append(r.occupancy)
             inside.append(volume_inside(r.boxes, size) / (size[0] * size[1] * size[2]))
             dec.extend(r.decision_s)
@@ -153,7 +168,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
     if camera_model is not None:
         sensing = "rendered (artefact-free camera)"
     return {"containers": n, "sensing": sensing, "depth_mode": depth_mode, "set_aside": set_aside, "top_rule": top_rule,
-            "faces": faces,
+            "faces": faces, "order": order if name == "catalog" else "arrival",
             "container_mm": [round(v * 1e3) for v in size],
             "margin_mm": config.planning.margin_m * 1e3, "error_mm": operator.error_m * 1e3,
             "error_deg": math.degrees(operator.error_rad), "resolution_mm": resolution_m * 1e3,
@@ -173,9 +188,13 @@ def markdown(results: dict) -> str:
                      + ("" if w.get("top_rule", "item") == "item" else
                         "; analysis, not the benchmark: the paper's top rule (items may stick out of the top)")
                      + ("" if w.get("faces", "held") == "held" else
-                        "; analysis, not the benchmark: items may be laid on any face"))
+                        "; analysis, not the benchmark: items may be laid on any face")
+                     + ("" if w.get("order", "arrival") == "arrival" else
+                        f"; analysis, not the benchmark: offline, orders of {ORDER_ITEMS} items sorted by "
+                        f"{w['order']}, what does not fit set aside"))
         paper_top = w.get("top_rule", "item") == "paper"
-        analysis = w.get("set_aside", "none") != "none" or paper_top or w.get("faces", "held") != "held"
+        offline = w.get("order", "arrival") != "arrival"
+        analysis = w.get("set_aside", "none") != "none" or paper_top or w.get("faces", "held") != "held" or offline
         lines.append("")
         lines.append("| planner | occupancy mean | std | min | max | decision ms mean | std | min | max | median |"
                      " CPU ms median | items/container | would tip |" + (" set aside/container |" if analysis else "")
@@ -225,6 +244,10 @@ def main(argv=None) -> int:
     parser.add_argument("--faces", choices=FACES, default="held",
                         help="analysis: any = the operator may lay each item on any face, the planner picks "
                              "(default held: as held, as the station places them)")
+    parser.add_argument("--order", choices=("arrival", *ORDERS), default="arrival",
+                        help=f"analysis: pack each catalog container offline from a known order of {ORDER_ITEMS} "
+                             "items sorted tallest (height) or largest (volume) first, setting aside what does not "
+                             "fit (default arrival: online, the benchmark)")
     parser.add_argument("--resolution-mm", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write all results as JSON here")
@@ -248,7 +271,7 @@ def main(argv=None) -> int:
                            "python": platform.python_version()},
                "seed": args.seed, "workloads": {}}
     jobs = [(name, pl, n, args.seed, args.resolution_mm / 1e3, not args.quiet, args.depth_mode, args.catalog_sensing,
-             args.set_aside, args.top_rule, args.faces)
+             args.set_aside, args.top_rule, args.faces, args.order)
             for name, pl, n in (("catalog", planners, args.catalog_containers), ("rs", rs_planners, args.rs_sequences))
             if n > 0]
     if args.jobs > 1 and len(jobs) > 1:

@@ -21,3 +21,14 @@ def test_every_planner_gets_the_same_sequences():
     a, b = alone["planners"]["dbl"], after["planners"]["dbl"]
     assert a["occupancy_per_container"] == b["occupancy_per_container"]
     assert a["closed"] == b["closed"]
+
+
+def test_an_offline_order_tries_every_item_of_it_largest_first():
+    bench = load_bench()
+    out = bench.run_workload("catalog", ["dbl"], 1, seed=5, resolution_m=0.004, progress=False,
+                             catalog_sensing="ideal", order="volume")
+    r = out["planners"]["dbl"]
+    assert out["order"] == "volume"
+    # Every item of the order is either packed or set aside: none closes the container early.
+    assert r["items_placed"]["mean"] + r["set_aside_per_container"] == bench.ORDER_ITEMS
+    assert r["closed"] == ["no more items"]

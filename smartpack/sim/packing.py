@@ -94,6 +94,7 @@ def pack_container(
     order_known: bool = False,
     top_rule: str = "item",
     faces: str = "held",
+    set_aside_in_a_row: int = SET_ASIDE_IN_A_ROW,
 ) -> ContainerResult:
     """Pack ``items`` in arrival order until one has no feasible placement (no skipping, unless ``set_aside``).
 
@@ -116,7 +117,7 @@ def pack_container(
             (``smartpack simulate --items``): the planner is told the items still to come, not ``goods``.
         set_aside: for analysis only (``benchmarks/bench_plan.py --set-aside``), never on the station: an item
             with no feasible placement for which this is true is set aside, not counted, and packing
-            goes on; ``SET_ASIDE_IN_A_ROW`` such items in a row close the container.
+            goes on; ``set_aside_in_a_row`` such items in a row close the container.
         top_rule: ``"item"`` (the issue's rule): the item's top must stay under H_max. ``"paper"``,
             for analysis only (``bench_plan.py --top-rule paper``): the paper's section 5.2, "packed
             until h_thres >= H_max": an item is feasible while it rests below H_max, its top may
@@ -181,7 +182,7 @@ def pack_container(
         decisions_cpu.append(c2 - c1)
         if on_heightmap is not None:
             on_heightmap(hm, p)
-        if not p and set_aside is not None and set_aside(item) and in_a_row + 1 < SET_ASIDE_IN_A_ROW:
+        if not p and set_aside is not None and set_aside(item) and in_a_row + 1 < set_aside_in_a_row:
             skipped, in_a_row = skipped + 1, in_a_row + 1
             continue
         if not p:
