@@ -18,6 +18,7 @@ import socket
 import numpy as np
 
 from app.scene import colors_by_height, container_cloud, container_outline_segments, yaw_quaternion
+from smartpack.recording import session_end_text
 from smartpack.station import StationConfig
 
 STEP_S = 1.0  # player time per placement
@@ -69,7 +70,7 @@ def _panel(summary: dict) -> str:
 <details open><summary><b>Smart Pack session {html.escape(summary['session'])}</b></summary>
 source {html.escape(str(summary['source']))},
 planner {html.escape(str(summary['planner']))}, {summary['events']} events,
-{'ended cleanly' if summary['ended_cleanly'] else 'no session_end (killed or still running)'}<br>
+{html.escape(session_end_text(summary['ended_cleanly'], summary.get('end_error')))}<br>
 measurement median {t['measurement']['median_ms']} ms, decision median {t['decision']['median_ms']} ms,
 step median {t['step']['median_ms']} ms
 {warn}

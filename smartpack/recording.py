@@ -421,22 +421,63 @@ class SessionRecorder:
         rec = self._recordings.get(camera)
         return rec.frames_written if rec else 0
 
-    def close(self) -> None:
-        """Log ``session_end`` and close the files (idempotent)."""
+    def close(self, error: BaseException | str | None = None) -> None:
+        """Log ``session_end`` and close the files (idempotent).
+
+        Args:
+            error: what ended the session, when an error did (an exception or a one-line message);
+                ``session_end`` then carries it as ``error``. None: a clean end.
+        """
         with self._lock:
             if self._fd is None:
                 return
-            self._log("session_end", {"frames": {c: self.frames_written(c) for c in CAMERAS}})
-            for rec in self._recordings.values():
-                rec.close()
-            os.close(self._fd)
-            self._fd = None
+            fields: dict[str, Any] = {"frames": {c: self.frames_written(c) for c in CAMERAS}}
+            if error is not None:
+                fields["error"] = error_text(error)
+            try:
+                self._log("session_end", fields)
+            finally:  # a full disk may refuse even this line: the files are closed all the same
+                for rec in self._recordings.values():
+                    rec.close()
+                os.close(self._fd)
+                self._fd = None
 
     def __enter__(self) -> SessionRecorder:
         return self
 
     def __exit__(self, exc_type: type | None, exc: BaseException | None, tb: TracebackType | None) -> None:
-        self.close()
+        # An exception ends the session on an error; Ctrl-C (not an Exception) is the operator stopping it.
+        self.close(error=exc if isinstance(exc, Exception) else None)
+
+
+def error_text(error: BaseException | str) -> str:
+    """One line saying what ended a session: an OSError as the command line says it (``strerror: filename``),
+    another exception with its type (``RuntimeError: driver bug``)."""
+    if isinstance(error, str):
+        text = error
+    elif isinstance(error, OSError) and error.strerror:
+        text = f"{error.strerror}: {error.filename}" if error.filename else error.strerror
+    else:
+        text = f"{type(error).__name__}: {error}"
+    return " ".join(text.split())
+
+
+def session_end(records: list[dict]) -> tuple[bool, str | None]:
+    """(the journal ends with a clean ``session_end``, the error its ``session_end`` names or None).
+
+    Journals written before ``session_end`` had ``error`` end cleanly whenever they have a ``session_end``.
+    """
+    end = records[-1] if records and records[-1].get("event") == "session_end" else None
+    error = end.get("error") if end is not None else None
+    error = str(error) if error not in (None, "") else None
+    return end is not None and error is None, error
+
+
+def session_end_text(ended_cleanly: bool, error: str | None) -> str:
+    """How a session ended, in words (``session_end``'s result)."""
+    if error:
+        return f"ended on an error: {error}"
+    return "ended cleanly" if ended_cleanly else "no session_end (still running, or killed)"
 
 
 # --- The journal's event fields (docs/recordings.md) -------------------------------------------

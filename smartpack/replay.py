@@ -23,7 +23,7 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import measure_object
 from smartpack.planning import get_planner
 from smartpack.planning.cost import Item
-from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal
+from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal, session_end
 from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
 from smartpack.station import StationConfig, load_config
 
@@ -72,7 +72,9 @@ class ReplayReport:
     """The first event that could not be replayed (a damaged journal line, no journal header, a missing or
     unreadable frame); None when every event was replayed."""
     ended_cleanly: bool = False
-    """The journal ends with ``session_end`` (the recorder was closed, not killed)."""
+    """The journal ends with ``session_end`` and that names no error (the recorder was closed, not killed)."""
+    end_error: str | None = None
+    """What ended the session when an error did (``session_end``'s ``error``)."""
     replay_s: float = 0.0
     frame_read_s: float = 0.0
     decisions: list[dict] = field(default_factory=list)
@@ -93,6 +95,7 @@ class ReplayReport:
             "plans": self.plans, "differences": [str(d) for d in self.differences],
             "notes": [str(d) for d in self.notes], "warnings": self.warnings,
             "stopped_at_seq": self.stopped_at_seq, "ended_cleanly": self.ended_cleanly,
+            "end_error": self.end_error,
             "replay_s": round(self.replay_s, 4), "frame_read_s": round(self.frame_read_s, 4),
         }
 
@@ -261,7 +264,7 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
     records, warnings = read_journal(session / "journal.jsonl")
     config = load_session_config(session)
     report = ReplayReport(session, events=len(records), warnings=list(warnings))
-    report.ended_cleanly = bool(records) and records[-1]["event"] == "session_end"
+    report.ended_cleanly, report.end_error = session_end(records)
     if warnings and TORN_LINE not in warnings[0]:
         report.stopped_at_seq = len(records)  # a damaged line; a torn last line is an event a kill cut short
     header = records[0] if records else {}

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smartpack.recording import read_journal
+from smartpack.recording import read_journal, session_end
 
 CSV_COLUMNS = (
     "step", "container", "name", "code", "w_mm", "h_mm", "d_mm", "phi_deg", "planner", "ok", "x_mm", "y_mm",
@@ -114,12 +114,14 @@ def session_summary(session: str | Path) -> dict:
     if end is not None:
         for cam, n in (end.get("frames") or {}).items():
             frames.setdefault(cam, {})["frames"] = n
+    ended_cleanly, end_error = session_end(records)
     return {
         "session": session.name,
         "source": start.get("source"),
         "planner": start.get("planner"),
         "events": len(records),
-        "ended_cleanly": end is not None,
+        "ended_cleanly": ended_cleanly,
+        "end_error": end_error,
         "duration_s": round(records[-1]["t"] - t0, 3) if records else 0.0,
         "warnings": warnings,
         "items": items,

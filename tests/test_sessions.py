@@ -123,6 +123,19 @@ def test_existing_session_is_never_overwritten(tmp_path, config):
     assert (tmp_path / "same" / "journal.jsonl").read_bytes() == before
 
 
+def test_a_session_ended_by_an_exception_says_so_in_session_end(tmp_path, config):
+    with pytest.raises(RuntimeError), SessionRecorder(tmp_path, "err", config) as rec:
+        rec.log("session_start", source="sim")
+        raise RuntimeError("driver bug\non two lines")
+    end = events(rec.path, "session_end")[0]
+    assert end["error"] == "RuntimeError: driver bug on two lines"
+    with pytest.raises(KeyboardInterrupt), SessionRecorder(tmp_path, "ctrl-c", config):
+        raise KeyboardInterrupt  # the operator stopping it: a clean end
+    assert "error" not in events(tmp_path / "ctrl-c", "session_end")[0]
+    report = replay_session(rec.path)
+    assert not report.ended_cleanly and report.end_error == "RuntimeError: driver bug on two lines"
+
+
 # --- replay -----------------------------------------------------------------------------------
 
 

@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from smartpack.planning import get_planner
-    from smartpack.recording import resolve_session
+    from smartpack.recording import resolve_session, session_end_text
     from smartpack.replay import replay_session
 
     if args.planner is not None:
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"difference: {d}")
         for d in report.notes:
             print(f"note: {d} (the placement is as recorded)")
-        state = "ended cleanly" if report.ended_cleanly else "no session_end (still running, or killed)"
+        state = session_end_text(report.ended_cleanly, report.end_error)
         verdict = f"{len(report.differences)} difference(s)" if report.differences else "no difference"
         if not report.complete:
             verdict += f" in what was replayed; stopped at seq {report.stopped_at_seq}, the rest is not checked"
