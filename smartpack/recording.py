@@ -23,6 +23,7 @@ import json
 import math
 import os
 import re
+import resource
 import shutil
 import sqlite3
 import threading
@@ -169,11 +170,25 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+_FRAMES_ROOM = 64 * 2**20  # bytes: a few frames' room (a 1280 x 720 z16 frame is 1.8 MB before compression)
+
+
+def _no_room(path: Path, needed_bytes: int = _FRAMES_ROOM) -> OSError | None:
+    """The OSError behind a recording write that failed for want of room, or None: a full disk, or a file
+    size limit (``ulimit -f``; the SDK then writes nothing and SQLite says only "disk I/O error")."""
+    if shutil.disk_usage(path.parent).free < _FRAMES_ROOM:
+        return OSError(errno.ENOSPC, "no space left on the device to record a frame", str(path.parent))
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    size = path.stat().st_size if path.exists() else 0
+    if limit != resource.RLIM_INFINITY and size + needed_bytes > limit:
+        return OSError(errno.EFBIG, f"the file size limit ({limit} bytes, ulimit -f) leaves no room to record a frame",
+                       str(path))
+    return None
+
+
 def _no_frame_written(segment: Path) -> Exception:
     """The error for a segment the SDK left without a frame: on a full disk it fails silently."""
-    if shutil.disk_usage(segment.parent).free < 64 * 2**20:  # less than a few frames' room
-        return OSError(errno.ENOSPC, "no space left on the device to record a frame", str(segment.parent))
-    return RuntimeError(f"{segment}: the SDK wrote no frame into the segment")
+    return _no_room(segment) or RuntimeError(f"{segment}: the SDK wrote no frame into the segment")
 
 
 class DurableRecording:
@@ -281,8 +296,12 @@ class DurableRecording:
                 [(self._topics[name], ts - seg_lo + start_ns, data) for name, ts, data in rows],
             )
             db.execute("commit")
-        except BaseException:
-            db.execute("rollback")
+        except BaseException as exc:
+            if db.in_transaction:  # SQLite rolls back by itself on a full disk; a second rollback would hide why
+                db.execute("rollback")
+            room = _no_room(self.path, sum(len(d) for _, _, d in rows)) if isinstance(exc, sqlite3.Error) else None
+            if room is not None:
+                raise room from exc
             raise
         self._last_ns = start_ns + seg_hi - seg_lo
 

@@ -4,6 +4,7 @@ Each case was found by trying the commands as a user would; before its fix it ga
 ran forever or left an empty session behind.
 """
 
+import json
 from pathlib import Path
 
 from smartpack.cli import main
@@ -49,7 +50,11 @@ def test_record_stops_when_nothing_can_be_measured(tmp_path, capsys):
     assert main(["record", "--steps", "1", "--recordings", str(rec), "--session", "s", "--config", str(cfg),
                  "--quiet"]) == 1
     assert f"stopped: {MAX_SKIPS} items in a row could not be measured" in capsys.readouterr().err
-    assert (rec / "s" / "journal.jsonl").read_text().count('"event":"skip"') == MAX_SKIPS
+    journal = (rec / "s" / "journal.jsonl").read_text()
+    assert journal.count('"event":"skip"') == MAX_SKIPS
+    end = json.loads(journal.splitlines()[-1])
+    assert end["event"] == "session_end"
+    assert end["error"].startswith(f"{MAX_SKIPS} items in a row could not be measured")
 
 
 def test_record_from_playback_that_records_no_step_fails(tmp_path, capsys):

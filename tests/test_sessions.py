@@ -136,6 +136,43 @@ def test_a_session_ended_by_an_exception_says_so_in_session_end(tmp_path, config
     assert not report.ended_cleanly and report.end_error == "RuntimeError: driver bug on two lines"
 
 
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_record_on_a_file_size_limit_ends_on_the_error_and_replay_and_export_say_so(tmp_path):
+    """``smartpack record`` on a full disk stopped with one line (exit 2) but journalled ``session_end`` as
+    on a clean end, and replay and export said "ended cleanly". A file size limit (``ulimit -f``) makes
+    the recording's writes fail as a full disk does, with no root and no small file system: here the
+    second picker frame does not fit."""
+    limit = 700_000
+    code = (f"import resource, sys; resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit})); "
+            "from smartpack.cli import main; sys.exit(main(sys.argv[1:]))")
+    proc = subprocess.run([sys.executable, "-c", code, "record", "--steps", "5", "--seed", "1", "--quiet",
+                           "--recordings", str(tmp_path), "--session", "full"], cwd=REPO, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
+    message = proc.stderr.strip().removeprefix("smartpack record: error: ")
+    assert message.startswith(f"the file size limit ({limit} bytes, ulimit -f) leaves no room"), message
+    session = tmp_path / "full"
+    records = read_journal(session / "journal.jsonl")[0]
+    assert records[-1]["event"] == "session_end" and records[-1]["error"] == message
+
+    def cli(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "smartpack.cli", *args], cwd=REPO, capture_output=True,
+                              text=True, timeout=120)
+
+    out = cli("replay", str(session), "--check")
+    assert out.returncode == 0, out.stderr  # what was recorded replays as recorded
+    assert f"(ended on an error: {message})" in out.stdout and "ended cleanly" not in out.stdout
+    out = cli("export", str(session), "--out", str(tmp_path / "review"))
+    assert out.returncode == 0, out.stderr
+    summary = json.loads((tmp_path / "review" / "full.json").read_text())
+    assert not summary["ended_cleanly"] and summary["end_error"] == message
+    page = (tmp_path / "review" / "full.html").read_text()
+    assert "ended on an error: " in page and "ended cleanly" not in page
+
+
 # --- replay -----------------------------------------------------------------------------------
 
 

@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         source.close()
         raise
     print(recorder.path, flush=True)
-    code = 0
+    code, error = 0, None  # error: what stopped the session, when something did (session_end says it)
     try:
         station = Station(config, source, recorder, planner=args.planner, rng=args.seed)
         state = station.start()
@@ -69,10 +69,11 @@ def run(args: argparse.Namespace) -> int:
                 print(f"smartpack record: stopped: {state.message}", file=sys.stderr)
                 # The end of a playback ends the session; one that recorded nothing is an error (swapped files?).
                 code = 1 if args.source != "playback" or state.step == 0 else 0
+                error = state.message if code else None
                 break
             elif skips >= MAX_SKIPS:
-                print(f"smartpack record: stopped: {skips} items in a row could not be measured ({state.message})",
-                      file=sys.stderr)
+                error = f"{skips} items in a row could not be measured ({state.message})"
+                print(f"smartpack record: stopped: {error}", file=sys.stderr)
                 code = 1
                 break
             else:
@@ -83,7 +84,12 @@ def run(args: argparse.Namespace) -> int:
                     state = station.retry()
         if not args.quiet:
             print(f"recorded {state.step} steps in {recorder.path}", flush=True)
+    except Exception as exc:  # a full disk, a driver bug: the journal says the session ended on it
+        error = exc
+        raise
     finally:
-        recorder.close()
-        source.close()
+        try:
+            recorder.close(error=error)
+        finally:
+            source.close()
     return code
