@@ -115,23 +115,31 @@ def run_serve(args: argparse.Namespace) -> int:
     check_listen(args.host, args.port)
     _warn_remote(args)
     source = open_source_from_args(args, config)
-    recorder = _open_recorder(args, config)
-    station = Station(config, source, recorder, planner=args.planner)
-
-    dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
-                     allowed_origins=tuple(args.allow_origin), config_path=args.config)
+    recorder = dash = None
     try:
+        recorder = _open_recorder(args, config)
+        station = Station(config, source, recorder, planner=args.planner)
+        dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
+                         allowed_origins=tuple(args.allow_origin), config_path=args.config)
         try:
             dash.start()
         except Exception as exc:  # noqa: BLE001 - whatever stopped it, nothing on the page could work
-            print(f"smartpack serve: error: the station did not start: {type(exc).__name__}: {exc}", file=sys.stderr)
+            message = f"the station did not start: {type(exc).__name__}: {exc}"
+            print(f"smartpack serve: error: {message}", file=sys.stderr)
+            if recorder is not None:  # the session folder says it is a failed start, not a session killed mid-way
+                recorder.close(error=message)
             return 1
         print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
         if args.port and dash.port != args.port:  # taken since check_listen: viser moved to the next one
             print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
         _wait_for_stop()
+    except Exception as exc:  # the dashboard did not come up (the port taken since check_listen)
+        if recorder is not None:
+            recorder.close(error=exc)
+        raise
     finally:
-        dash.stop()
+        if dash is not None:
+            dash.stop()
         source.close()
         if recorder is not None:
             recorder.close()

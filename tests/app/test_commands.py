@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 
 from app.dashboard import Dashboard
+from smartpack.recording import read_journal
+from smartpack.replay import replay_session
 from smartpack.session import Station
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
@@ -85,6 +87,26 @@ def test_serve_with_a_config_that_cannot_work_ends_with_one_line(tmp_path):
     assert proc.returncode == 2
     assert error_line(proc) == f"smartpack serve: error: {config}: planning.margin_m must be finite, got inf"
     assert "Smart Pack dashboard" not in proc.stdout  # no URL of a dashboard that cannot work
+
+
+def test_a_serve_whose_station_fails_to_start_journals_the_failed_start(tmp_path):
+    """The station's first frame cannot be recorded (a file size limit, ``ulimit -f``, as a full disk):
+    the session folder's journal once ended as a clean session with nothing in it, or with no
+    ``session_end`` at all when the disk refused it (a session killed mid-way, to review and replay).
+    Its ``session_end`` now says the station did not start, and why."""
+    limit = 100_000
+    code = (f"import resource, sys; resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit})); "
+            "from smartpack.cli import main; sys.exit(main(sys.argv[1:]))")
+    proc = subprocess.run([sys.executable, "-c", code, "serve", "--port", "0", "--recordings", str(tmp_path),
+                           "--session", "s"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    line = error_line(proc)
+    assert line.startswith("smartpack serve: error: the station did not start: OSError: ") and "ulimit -f" in line
+    records, warnings = read_journal(tmp_path / "s" / "journal.jsonl")
+    assert not warnings and [r["event"] for r in records] == ["journal", "session_start", "session_end"]
+    assert records[-1]["error"] == line.removeprefix("smartpack serve: error: ")
+    report = replay_session(tmp_path / "s")
+    assert not report.ended_cleanly and report.end_error.startswith("the station did not start: OSError")
 
 
 class _FailingContainerCamera(SimSource):
