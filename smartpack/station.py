@@ -195,6 +195,17 @@ def _validate(cfg: StationConfig) -> None:
             f"station config: container.inner_size_m must be at most {MAX_CONTAINER_SIDE_M:g} m a side, "
             f"got {list(size)}"
         )
+    # A_min rejects every contour of that area or less. The largest item the station can pack has the
+    # container's floor as its footprint, and no contour is larger than the picker camera's whole image
+    # at Z_picker (an object's bottom face is nearer): at either bound every frame is "no object".
+    K = cfg.picker_camera.intrinsics
+    view_m2 = K.width * K.height * p.z_picker_m**2 / (K.fx * K.fy)
+    floor_m2 = size[0] * size[1]
+    if p.a_min_m2 >= min(view_m2, floor_m2):
+        what = (f"the container floor, {size[0]:g} x {size[1]:g} m = {floor_m2:.4g} m^2: no item that fits would "
+                "be measured" if floor_m2 <= view_m2 else
+                f"the picker camera's view at picker.z_picker_m, {view_m2:.4g} m^2: no object could be measured")
+        raise ValueError(f"station config: picker.a_min_m2 must be below {what}; got {p.a_min_m2}")
     for role in ("picker_camera", "container_camera"):
         i = getattr(cfg, role).intrinsics
         if max(i.width, i.height) > MAX_IMAGE_SIDE_PX:

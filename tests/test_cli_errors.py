@@ -38,12 +38,13 @@ def test_record_into_a_file_or_an_unwritable_folder(tmp_path, capsys):
 
 
 def test_record_stops_when_nothing_can_be_measured(tmp_path, capsys):
-    """A configuration under which no item is ever measurable (here A_min of 100 m2) once made
-    ``record`` skip items forever; it now stops after MAX_SKIPS items in a row."""
+    """A configuration under which no item is ever measurable (here A_min of 0.1 m2, more than any
+    simulated good's footprint) once made ``record`` skip items forever; it now stops after MAX_SKIPS
+    items in a row."""
     from smartpack.commands.record import MAX_SKIPS
 
-    text = StationConfig().to_toml().replace("a_min_m2 = 0.0004", "a_min_m2 = 100.0")
-    assert "a_min_m2 = 100.0" in text
+    text = StationConfig().to_toml().replace("a_min_m2 = 0.0004", "a_min_m2 = 0.1")
+    assert "a_min_m2 = 0.1" in text
     cfg = tmp_path / "amin.toml"
     cfg.write_text(text)
     rec = tmp_path / "rec"
@@ -55,6 +56,19 @@ def test_record_stops_when_nothing_can_be_measured(tmp_path, capsys):
     end = json.loads(journal.splitlines()[-1])
     assert end["event"] == "session_end"
     assert end["error"].startswith(f"{MAX_SKIPS} items in a row could not be measured")
+
+
+def test_an_a_min_larger_than_the_container_floor_is_refused(tmp_path, capsys):
+    """``picker.a_min_m2`` had no upper bound: 1000 m2 loaded, and every picker frame was "no object" forever."""
+    cfg = tmp_path / "amin.toml"
+    cfg.write_text(StationConfig().to_toml().replace("a_min_m2 = 0.0004", "a_min_m2 = 1000.0"))
+    for argv in (["record", "--steps", "1", "--recordings", str(tmp_path / "rec"), "--quiet"],
+                 ["measure", str(SAMPLE / "picker.db3"), "--json"]):
+        assert main([*argv, "--config", str(cfg)]) == 2
+        assert _one_line(capsys.readouterr().err) == (
+            f"smartpack {argv[0]}: error: {cfg}: picker.a_min_m2 must be below the container floor, 0.6 x 0.4 m = "
+            "0.24 m^2: no item that fits would be measured; got 1000.0")
+    assert not (tmp_path / "rec").exists()
 
 
 def test_record_from_playback_that_records_no_step_fails(tmp_path, capsys):

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from smartpack.station import StationConfig, load_config, loads_config
+from smartpack.station import PickerConfig, StationConfig, load_config, loads_config
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_TOML = StationConfig().to_toml()
@@ -63,6 +63,8 @@ def test_defaults_match_the_paper_and_architecture():
         ("edge_bias_px = 0.5", "edge_bias_px = nan", "picker.edge_bias_px must be finite"),
         ("edge_bias_px = 0.5", "edge_bias_px = -100.0", "picker.edge_bias_px must be -1 to 3"),
         ("de_runs = 3", "de_runs = 1000000000", "planning.de_runs must be at most 100"),
+        ("a_min_m2 = 0.0004", "a_min_m2 = 1000000.0",
+         r"picker.a_min_m2 must be below the container floor, 0.6 x 0.4 m = 0.24 m\^2: no item that fits"),
         ('planner = "smart"', 'planner = "foo"', "planning.planner: unknown planner 'foo'"),
     ],
 )
@@ -70,6 +72,15 @@ def test_bad_config_names_the_key(old, new, match):
     assert old in DEFAULT_TOML
     with pytest.raises(ValueError, match=match):
         loads_config(DEFAULT_TOML.replace(old, new, 1))
+
+
+def test_a_min_is_below_what_the_picker_camera_can_see():
+    """With the picker 0.32 m from the lens the camera sees 0.2285 m2 there, less than the 0.24 m2 floor."""
+    picker = PickerConfig(z_picker_m=0.32, d_obj_m=0.3, a_min_m2=0.23)
+    with pytest.raises(ValueError, match=r"picker.a_min_m2 must be below the picker camera's view at "
+                                         r"picker.z_picker_m, 0.2285 m\^2: no object could be measured; got 0.23"):
+        StationConfig(picker=picker)
+    StationConfig(picker=dataclasses.replace(picker, a_min_m2=0.22))  # a station is free to set it that high
 
 
 def test_a_file_written_before_an_added_key_loads_with_its_default():
