@@ -23,6 +23,7 @@ import json
 import math
 import os
 import re
+import resource
 import shutil
 import sqlite3
 import threading
@@ -169,11 +170,25 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+_FRAMES_ROOM = 64 * 2**20  # bytes: a few frames' room (a 1280 x 720 z16 frame is 1.8 MB before compression)
+
+
+def _no_room(path: Path, needed_bytes: int = _FRAMES_ROOM) -> OSError | None:
+    """The OSError behind a recording write that failed for want of room, or None: a full disk, or a file
+    size limit (``ulimit -f``; the SDK then writes nothing and SQLite says only "disk I/O error")."""
+    if shutil.disk_usage(path.parent).free < _FRAMES_ROOM:
+        return OSError(errno.ENOSPC, "no space left on the device to record a frame", str(path.parent))
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    size = path.stat().st_size if path.exists() else 0
+    if limit != resource.RLIM_INFINITY and size + needed_bytes > limit:
+        return OSError(errno.EFBIG, f"the file size limit ({limit} bytes, ulimit -f) leaves no room to record a frame",
+                       str(path))
+    return None
+
+
 def _no_frame_written(segment: Path) -> Exception:
     """The error for a segment the SDK left without a frame: on a full disk it fails silently."""
-    if shutil.disk_usage(segment.parent).free < 64 * 2**20:  # less than a few frames' room
-        return OSError(errno.ENOSPC, "no space left on the device to record a frame", str(segment.parent))
-    return RuntimeError(f"{segment}: the SDK wrote no frame into the segment")
+    return _no_room(segment) or RuntimeError(f"{segment}: the SDK wrote no frame into the segment")
 
 
 class DurableRecording:
@@ -281,8 +296,12 @@ class DurableRecording:
                 [(self._topics[name], ts - seg_lo + start_ns, data) for name, ts, data in rows],
             )
             db.execute("commit")
-        except BaseException:
-            db.execute("rollback")
+        except BaseException as exc:
+            if db.in_transaction:  # SQLite rolls back by itself on a full disk; a second rollback would hide why
+                db.execute("rollback")
+            room = _no_room(self.path, sum(len(d) for _, _, d in rows)) if isinstance(exc, sqlite3.Error) else None
+            if room is not None:
+                raise room from exc
             raise
         self._last_ns = start_ns + seg_hi - seg_lo
 
@@ -421,22 +440,63 @@ class SessionRecorder:
         rec = self._recordings.get(camera)
         return rec.frames_written if rec else 0
 
-    def close(self) -> None:
-        """Log ``session_end`` and close the files (idempotent)."""
+    def close(self, error: BaseException | str | None = None) -> None:
+        """Log ``session_end`` and close the files (idempotent).
+
+        Args:
+            error: what ended the session, when an error did (an exception or a one-line message);
+                ``session_end`` then carries it as ``error``. None: a clean end.
+        """
         with self._lock:
             if self._fd is None:
                 return
-            self._log("session_end", {"frames": {c: self.frames_written(c) for c in CAMERAS}})
-            for rec in self._recordings.values():
-                rec.close()
-            os.close(self._fd)
-            self._fd = None
+            fields: dict[str, Any] = {"frames": {c: self.frames_written(c) for c in CAMERAS}}
+            if error is not None:
+                fields["error"] = error_text(error)
+            try:
+                self._log("session_end", fields)
+            finally:  # a full disk may refuse even this line: the files are closed all the same
+                for rec in self._recordings.values():
+                    rec.close()
+                os.close(self._fd)
+                self._fd = None
 
     def __enter__(self) -> SessionRecorder:
         return self
 
     def __exit__(self, exc_type: type | None, exc: BaseException | None, tb: TracebackType | None) -> None:
-        self.close()
+        # An exception ends the session on an error; Ctrl-C (not an Exception) is the operator stopping it.
+        self.close(error=exc if isinstance(exc, Exception) else None)
+
+
+def error_text(error: BaseException | str) -> str:
+    """One line saying what ended a session: an OSError as the command line says it (``strerror: filename``),
+    another exception with its type (``RuntimeError: driver bug``)."""
+    if isinstance(error, str):
+        text = error
+    elif isinstance(error, OSError) and error.strerror:
+        text = f"{error.strerror}: {error.filename}" if error.filename else error.strerror
+    else:
+        text = f"{type(error).__name__}: {error}"
+    return " ".join(text.split())
+
+
+def session_end(records: list[dict]) -> tuple[bool, str | None]:
+    """(the journal ends with a clean ``session_end``, the error its ``session_end`` names or None).
+
+    Journals written before ``session_end`` had ``error`` end cleanly whenever they have a ``session_end``.
+    """
+    end = records[-1] if records and records[-1].get("event") == "session_end" else None
+    error = end.get("error") if end is not None else None
+    error = str(error) if error not in (None, "") else None
+    return end is not None and error is None, error
+
+
+def session_end_text(ended_cleanly: bool, error: str | None) -> str:
+    """How a session ended, in words (``session_end``'s result)."""
+    if error:
+        return f"ended on an error: {error}"
+    return "ended cleanly" if ended_cleanly else "no session_end (still running, or killed)"
 
 
 # --- The journal's event fields (docs/recordings.md) -------------------------------------------
