@@ -9,19 +9,15 @@ with the recorded configuration). A damaged session is read as far as it is inta
 from __future__ import annotations
 
 import math
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from smartpack.geometry import DepthFrame
 from smartpack.heightmap import build_heightmap
 from smartpack.measure import ObjectMeasurement
 from smartpack.planning.cost import Item, Placement
 from smartpack.recording import journal_goods, read_journal, resolve_session
+from smartpack.replay import SessionFrames
 from smartpack.session import AWAIT_ITEM, NO_PLACEMENT, PLANNED, PlacedItem, StationState, StepRecord
-from smartpack.sources.playback import RecordingError, read_depth_frames
 from smartpack.station import StationConfig, load_config
 
 _MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "center_x_m", "center_y_m", "z_bottom_m")
@@ -31,38 +27,6 @@ _PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m", "cost", "w_m", "h_m", "d_m")
 def _f(rec: dict, key: str) -> float:
     v = rec.get(key)
     return math.nan if v is None else float(v)
-
-
-class _Frames:
-    """One camera's recorded frames, kept zlib-compressed in memory (z16 depth packs ~5x)."""
-
-    def __init__(self, path: Path, warnings: list[str]):
-        self._packed: list[tuple] = []  # (zlib bytes, frame metadata, intrinsics)
-        self._name, self._warnings, self._short = path.name, warnings, False
-        if not path.exists():
-            return
-        try:
-            for frame in read_depth_frames(path):
-                meta = (frame.depth_scale_m, frame.timestamp_s, frame.serial, frame.frame_number)
-                self._packed.append((zlib.compress(frame.depth_raw.tobytes(), 1), meta, frame.intrinsics))
-        except RecordingError as exc:
-            warnings.append(f"{path.name}: {exc} (read {len(self._packed)} frames)")
-
-    def __len__(self) -> int:
-        return len(self._packed)
-
-    def get(self, index: int | None) -> DepthFrame | None:
-        if index is None:
-            return None
-        if not 0 <= index < len(self._packed):
-            if not self._short:  # once: a missing, empty or short recording shows as blank views
-                self._short = True
-                self._warnings.append(f"{self._name}: the journal names frame {index}, the recording holds "
-                                      f"{len(self._packed)} frames (missing or damaged?)")
-            return None
-        data, (scale, ts, serial, number), K = self._packed[index]
-        raw = np.frombuffer(zlib.decompress(data), np.uint16).reshape(K.height, K.width)
-        return DepthFrame(raw, K, scale, ts, serial, number)
 
 
 @dataclass
@@ -99,8 +63,8 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
             session.goods = journal_goods(records)
         except ValueError as exc:
             session.warnings.append(str(exc))
-    picker = _Frames(path / "picker.db3", session.warnings)
-    container = _Frames(path / "container.db3", session.warnings)
+    picker = SessionFrames(path / "picker.db3", keep=True)
+    container = SessionFrames(path / "container.db3", keep=True)
     volume = math.prod(config.container.inner_size_m)
 
     step, n_container, name = 0, 1, ""
@@ -117,7 +81,7 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
         if index is None:
             return None
         if index not in heightmaps:
-            frame = container.get(index)
+            frame = container.find(index)
             heightmaps[index] = build_heightmap(frame, config) if frame is not None else None
         return heightmaps[index]
 
@@ -125,55 +89,60 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
         occupancy = sum(p.volume_m3 for p in placed) / volume
         session.states.append(StationState(
             version=len(session.states), step=step, container=n_container, phase=phase, message=text,
-            item_name=name, picker_frame=picker.get(picker_index), container_frame=container.get(container_index),
+            item_name=name, picker_frame=picker.find(picker_index), container_frame=container.find(container_index),
             measurement=measurement, heightmap=heightmap(container_index), placement=placement,
             placed=tuple(placed), history=tuple(history), occupancy=occupancy, session_path=str(path),
         ))
         session.seqs.append(seq)
 
-    for rec in records:
-        event, seq = rec["event"], rec["seq"]
-        if event == "item_presented":
-            name = rec.get("name") or ""
-        elif event == "container_capture":
-            container_index = rec.get("container_frame")
-        elif event == "measurement":
-            picker_index = rec.get("picker_frame")
-            kwargs = {k: _f(rec, k) for k in _MEASUREMENT_KEYS}
-            if math.isnan(kwargs["z_bottom_m"]) and not math.isnan(kwargs["d_m"]):
-                # Journals before z_bottom_m was recorded: the object hung straight below the picker.
-                kwargs["z_bottom_m"] = config.picker.z_picker_m - kwargs["d_m"]
-            measurement = ObjectMeasurement(code=int(rec.get("code", 0)), reason=rec.get("reason") or "",
-                                            round=bool(rec.get("round", False)), **kwargs)
-            if not measurement:
-                snapshot(seq, AWAIT_ITEM, None, f"measurement {measurement.code}: {measurement.reason}")
-        elif event == "plan":
-            if rec.get("container_frame") is not None:
-                container_index = rec["container_frame"]
-            kwargs = {k: _f(rec, k) for k in _PLAN_KEYS}
-            last_plan = Placement(reason="" if rec.get("ok") else (rec.get("reason") or "no placement"),
-                                  decision_s=_f(rec, "decision_s"), planner=rec.get("planner") or "", **kwargs)
-            outcome = message or ("planned" if last_plan else f"no feasible placement: {last_plan.reason}")
-            snapshot(seq, PLANNED if last_plan else NO_PLACEMENT, last_plan, outcome)
-            message = ""
-        elif event == "confirm" and last_plan:
-            p = last_plan
-            placed.append(PlacedItem(step, name, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.h_thres_m, p.yaw_rad))
-            history.append(StepRecord(step, n_container, sum(q.volume_m3 for q in placed) / volume, p.decision_s))
-            message = f"step {step} confirmed ({name or 'item'})"
-            step += 1
-        elif event == "skip":
-            message = f"skipped {rec.get('name') or 'item'}"
-        elif event == "undo" and placed:
-            last = placed.pop()
-            history = [h for h in history if h.step != last.step]
-            message = f"undid step {last.step}"
-        elif event == "new_container":
-            n_container += 1
-            placed.clear()
-            message = f"container {n_container} started"
-        elif event == "error":
-            message = f"error: {rec.get('message', '')}"
+    try:
+        for rec in records:
+            event, seq = rec["event"], rec["seq"]
+            if event == "item_presented":
+                name = rec.get("name") or ""
+            elif event == "container_capture":
+                container_index = rec.get("container_frame")
+            elif event == "measurement":
+                picker_index = rec.get("picker_frame")
+                kwargs = {k: _f(rec, k) for k in _MEASUREMENT_KEYS}
+                if math.isnan(kwargs["z_bottom_m"]) and not math.isnan(kwargs["d_m"]):
+                    # Journals before z_bottom_m was recorded: the object hung straight below the picker.
+                    kwargs["z_bottom_m"] = config.picker.z_picker_m - kwargs["d_m"]
+                measurement = ObjectMeasurement(code=int(rec.get("code", 0)), reason=rec.get("reason") or "",
+                                                round=bool(rec.get("round", False)), **kwargs)
+                if not measurement:
+                    snapshot(seq, AWAIT_ITEM, None, f"measurement {measurement.code}: {measurement.reason}")
+            elif event == "plan":
+                if rec.get("container_frame") is not None:
+                    container_index = rec["container_frame"]
+                kwargs = {k: _f(rec, k) for k in _PLAN_KEYS}
+                last_plan = Placement(reason="" if rec.get("ok") else (rec.get("reason") or "no placement"),
+                                      decision_s=_f(rec, "decision_s"), planner=rec.get("planner") or "", **kwargs)
+                outcome = message or ("planned" if last_plan else f"no feasible placement: {last_plan.reason}")
+                snapshot(seq, PLANNED if last_plan else NO_PLACEMENT, last_plan, outcome)
+                message = ""
+            elif event == "confirm" and last_plan:
+                p = last_plan
+                placed.append(PlacedItem(step, name, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.h_thres_m, p.yaw_rad))
+                history.append(StepRecord(step, n_container, sum(q.volume_m3 for q in placed) / volume, p.decision_s))
+                message = f"step {step} confirmed ({name or 'item'})"
+                step += 1
+            elif event == "skip":
+                message = f"skipped {rec.get('name') or 'item'}"
+            elif event == "undo" and placed:
+                last = placed.pop()
+                history = [h for h in history if h.step != last.step]
+                message = f"undid step {last.step}"
+            elif event == "new_container":
+                n_container += 1
+                placed.clear()
+                message = f"container {n_container} started"
+            elif event == "error":
+                message = f"error: {rec.get('message', '')}"
+    finally:
+        for frames in (picker, container):
+            frames.close()
+            session.warnings += frames.warnings
     if not session.states:
         raise ValueError(f"{path}: the session holds no decision to review")
     return session

@@ -441,8 +441,9 @@ def test_truncated_recording_replays_the_frames_before_the_damage(session_copy):
         list(read_depth_frames(db3))
     report = replay_session(session_copy)
     assert 1 <= report.measurements < n and not report.differences
-    assert "malformed" in report.warnings[0] and "replaying the" in report.warnings[0]
-    assert f"ends after {report.measurements} frames (the rest is damaged)" in report.warnings[1]
+    k = report.measurements  # the frames before the damage
+    assert "malformed" in report.warnings[0] and f"using the {k} frame(s) before the damage" in report.warnings[0]
+    assert f"picker.db3: holds {k} frame(s) before the damage; the journal names frame {k}" in report.warnings[1]
     measured = [r["seq"] for r in events(session_copy, "measurement")]
     assert report.stopped_at_seq == measured[report.measurements]
     assert digest(db3) == damaged

@@ -108,14 +108,13 @@ def test_review_warns_of_a_recording_that_lacks_the_frames_the_journal_names(tmp
     """A deleted or emptied container.db3 showed blank views with no word of why."""
     import shutil
 
-    for damage in ("delete", "empty"):
+    for damage, what in (("delete", "missing"), ("empty", "empty file")):
         session = tmp_path / damage
         shutil.copytree(SAMPLE, session)
         if damage == "delete":
             (session / "container.db3").unlink()
         else:
             (session / "container.db3").write_bytes(b"")
-        warnings = load_session(session).warnings
-        assert any(w.startswith("container.db3: the journal names frame 0, the recording holds 0 frames")
-                   for w in warnings), (damage, warnings)
+        # Worded as replay and export word it, once for the camera.
+        assert load_session(session).warnings == [f"container.db3: {what}; the journal names frame 0"], damage
     assert load_session(SAMPLE).warnings == []
