@@ -268,24 +268,26 @@ class SessionFrames:
             self._tmp = None
 
 
-def check_recordings(session: Path, records: list[dict]) -> list[str]:
-    """One warning line per problem with a recording that lacks frames ``records`` refer to (missing, damaged, short).
+def check_recordings(session: Path, records: list[dict]) -> tuple[list[str], dict[str, DepthFrame | None]]:
+    """One warning line per problem with a recording that lacks frames ``records`` name (missing, damaged, short),
+    and each camera's last readable frame (None where the journal names none of its frames, or none could be read).
 
-    Reads each recording up to the last frame the journal names, as ``replay_session`` would.
+    Reads each recording once: up to the last frame the journal names, as ``replay_session`` would,
+    and on to its end.
     """
-    warnings = []
+    warnings, last = [], {}
     for camera in ("picker", "container"):
         key = f"{camera}_frame"
         indices = [r[key] for r in records if type(r.get(key)) is int and r[key] >= 0]
-        if not indices:
-            continue
         frames = SessionFrames(session / f"{camera}.db3")
         try:
-            frames.find(max(indices))
+            if indices:
+                frames.find(max(indices))
         finally:
             frames.close()
         warnings += frames.warnings
-    return warnings
+        last[camera] = frames.last
+    return warnings, last
 
 
 def _same(a: Any, b: Any) -> bool:

@@ -38,10 +38,13 @@ def _stats_ms(values_s: list[float]) -> dict:
             "max_ms": round(float(a.max()), 3)}
 
 
-def session_summary(session: str | Path) -> dict:
-    """The session's items (one per item presented and planned), placements, containers and timings."""
+def session_summary(session: str | Path, journal: tuple[list[dict], list[str]] | None = None) -> dict:
+    """The session's items (one per item presented and planned), placements, containers and timings.
+
+    ``journal``: ``read_journal`` of the session's journal, when the caller has read it already.
+    """
     session = Path(session)
-    records, warnings = read_journal(session / "journal.jsonl")
+    records, warnings = journal if journal is not None else read_journal(session / "journal.jsonl")
     t0 = records[0]["t"] if records else 0.0
     start = next((r for r in records if r["event"] == "session_start"), {})
     items: list[dict] = []

@@ -18,21 +18,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-def _last_container_frame(session: Path):
-    from smartpack.sources.playback import RecordingError, read_depth_frames
-
-    path = session / "container.db3"
-    if not path.exists():
-        return None
-    last = None
-    try:
-        for frame in read_depth_frames(path):
-            last = frame
-    except RecordingError:
-        pass  # a damaged recording: the page shows the placements without the cloud
-    return last
-
-
 def run(args: argparse.Namespace) -> int:
     from smartpack.recording import read_journal, resolve_session
     from smartpack.replay import check_recordings, load_session_config
@@ -40,9 +25,12 @@ def run(args: argparse.Namespace) -> int:
 
     session = resolve_session(args.session, args.recordings)
     config = load_session_config(session)
-    summary = session_summary(session)
+    journal = read_journal(session / "journal.jsonl")
+    summary = session_summary(session, journal)
     # The summary comes from the journal alone; a recording that lacks the frames it names is damage to say.
-    summary["warnings"] += check_recordings(session, read_journal(session / "journal.jsonl")[0])
+    # The same read of container.db3 gives the page its last point cloud.
+    warnings, last_frames = check_recordings(session, journal[0])
+    summary["warnings"] += warnings
     out = args.out
     if session.resolve() in (out.resolve(), *out.resolve().parents):
         raise ValueError(f"--out {out}: write the review outside the session directory (recordings stay as recorded)")
@@ -54,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_html:
         from app.export import review_html
 
-        (out / f"{name}.html").write_text(review_html(summary, config, _last_container_frame(session)))
+        (out / f"{name}.html").write_text(review_html(summary, config, last_frames["container"]))
         written.insert(0, out / f"{name}.html")
     for w in summary["warnings"]:
         print(f"smartpack export: warning: {w}", file=sys.stderr)

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from smartpack.recording import SessionRecorder
@@ -132,3 +133,51 @@ def test_export_warns_of_a_damaged_recording(tmp_path, capsys, camera, damage, m
     summary = json.loads((tmp_path / "out" / "dmg.json").read_text())
     assert len(summary["warnings"]) == 1 and match in summary["warnings"][0]
     assert len(summary["items"]) == 4  # the journal is intact: everything it holds is still exported
+
+
+# app/export.py still passes viser's deprecated line_width (the subprocess tests above do not see the warning).
+@pytest.mark.filterwarnings("ignore:The `line_width` parameter is deprecated:DeprecationWarning")
+def test_export_reads_the_journal_and_each_recording_once(session, tmp_path, monkeypatch):
+    """The recording check and the page's point cloud share one read of container.db3, the summary and the check
+    one read of the journal (export decoded container.db3 twice and read the journal twice)."""
+    import smartpack.recording
+    import smartpack.summary
+    from smartpack.cli import main
+    from smartpack.sources import playback
+
+    reads: list[str] = []
+    read_frames, read_journal = playback._read_depth_frames, smartpack.recording.read_journal
+
+    def counted_frames(path, shown):
+        reads.append(Path(shown).name)
+        yield from read_frames(path, shown)
+
+    def counted_journal(path):
+        reads.append(Path(path).name)
+        return read_journal(path)
+
+    monkeypatch.setattr(playback, "_read_depth_frames", counted_frames)
+    monkeypatch.setattr(smartpack.recording, "read_journal", counted_journal)
+    monkeypatch.setattr(smartpack.summary, "read_journal", counted_journal)
+    assert main(["export", str(session), "--out", str(tmp_path)]) == 0
+    assert sorted(reads) == ["container.db3", "journal.jsonl", "picker.db3"]
+
+
+def test_the_recording_check_gives_each_cameras_last_recorded_frame(session, tmp_path):
+    """The page's point cloud is the container camera's last recorded frame, as before the check shared its read."""
+    from smartpack.recording import read_journal
+    from smartpack.replay import check_recordings
+    from smartpack.sources.playback import read_depth_frames
+
+    warnings, last = check_recordings(session, read_journal(session / "journal.jsonl")[0])
+    assert warnings == []
+    for camera in ("picker", "container"):
+        recorded = list(read_depth_frames(session / f"{camera}.db3"))
+        assert np.array_equal(last[camera].depth_raw, recorded[-1].depth_raw), camera
+    damaged = tmp_path / "damaged"
+    shutil.copytree(session, damaged)
+    (damaged / "container.db3").unlink()
+    records = read_journal(damaged / "journal.jsonl")[0]
+    named = max(r["container_frame"] for r in records if "container_frame" in r)
+    warnings, last = check_recordings(damaged, records)
+    assert warnings == [f"container.db3: missing; the journal names frame {named}"] and last["container"] is None
