@@ -21,14 +21,14 @@ from typing import Any
 
 import numpy as np
 
-from smartpack.geometry import DepthFrame
+from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import measure_object
 from smartpack.planning import get_planner
 from smartpack.planning.cost import Item
 from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal
 from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
-from smartpack.station import StationConfig, load_config
+from smartpack.station import SIM_SERIALS, StationConfig, load_config
 
 MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m")
 PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m")
@@ -155,6 +155,16 @@ class SessionFrames:
         self._held: int | None = None  # frames the recording holds, once its end (or its damage) is met
         self._holds = ""  # what it holds then, for the message
         self._found_lacking = False
+        self._first: DepthFrame | None = None
+
+    def first(self) -> DepthFrame | None:
+        """The recording's first frame, None when it has none (the reason is ``get``'s to give)."""
+        if self._first is None:
+            try:
+                self.get(0)
+            except FrameUnavailable:
+                pass
+        return self._first
 
     @property
     def last(self) -> DepthFrame | None:
@@ -243,6 +253,8 @@ class SessionFrames:
             if self.keep:
                 meta = (frame.intrinsics, frame.depth_scale_m, frame.timestamp_s, frame.serial, frame.frame_number)
                 self._packed[self._next] = (zlib.compress(frame.depth_raw.tobytes(), 1), *meta)
+            if self._next == 0:
+                self._first = frame
             self._last = (self._next, frame)
             self._next += 1
         return self._last[1]
@@ -268,26 +280,72 @@ class SessionFrames:
             self._tmp = None
 
 
-def check_recordings(session: Path, records: list[dict]) -> tuple[list[str], dict[str, DepthFrame | None]]:
+def _same_intrinsics(a: Intrinsics, b: Intrinsics) -> bool:
+    return (a.width, a.height) == (b.width, b.height) and all(
+        math.isclose(getattr(a, k), getattr(b, k), rel_tol=0.0, abs_tol=1e-3) for k in ("fx", "fy", "ppx", "ppy"))
+
+
+def recorded_role(frame: DepthFrame, config: StationConfig) -> str | None:
+    """The station camera ("picker", "container") that took ``frame``, None when nothing tells.
+
+    A camera is known by its serial (station.toml's ``<role>_camera.serial``, or the simulator's
+    ``SIM_SERIALS`` where that is empty) and, where station.toml gives the two cameras different
+    image sizes or intrinsics, by those. Evidence for both cameras tells nothing.
+    """
+    cameras = {"picker": config.picker_camera, "container": config.container_camera}
+    serials = {role: cam.serial or SIM_SERIALS[role] for role, cam in cameras.items()}
+    roles = {role for role, serial in serials.items() if frame.serial == serial}
+    K = {role: cam.intrinsics.to_intrinsics() for role, cam in cameras.items()}
+    if not _same_intrinsics(K["picker"], K["container"]):
+        roles |= {role for role in cameras if _same_intrinsics(frame.intrinsics, K[role])}
+    return roles.pop() if len(roles) == 1 else None
+
+
+def roles_warning(config: StationConfig, picker: DepthFrame | None, container: DepthFrame | None) -> str:
+    """One line naming both recordings when they do not hold their own cameras' frames (swapped by hand?),
+    else "". ``picker``, ``container``: the first frame of picker.db3 and container.db3 (None: no frame)."""
+    frames = {"picker": picker, "container": container}
+    held = {file: None if f is None else recorded_role(f, config) for file, f in frames.items()}
+    if held["picker"] != "container" and held["container"] != "picker":
+        return ""
+
+    def holds(file: str) -> str:
+        frame, role = frames[file], held[file]
+        if frame is None:
+            return "no frame"
+        camera = f"serial {frame.serial or '(none)'}, {frame.intrinsics.width}x{frame.intrinsics.height}"
+        return f"the {role} camera's frames ({camera})" if role else f"frames of another camera ({camera})"
+
+    what = "are swapped" if held == {"picker": "container", "container": "picker"} else "do not match their cameras"
+    return (f"picker.db3 and container.db3 {what}: picker.db3 holds {holds('picker')}, container.db3 holds "
+            f"{holds('container')}; each file must hold its own camera's frames (copied by hand?)")
+
+
+def check_recordings(
+    session: Path, records: list[dict], config: StationConfig
+) -> tuple[list[str], dict[str, DepthFrame | None]]:
     """One warning line per problem with a recording that lacks frames ``records`` name (missing, damaged, short),
-    and each camera's last readable frame (None where the journal names none of its frames, or none could be read).
+    or that holds the other camera's frames (``roles_warning``), and each camera's last readable frame (None where
+    the journal names none of its frames, or none could be read).
 
     Reads each recording once: up to the last frame the journal names, as ``replay_session`` would,
     and on to its end.
     """
-    warnings, last = [], {}
+    warnings, first, last = [], {}, {}
     for camera in ("picker", "container"):
         key = f"{camera}_frame"
         indices = [r[key] for r in records if type(r.get(key)) is int and r[key] >= 0]
         frames = SessionFrames(session / f"{camera}.db3")
         try:
+            first[camera] = frames.first()
             if indices:
                 frames.find(max(indices))
         finally:
             frames.close()
         warnings += frames.warnings
         last[camera] = frames.last
-    return warnings, last
+    swapped = roles_warning(config, first["picker"], first["container"])
+    return ([swapped] if swapped else []) + warnings, last
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -343,6 +401,11 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
     last_m, item_name = None, ""
     goods = journal_goods(records)
     try:
+        decisions = [r["seq"] for r in records if r["event"] in ("measurement", "plan")]
+        swapped = roles_warning(config, cams["picker"].first(), cams["container"].first()) if decisions else ""
+        if swapped:  # every decision would be re-run on the other camera's frames
+            report.warnings.append(f"{swapped}; nothing replayed")
+            report.stopped_at_seq, records = decisions[0], []
         for rec in records:
             event, seq, step = rec["event"], rec["seq"], rec.get("step")
             try:

@@ -16,7 +16,7 @@ from smartpack.heightmap import build_heightmap
 from smartpack.measure import ObjectMeasurement
 from smartpack.planning.cost import Item, Placement
 from smartpack.recording import journal_goods, read_journal, resolve_session
-from smartpack.replay import SessionFrames
+from smartpack.replay import SessionFrames, roles_warning
 from smartpack.session import AWAIT_ITEM, NO_PLACEMENT, PLANNED, PlacedItem, StationState, StepRecord
 from smartpack.station import StationConfig, load_config
 
@@ -65,6 +65,9 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
             session.warnings.append(str(exc))
     picker = SessionFrames(path / "picker.db3", keep=True)
     container = SessionFrames(path / "container.db3", keep=True)
+    swapped = roles_warning(config, picker.first(), container.first())
+    if swapped:  # shown as recorded, but the views are of the other camera
+        session.warnings.append(swapped)
     volume = math.prod(config.container.inner_size_m)
 
     step, n_container, name = 0, 1, ""

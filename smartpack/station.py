@@ -33,6 +33,9 @@ from smartpack.planning.cost import Item
 # A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
 # pixels off the image centre (values of this order are read from real units' factory calibration).
 D435_INTRINSICS_1280 = Intrinsics(width=1280, height=720, fx=642.6, fy=642.6, ppx=637.4, ppy=361.8)
+# The simulated station's cameras when station.toml names no serial (smartpack/sources/sim.py); its
+# recordings carry these serials, so a recording's camera is known by them (smartpack/replay.py).
+SIM_SERIALS = {"picker": "SIMPICKER", "container": "SIMCONTAINER"}
 
 
 def _default_T_container_camera() -> tuple[tuple[float, ...], ...]:

@@ -449,6 +449,53 @@ def test_truncated_recording_replays_the_frames_before_the_damage(session_copy):
     assert digest(db3) == damaged
 
 
+def swap_recordings(session: Path) -> None:
+    """picker.db3 and container.db3 swapped, as by a user copying files by hand."""
+    picker, container, tmp = session / "picker.db3", session / "container.db3", session / "swap.db3"
+    picker.rename(tmp)
+    container.rename(picker)
+    tmp.rename(container)
+
+
+def test_swapped_recordings_are_one_warning_and_nothing_is_replayed(session_copy):
+    """Swapped, the container camera's frames were re-measured as picker frames, with no word of why."""
+    swap_recordings(session_copy)
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == events(session_copy, "measurement")[0]["seq"] and not report.differences
+    assert report.measurements == report.plans == 0 and len(report.warnings) == 1
+    assert report.warnings[0].startswith(
+        "picker.db3 and container.db3 are swapped: picker.db3 holds the container camera's frames (serial "
+        "SIMCONTAINER, 1280x720), container.db3 holds the picker camera's frames (serial SIMPICKER, 1280x720); "
+    ), report.warnings
+    out = smartpack("replay", str(session_copy), "--check")
+    assert out.returncode == 1 and "are swapped" in out.stderr and "check failed" in out.stderr, out.stderr
+    shutil.copyfile(session_copy / "container.db3", session_copy / "picker.db3")  # the picker camera's, twice
+    assert "do not match their cameras" in replay_session(session_copy).warnings[0]
+
+
+def test_swapped_recordings_are_known_by_serial_and_by_intrinsics(tmp_path):
+    """Cameras with serials of their own (station.toml names them), and a playback station that names none,
+    whose cameras differ in their intrinsics."""
+    from dataclasses import replace
+
+    base = StationConfig()
+    pc, cc = base.picker_camera, base.container_camera
+    named = replace(base, picker_camera=replace(pc, serial="PICKER-1"), container_camera=replace(
+        cc, serial="CONTAINER-2", intrinsics=replace(cc.intrinsics, ppx=cc.intrinsics.ppx + 4.0)))
+    run_station(SimSource(named, rng=5), SessionRecorder(tmp_path, "named", named), named, steps=1)
+    unnamed = replace(named, picker_camera=replace(named.picker_camera, serial=""),
+                      container_camera=replace(named.container_camera, serial=""))
+    src = PlaybackSource(unnamed, tmp_path / "named" / "picker.db3", tmp_path / "named" / "container.db3")
+    run_station(src, SessionRecorder(tmp_path, "unnamed", unnamed), unnamed, steps=1)
+    for session in (tmp_path / "named", tmp_path / "unnamed"):
+        assert replay_session(session).intact
+        swap_recordings(session)
+        report = replay_session(session)
+        assert len(report.warnings) == 1 and report.stopped_at_seq is not None, (session.name, report.warnings)
+        assert report.warnings[0].startswith("picker.db3 and container.db3 are swapped: picker.db3 holds the "
+                                             "container camera's frames (serial CONTAINER-2, 1280x720)")
+
+
 def test_replay_bad_sessions_get_one_line_errors(tmp_path, session_copy):
     (tmp_path / "recordings" / "nojournal").mkdir(parents=True)
     (tmp_path / "recordings" / "empty").mkdir()

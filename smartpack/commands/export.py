@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     summary = session_summary(session, journal)
     # The summary comes from the journal alone; a recording that lacks the frames it names is damage to say.
     # The same read of container.db3 gives the page its last point cloud.
-    warnings, last_frames = check_recordings(session, journal[0])
+    warnings, last_frames = check_recordings(session, journal[0], config)
     summary["warnings"] += warnings
     out = args.out
     if session.resolve() in (out.resolve(), *out.resolve().parents):

@@ -166,10 +166,11 @@ def test_export_reads_the_journal_and_each_recording_once(session, tmp_path, mon
 def test_the_recording_check_gives_each_cameras_last_recorded_frame(session, tmp_path):
     """The page's point cloud is the container camera's last recorded frame, as before the check shared its read."""
     from smartpack.recording import read_journal
-    from smartpack.replay import check_recordings
+    from smartpack.replay import check_recordings, load_session_config
     from smartpack.sources.playback import read_depth_frames
 
-    warnings, last = check_recordings(session, read_journal(session / "journal.jsonl")[0])
+    config = load_session_config(session)
+    warnings, last = check_recordings(session, read_journal(session / "journal.jsonl")[0], config)
     assert warnings == []
     for camera in ("picker", "container"):
         recorded = list(read_depth_frames(session / f"{camera}.db3"))
@@ -179,5 +180,19 @@ def test_the_recording_check_gives_each_cameras_last_recorded_frame(session, tmp
     (damaged / "container.db3").unlink()
     records = read_journal(damaged / "journal.jsonl")[0]
     named = max(r["container_frame"] for r in records if "container_frame" in r)
-    warnings, last = check_recordings(damaged, records)
+    warnings, last = check_recordings(damaged, records, config)
     assert warnings == [f"container.db3: missing; the journal names frame {named}"] and last["container"] is None
+
+
+def test_export_warns_of_swapped_recordings(session, tmp_path, capsys):
+    from smartpack.cli import main
+
+    swapped = tmp_path / "swapped"
+    shutil.copytree(session, swapped)
+    (swapped / "picker.db3").rename(swapped / "tmp.db3")
+    (swapped / "container.db3").rename(swapped / "picker.db3")
+    (swapped / "tmp.db3").rename(swapped / "container.db3")
+    assert main(["export", str(swapped), "--out", str(tmp_path / "out"), "--no-html"]) == 0
+    summary = json.loads((tmp_path / "out" / "swapped.json").read_text())
+    assert summary["warnings"][0].startswith("picker.db3 and container.db3 are swapped: "), summary["warnings"]
+    assert "are swapped" in capsys.readouterr().err

@@ -118,3 +118,20 @@ def test_review_warns_of_a_recording_that_lacks_the_frames_the_journal_names(tmp
         # Worded as replay and export word it, once for the camera.
         assert load_session(session).warnings == [f"container.db3: {what}; the journal names frame 0"], damage
     assert load_session(SAMPLE).warnings == []
+
+
+def test_review_warns_of_swapped_recordings(recorded, tmp_path):
+    """picker.db3 holding the container camera's frames and vice versa (copied by hand) was reviewed with no word."""
+    import shutil
+
+    session = tmp_path / "swapped"
+    shutil.copytree(recorded, session)
+    picker, container = session / "picker.db3", session / "container.db3"
+    picker.rename(session / "tmp.db3")
+    container.rename(picker)
+    (session / "tmp.db3").rename(container)
+    warnings = load_session(session).warnings  # first; then what the swap makes lack (picker.db3 is short)
+    assert warnings[0].startswith(
+        "picker.db3 and container.db3 are swapped: picker.db3 holds the container camera's frames (serial SIMCONTAINER"
+    ), warnings
+    assert load_session(recorded).warnings == []
