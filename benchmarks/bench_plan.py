@@ -46,7 +46,7 @@ from smartpack.station import StationConfig
 
 TALL_M = 0.190  # --set-aside tall: goods this tall need a rest height of at most 110 mm in the crate
 SET_ASIDE = {"none": None, "tall": lambda item: item.d_m >= TALL_M, "any": lambda item: True}
-ORDER_ITEMS = 120  # --order: items per offline order, over 1.5 crates' volume of catalog goods (1.17 L each)
+ORDER_ITEMS = 120  # --order: items per offline order, about two crates' volume of catalog goods (1.17 L each)
 ORDERS = {  # --order: the sort key of an offline order (largest first)
     "height": lambda item: (item.d_m, item.w_m * item.h_m),
     "volume": lambda item: item.w_m * item.h_m * item.d_m,
