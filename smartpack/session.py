@@ -22,14 +22,15 @@ from smartpack.measure import ObjectMeasurement, measure_object
 from smartpack.planning import get_planner
 from smartpack.planning.cost import Item, Placement
 from smartpack.recording import measurement_fields, placement_fields
-from smartpack.sources.base import FrameSource, SourceError
+from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
 from smartpack.station import StationConfig
 
 # Phases of the cycle.
 AWAIT_ITEM = "await_item"  # nothing measurable in the picker camera yet (or a measurement error)
 PLANNED = "planned"  # a placement is proposed: waiting for the operator to place and confirm
 NO_PLACEMENT = "no_placement"  # the item fits nowhere: skip it or start a new container
-CAMERA_LOST = "camera_lost"  # a source stopped delivering
+CAMERA_LOST = "camera_lost"  # a camera stopped delivering (a fault: reconnect it, then retry)
+PLAYBACK_ENDED = "playback_ended"  # a played-back recording has no more frames: the session is over
 
 
 @dataclass(frozen=True)
@@ -201,9 +202,16 @@ class Station:
         else:
             self._measure_and_plan()
 
+    def _ended(self) -> bool:
+        """The playback ended: every command needs a frame the recording does not have, so none
+        changes anything (no undo that could never be followed by a capture)."""
+        return self._s.phase == PLAYBACK_ENDED
+
     def retry(self) -> StationState:
         """Measure the held item again (and re-capture the container if the camera was lost)."""
         with self._lock:
+            if self._ended():
+                return self.state()
             if self._s.phase == CAMERA_LOST:
                 if self._capture_container():
                     self._continue()
@@ -254,7 +262,7 @@ class Station:
         """Set the held item aside and present the next one. ``seen_version``: the ``StationState.version``
         the operator acted on; a press on an older state changes nothing (as for ``confirm``)."""
         with self._lock:
-            if self._stale("skip", seen_version):
+            if self._stale("skip", seen_version) or self._ended():
                 return self.state()
             skipped = self._s.item_name or "item"
             self._log("skip", step=self._s.step, name=self._s.item_name)
@@ -267,7 +275,7 @@ class Station:
 
         ``seen_version``: as for ``skip``."""
         with self._lock:
-            if self._stale("new_container", seen_version):
+            if self._stale("new_container", seen_version) or self._ended():
                 return self.state()
             s = self._s
             self._log("new_container", closed=s.container, occupancy=self._occupancy(), items=len(s.placed))
@@ -281,7 +289,7 @@ class Station:
 
         ``seen_version``: as for ``skip``."""
         with self._lock:
-            if self._stale("undo", seen_version):
+            if self._stale("undo", seen_version) or self._ended():
                 return self.state()
             s = self._s
             if not s.placed:
@@ -320,6 +328,10 @@ class Station:
         try:
             frame = self.source.container_frame()
             hm = build_heightmap(frame, self.config)
+        except EndOfRecording as exc:
+            self._playback_ended("container", exc)
+            s.heightmap, s.placement = None, None  # as for a lost camera: the container changed since
+            return False
         except (SourceError, ValueError) as exc:
             s.phase, s.message = CAMERA_LOST, f"container camera: {exc}"
             # The container has changed since its last capture: that height map and the plan made on
@@ -333,10 +345,22 @@ class Station:
                   occupancy=self._occupancy())
         return True
 
+    def _playback_ended(self, camera: str, exc: EndOfRecording) -> None:
+        s = self._s
+        placed, containers = len(s.history), len({h.container for h in s.history})
+        s.phase, s.placement = PLAYBACK_ENDED, None
+        s.message = (f"playback ended: {placed} item{'s' * (placed != 1)} placed"
+                     + (f" in {containers} containers" if containers > 1 else "")
+                     + f"; the {camera} recording has no more frames ({exc.frames} played)")
+        self._log("end_of_recording", camera=camera, frames=exc.frames, message=str(exc))
+
     def _measure_and_plan(self, record_failure: bool = True, failure_changed_from: int | None = None) -> None:
         s = self._s
         try:
             frame = self.source.picker_frame()
+        except EndOfRecording as exc:
+            self._playback_ended("picker", exc)
+            return
         except SourceError as exc:
             s.phase, s.message, s.placement = CAMERA_LOST, f"picker camera: {exc}", None
             self._log("error", camera="picker", message=str(exc))

@@ -57,7 +57,7 @@ def test_record_from_playback_that_records_no_step_fails(tmp_path, capsys):
     assert main(["record", "--source", "playback", "--picker-recording", str(SAMPLE / "container.db3"),
                  "--container-recording", str(SAMPLE / "picker.db3"), "--steps", "2",
                  "--recordings", str(tmp_path), "--session", "swap", "--quiet"]) == 1
-    assert "end of recording" in capsys.readouterr().err
+    assert "playback ended: 0 items placed;" in capsys.readouterr().err
 
 
 def test_a_container_too_large_for_memory_is_refused(capsys):

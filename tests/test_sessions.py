@@ -18,7 +18,7 @@ import pytest
 from smartpack.geometry import DepthFrame
 from smartpack.recording import SessionRecorder, read_journal, resolve_session
 from smartpack.replay import replay_session
-from smartpack.session import NO_PLACEMENT, PLANNED, Station
+from smartpack.session import NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station
 from smartpack.sources import open_source
 from smartpack.sources.playback import PlaybackSource, RecordingError, read_depth_frames
 from smartpack.sources.sim import SimSource
@@ -177,15 +177,45 @@ def test_sim_and_playback_sources_give_identical_measurements_and_plans(sim_sess
     assert not replay_session(tmp_path / "pb").differences
 
 
-def test_a_source_that_stops_mid_session_is_logged_and_the_session_replays(sim_session, tmp_path, config):
-    """The container camera's recording ends (as an unplugged camera stops delivering) mid-session."""
+def test_the_end_of_a_playback_ends_the_session_and_is_no_fault(sim_session, tmp_path, config):
+    """Played to its end, a recording put the station in CAMERA_LOST: the dashboard showed the red
+    "Camera lost" and a Retry that could never work. The end of a recording is the end of the session."""
     src = PlaybackSource(config, sim_session / "picker.db3", sim_session / "container.db3")
-    run_station(src, SessionRecorder(tmp_path, "lost", config), config, steps=10)
-    errors = events(tmp_path / "lost", "error")
-    assert len(errors) == 1 and errors[0]["camera"] == "container"
-    assert "end of recording after 3 frames" in errors[0]["message"]
-    report = replay_session(tmp_path / "lost")
+    recorder = SessionRecorder(tmp_path, "end", config)
+    station = Station(config, src, recorder)
+    state = station.start()
+    while state.phase == PLANNED:
+        state = station.confirm(state.step)
+    assert state.phase == PLAYBACK_ENDED, state.message
+    assert state.message.endswith("playback ended: 3 items placed; the container recording has no more frames "
+                                  "(3 played)")
+    assert state.placement is None and state.heightmap is None
+    # Every command needs a frame the recording does not have: none changes anything.
+    for command in (station.retry, station.skip, station.undo, station.new_container):
+        after = command()
+        assert (after.version, after.phase, len(after.placed)) == (state.version, PLAYBACK_ENDED, 3), command
+    station.close()
+    src.close()
+    session = tmp_path / "end"
+    assert events(session, "error") == []
+    (end,) = events(session, "end_of_recording")
+    assert end["camera"] == "container" and end["frames"] == 3
+    assert "end of recording after 3 frames" in end["message"]
+    report = replay_session(session)
     assert report.ended_cleanly and not report.differences and report.plans == 3
+
+
+def test_record_on_a_playback_ends_the_session_at_the_end_of_the_recording(sim_session, tmp_path, capsys):
+    """``smartpack record`` and the dashboard take the end of a playback from the same place
+    (EndOfRecording, the Station's PLAYBACK_ENDED): the end after a step is a clean end, exit 0."""
+    from smartpack.cli import main
+
+    assert main(["record", "--source", "playback", "--picker-recording", str(sim_session / "picker.db3"),
+                 "--container-recording", str(sim_session / "container.db3"), "--steps", "10",
+                 "--recordings", str(tmp_path), "--session", "pb", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    assert events(tmp_path / "pb", "error") == []
+    assert [e["camera"] for e in events(tmp_path / "pb", "end_of_recording")] == ["container"]
 
 
 # --- kill -9 ----------------------------------------------------------------------------------

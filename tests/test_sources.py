@@ -13,7 +13,7 @@ import pytest
 from smartpack.geometry import DepthFrame
 from smartpack.realsense import rs
 from smartpack.recording import write_recording
-from smartpack.sources.base import FrameSource, SourceError
+from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
 from smartpack.sources.playback import PlaybackSource, RecordingError
 from smartpack.sources.realsense import CameraUnavailable, RealSenseSource, RsCamera, list_devices
 from smartpack.station import StationConfig
@@ -61,8 +61,9 @@ def test_playback_selects_cameras_by_serial_and_ends_cleanly(recordings, config)
         assert np.array_equal(a.depth_raw, b.depth_raw)
         assert b.serial == a.serial and b.intrinsics == a.intrinsics and b.frame_number == a.frame_number
         assert b.timestamp_s == pytest.approx(a.timestamp_s, abs=1e-6)
-    with pytest.raises(SourceError, match="picker recording .*end of recording after 3 frames"):
+    with pytest.raises(EndOfRecording, match="picker recording .*end of recording after 3 frames") as info:
         src.picker_frame()
+    assert info.value.frames == 3
     assert np.array_equal(src.container_frame().depth_raw, cont[1].depth_raw)
     src.close()
     src.close()
@@ -102,9 +103,10 @@ def test_a_camera_that_stops_delivering_times_out(recordings):
     cam = RsCamera(ctx, "812612345678", "picker", 1280, 720, fps=0, timeout_s=0.3)
     cam.frame()
     cam.playback.pause()
-    with pytest.raises(SourceError, match=r"picker recording .*no frame for 0.3 s \(unplugged\?\)"):
+    with pytest.raises(SourceError, match=r"picker recording .*no frame for 0.3 s \(unplugged\?\)") as info:
         for _ in range(3):  # frames the player queued before the pause still arrive; then nothing does
             cam.frame()
+    assert not isinstance(info.value, EndOfRecording)  # a camera that stops delivering is lost, not at its end
     cam.close()
     with pytest.raises(SourceError, match="closed"):
         cam.frame()

@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from smartpack.planning import get_planner
     from smartpack.recording import SessionRecorder
-    from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, Station
+    from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station
     from smartpack.station import load_config
 
     if args.steps < 1:
@@ -65,10 +65,15 @@ def run(args: argparse.Namespace) -> int:
                 state, failures, skips = station.confirm(state.step), 0, 0
             elif state.phase == NO_PLACEMENT:
                 state, skips = station.new_container(), 0
+            elif state.phase == PLAYBACK_ENDED:
+                # The end of a playback ends the session; one that recorded nothing is an error (swapped files?).
+                if state.step == 0:
+                    print(f"smartpack record: stopped: {state.message}", file=sys.stderr)
+                    code = 1
+                break
             elif state.phase == CAMERA_LOST:
                 print(f"smartpack record: stopped: {state.message}", file=sys.stderr)
-                # The end of a playback ends the session; one that recorded nothing is an error (swapped files?).
-                code = 1 if args.source != "playback" or state.step == 0 else 0
+                code = 1
                 break
             elif skips >= MAX_SKIPS:
                 print(f"smartpack record: stopped: {skips} items in a row could not be measured ({state.message})",

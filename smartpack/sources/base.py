@@ -14,6 +14,16 @@ class SourceError(RuntimeError):
     """A camera or recording that stopped delivering frames, with a one-line reason."""
 
 
+class EndOfRecording(SourceError):
+    """A recording played to its end: it has no more frames. Not a fault, unlike every other
+    SourceError (a camera that stopped delivering); the end of a playback ends its session."""
+
+    def __init__(self, message: str, frames: int):
+        super().__init__(message)
+        self.frames = frames
+        """How many frames the recording delivered."""
+
+
 @runtime_checkable
 class FrameSource(Protocol):
     """The station's two cameras: the picker camera (looking up) and the container camera (looking down)."""
@@ -26,11 +36,13 @@ class FrameSource(Protocol):
     planner keeps room for its most demanding goods."""
 
     def picker_frame(self) -> DepthFrame:
-        """The picker camera's next depth frame; raises SourceError when none can be had."""
+        """The picker camera's next depth frame; raises SourceError when none can be had
+        (EndOfRecording when its recording has no more)."""
         ...
 
     def container_frame(self) -> DepthFrame:
-        """The container camera's next depth frame; raises SourceError when none can be had."""
+        """The container camera's next depth frame; raises SourceError when none can be had
+        (EndOfRecording when its recording has no more)."""
         ...
 
     def close(self) -> None: ...

@@ -208,7 +208,7 @@ class PlaybackSource:
     as a live camera (``sources.realsense.RsCamera``). A configured serial (station.toml
     ``picker_camera.serial``, ``container_camera.serial``) must match the recording's; an empty one
     takes whatever camera the recording holds. Every call returns the next recorded frame; the end
-    of a recording raises SourceError.
+    of a recording raises EndOfRecording (a SourceError).
     """
 
     name = "playback"

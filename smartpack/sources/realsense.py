@@ -13,7 +13,7 @@ import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.realsense import rs
-from smartpack.sources.base import SourceError
+from smartpack.sources.base import EndOfRecording, SourceError
 
 LIVE_FPS = 30  # the D435 depth stream at 1280x720 runs at 30 fps at most (datasheet)
 FRAME_TIMEOUT_S = 5.0  # a D435 delivers every 33 ms; nothing for 5 s means it is gone (unplugged)
@@ -112,7 +112,7 @@ class RsCamera:
         return f"{self.role} camera {self.serial}"
 
     def frame(self) -> DepthFrame:
-        """The next depth frame; SourceError at the end of a recording or when the camera is lost."""
+        """The next depth frame; EndOfRecording at the end of a recording, SourceError when the camera is lost."""
         if not self._started:
             raise SourceError(f"{self.what}: closed")
         from smartpack.sources.playback import end_polls
@@ -121,7 +121,7 @@ class RsCamera:
         waited_ms, stopped = 0.0, 0
         remaining = None if self._expected is None else self._expected - self.frames_delivered
         if remaining is not None and remaining <= 0:
-            raise SourceError(f"{self.what}: end of recording after {self.frames_delivered} frames")
+            raise self._end()
         while True:
             try:
                 ok, frames = self._pipeline.try_wait_for_frames(POLL_MS)
@@ -135,7 +135,7 @@ class RsCamera:
             if self.playback is not None:
                 stopped = stopped + 1 if self.playback.current_status() == lib.playback_status.stopped else 0
                 if stopped >= end_polls(remaining):  # stays stopped: the end (a fresh player is stopped briefly)
-                    raise SourceError(f"{self.what}: end of recording after {self.frames_delivered} frames")
+                    raise self._end()
             waited_ms += POLL_MS
             if waited_ms >= self.timeout_s * 1000.0:
                 raise SourceError(f"{self.what}: no frame for {self.timeout_s:g} s (unplugged?)")
@@ -148,6 +148,10 @@ class RsCamera:
             serial=self.serial,
             frame_number=int(depth.get_frame_number()),
         )
+
+    def _end(self) -> EndOfRecording:
+        return EndOfRecording(f"{self.what}: end of recording after {self.frames_delivered} frames",
+                              self.frames_delivered)
 
     def close(self) -> None:
         if self._started:
