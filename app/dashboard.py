@@ -22,7 +22,7 @@ from app import view
 from app.calibration_panel import add_calibration_panel
 from app.security import AccessPolicy, access_token, guarded_viser
 from app.view import PROPOSAL_RGB, StationView, planner_text
-from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, Station, StationState
+from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station, StationState
 from smartpack.station import write_config
 
 __all__ = ["Dashboard", "PROPOSAL_RGB", "check_listen", "start_guarded_server"]
@@ -157,13 +157,16 @@ class Dashboard:
         with self.view.controls:
             self.retry_btn = gui.add_button("Retry", icon=viser.Icon.REFRESH, hint="Measure and plan again", order=5)
         self._arm_confirm(0, False)
-        self._arm_actions(-1)
+        self._arm_actions(-1, True)
         self.retry_btn.on_click(lambda _: self._run(self.station.retry))
 
-    def _arm_actions(self, version: int) -> None:
+    def _arm_actions(self, version: int, enabled: bool) -> None:
         """New Skip, New container and Undo buttons for every state, bound to its version (as "Confirm
         placed" is to its step): a double-click, or a second browser pressing at the same moment, acts
-        once; the press on the state that is gone is ignored (by viser, or refused by the Station)."""
+        once; the press on the state that is gone is ignored (by viser, or refused by the Station).
+
+        ``enabled``: False once the playback ended (with Retry): each needs a frame the recording lacks."""
+        self.retry_btn.disabled = not enabled
         if self._actions_version == version:
             return
         self._actions_version = version
@@ -171,9 +174,10 @@ class Dashboard:
             button.remove()
         gui, seen = self.server.gui, None if version < 0 else version
         with self.view.controls:
-            self.skip_btn = gui.add_button("Skip item", icon=viser.Icon.PLAYER_SKIP_FORWARD, order=2)
-            self.new_btn = gui.add_button("New container", icon=viser.Icon.BOX, order=3)
-            self.undo_btn = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, order=4)
+            self.skip_btn = gui.add_button("Skip item", icon=viser.Icon.PLAYER_SKIP_FORWARD, order=2,
+                                           disabled=not enabled)
+            self.new_btn = gui.add_button("New container", icon=viser.Icon.BOX, order=3, disabled=not enabled)
+            self.undo_btn = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, order=4, disabled=not enabled)
         self._actions = [self.skip_btn, self.new_btn, self.undo_btn]
         for button, command in zip(self._actions, (self.station.skip, self.station.new_container, self.station.undo)):
             button.on_click(lambda _, command=command: self._run(command, seen))
@@ -221,9 +225,11 @@ class Dashboard:
             with self.server.atomic():
                 self.view.draw(state, previous)
                 self._arm_confirm(state.step, state.phase == PLANNED)
-                self._arm_actions(state.version)
+                self._arm_actions(state.version, state.phase != PLAYBACK_ENDED)
         fresh_error = previous is None or previous.phase != state.phase or previous.message != state.message
-        if fresh_error and state.phase in (NO_PLACEMENT, CAMERA_LOST, AWAIT_ITEM) and state.message:
+        if fresh_error and state.phase == PLAYBACK_ENDED:
+            self._notify("Playback ended", state.message, "blue")  # the end of a recording is no fault
+        elif fresh_error and state.phase in (NO_PLACEMENT, CAMERA_LOST, AWAIT_ITEM) and state.message:
             if state.phase != AWAIT_ITEM or (state.measurement is not None and state.measurement.code != 0):
                 title = {NO_PLACEMENT: "No feasible placement", CAMERA_LOST: "Camera lost"}.get(
                     state.phase, "No measurement")

@@ -13,7 +13,7 @@ import trimesh
 import viser
 
 from app import scene
-from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, StationState
+from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, StationState
 from smartpack.station import StationConfig
 
 PROPOSAL_RGB = (255, 0, 255)  # magenta: nothing else in the scene has it
@@ -24,6 +24,7 @@ PHASE_TEXT = {
     PLANNED: "place the item and confirm",
     NO_PLACEMENT: "no feasible placement",
     CAMERA_LOST: "camera lost",
+    PLAYBACK_ENDED: "playback ended",
 }
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,9 +13,11 @@ import websockets.sync.client
 from websockets.exceptions import InvalidStatus
 
 from app.dashboard import PROPOSAL_RGB
-from smartpack.session import PLANNED
+from smartpack.session import PLANNED, PLAYBACK_ENDED
 
-from .conftest import wait_for
+from .conftest import free_port, wait_for
+
+SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
 
 
 def journal(dash) -> list[dict]:
@@ -174,3 +177,40 @@ def test_a_double_press_on_undo_takes_one_item_out(dashboard):
         assert events.count("undo") == 1 and events.count("skip") == 0
         press(ws, dash.undo_btn._impl.uuid)  # the current button does act
         wait_for(lambda: len(dash.station.state().placed) == 0, what="the current button's undo")
+
+
+def test_the_end_of_a_playback_shows_as_the_end_not_as_a_lost_camera(browser, tmp_path):
+    """``serve --source playback`` played to the end showed the red "Camera lost" and a Retry that
+    could never work; a recording that has no more frames is the end of the session."""
+    from app.dashboard import Dashboard
+    from smartpack.recording import SessionRecorder
+    from smartpack.session import Station
+    from smartpack.sources import open_source
+    from smartpack.station import load_config
+
+    config = load_config(SAMPLE / "station.toml")
+    source = open_source("playback", config, picker_recording=SAMPLE / "picker.db3",
+                         container_recording=SAMPLE / "container.db3")
+    recorder = SessionRecorder(tmp_path / "recordings", "playback-end", config)
+    dash = Dashboard(Station(config, source, recorder), port=free_port())
+    try:
+        dash.start()
+        page = open_page(browser, dash, 900, 700)
+        page.get_by_text("Step 0").first.wait_for()
+        while dash._shown.phase == PLANNED:  # the operator confirms each proposal
+            dash._run(dash.station.confirm, dash._shown.step).result()
+        state = dash._shown
+        assert state.phase == PLAYBACK_ENDED, state.message
+        placed = len(state.placed)
+        assert placed == 4
+        page.get_by_text("Playback ended", exact=True).first.wait_for()  # the notification's title
+        page.get_by_text(f"playback ended: {placed} items placed; the container recording has no more frames").first \
+            .wait_for()
+        assert page.get_by_text("camera lost").count() == 0  # neither the status line nor a notification
+        for name in ("Retry", "Skip item", "New container", "Undo", "Confirm placed"):
+            button = page.get_by_role("button", name=name)
+            wait_for(button.is_disabled, timeout_s=30, what=f"{name} disabled")
+        page.close()
+    finally:
+        dash.stop()
+        source.close()
