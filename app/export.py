@@ -17,7 +17,13 @@ import socket
 
 import numpy as np
 
-from app.scene import colors_by_height, container_cloud, container_outline_segments, yaw_quaternion
+from app.scene import (
+    colors_by_height,
+    container_cloud,
+    container_outline_segments,
+    default_camera_pose,
+    yaw_quaternion,
+)
 from smartpack.station import StationConfig
 
 STEP_S = 1.0  # player time per placement
@@ -95,9 +101,9 @@ def review_html(summary: dict, config: StationConfig, last_container_frame=None)
     try:
         scene = server.scene
         scene.set_up_direction("+z")
-        L, W, H = config.container.inner_size_m
-        server.initial_camera.position = (L / 2 - 0.35, -0.75, 0.85)  # in front of the crate, looking down
-        server.initial_camera.look_at = (L / 2, W / 2, 0.0)
+        H = config.container.inner_size_m[2]
+        # The dashboard's view: from in front of the front wall a low item near it was hidden behind it.
+        server.initial_camera.position, server.initial_camera.look_at = default_camera_pose(config)
         scene.add_line_segments("/container/outline", container_outline_segments(config), colors=(80, 80, 80),
                                 line_width=2.0)
         serializer = server.get_scene_serializer()

@@ -27,6 +27,24 @@ def T_world_picker(config: StationConfig) -> np.ndarray:
     return make_T(np.eye(3), np.array([L + PICKER_OFFSET_M, W / 2, 0.0]))
 
 
+def default_camera_pose(config: StationConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(3,) position and (3,) look-at point of a new client's camera, in the scene (container frame, metres).
+
+    Over the crate's front strip, near its +x end: a line of sight from a point over the crate's
+    footprint to any point inside never crosses a wall, so no wall hides an item however low and
+    however close to it (from the operator's side of the front wall, y = 0, an item 30 mm tall within
+    about 10 cm of it was hidden). High enough to hold the whole crate in view, and the held item
+    above the picker (at ``z_picker_m``) below the camera; turned 30 degrees toward the picker at
+    the +x end, so both show left of the panel.
+    """
+    L, W, H = config.container.inner_size_m
+    height_m = max(H + 1.2 * max(L, W), config.picker.z_picker_m) + 0.7
+    position = np.array([0.95 * L, 0.05 * W, height_m])
+    ahead_m = 0.7 * W - position[1]
+    look_at = np.array([position[0] + ahead_m * math.tan(math.radians(30.0)), 0.7 * W, 0.0])
+    return position, look_at
+
+
 _TURBO_RGB = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_TURBO)[:, 0, ::-1].copy()
 
 

@@ -83,19 +83,17 @@ class StationView:
             )
         gui.add_markdown("[Operator help](/static/help.html)", order=10)
         self._draw_static()
-        server.on_client_connect(self._on_connect)
 
-    def _on_connect(self, client: viser.ClientHandle) -> None:
-        L, W, H = self.config.container.inner_size_m
-        # From the operator's side, high enough to see into the crate and the held item beside it.
-        # The panel covers the right of the page: aim right of the middle of crate and picker.
-        client.camera.position = (L / 2 + 0.35, -0.75, 1.2)
-        client.camera.look_at = (L / 2 + 0.5, W / 2, 0.3)
-        client.camera.up_direction = (0.0, 0.0, 1.0)
+    def _set_initial_camera(self) -> None:
+        """New clients start here, and "Reset view" returns here (``scene.default_camera_pose``)."""
+        position, look_at = scene.default_camera_pose(self.config)
+        camera = self.server.initial_camera
+        camera.position, camera.look_at, camera.up = position, look_at, (0.0, 0.0, 1.0)
 
     def _draw_static(self) -> None:
         s, cfg = self.server.scene, self.config
         s.set_up_direction("+z")
+        self._set_initial_camera()
         s.add_grid("/ground", width=3.0, height=2.0, position=(0.6, 0.2, -0.001), cell_size=0.1)
         self.nodes["outline"] = s.add_line_segments(
             "/container/outline", scene.container_outline_segments(cfg), (40, 40, 40), thickness=0.004

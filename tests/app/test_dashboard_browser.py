@@ -214,3 +214,24 @@ def test_the_end_of_a_playback_shows_as_the_end_not_as_a_lost_camera(browser, tm
     finally:
         dash.stop()
         source.close()
+
+
+def test_a_new_client_starts_at_the_default_view(browser, dashboard):
+    """The view the line-of-sight test checks (``scene.default_camera_pose``) is the one a browser opens with."""
+    from app.scene import default_camera_pose
+
+    position, look_at = default_camera_pose(dashboard.station.config)
+
+    def at_default_view() -> bool:
+        for client in dashboard.server.get_clients().values():
+            try:
+                here = (client.camera.position, client.camera.look_at)
+            except AssertionError:  # viser: the client has not reported its camera yet
+                continue
+            if np.allclose(here[0], position, atol=1e-3) and np.allclose(here[1], look_at, atol=1e-3):
+                return True
+        return False
+
+    page = open_page(browser, dashboard)
+    wait_for(at_default_view, timeout_s=60, what="the browser's camera at the default view")
+    page.close()

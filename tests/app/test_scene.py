@@ -1,14 +1,17 @@
 """What the dashboard draws, computed without a browser."""
 
+import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from app import scene
 from smartpack.measure import ObjectMeasurement
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.world import World, crate_shapes
-from smartpack.station import StationConfig
+from smartpack.station import StationConfig, load_config
 
 
 def test_container_cloud_lies_in_the_container_frame():
@@ -49,3 +52,85 @@ def test_heightmap_surface_follows_the_heights():
 
 def test_outline_has_twelve_edges():
     assert scene.container_outline_segments(StationConfig()).shape == (12, 2, 3)
+
+
+# --- the default view ---------------------------------------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[2]
+CONTAINERS_M = [(0.6, 0.4, 0.3), (0.3, 0.2, 0.15), (0.4, 0.3, 0.2), (0.8, 0.6, 0.5), (1.2, 0.8, 0.15),
+                (1.2, 0.8, 1.0), (1.2, 1.0, 1.5), (2.0, 0.5, 0.3), (2.0, 2.0, 2.0)]
+
+
+def with_container(size_m) -> StationConfig:
+    cfg = load_config(ROOT / "station.toml")
+    return dataclasses.replace(cfg, container=dataclasses.replace(cfg.container, inner_size_m=size_m))
+
+
+def wall_hides(camera: np.ndarray, point: np.ndarray, size_m) -> bool:
+    """Whether a wall of the container (inner L x W, walls from the floor up to H_max) cuts the line
+    of sight from ``camera`` to ``point`` (container frame, metres)."""
+    L, W, H = size_m
+    for axis, plane in ((0, 0.0), (0, L), (1, 0.0), (1, W)):
+        a, b = camera[axis] - plane, point[axis] - plane
+        if a * b >= 0:
+            continue  # both on one side of the wall's plane
+        crossing = camera + a / (a - b) * (point - camera)
+        other = 1 - axis
+        if 0.0 <= crossing[other] <= (L, W)[other] and crossing[2] < H:
+            return True
+    return False
+
+
+def floor_points_near_the_walls(size_m, height_m: float = 0.01) -> np.ndarray:
+    """(N, 3) points ``height_m`` above the floor, 1 mm to 10 cm from each wall along its length,
+    and on a 2 cm grid over the whole floor."""
+    L, W, _ = size_m
+    pts = []
+    for d in (0.001, 0.005, 0.02, 0.05, 0.1):
+        for t in np.linspace(0.001, L - 0.001, 60):
+            pts += [(t, d, height_m), (t, W - d, height_m)]
+        for t in np.linspace(0.001, W - 0.001, 40):
+            pts += [(d, t, height_m), (L - d, t, height_m)]
+    xs, ys = np.meshgrid(np.arange(0.01, L, 0.02), np.arange(0.01, W, 0.02))
+    pts += [(x, y, height_m) for x, y in zip(xs.ravel(), ys.ravel())]
+    return np.array(pts)
+
+
+VISER_FOV_RAD = math.radians(75.0)  # a client's vertical field of view unless told otherwise (viser 1.1)
+
+
+def pixels(position, look_at, points, width=1400, height=900, fov_rad=VISER_FOV_RAD) -> np.ndarray:
+    """(N, 3) pixel u, v and depth of ``points`` in a client's view (viser's default 75 degree vertical
+    field of view, +z up), on a ``width`` x ``height`` page."""
+    forward = (look_at - position) / np.linalg.norm(look_at - position)
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = np.asarray(points, float) - position
+    x, y, z = rel @ right, rel @ up, rel @ forward
+    f = height / 2 / math.tan(fov_rad / 2)
+    return np.c_[width / 2 + f * x / z, height / 2 - f * y / z, z]
+
+
+@pytest.mark.parametrize("size_m", CONTAINERS_M)
+def test_the_default_view_sees_the_floor_next_to_every_wall(size_m):
+    """From the default view a low item (30 mm) within 10 cm of the front wall was hidden behind it: every
+    point 10 mm above the floor is now in sight over the walls, and the whole crate in the view left of
+    the panel (which covers the page from x = 980 px of 1400)."""
+    cfg = with_container(size_m)
+    position, look_at = scene.default_camera_pose(cfg)
+    hidden = [p for p in floor_points_near_the_walls(size_m) if wall_hides(position, p, size_m)]
+    assert not hidden, f"{len(hidden)} floor points hidden, e.g. {hidden[0]}"
+    L, W, H = size_m
+    corners = np.array([[x, y, z] for x in (0, L) for y in (0, W) for z in (0, H)])
+    uvz = pixels(position, look_at, corners)
+    assert (uvz[:, 2] > 0).all()
+    assert (uvz[:, 0] > 0).all() and (uvz[:, 0] < 980).all() and (uvz[:, 1] > 0).all() and (uvz[:, 1] < 900).all()
+
+
+def test_the_line_of_sight_check_sees_the_old_default_view_hide_low_items_at_the_front_wall():
+    """The check above, on the view the dashboard had: a 30 mm item 10 cm from the front wall is hidden."""
+    L, W, H = size_m = StationConfig().container.inner_size_m
+    old_position = np.array([L / 2 + 0.35, -0.75, 1.2])
+    assert wall_hides(old_position, np.array([L / 2, 0.10, 0.03]), size_m)
+    assert not wall_hides(old_position, np.array([L / 2, W - 0.05, 0.03]), size_m)  # the back is in sight
