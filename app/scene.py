@@ -137,8 +137,29 @@ def heightmap_surface(hm: HeightMap, cell_m: float = 0.01):
     return vertices, faces, colors_by_height(vertices[:, 2], 0.0, hm.H_max_m)
 
 
+SIDE_BAND_PX = 28  # the strips above and below the height-map image that name the crate's sides
+SIDE_BAND_RGB = (70, 70, 70)
+FRONT_TEXT, BACK_TEXT = "front (operator)", "back"
+
+
+def side_label_band(text: str, width: int) -> np.ndarray:
+    """(SIDE_BAND_PX, width, 3) uint8 strip with ``text`` centred in white (OpenCV's Hershey font)."""
+    band = np.empty((SIDE_BAND_PX, width, 3), np.uint8)
+    band[:] = SIDE_BAND_RGB
+    font, font_scale, thickness = cv2.FONT_HERSHEY_SIMPLEX, 0.7, 2  # legible at the panel's width
+    (w, h), _ = cv2.getTextSize(text, font, font_scale, thickness)
+    cv2.putText(band, text, ((width - w) // 2, (SIDE_BAND_PX + h) // 2), font, font_scale, (255, 255, 255),
+                thickness, cv2.LINE_AA)
+    return band
+
+
 def heightmap_image(hm: HeightMap, placement=None, scale: int = 2) -> np.ndarray:
-    """(H, W, 3) uint8 image of the height map seen from above (x right, y up), proposal outlined."""
+    """(H, W, 3) uint8 image of the height map seen from above (x right, y up), proposal outlined.
+
+    As the operator sees the crate (the dashboard's default view looks from over the front wall):
+    the front wall (y = 0, the operator's side; docs/conventions.md) is the bottom edge, marked by a
+    "front (operator)" strip below the map, and the back wall (y = W) by a "back" strip above it.
+    """
     rgb = colors_by_height(hm.heights_m.ravel(), 0.0, hm.H_max_m).reshape(*hm.shape, 3)
     img = cv2.resize(np.ascontiguousarray(rgb[::-1]), None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     if placement:
@@ -148,7 +169,8 @@ def heightmap_image(hm: HeightMap, placement=None, scale: int = 2) -> np.ndarray
         px = [(x / hm.resolution_m * scale, (rows - y / hm.resolution_m) * scale) for x, y in
               placement_box_corners(placement)]
         cv2.polylines(img, [np.round(px).astype(np.int32)], True, (255, 0, 255), 2)
-    return img
+    width = img.shape[1]
+    return np.concatenate([side_label_band(BACK_TEXT, width), img, side_label_band(FRONT_TEXT, width)])
 
 
 def picker_image(frame: DepthFrame, config: StationConfig, m: ObjectMeasurement | None, width: int = 480):

@@ -134,3 +134,27 @@ def test_the_line_of_sight_check_sees_the_old_default_view_hide_low_items_at_the
     old_position = np.array([L / 2 + 0.35, -0.75, 1.2])
     assert wall_hides(old_position, np.array([L / 2, 0.10, 0.03]), size_m)
     assert not wall_hides(old_position, np.array([L / 2, W - 0.05, 0.03]), size_m)  # the back is in sight
+
+
+def test_the_height_map_image_marks_the_front_at_the_front_wall():
+    """The panel's height map had no front/back marks: the operator could not tell which edge is the
+    crate's front. An item against the front wall (y = 0, docs/conventions.md) is drawn against the
+    strip that says "front (operator)", at the bottom; "back" is the strip at the top."""
+    from smartpack.sim.world import PlacedBox
+
+    cfg = StationConfig()
+    world = World(cfg.container.inner_size_m)
+    world.add(PlacedBox(0.2, 0.1, 0.03, 0.3, 0.05, 0.0))  # 30 mm tall, against the front wall
+    hm = world.heightmap(0.002)
+    img = scene.heightmap_image(hm, scale=2)
+    band, width = scene.SIDE_BAND_PX, img.shape[1]
+    assert img.shape == (2 * hm.shape[0] + 2 * band, 2 * hm.shape[1], 3)
+    top, bottom, drawn = img[:band], img[-band:], img[band:-band]
+    assert np.array_equal(bottom, scene.side_label_band(scene.FRONT_TEXT, width))
+    assert np.array_equal(top, scene.side_label_band(scene.BACK_TEXT, width))
+    for strip in (top, bottom):  # white text on the strip, not a blank bar
+        assert (strip.min(axis=2) > 200).sum() > 30
+    # The item's rows: the 10 cm nearest the bottom strip, i.e. the front wall is the bottom edge.
+    floor_rgb = drawn[0, 0]
+    item_rows = np.flatnonzero((drawn != floor_rgb).any(axis=(1, 2)))
+    assert item_rows.max() == len(drawn) - 1 and item_rows.min() == len(drawn) - 2 * round(0.1 / 0.002)
