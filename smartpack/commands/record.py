@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from smartpack.planning import get_planner
     from smartpack.recording import SessionRecorder
-    from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, Station
+    from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station
     from smartpack.station import load_config
 
     if args.steps < 1:
@@ -65,11 +65,15 @@ def run(args: argparse.Namespace) -> int:
                 state, failures, skips = station.confirm(state.step), 0, 0
             elif state.phase == NO_PLACEMENT:
                 state, skips = station.new_container(), 0
+            elif state.phase == PLAYBACK_ENDED:
+                # The end of a playback ends the session; one that recorded nothing is an error (swapped files?).
+                if state.step == 0:
+                    print(f"smartpack record: stopped: {state.message}", file=sys.stderr)
+                    code, error = 1, state.message
+                break
             elif state.phase == CAMERA_LOST:
                 print(f"smartpack record: stopped: {state.message}", file=sys.stderr)
-                # The end of a playback ends the session; one that recorded nothing is an error (swapped files?).
-                code = 1 if args.source != "playback" or state.step == 0 else 0
-                error = state.message if code else None
+                code, error = 1, state.message
                 break
             elif skips >= MAX_SKIPS:
                 error = f"{skips} items in a row could not be measured ({state.message})"
