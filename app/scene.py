@@ -30,18 +30,18 @@ def T_world_picker(config: StationConfig) -> np.ndarray:
 def default_camera_pose(config: StationConfig) -> tuple[np.ndarray, np.ndarray]:
     """(3,) position and (3,) look-at point of a new client's camera, in the scene (container frame, metres).
 
-    Over the crate's front strip, near its +x end: a line of sight from a point over the crate's
+    Over the crate's front strip, toward its +x end: a line of sight from a point over the crate's
     footprint to any point inside never crosses a wall, so no wall hides an item however low and
     however close to it (from the operator's side of the front wall, y = 0, an item 30 mm tall within
-    about 10 cm of it was hidden). High enough to hold the whole crate in view, and the held item
-    above the picker (at ``z_picker_m``) below the camera; turned 30 degrees toward the picker at
-    the +x end, so both show left of the panel.
+    about 10 cm of it was hidden). As low as holds the whole crate in view left of the panel, so the
+    crate, where the operator places the item, fills most of it; turned 10 degrees toward +x to keep
+    the crate clear of the panel. The held item is in the panel's picker image, and in the 3D scene
+    beside the crate (zoom out).
     """
     L, W, H = config.container.inner_size_m
-    height_m = max(H + 1.2 * max(L, W), config.picker.z_picker_m) + 0.7
-    position = np.array([0.95 * L, 0.05 * W, height_m])
-    ahead_m = 0.7 * W - position[1]
-    look_at = np.array([position[0] + ahead_m * math.tan(math.radians(30.0)), 0.7 * W, 0.0])
+    position = np.array([0.78 * L, 0.1 * W, H + 0.8 * max(L, W)])
+    ahead_m = 0.6 * W - position[1]
+    look_at = np.array([position[0] + ahead_m * math.tan(math.radians(10.0)), 0.6 * W, 0.0])
     return position, look_at
 
 

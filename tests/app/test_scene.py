@@ -128,6 +128,18 @@ def test_the_default_view_sees_the_floor_next_to_every_wall(size_m):
     assert (uvz[:, 0] > 0).all() and (uvz[:, 0] < 980).all() and (uvz[:, 1] > 0).all() and (uvz[:, 1] < 900).all()
 
 
+def test_the_default_crate_fills_the_view_left_of_the_panel():
+    """The first view that cleared the walls held the crate 1.7 m up, framed with the held item: a
+    crate 2% of the view. The operator places items in the crate, so it fills the view (the held
+    item is in the panel's picker image): its floor covers over a tenth of the page left of the panel."""
+    cfg = StationConfig()
+    L, W, _ = cfg.container.inner_size_m
+    position, look_at = scene.default_camera_pose(cfg)
+    u, v, _ = pixels(position, look_at, [(0, 0, 0), (L, 0, 0), (L, W, 0), (0, W, 0)]).T
+    floor_px2 = 0.5 * abs(np.dot(u, np.roll(v, 1)) - np.dot(v, np.roll(u, 1)))
+    assert floor_px2 > 0.1 * 980 * 900
+
+
 def test_the_line_of_sight_check_sees_the_old_default_view_hide_low_items_at_the_front_wall():
     """The check above, on the view the dashboard had: a 30 mm item 10 cm from the front wall is hidden."""
     L, W, H = size_m = StationConfig().container.inner_size_m
