@@ -81,6 +81,19 @@ def test_recording_of_another_camera_than_configured(recordings, config, tmp_pat
         PlaybackSource(config, p, copy)
 
 
+def test_swapped_recordings_are_refused(recordings, config, tmp_path):
+    """Swapped by hand, the two files played back nonsense (picker frames planned as the container's):
+    a file that holds the other camera's serial is refused, whether that serial is configured or the
+    simulator's."""
+    p, c, *_ = recordings
+    with pytest.raises(RecordingError, match=r"container.db3: holds the container camera's frames "
+                                             r"\(serial 812687654321\), not the picker camera's: .*swapped"):
+        PlaybackSource(with_serials(config, "", "812687654321"), c, p)
+    sim_container = write_recording(tmp_path / "c.db3", frames("SIMCONTAINER", 1, 400, config))
+    with pytest.raises(RecordingError, match="holds the container camera's frames .serial SIMCONTAINER."):
+        PlaybackSource(config, sim_container, p)
+
+
 @pytest.mark.parametrize(("content", "match"), [
     (b"", "empty file"), (b"SQLite format 3\x00" + bytes(4000), "not a readable RealSense recording"),
     (None, "no such file"),
