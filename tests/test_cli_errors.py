@@ -7,7 +7,11 @@ ran forever or left an empty session behind.
 import json
 from pathlib import Path
 
+import numpy as np
+
 from smartpack.cli import main
+from smartpack.geometry import DepthFrame
+from smartpack.recording import write_recording
 from smartpack.station import StationConfig
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,11 +76,25 @@ def test_an_a_min_larger_than_the_container_floor_is_refused(tmp_path, capsys):
 
 
 def test_record_from_playback_that_records_no_step_fails(tmp_path, capsys):
-    """The two recordings swapped: the session ends at the end of the playback with no step."""
+    """A picker recording in which nothing can be measured (no depth at all): the session ends at the
+    end of the playback with no step."""
+    K = StationConfig().picker_camera.intrinsics.to_intrinsics()
+    blank = [DepthFrame(np.zeros((K.height, K.width), np.uint16), K, 0.001, 1.0 + i / 30, "PICKER1", i + 1)
+             for i in range(4)]
+    picker = write_recording(tmp_path / "blank.db3", blank)
+    assert main(["record", "--source", "playback", "--picker-recording", str(picker),
+                 "--container-recording", str(SAMPLE / "container.db3"), "--steps", "2",
+                 "--recordings", str(tmp_path), "--session", "blank", "--quiet"]) == 1
+    assert "playback ended: 0 items placed;" in capsys.readouterr().err
+
+
+def test_record_refuses_swapped_recordings(tmp_path, capsys):
+    """The two recordings swapped (the simulator's serials tell them apart): refused before the session."""
     assert main(["record", "--source", "playback", "--picker-recording", str(SAMPLE / "container.db3"),
                  "--container-recording", str(SAMPLE / "picker.db3"), "--steps", "2",
-                 "--recordings", str(tmp_path), "--session", "swap", "--quiet"]) == 1
-    assert "playback ended: 0 items placed;" in capsys.readouterr().err
+                 "--recordings", str(tmp_path), "--session", "swap", "--quiet"]) == 2
+    assert "are the picker and container recordings swapped?" in _one_line(capsys.readouterr().err)
+    assert not (tmp_path / "swap").exists()
 
 
 def test_a_container_too_large_for_memory_is_refused(capsys):
