@@ -161,7 +161,7 @@ def add_calibration_panel(
             "Calibrate container", icon=viser.Icon.SCAN, hint="Capture the EMPTY container and fit its frame")
         panel.apply_button = server.gui.add_button(
             "Apply", color="green", icon=viser.Icon.CHECK, disabled=True,
-            hint="Use the fitted pose and inner size (the dashboard saves station.toml, keeping a backup)")
+            hint="Use the fitted pose and inner size (saved to the --config station.toml, keeping a backup)")
         panel.markdown = server.gui.add_markdown("Empty the container, then press **Calibrate container**.")
     panel.calibrate_button.on_click(lambda _: panel.calibrate())
     panel.apply_button.on_click(lambda _: panel.apply())

@@ -97,6 +97,7 @@ class Dashboard:
         self.view = StationView(self.server, station.config, planner_text(station.planner_name, len(station.goods)))
         self._build_controls()
         self.config_path = config_path
+        self.last_notice: tuple[str, str, str] | None = None  # (title, body, color) of the last notification
         self.calibration = add_calibration_panel(self.server, station.config, self._capture_container,
                                                  self._apply_config)
         station.subscribe(self._on_state)
@@ -192,6 +193,11 @@ class Dashboard:
             backup = write_config(self.config_path, config)
             self._notify("Calibration applied", f"saved {self.config_path}" + (f" (previous: {backup.name})"
                                                                                if backup else ""), "green")
+        else:  # the built-in station: nothing to save to, and a silent loss at the next start
+            self._notify("Calibration applied, not saved",
+                         "in use until the dashboard stops: it was started without --config, so there is no "
+                         "station.toml to save it to (start it with --config station.toml to keep a calibration)",
+                         "orange")
         with self._draw_lock:
             self.view.set_config(config)
         self._run(self.station.reconfigure, config)
@@ -216,6 +222,7 @@ class Dashboard:
         self.confirm_btn.on_click(lambda _: self._run(self.station.confirm, step))
 
     def _notify(self, title: str, body: str, color: str) -> None:
+        self.last_notice = (title, body, color)
         for client in self.server.get_clients().values():
             client.add_notification(title, body, color=color, auto_close_seconds=6.0)
 

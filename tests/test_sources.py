@@ -132,7 +132,8 @@ def test_live_source_selects_by_serial_among_listed_devices(recordings, config):
     ctx = rs().context()
     handles = [ctx.load_device(str(p)), ctx.load_device(str(c))]
     assert {d.serial for d in list_devices(ctx)} == {"812612345678", "812687654321"}
-    with pytest.raises(CameraUnavailable, match="picker_camera.serial is empty; connected cameras"):
+    with pytest.raises(CameraUnavailable, match=r"picker_camera.serial is empty in the configuration "
+                                                 r"\(pass --config station.toml.*; connected cameras"):
         RealSenseSource(config, context=ctx)
     with pytest.raises(CameraUnavailable, match="picker camera 111 .* is not connected"):
         RealSenseSource(with_serials(config, "111", "812687654321"), context=ctx)

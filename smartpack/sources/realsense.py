@@ -213,7 +213,8 @@ class RealSenseSource(StationCameras):
         for role, serial in serials.items():
             if not serial:
                 raise CameraUnavailable(
-                    f"station.toml: {role}_camera.serial is empty; connected cameras: {', '.join(connected)} "
+                    f"no {role} camera serial: {role}_camera.serial is empty in the configuration (pass --config "
+                    f"station.toml naming both cameras); connected cameras: {', '.join(connected)} "
                     "(smartpack devices lists them)"
                 )
             if serial not in connected:

@@ -39,6 +39,26 @@ def test_apply_saves_station_toml_and_reconfigures_the_station(tmp_path):
         dash.stop()
 
 
+def test_apply_without_a_config_file_says_the_calibration_is_not_saved(tmp_path):
+    """Started without --config (``make run``), Apply kept the calibration in memory only, without a word:
+    it was lost at the next start. It now says so."""
+    cfg = StationConfig()
+    station = Station(cfg, SimSource(cfg, rng=2), SessionRecorder(tmp_path / "recordings", "nofile", cfg))
+    dash = Dashboard(station, port=free_port())
+    try:
+        dash.start()
+        wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
+        assert dash.calibration.calibrate()
+        new = dash.calibration.apply()
+        wait_for(lambda: station.config == new, what="the station to adopt the calibration")
+        title, body, color = dash.last_notice
+        assert (title, color) == ("Calibration applied, not saved", "orange")
+        assert "--config station.toml" in body
+        assert not list(tmp_path.glob("*.toml"))
+    finally:
+        dash.stop()
+
+
 def test_the_plan_panel_says_whether_smart_knows_the_assortment(tmp_path):
     cfg = StationConfig()
     told = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, goods_m=((0.2, 0.1, 0.1),)))
