@@ -88,6 +88,14 @@ def test_record_from_playback_that_records_no_step_fails(tmp_path, capsys):
     assert "playback ended: 0 items placed;" in capsys.readouterr().err
 
 
+def test_measure_refuses_a_container_recording(capsys):
+    """``measure`` of a session's container.db3 reported the crate as a 604 x 402 x 202 mm object."""
+    assert main(["measure", str(SAMPLE / "container.db3"), "--json"]) == 2
+    assert _one_line(capsys.readouterr().err) == (
+        f"smartpack measure: error: {SAMPLE / 'container.db3'}: holds the container camera's frames (serial "
+        "SIMCONTAINER); measure reads a picker camera's recording")
+
+
 def test_record_refuses_swapped_recordings(tmp_path, capsys):
     """The two recordings swapped (the simulator's serials tell them apart): refused before the session."""
     assert main(["record", "--source", "playback", "--picker-recording", str(SAMPLE / "container.db3"),

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from smartpack.measure import ObjectMeasurement, fuse_measurements, measure_object, measure_object_paper
+from smartpack.replay import recorded_role
 from smartpack.sources.playback import read_depth_frames
 from smartpack.station import load_config
 
@@ -56,7 +57,13 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     measure = VARIANTS[args.variant]
     records, good, reasons = [], [], {}
-    for index, frame in enumerate(read_depth_frames(args.recording)):
+    frames = read_depth_frames(args.recording)
+    for index, frame in enumerate(frames):
+        if index == 0 and recorded_role(frame, config) == "container":  # it "measured" the crate as an object
+            for _ in frames:  # read to the end: stopping a player mid-file crashes now and then (recordings.md)
+                pass
+            raise ValueError(f"{args.recording}: holds the container camera's frames (serial {frame.serial}); "
+                             "measure reads a picker camera's recording")
         t0 = time.perf_counter()
         m = measure(frame, config)
         records.append(frame_record(index, m, (time.perf_counter() - t0) * 1000.0))
