@@ -34,7 +34,9 @@ class CliError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="smartpack", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="smartpack", description="Smart Pack: an online object-packing station on two RealSense D435s (README.md)."
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)

@@ -41,8 +41,8 @@ def run(args: argparse.Namespace) -> int:
         if not report.complete:
             verdict += f" in what was replayed; stopped at seq {report.stopped_at_seq}, the rest is not checked"
         print(
-            f"{session}: {report.events} events ({state}); replayed {report.measurements} measurements and "
-            f"{report.plans} plans in {report.replay_s:.2f} s: {verdict}"
+            f"{session}: {report.events} events ({state}); replayed {_count(report.measurements, 'measurement')} and "
+            f"{_count(report.plans, 'plan')} in {report.replay_s:.2f} s: {verdict}"
         )
     for w in report.warnings:
         print(f"smartpack replay: warning: {w}", file=sys.stderr)
@@ -52,3 +52,7 @@ def run(args: argparse.Namespace) -> int:
               "warning), so not every decision was checked", file=sys.stderr)
         return 1
     return 1 if (args.check and report.differences) else 0
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'s' * (n != 1)}"
