@@ -656,7 +656,7 @@ def parse_reference(text: str) -> tuple[float, float, float]:
     except ValueError:
         values = ()
     if len(values) != 3 or not all(math.isfinite(v) and v > 0 for v in values):
-        raise ValueError(f"reference: expected WxHxD in mm, e.g. 100x100x100, got {text!r}")
+        raise ValueError(f"expected WxHxD in mm, e.g. 100x100x100, got {text!r}")
     return values  # type: ignore[return-value]
 
 

@@ -164,7 +164,10 @@ def run(args: argparse.Namespace) -> int:
     if args.frames < 1:
         raise ValueError(f"--frames: expected a positive count, got {args.frames}")
     config = load_config(args.config)
-    reference = parse_reference(args.reference) if args.target == "picker" else None
+    try:
+        reference = parse_reference(args.reference) if args.target == "picker" else None
+    except ValueError as exc:
+        raise ValueError(f"--reference: {exc}") from None
     camera = config.container_camera if args.target == "container" else config.picker_camera
     try:
         if args.live:
@@ -214,7 +217,7 @@ def _print_text(report: dict) -> None:
                   f"({report['edge_bias_mm']} mm per side)")
     res = report["residuals"]
     walls = res.pop("walls", [])
-    print("residuals: " + ", ".join(f"{k} {v}" for k, v in res.items()))
+    print("residuals: " + ", ".join(f"{k} {'-' if v is None else v}" for k, v in res.items()))  # None: no frame used
     for w in walls:
         print(f"  wall {w['side']}: {w['source']}, {w['points']} points, rms {w['rms_mm']} mm, "
               f"lean {w['lean_deg']} deg")
