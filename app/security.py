@@ -5,9 +5,11 @@ check: any web page the operator visits could open ``ws://127.0.0.1:8080`` and p
 buttons. viser has no hook for this, so ``guarded_viser`` wraps the ``process_request`` handler
 that viser hands to ``websockets.serve`` while the server starts:
 
-- a websocket upgrade must carry an ``Origin`` of the dashboard itself (the hosts it is reached
-  by) or one listed in ``station.toml``; anything else gets 403;
-- every request's ``Host`` must be one of those hosts (a DNS-rebinding page has its own Host);
+- every request's ``Host`` must name this machine (a DNS-rebinding page has its own Host): the
+  loopback names, the bind address, and, bound to a non-loopback address, this machine's host
+  name and FQDN and the address the request came in on (see ``AccessPolicy``);
+- a websocket upgrade must carry an ``Origin`` of the dashboard itself (``http(s)://`` one of
+  those hosts) or one given with ``--allow-origin``; anything else gets 403;
 - with a token, every request needs it: ``?token=...`` once (which sets an HttpOnly cookie)
   or the cookie; without it, 401;
 - ``/static/...`` is served from the project's ``static/`` folder.
@@ -21,6 +23,7 @@ import http
 import ipaddress
 import mimetypes
 import secrets
+import socket
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -36,31 +39,101 @@ COOKIE = "smartpack_token"
 _patch_lock = threading.Lock()
 
 
+ALL_INTERFACES = ("0.0.0.0", "::", "")
+"""Bind addresses that listen on every interface of this machine."""
+
+
+def _bracket(name: str) -> str:
+    """``name`` as it stands before ``:port`` in a Host header or URL (an IPv6 address in brackets)."""
+    return f"[{name}]" if ":" in name and not name.startswith("[") else name
+
+
+def _ip(name: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+    """The address ``name`` (``1.2.3.4``, ``[::1]``, ``::ffff:1.2.3.4``, ``fe80::1%eth0``) spells, or None."""
+    try:
+        ip = ipaddress.ip_address(name.removeprefix("[").removesuffix("]").split("%", 1)[0])
+    except ValueError:
+        return None
+    mapped = getattr(ip, "ipv4_mapped", None)  # what an IPv4 peer of a dual-stack socket looks like
+    return mapped or ip
+
+
+def machine_names() -> set[str]:
+    """This machine's host name and FQDN, lower case (browsers send Host in lower case)."""
+    names = {socket.gethostname(), socket.getfqdn()}
+    return {n.lower() for n in names if n and n.lower() != "localhost"}
+
+
 @dataclass(frozen=True)
 class AccessPolicy:
-    """Who may load the dashboard and open its websocket."""
+    """Who may load the dashboard and open its websocket.
+
+    The ``Host`` check is what stops DNS rebinding when no token is required (loopback binds): a
+    page at ``http://evil.example:8080`` whose name is made to resolve to 127.0.0.1 reaches the
+    server with ``Host: evil.example:8080``, and its websocket ``Origin`` is then "same-origin". So
+    ``Host`` must name this machine, and only names that no attacker's page can have are allowed:
+
+    - always the loopback names, and the bind address itself (``--host 192.0.2.2``);
+    - bound to any non-loopback address (a token is then required unless ``--token ''``): this
+      machine's host name and FQDN, and, as ``own_address_hosts`` says, the address the request
+      came in on (``Host: 192.0.2.2:8080`` on a connection to 192.0.2.2). An IP literal cannot be rebound:
+      a page whose origin is ``http://<this machine's address>:<port>`` was served by this server.
+      Taking the connection's own address rather than a list made at start covers every interface,
+      IPv6 and addresses that change (DHCP) without enumerating them, which the standard library
+      cannot do portably. Machine names stay off for loopback binds: there the Host check is the
+      only guard, and a short host name is resolved through the LAN's DNS search domains.
+
+    Names this machine does not know (a DNS alias, a reverse proxy) are allowed by listing their
+    origin with ``--allow-origin``. With a token the Host check is defence in depth: a rebinding
+    page knows neither the token nor, being on another host, gets the cookie.
+    """
 
     hosts: frozenset[str]
-    """Allowed ``Host`` header values, ``name:port``."""
+    """Allowed ``Host`` header values, ``name:port`` in lower case."""
     origins: frozenset[str] = field(default_factory=frozenset)
     """Allowed websocket ``Origin`` values, ``scheme://name:port``."""
     token: str = ""
     """Access token; empty means none is required."""
+    port: int = 0
+    """The port the server listens on."""
+    own_address_hosts: bool = False
+    """Also allow as Host (and Origin ``http(s)://`` it) the IP address the connection came in on."""
 
     @classmethod
     def for_server(cls, bind_host: str, port: int, extra_origins: tuple[str, ...] = (), token: str = "",
                    extra_hosts: tuple[str, ...] = ()) -> AccessPolicy:
         names = {"127.0.0.1", "localhost", "[::1]"}
-        if bind_host not in ("0.0.0.0", "::", ""):
-            names.add(f"[{bind_host}]" if ":" in bind_host else bind_host)
+        remote = not is_loopback(bind_host)
+        if bind_host not in ALL_INTERFACES:
+            names.add(_bracket(bind_host.lower()))
+        if remote:
+            names.update(machine_names())
         names.update(extra_hosts)
         for origin in extra_origins:
             netloc = urlsplit(origin).netloc
             if netloc:
                 names.add(netloc.rsplit(":", 1)[0] if netloc.count(":") == 1 or netloc.endswith("]") else netloc)
-        hosts = frozenset(f"{n}:{port}" for n in names)
+        hosts = frozenset(f"{n}:{port}".lower() for n in names)
         origins = frozenset({f"{scheme}://{h}" for h in hosts for scheme in ("http", "https")} | set(extra_origins))
-        return cls(hosts=hosts, origins=origins, token=token)
+        return cls(hosts=hosts, origins=origins, token=token, port=port, own_address_hosts=remote)
+
+    def allows_host(self, host: str, local_address: str | None = None) -> bool:
+        """Whether ``host`` (a Host header, ``name:port``) names this server on a connection to ``local_address``."""
+        host = host.lower()
+        if host in self.hosts:
+            return True
+        if not (self.own_address_hosts and local_address):
+            return False
+        name, sep, port = host.rpartition(":")
+        own = _ip(local_address)
+        return bool(sep) and port == str(self.port) and own is not None and _ip(name) == own
+
+    def allows_origin(self, origin: str, local_address: str | None = None) -> bool:
+        """Whether a websocket ``Origin`` is the dashboard's own page (or one allowed by configuration)."""
+        if origin in self.origins:
+            return True
+        scheme, sep, netloc = origin.partition("://")
+        return bool(sep) and scheme in ("http", "https") and self.allows_host(netloc, local_address)
 
 
 def is_loopback(host: str) -> bool:
@@ -113,10 +186,12 @@ def make_guard(policy: AccessPolicy, inner):
 
     def guard(connection, request):
         headers = request.headers
-        if headers.get("Host", "") not in policy.hosts:
+        local = getattr(connection, "local_address", None)
+        local_address = local[0] if isinstance(local, tuple) and local else None
+        if not policy.allows_host(headers.get("Host", ""), local_address):
             return _reply(http.HTTPStatus.FORBIDDEN, "forbidden: unknown Host")
         is_websocket = headers.get("Upgrade", "").lower() == "websocket"
-        if is_websocket and headers.get("Origin", "") not in policy.origins:
+        if is_websocket and not policy.allows_origin(headers.get("Origin", ""), local_address):
             return _reply(http.HTTPStatus.FORBIDDEN, "forbidden: cross-origin websocket")
         url = urlsplit(request.path)
         set_cookie = None

@@ -1,5 +1,7 @@
 """The dashboard's access guard against a real viser server: Host, Origin and the access token."""
 
+import ipaddress
+import socket
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -10,6 +12,7 @@ from websockets.exceptions import InvalidStatus
 
 from app.dashboard import Dashboard
 from app.review import Review
+from app.security import AccessPolicy
 from smartpack.review_states import load_session
 from smartpack.session import Station
 from smartpack.sources.sim import SimSource
@@ -110,3 +113,74 @@ def test_port_0_serves_on_the_port_the_system_chose():
         assert status == 200 and b"<html" in body.lower()
     finally:
         server.stop()
+
+
+def non_loopback_address() -> str:
+    """An address of this machine other PCs can reach: the source address of its default route."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("198.51.100.1", 9))  # TEST-NET-2: UDP connect only looks up the route, sends nothing
+        except OSError:
+            pytest.skip("this machine has no IPv4 route off loopback")
+        address = s.getsockname()[0]
+    if ipaddress.ip_address(address).is_loopback:
+        pytest.skip("this machine has no non-loopback IPv4 address")
+    return address
+
+
+@pytest.fixture(scope="module")
+def on_all_interfaces():
+    cfg = StationConfig()
+    dash = Dashboard(Station(cfg, SimSource(cfg, rng=0)), host="0.0.0.0", port=free_port(), token="s3cret-token")
+    yield dash
+    dash.stop()
+
+
+def test_bound_to_all_interfaces_another_pc_can_open_it_by_this_machines_address(on_all_interfaces):
+    """``serve --host 0.0.0.0``: another PC opens ``http://<LAN address>:<port>/?token=...``, and its
+    browser sends that as Host, and as the websocket's Origin. Only loopback names were allowed
+    (403, unknown Host), so the dashboard could not be reached from the LAN at all."""
+    address, port = non_loopback_address(), on_all_interfaces.port
+    status, headers, body = get(f"http://{address}:{port}/?token=s3cret-token")  # Host: <address>:<port>
+    assert status == 200 and b"<html" in body.lower()
+    assert get(f"http://{address}:{port}/")[0] == 401  # still needs the token
+    with websockets.sync.client.connect(f"ws://{address}:{port}/", origin=f"http://{address}:{port}",
+                                        subprotocols=["viser-v1"], open_timeout=10,
+                                        additional_headers={"Cookie": "smartpack_token=s3cret-token"}):
+        pass
+    for origin in ("http://evil.example", f"http://evil.example:{port}", f"http://{address}:{port + 1}"):
+        with pytest.raises(InvalidStatus) as info:
+            websockets.sync.client.connect(f"ws://{address}:{port}/?token=s3cret-token", origin=origin,
+                                           subprotocols=["viser-v1"], open_timeout=10)
+        assert info.value.response.status_code == 403, origin
+
+
+def test_bound_to_all_interfaces_a_rebinding_or_foreign_host_is_still_refused(on_all_interfaces):
+    address, port = non_loopback_address(), on_all_interfaces.port
+    url = f"http://{address}:{port}/?token=s3cret-token"
+    for host in (f"evil.example:{port}", f"198.51.100.1:{port}", f"{address}:{port + 1}", address):
+        assert get(url, {"Host": host})[0] == 403, host
+    assert get(url, {"Host": f"{socket.gethostname().upper()}:{port}"})[0] == 200  # the machine's own name
+
+
+def test_a_loopback_bind_allows_no_machine_name_or_lan_address():
+    """Without a token (loopback binds) the Host check is the only guard against DNS rebinding: it
+    stays at the loopback names."""
+    policy = AccessPolicy.for_server("127.0.0.1", 8080)
+    assert policy.allows_host("127.0.0.1:8080", "127.0.0.1") and policy.allows_host("localhost:8080", "127.0.0.1")
+    assert not policy.allows_host(f"{socket.gethostname()}:8080", "127.0.0.1")
+    assert not policy.allows_host("192.0.2.2:8080", "192.0.2.2")
+
+
+@pytest.mark.parametrize("bind", ["0.0.0.0", "::", "", "192.0.2.2"])
+def test_a_remote_bind_allows_the_address_the_request_came_in_on(bind):
+    policy = AccessPolicy.for_server(bind, 8094, token="t")
+    assert policy.allows_host("192.0.2.2:8094", "192.0.2.2")
+    assert policy.allows_host("192.0.2.2:8094", "::ffff:192.0.2.2")  # an IPv4 peer of a dual-stack socket
+    assert policy.allows_host("[fd00::2]:8094", "fd00::2") and policy.allows_host("[FD00:0::2]:8094", "fd00::2")
+    assert policy.allows_origin("http://192.0.2.2:8094", "192.0.2.2")
+    assert policy.allows_host(f"{socket.getfqdn()}:8094", "192.0.2.2")
+    for host in ("10.0.0.7:8094", "192.0.2.2:8095", "192.0.2.2", "evil.example:8094", "[fd00::3]:8094"):
+        assert not policy.allows_host(host, "192.0.2.2") and not policy.allows_host(host, "fd00::2"), host
+    assert not policy.allows_origin("http://evil.example:8094", "192.0.2.2")
+    assert not policy.allows_origin("ftp://192.0.2.2:8094", "192.0.2.2")
