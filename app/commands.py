@@ -70,6 +70,12 @@ def _warn_remote(args) -> None:
               "and holds the token can use it", file=sys.stderr)
 
 
+def _print_other_urls(urls: list[str]) -> None:
+    """Bound to every interface, the first URL is the LAN address; the others may suit better."""
+    if len(urls) > 1:
+        print(f"  also: {', '.join(urls[1:])}", flush=True)
+
+
 def _wait_for_stop() -> None:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -94,6 +100,7 @@ def run_review(args: argparse.Namespace) -> int:
     review = Review(session, host=args.host, port=args.port, token=args.token,
                     allowed_origins=tuple(args.allow_origin))
     print(f"Smart Pack review of {session.path} ({len(session.states)} decisions): {review.url}", flush=True)
+    _print_other_urls(review.urls)
     try:
         _wait_for_stop()
     finally:
@@ -130,6 +137,7 @@ def run_serve(args: argparse.Namespace) -> int:
                 recorder.close(error=message)
             return 1
         print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
+        _print_other_urls(dash.urls)
         if args.port and dash.port != args.port:  # taken since check_listen: viser moved to the next one
             print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
         _wait_for_stop()

@@ -20,7 +20,7 @@ import viser
 
 from app import view
 from app.calibration_panel import add_calibration_panel
-from app.security import AccessPolicy, access_token, guarded_viser
+from app.security import AccessPolicy, access_token, guarded_viser, url_hosts
 from app.view import PROPOSAL_RGB, StationView, planner_text
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station, StationState
 from smartpack.station import write_config
@@ -77,8 +77,9 @@ def start_guarded_server(host: str, port: int, token: str, allowed_origins: tupl
     return server
 
 
-def dashboard_url(port: int, token: str) -> str:
-    return f"http://127.0.0.1:{port}/" + (f"?token={token}" if token else "")
+def dashboard_urls(host: str, port: int, token: str) -> list[str]:
+    """URLs that open the dashboard bound to ``host``, the one to print first (see ``url_hosts``)."""
+    return [f"http://{name}:{port}/" + (f"?token={token}" if token else "") for name in url_hosts(host)]
 
 
 class Dashboard:
@@ -87,6 +88,7 @@ class Dashboard:
     def __init__(self, station: Station, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
                  allowed_origins: tuple[str, ...] = (), config_path: Path | None = None):
         self.station = station
+        self.host = host
         self.token = access_token(host, token)
         self.server = start_guarded_server(host, port, self.token, allowed_origins)
         self.port = self.server.get_port()
@@ -108,7 +110,12 @@ class Dashboard:
 
     @property
     def url(self) -> str:
-        return dashboard_url(self.port, self.token)
+        """The URL to open the dashboard by (from another PC too when bound to all interfaces)."""
+        return self.urls[0]
+
+    @property
+    def urls(self) -> list[str]:
+        return dashboard_urls(self.host, self.port, self.token)
 
     # -- life cycle --------------------------------------------------------------------------
     def start(self) -> StationState:

@@ -6,7 +6,7 @@ import threading
 
 import viser
 
-from app.dashboard import dashboard_url, start_guarded_server
+from app.dashboard import dashboard_urls, start_guarded_server
 from app.security import access_token
 from app.view import StationView, planner_text
 from smartpack.review_states import RecordedSession
@@ -20,6 +20,7 @@ class Review:
     def __init__(self, session: RecordedSession, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
                  allowed_origins: tuple[str, ...] = ()):
         self.session = session
+        self.host = host
         self.token = access_token(host, token)
         self.server = start_guarded_server(host, port, self.token, allowed_origins)
         self.port = self.server.get_port()
@@ -50,7 +51,12 @@ class Review:
 
     @property
     def url(self) -> str:
-        return dashboard_url(self.port, self.token)
+        """The URL to open the review by (see ``Dashboard.url``)."""
+        return self.urls[0]
+
+    @property
+    def urls(self) -> list[str]:
+        return dashboard_urls(self.host, self.port, self.token)
 
     def show(self, index: int) -> None:
         """Draw decision ``index`` (0-based) of the session."""

@@ -64,6 +64,43 @@ def machine_names() -> set[str]:
     return {n.lower() for n in names if n and n.lower() != "localhost"}
 
 
+def lan_address(family: socket.AddressFamily = socket.AF_INET) -> str | None:
+    """This machine's address other PCs most likely reach it by, or None when it has none off loopback.
+
+    The source address of the default route (a UDP ``connect`` looks up the route and sends nothing),
+    else a non-loopback address the host name resolves to.
+    """
+    probe = "198.51.100.1" if family == socket.AF_INET else "2001:db8::1"  # documentation addresses
+    candidates = []
+    with contextlib.suppress(OSError), socket.socket(family, socket.SOCK_DGRAM) as s:
+        s.connect((probe, 9))
+        candidates.append(s.getsockname()[0])
+    with contextlib.suppress(OSError):
+        candidates += [info[4][0] for info in socket.getaddrinfo(socket.gethostname(), None, family)]
+    for address in candidates:
+        ip = _ip(address)
+        if ip is not None and not (ip.is_loopback or ip.is_link_local or ip.is_unspecified):
+            return str(ip)
+    return None
+
+
+def url_hosts(bind_host: str) -> list[str]:
+    """Host parts (no port) of URLs that reach a server bound to ``bind_host``, the one to print first.
+
+    Bound to every interface, the first is the LAN address (0.0.0.0 printed as 127.0.0.1 reached this
+    PC only); the machine's names and loopback follow. ``::`` listens on IPv6 only (asyncio sets
+    IPV6_V6ONLY), so it gets IPv6 addresses. A specific address or name is the only one it listens on.
+    """
+    if bind_host not in ALL_INTERFACES:
+        return [_bracket(bind_host)]
+    family = socket.AF_INET6 if bind_host == "::" else socket.AF_INET
+    loopback = "[::1]" if bind_host == "::" else "127.0.0.1"
+    lan = lan_address(family)
+    hosts = [_bracket(lan)] if lan else []
+    hosts += sorted(machine_names(), key=len) + [loopback]
+    return list(dict.fromkeys(hosts))
+
+
 @dataclass(frozen=True)
 class AccessPolicy:
     """Who may load the dashboard and open its websocket.

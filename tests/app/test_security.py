@@ -2,9 +2,12 @@
 
 import ipaddress
 import socket
+import subprocess
+import sys
 import urllib.error
 import urllib.request
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import pytest
 import websockets.sync.client
@@ -184,3 +187,46 @@ def test_a_remote_bind_allows_the_address_the_request_came_in_on(bind):
         assert not policy.allows_host(host, "192.0.2.2") and not policy.allows_host(host, "fd00::2"), host
     assert not policy.allows_origin("http://evil.example:8094", "192.0.2.2")
     assert not policy.allows_origin("ftp://192.0.2.2:8094", "192.0.2.2")
+
+
+def test_bound_to_all_interfaces_the_url_is_one_another_pc_can_open(on_all_interfaces):
+    """The URL once said ``http://127.0.0.1:<port>/``, which another PC cannot open."""
+    address = non_loopback_address()
+    assert urlsplit(on_all_interfaces.url).hostname == address
+    assert on_all_interfaces.url == f"http://{address}:{on_all_interfaces.port}/?token=s3cret-token"
+    for url in on_all_interfaces.urls:  # the address, this machine's name and loopback
+        assert get(url)[0] == 200, url
+
+
+def test_bound_to_one_address_the_url_is_that_address():
+    """``--host <an address of this machine>`` listens there only: the printed 127.0.0.1 URL was refused."""
+    address = non_loopback_address()
+    session = load_session(Path(__file__).resolve().parents[2] / "recordings" / "sample")
+    review = Review(session, host=address, port=free_port(), token="abc")
+    try:
+        assert get(review.url)[0] == 200
+        assert review.urls == [f"http://{address}:{review.port}/?token=abc"]
+    finally:
+        review.stop()
+
+
+def test_review_prints_a_url_that_works_from_the_lan():
+    """``smartpack review --host 0.0.0.0``: the URL on stdout (the one a user copies) opens the review
+    by this machine's LAN address, with the token."""
+    address, port = non_loopback_address(), free_port()
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen([sys.executable, "-m", "smartpack.cli", "review", str(root / "recordings" / "sample"),
+                             "--host", "0.0.0.0", "--port", str(port), "--token", "abc"],
+                            cwd=root, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        lines = []
+        for line in proc.stdout:  # the URL comes once the server listens
+            lines.append(line)
+            if line.startswith("Smart Pack review"):
+                break
+        url = lines[-1].rsplit(" ", 1)[-1].strip()
+        assert url == f"http://{address}:{port}/?token=abc", lines
+        assert get(url)[0] == 200
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
