@@ -230,3 +230,10 @@ def test_review_prints_a_url_that_works_from_the_lan():
     finally:
         proc.terminate()
         proc.communicate(timeout=30)
+
+
+def test_a_name_this_machine_does_not_know_is_allowed_by_its_origin():
+    """README: a DNS alias (or a reverse proxy's name) is allowed with ``--allow-origin``."""
+    policy = AccessPolicy.for_server("0.0.0.0", 8080, ("http://station-3.lan:8080",), "t")
+    assert policy.allows_host("station-3.lan:8080") and policy.allows_origin("http://station-3.lan:8080")
+    assert not AccessPolicy.for_server("0.0.0.0", 8080, (), "t").allows_host("station-3.lan:8080")
