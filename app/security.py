@@ -157,6 +157,8 @@ class AccessPolicy:
     def allows_host(self, host: str, local_address: str | None = None) -> bool:
         """Whether ``host`` (a Host header, ``name:port``) names this server on a connection to ``local_address``."""
         host = host.lower()
+        if self.port == 80 and (":" not in host or host.endswith("]")):
+            host += ":80"  # browsers leave the default port out of Host and Origin
         if host in self.hosts:
             return True
         if not (self.own_address_hosts and local_address):

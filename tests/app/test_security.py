@@ -237,3 +237,12 @@ def test_a_name_this_machine_does_not_know_is_allowed_by_its_origin():
     policy = AccessPolicy.for_server("0.0.0.0", 8080, ("http://station-3.lan:8080",), "t")
     assert policy.allows_host("station-3.lan:8080") and policy.allows_origin("http://station-3.lan:8080")
     assert not AccessPolicy.for_server("0.0.0.0", 8080, (), "t").allows_host("station-3.lan:8080")
+
+
+def test_on_port_80_a_host_without_the_port_is_allowed():
+    """Browsers leave the default port out of Host and Origin: ``--port 80`` refused every request."""
+    policy = AccessPolicy.for_server("127.0.0.1", 80)
+    assert policy.allows_host("localhost") and policy.allows_host("[::1]") and policy.allows_host("127.0.0.1:80")
+    assert policy.allows_origin("http://localhost") and not policy.allows_origin("http://evil.example")
+    assert not policy.allows_host("evil.example")
+    assert not AccessPolicy.for_server("127.0.0.1", 8080).allows_host("localhost")
