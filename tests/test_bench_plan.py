@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 
@@ -32,3 +33,30 @@ def test_an_offline_order_tries_every_item_of_it_largest_first():
     # Every item of the order is either packed or set aside: none closes the container early.
     assert r["items_placed"]["mean"] + r["set_aside_per_container"] == bench.ORDER_ITEMS
     assert r["closed"] == ["no more items"]
+
+
+def load_bench_orders():
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_orders.py"
+    spec = importlib.util.spec_from_file_location("bench_orders", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_bed_bpp_orders_are_packed_in_their_recorded_order(tmp_path):
+    """The BED-BPP format: cases keyed by position, each with its ``sequence``; the JSON's key order
+    is not the arrival order."""
+    bench = load_bench_orders()
+    case = {"product_group": "dairy", "weight/kg": 5.0}
+    order = {"item_sequence": {
+        "1": {**case, "article": "second", "length/mm": 400, "width/mm": 300, "height/mm": 200, "sequence": 2},
+        "2": {**case, "article": "first", "length/mm": 600, "width/mm": 400, "height/mm": 250, "sequence": 1},
+    }, "properties": {"target": "rollcontainer"}}
+    path = tmp_path / "orders.json"
+    path.write_text(json.dumps({"00000007": order}))
+    [loaded] = bench.load_orders(path)
+    assert loaded["size_m"] == (0.8, 0.7, 2.0)
+    assert [(i.name, i.w_m, i.h_m, i.d_m) for i in loaded["items"]] == [("first", 0.6, 0.4, 0.25),
+                                                                        ("second", 0.4, 0.3, 0.2)]
+    out = bench.run(["dbl"], 0.005, 0, False, path)
+    assert out["orders"][0]["planners"]["dbl"]["items_placed"] == 2
