@@ -137,6 +137,10 @@ class StationView:
             pts, rgb = scene.picker_cloud(st.picker_frame, cfg)
             self.nodes["picker_cloud"] = s.add_point_cloud("/picker/cloud", pts, rgb, point_size=0.003)
             self.picker_img.image = scene.picker_image(st.picker_frame, cfg, m)
+        elif st.picker_frame is None and prev is not None and prev.picker_frame is not None:
+            # No frame for this step (review of a recording that lacks it): blank, never the last object's view.
+            self._remove("picker_cloud")
+            self.picker_img.image = np.zeros((200, 300, 3), np.uint8)
         if m and math.isfinite(m.z_bottom_m):
             world = scene.rectangle_corners_camera(m) + scene.T_world_picker(cfg)[:3, 3]
             self.nodes["rectangle"] = s.add_line_segments(
@@ -159,6 +163,8 @@ class StationView:
             if st.container_frame is not None:
                 pts, rgb = scene.container_cloud(st.container_frame, cfg)
                 self.nodes["container_cloud"] = s.add_point_cloud("/container/cloud", pts, rgb, point_size=0.003)
+            else:  # no frame for this step (review): no cloud of another step's container
+                self._remove("container_cloud")
             if st.heightmap is not None:
                 v, f, c = scene.heightmap_surface(st.heightmap)
                 rgba = np.c_[c, np.full(len(c), 255, np.uint8)]
@@ -181,7 +187,8 @@ class StationView:
             )
             self.plan_md.content = (
                 f"x {p.x_m * 1e3:.0f} mm · y {p.y_m * 1e3:.0f} mm · yaw {math.degrees(p.yaw_rad):.0f}°\n\n"
-                f"h_thres {p.h_thres_m * 1e3:.0f} mm · cost {p.cost:.1f} · decision {p.decision_s * 1e3:.1f} ms "
+                f"h_thres {p.h_thres_m * 1e3:.0f} mm · cost {round(p.cost, 1) + 0.0:.1f} "  # + 0.0: no "-0.0"
+                f"· decision {p.decision_s * 1e3:.1f} ms "
                 f"({p.planner})\n\noccupancy so far {100 * st.occupancy:.1f}%"
             )
         else:

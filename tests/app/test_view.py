@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from app.dashboard import start_guarded_server
@@ -31,5 +33,24 @@ def test_no_proposal_is_shown_while_the_container_camera_is_lost():
         assert "proposal" not in view.nodes and "heightmap" not in view.nodes
         assert view.plan_md.content == "–" and not np.asarray(view.hm_img.image).any()
         assert "camera lost" in view.status_md.content.lower()
+    finally:
+        server.stop()
+
+
+def test_a_step_without_frames_shows_no_other_steps_clouds():
+    """Review of a truncated picker.db3: the steps past the damage kept the last good step's picker
+    image and cloud, so a supervisor saw another object under this step's measurement."""
+    cfg = StationConfig()
+    station = Station(cfg, FlakySource(cfg, rng=5))
+    server = start_guarded_server("127.0.0.1", 0, "", ())
+    try:
+        view = StationView(server, cfg)
+        planned = station.start()
+        view.draw(planned, None)
+        assert {"picker_cloud", "container_cloud"} <= set(view.nodes) and np.asarray(view.picker_img.image).any()
+        lacking = dataclasses.replace(planned, picker_frame=None, container_frame=None)
+        view.draw(lacking, planned)
+        assert "picker_cloud" not in view.nodes and "container_cloud" not in view.nodes
+        assert not np.asarray(view.picker_img.image).any()
     finally:
         server.stop()
