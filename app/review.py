@@ -34,7 +34,8 @@ class Review:
         n = len(session.states)
         gui = self.server.gui
         with self.view.controls:
-            gui.add_markdown(f"Reviewing **{session.path.name}** (read-only): {n} decisions")
+            self.summary_md = gui.add_markdown(f"Reviewing **{session.path.name}** (read-only): {n} decisions; "
+                                               f"the session {session.ended}")
             self.slider = gui.add_slider("Decision", min=1, max=max(n, 2), step=1, initial_value=1, disabled=n < 2)
             self.prev_btn = gui.add_button("Previous", icon=viser.Icon.PLAYER_TRACK_PREV)
             self.next_btn = gui.add_button("Next", icon=viser.Icon.PLAYER_TRACK_NEXT)

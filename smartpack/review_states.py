@@ -15,7 +15,7 @@ from pathlib import Path
 from smartpack.heightmap import build_heightmap
 from smartpack.measure import ObjectMeasurement
 from smartpack.planning.cost import Item, Placement
-from smartpack.recording import journal_goods, read_journal, resolve_session
+from smartpack.recording import journal_goods, read_journal, resolve_session, session_end, session_end_text
 from smartpack.replay import SessionFrames, roles_warning
 from smartpack.session import AWAIT_ITEM, NO_PLACEMENT, PLANNED, PlacedItem, StationState, StepRecord
 from smartpack.station import StationConfig, load_config
@@ -44,6 +44,8 @@ class RecordedSession:
     """The planner the session ran (``session_start``); empty if not recorded."""
     goods: tuple[Item, ...] | None = None
     """The assortment the planner was told; None if not recorded (sessions before 2026-12-12)."""
+    ended: str = ""
+    """How the session ended, in words (``recording.session_end_text``): cleanly, on an error, or killed."""
 
 
 def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedSession:
@@ -55,7 +57,7 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
     path = resolve_session(spec, root)
     config = load_config(path / "station.toml")
     records, warnings = read_journal(path / "journal.jsonl")
-    session = RecordedSession(path, config, warnings=list(warnings))
+    session = RecordedSession(path, config, warnings=list(warnings), ended=session_end_text(*session_end(records)))
     start = next((r for r in records if r.get("event") == "session_start"), {})
     session.planner = str(start.get("planner") or "")
     if "goods" in start:
@@ -142,6 +144,10 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
                 message = f"container {n_container} started"
             elif event == "error":
                 message = f"error: {rec.get('message', '')}"
+            elif event == "end_of_recording":
+                message = f"end of the {rec.get('camera', '')} recording"
+        if message and session.states:  # what the operator did after the last decision (a confirm, an undo)
+            snapshot(records[-1]["seq"], AWAIT_ITEM, None, f"{message}; no later decision")
     finally:
         for frames in (picker, container):
             frames.close()

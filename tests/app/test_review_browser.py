@@ -135,3 +135,36 @@ def test_review_warns_of_swapped_recordings(recorded, tmp_path):
         "picker.db3 and container.db3 are swapped: picker.db3 holds the container camera's frames (serial SIMCONTAINER"
     ), warnings
     assert load_session(recorded).warnings == []
+
+
+def test_review_shows_the_last_action_and_how_the_session_ended(recorded, tmp_path):
+    """Review showed each operator action with the next decision, so the confirm after the last plan of
+    a killed session never showed, and it said nothing of how a session ended (killed, on an error)."""
+    import json
+    import shutil
+
+    killed = tmp_path / "killed"
+    shutil.copytree(recorded, killed)
+    lines = (killed / "journal.jsonl").read_text().splitlines(keepends=True)
+    events = [json.loads(line).get("event") for line in lines]
+    second_confirm = [i for i, e in enumerate(events) if e == "confirm"][1]
+    (killed / "journal.jsonl").write_text("".join(lines[: second_confirm + 1]))  # killed right after it
+    session = load_session(killed)
+    assert session.ended == "no session_end (still running, or killed)"
+    last = session.states[-1]
+    assert last.message.startswith("step 1 confirmed") and len(last.placed) == 2 and last.placement is None
+    assert [s.step for s in session.states] == [0, 1, 2]
+
+    failed = tmp_path / "failed"
+    shutil.copytree(recorded, failed)
+    end = json.loads(lines[-1])
+    assert end["event"] == "session_end"
+    end["error"] = "container camera: no frame for 5 s (unplugged?)"
+    (failed / "journal.jsonl").write_text("".join(lines[:-1]) + json.dumps(end) + "\n")
+    review = Review(load_session(failed), port=free_port())
+    try:
+        assert review.summary_md.content.endswith(
+            "the session ended on an error: container camera: no frame for 5 s (unplugged?)")
+    finally:
+        review.stop()
+    assert load_session(recorded).ended == "ended cleanly"
