@@ -100,11 +100,16 @@ class CalibrationPanel:
             self._lock.release()
 
     def apply(self) -> StationConfig | None:
-        """Hand the calibrated configuration to ``on_apply`` (what "Apply" does)."""
+        """Hand the calibrated configuration to ``on_apply`` (what "Apply" does); None when nothing was applied
+        (no calibration, or ``on_apply`` refused it with a ValueError, which the panel shows)."""
         if not self.result:
             return None
         new = self.result.apply(self.config)
-        self.on_apply(new)
+        try:
+            self.on_apply(new)
+        except ValueError as exc:  # not saved, so not used: the configuration is unchanged
+            self.markdown.content = f"**Not applied:** {exc}"
+            return None
         self.config = new
         self.apply_button.disabled = True
         self.markdown.content = "Applied. " + residuals_markdown(self.result, new).split("\n\n", 1)[0]

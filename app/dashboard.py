@@ -195,9 +195,14 @@ class Dashboard:
         return self._executor.submit(self.station.source.container_frame).result()
 
     def _apply_config(self, config) -> None:
-        """The calibration panel's Apply: save station.toml (with a backup), then use it."""
+        """The calibration panel's Apply: save station.toml (with a backup), then use it; ValueError (nothing
+        changed) when it cannot be saved."""
         if self.config_path is not None:
-            backup = write_config(self.config_path, config)
+            try:
+                backup = write_config(self.config_path, config)
+            except (ValueError, OSError) as exc:  # a recorded session's station.toml, a read-only or full disk
+                self._notify("Calibration not applied", f"{exc}", "red")
+                raise ValueError(str(exc)) from None  # the panel says so too, and keeps Apply
             self._notify("Calibration applied", f"saved {self.config_path}" + (f" (previous: {backup.name})"
                                                                                if backup else ""), "green")
         else:  # the built-in station: nothing to save to, and a silent loss at the next start

@@ -59,6 +59,30 @@ def test_apply_without_a_config_file_says_the_calibration_is_not_saved(tmp_path)
         dash.stop()
 
 
+def test_apply_that_cannot_save_says_why_and_changes_nothing(tmp_path):
+    """Started with a recorded session's station.toml (which stays as recorded), Apply failed in a worker
+    thread: a traceback in the log, nothing in the panel, and the operator thought it applied."""
+    cfg = StationConfig()
+    recorded = SessionRecorder(tmp_path / "recordings", "recorded", cfg)
+    recorded.close()
+    config_path = recorded.path / "station.toml"
+    before = config_path.read_bytes()
+    station = Station(cfg, SimSource(cfg, rng=2), SessionRecorder(tmp_path / "recordings", "now", cfg))
+    dash = Dashboard(station, port=free_port(), config_path=config_path)
+    try:
+        dash.start()
+        wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
+        assert dash.calibration.calibrate()
+        assert dash.calibration.apply() is None
+        title, body, color = dash.last_notice
+        assert (title, color) == ("Calibration not applied", "red") and "recorded session" in body
+        assert dash.calibration.markdown.content.startswith("**Not applied:**") and "recorded session" in body
+        assert not dash.calibration.apply_button.disabled  # nothing was applied
+        assert config_path.read_bytes() == before and station.config == cfg
+    finally:
+        dash.stop()
+
+
 def test_the_plan_panel_says_whether_smart_knows_the_assortment(tmp_path):
     cfg = StationConfig()
     told = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, goods_m=((0.2, 0.1, 0.1),)))
