@@ -55,8 +55,8 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
     configuration); damage after the start is a warning and the snapshots stop there.
     """
     path = resolve_session(spec, root)
+    records, warnings = read_journal(path / "journal.jsonl")  # first: a folder that is no session has none
     config = load_config(path / "station.toml")
-    records, warnings = read_journal(path / "journal.jsonl")
     session = RecordedSession(path, config, warnings=list(warnings), ended=session_end_text(*session_end(records)))
     start = next((r for r in records if r.get("event") == "session_start"), {})
     session.planner = str(start.get("planner") or "")

@@ -168,3 +168,11 @@ def test_review_shows_the_last_action_and_how_the_session_ended(recorded, tmp_pa
     finally:
         review.stop()
     assert load_session(recorded).ended == "ended cleanly"
+
+
+def test_review_of_a_folder_that_is_no_session_says_it_has_no_journal(tmp_path):
+    """It blamed a missing station.toml, as if the session had lost its configuration."""
+    (tmp_path / "notasession").mkdir()
+    (tmp_path / "notasession" / "readme.txt").write_text("not a session")
+    with pytest.raises(ValueError, match="notasession/journal.jsonl: no such journal"):
+        load_session("notasession", tmp_path)
