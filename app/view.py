@@ -193,7 +193,10 @@ class StationView:
             )
         else:
             self._remove("proposal", "proposal_fill")
-            self.plan_md.content = f"no placement: {p.reason}" if p is not None else "–"
+            timed = p is not None and p.planner and math.isfinite(p.decision_s)  # the planner ran and found nothing
+            self.plan_md.content = "–" if p is None else f"no placement: {p.reason}" + (
+                f"\n\ndecision {p.decision_s * 1e3:.1f} ms ({p.planner}) · occupancy {100 * st.occupancy:.1f}%"
+                if timed else "")
         if prev is None or st.history != prev.history:
             if st.history:
                 steps = np.array([h.step + 1 for h in st.history], float)

@@ -54,3 +54,22 @@ def test_a_step_without_frames_shows_no_other_steps_clouds():
         assert not np.asarray(view.picker_img.image).any()
     finally:
         server.stop()
+
+
+def test_a_failed_plan_shows_its_decision_time():
+    """The planner ran and found no placement: the panel said only why, not how long it took."""
+    from smartpack.planning.cost import Placement
+
+    cfg = StationConfig()
+    station = Station(cfg, FlakySource(cfg, rng=5))
+    server = start_guarded_server("127.0.0.1", 0, "", ())
+    try:
+        view = StationView(server, cfg)
+        planned = station.start()
+        failed = Placement(reason="no feasible placement: no stable position under H_max", decision_s=0.0123,
+                           planner="smart")
+        view.draw(dataclasses.replace(planned, placement=failed), None)
+        assert view.plan_md.content.startswith("no placement: no feasible placement")
+        assert "decision 12.3 ms (smart)" in view.plan_md.content
+    finally:
+        server.stop()
