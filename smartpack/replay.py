@@ -28,7 +28,7 @@ from smartpack.planning import get_planner
 from smartpack.planning.cost import Item
 from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal, session_end
 from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
-from smartpack.station import SIM_SERIALS, StationConfig, load_config
+from smartpack.station import SIM_SERIALS, StationConfig, load_config, loads_config
 
 MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m")
 PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m")
@@ -414,6 +414,12 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
             try:
                 if event == "item_presented":
                     item_name, last_m = rec.get("name") or "", None
+                elif event == "reconfigure":  # a calibration applied mid-session: the decisions after it used it
+                    try:
+                        config = loads_config(str(rec.get("station_toml") or ""), f"journal seq {seq}: reconfigure")
+                    except ValueError as exc:
+                        raise DamagedEvent(str(exc)) from None
+                    heightmaps = {}  # built with the configuration before
                 elif event == "measurement":
                     index = _checked_event(rec, "picker_frame", MEASUREMENT_KEYS)
                     code = rec.get("code")

@@ -601,3 +601,26 @@ def test_sample_session_replays_with_no_difference():
         "re-record it (rm -r recordings/sample && smartpack record --steps 3 --seed 1 --session sample)\n"
         + "\n".join(map(str, report.differences))
     )
+
+
+def test_a_calibration_applied_mid_session_is_replayed_and_reviewed_with_it(tmp_path):
+    """Replay and review used the session's station.toml throughout, so every decision after a
+    calibration applied from the dashboard (journal ``reconfigure``) was replayed with the wrong one."""
+    from dataclasses import replace
+
+    from smartpack.review_states import load_session
+
+    cfg = StationConfig()
+    wider = replace(cfg, planning=replace(cfg.planning, margin_m=0.02))  # plans other spots than 5 mm
+    recorder = SessionRecorder(tmp_path, "recalibrated", cfg)
+    station = Station(cfg, SimSource(cfg, rng=4), recorder)
+    state = station.confirm(station.start().step)
+    state = station.reconfigure(wider)
+    for _ in range(2):
+        assert state.phase == PLANNED
+        state = station.confirm(state.step)
+    recorder.close()
+    report = replay_session(recorder.path)
+    assert report.intact and report.plans == 5 and not report.differences, report.differences
+    session = load_session(recorder.path)
+    assert any("configuration updated" in s.message for s in session.states) and not session.warnings
