@@ -7,9 +7,10 @@ import json
 from pathlib import Path
 
 
-def load_bench():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_plan.py"
-    spec = importlib.util.spec_from_file_location("bench_plan", path)
+def load_bench(name: str = "bench_plan"):
+    """A benchmark script (``benchmarks/NAME.py``) as a module."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -35,18 +36,10 @@ def test_an_offline_order_tries_every_item_of_it_largest_first():
     assert r["closed"] == ["no more items"]
 
 
-def load_bench_orders():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_orders.py"
-    spec = importlib.util.spec_from_file_location("bench_orders", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_bed_bpp_orders_are_packed_in_their_recorded_order(tmp_path):
     """The BED-BPP format: cases keyed by position, each with its ``sequence``; the JSON's key order
     is not the arrival order."""
-    bench = load_bench_orders()
+    bench = load_bench("bench_orders")
     case = {"product_group": "dairy", "weight/kg": 5.0}
     order = {"item_sequence": {
         "1": {**case, "article": "second", "length/mm": 400, "width/mm": 300, "height/mm": 200, "sequence": 2},

@@ -5,71 +5,63 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from app.dashboard import start_guarded_server
 from app.view import StationView
+from smartpack.planning.cost import Placement
 from smartpack.session import CAMERA_LOST, PLANNED, Station
 from smartpack.station import StationConfig
 from tests.test_session import FlakySource
 
 
-def test_no_proposal_is_shown_while_the_container_camera_is_lost():
+@pytest.fixture
+def station_and_view():
+    """A simulated station whose container camera can be unplugged, and a view on a real viser server."""
+    cfg = StationConfig()
+    server = start_guarded_server("127.0.0.1", 0, "", ())
+    try:
+        yield Station(cfg, FlakySource(cfg, rng=5)), StationView(server, cfg)
+    finally:
+        server.stop()
+
+
+def test_no_proposal_is_shown_while_the_container_camera_is_lost(station_and_view):
     """The last proposal and the height map from before the loss stayed on screen: the operator
     could take them for the current plan."""
-    cfg = StationConfig()
-    station = Station(cfg, FlakySource(cfg, rng=5))
-    server = start_guarded_server("127.0.0.1", 0, "", ())
-    try:
-        view = StationView(server, cfg)
-        planned = station.start()
-        assert planned.phase == PLANNED
-        view.draw(planned, None)
-        assert {"proposal", "heightmap"} <= set(view.nodes) and view.plan_md.content.startswith("x ")
-        assert view.hm_img.image.any()
-        station.source.unplugged = True
-        lost = station.confirm(planned.step)
-        assert lost.phase == CAMERA_LOST
-        view.draw(lost, planned)
-        assert "proposal" not in view.nodes and "heightmap" not in view.nodes
-        assert view.plan_md.content == "–" and not np.asarray(view.hm_img.image).any()
-        assert "camera lost" in view.status_md.content.lower()
-    finally:
-        server.stop()
+    station, view = station_and_view
+    planned = station.start()
+    assert planned.phase == PLANNED
+    view.draw(planned, None)
+    assert {"proposal", "heightmap"} <= set(view.nodes) and view.plan_md.content.startswith("x ")
+    assert view.hm_img.image.any()
+    station.source.unplugged = True
+    lost = station.confirm(planned.step)
+    assert lost.phase == CAMERA_LOST
+    view.draw(lost, planned)
+    assert "proposal" not in view.nodes and "heightmap" not in view.nodes
+    assert view.plan_md.content == "–" and not np.asarray(view.hm_img.image).any()
+    assert "camera lost" in view.status_md.content.lower()
 
 
-def test_a_step_without_frames_shows_no_other_steps_clouds():
+def test_a_step_without_frames_shows_no_other_steps_clouds(station_and_view):
     """Review of a truncated picker.db3: the steps past the damage kept the last good step's picker
     image and cloud, so a supervisor saw another object under this step's measurement."""
-    cfg = StationConfig()
-    station = Station(cfg, FlakySource(cfg, rng=5))
-    server = start_guarded_server("127.0.0.1", 0, "", ())
-    try:
-        view = StationView(server, cfg)
-        planned = station.start()
-        view.draw(planned, None)
-        assert {"picker_cloud", "container_cloud"} <= set(view.nodes) and np.asarray(view.picker_img.image).any()
-        lacking = dataclasses.replace(planned, picker_frame=None, container_frame=None)
-        view.draw(lacking, planned)
-        assert "picker_cloud" not in view.nodes and "container_cloud" not in view.nodes
-        assert not np.asarray(view.picker_img.image).any()
-    finally:
-        server.stop()
+    station, view = station_and_view
+    planned = station.start()
+    view.draw(planned, None)
+    assert {"picker_cloud", "container_cloud"} <= set(view.nodes) and np.asarray(view.picker_img.image).any()
+    lacking = dataclasses.replace(planned, picker_frame=None, container_frame=None)
+    view.draw(lacking, planned)
+    assert "picker_cloud" not in view.nodes and "container_cloud" not in view.nodes
+    assert not np.asarray(view.picker_img.image).any()
 
 
-def test_a_failed_plan_shows_its_decision_time():
+def test_a_failed_plan_shows_its_decision_time(station_and_view):
     """The planner ran and found no placement: the panel said only why, not how long it took."""
-    from smartpack.planning.cost import Placement
-
-    cfg = StationConfig()
-    station = Station(cfg, FlakySource(cfg, rng=5))
-    server = start_guarded_server("127.0.0.1", 0, "", ())
-    try:
-        view = StationView(server, cfg)
-        planned = station.start()
-        failed = Placement(reason="no feasible placement: no stable position under H_max", decision_s=0.0123,
-                           planner="smart")
-        view.draw(dataclasses.replace(planned, placement=failed), None)
-        assert view.plan_md.content.startswith("no placement: no feasible placement")
-        assert "decision 12.3 ms (smart)" in view.plan_md.content
-    finally:
-        server.stop()
+    station, view = station_and_view
+    failed = Placement(reason="no feasible placement: no stable position under H_max", decision_s=0.0123,
+                       planner="smart")
+    view.draw(dataclasses.replace(station.start(), placement=failed), None)
+    assert view.plan_md.content.startswith("no placement: no feasible placement")
+    assert "decision 12.3 ms (smart)" in view.plan_md.content
