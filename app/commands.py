@@ -136,7 +136,8 @@ def run_serve(args: argparse.Namespace) -> int:
             if recorder is not None:  # the session folder says it is a failed start, not a session killed mid-way
                 recorder.close(error=message)
             return 1
-        print(f"Smart Pack dashboard ({source.name} station): {dash.url}", flush=True)
+        configured = str(args.config) if args.config else "built-in configuration, no --config"
+        print(f"Smart Pack dashboard ({source.name} station, {configured}): {dash.url}", flush=True)
         _print_other_urls(dash.urls)
         if args.port and dash.port != args.port:  # taken since check_listen: viser moved to the next one
             print(f"smartpack serve: note: port {args.port} was taken, using {dash.port}", file=sys.stderr)
