@@ -54,6 +54,17 @@ def test_measure_json_contract(recording):
         assert all(f[k] is None for k in FRAME_KEYS if k not in ("frame", "code", "time_ms"))
     assert doc["summary"]["frames"] == 5 and doc["summary"]["measured"] == 3
     assert doc["summary"]["fused"]["code"] == 0
+    assert out.stderr == ""  # one object: no warning
+
+
+def test_fusing_frames_of_several_objects_is_a_warning():
+    """A session's picker.db3 holds every item of the session; its fused measurement, a median over
+    a milk carton and a cheese tray, came with no word that it means nothing."""
+    sample = Path(__file__).resolve().parents[1] / "recordings" / "sample" / "picker.db3"
+    out = smartpack("measure", str(sample), "--json")
+    assert out.returncode == 0 and json.loads(out.stdout)["summary"]["fused"]["code"] == 0
+    assert out.stderr.startswith("smartpack measure: warning: the frames' sizes differ by up to ")
+    assert out.stderr.count("\n") == 1
 
 
 def test_measure_table_output(recording):

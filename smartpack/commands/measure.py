@@ -17,6 +17,7 @@ from smartpack.sources.playback import read_depth_frames
 from smartpack.station import load_config
 
 VARIANTS = {"station": measure_object, "paper": measure_object_paper}
+SAME_OBJECT_SPREAD_M = 0.010  # frames of one held object agree within a few mm (docs/benchmarks.md, Table 1)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -87,6 +88,11 @@ def run(args: argparse.Namespace) -> int:
     }
     if summary["fused"]:
         del summary["fused"]["frame"], summary["fused"]["time_ms"]
+        sizes_m = np.array([(m.w_m, m.h_m, m.d_m) for m in good])
+        spread_m = float((sizes_m.max(axis=0) - sizes_m.min(axis=0)).max())
+        if spread_m > SAME_OBJECT_SPREAD_M:  # a session's picker.db3 holds every item of the session
+            print(f"smartpack measure: warning: the frames' sizes differ by up to {spread_m * 1e3:.0f} mm (several "
+                  "objects?): the fused measurement is a median over all of them", file=sys.stderr)
     if args.json:
         json.dump({"frames": records, "summary": summary}, sys.stdout)
         sys.stdout.write("\n")
