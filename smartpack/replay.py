@@ -28,7 +28,7 @@ from smartpack.planning import get_planner
 from smartpack.planning.cost import Item
 from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal, session_end
 from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
-from smartpack.station import SIM_SERIALS, StationConfig, load_config, loads_config
+from smartpack.station import StationConfig, load_config, loads_config
 
 MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m")
 PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m")
@@ -288,6 +288,11 @@ def _same_intrinsics(a: Intrinsics, b: Intrinsics) -> bool:
         math.isclose(getattr(a, k), getattr(b, k), rel_tol=0.0, abs_tol=1e-3) for k in ("fx", "fy", "ppx", "ppy"))
 
 
+def reconfigured(rec: dict) -> StationConfig:
+    """The configuration a ``reconfigure`` event put in force; ValueError naming the event when it is damaged."""
+    return loads_config(str(rec.get("station_toml") or ""), f"journal seq {rec.get('seq')}: reconfigure")
+
+
 def recorded_role(frame: DepthFrame, config: StationConfig) -> str | None:
     """The station camera ("picker", "container") that took ``frame``, None when nothing tells.
 
@@ -296,8 +301,7 @@ def recorded_role(frame: DepthFrame, config: StationConfig) -> str | None:
     image sizes or intrinsics, by those. Evidence for both cameras tells nothing.
     """
     cameras = {"picker": config.picker_camera, "container": config.container_camera}
-    serials = {role: cam.serial or SIM_SERIALS[role] for role, cam in cameras.items()}
-    roles = {role for role, serial in serials.items() if frame.serial == serial}
+    roles = {role for role in cameras if frame.serial == config.camera_serial(role)}
     K = {role: cam.intrinsics.to_intrinsics() for role, cam in cameras.items()}
     if not _same_intrinsics(K["picker"], K["container"]):
         roles |= {role for role in cameras if _same_intrinsics(frame.intrinsics, K[role])}
@@ -416,7 +420,7 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
                     item_name, last_m = rec.get("name") or "", None
                 elif event == "reconfigure":  # a calibration applied mid-session: the decisions after it used it
                     try:
-                        config = loads_config(str(rec.get("station_toml") or ""), f"journal seq {seq}: reconfigure")
+                        config = reconfigured(rec)
                     except ValueError as exc:
                         raise DamagedEvent(str(exc)) from None
                     heightmaps = {}  # built with the configuration before

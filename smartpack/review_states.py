@@ -16,9 +16,9 @@ from smartpack.heightmap import build_heightmap
 from smartpack.measure import ObjectMeasurement
 from smartpack.planning.cost import Item, Placement
 from smartpack.recording import journal_goods, read_journal, resolve_session, session_end, session_end_text
-from smartpack.replay import SessionFrames, roles_warning
+from smartpack.replay import SessionFrames, reconfigured, roles_warning
 from smartpack.session import AWAIT_ITEM, NO_PLACEMENT, PLANNED, PlacedItem, StationState, StepRecord
-from smartpack.station import StationConfig, load_config, loads_config
+from smartpack.station import StationConfig, load_config
 
 _MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "center_x_m", "center_y_m", "z_bottom_m")
 _PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m", "cost", "w_m", "h_m", "d_m")
@@ -146,7 +146,7 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
                 message = f"error: {rec.get('message', '')}"
             elif event == "reconfigure":  # a calibration applied mid-session: the views after it use it
                 try:
-                    config = loads_config(str(rec.get("station_toml") or ""), f"journal seq {seq}: reconfigure")
+                    config = reconfigured(rec)
                 except ValueError as exc:
                     session.warnings.append(f"{exc}; the configuration before it is kept")
                 else:

@@ -127,6 +127,11 @@ class StationConfig:
     def __post_init__(self) -> None:
         _validate(self)
 
+    def camera_serial(self, role: str) -> str:
+        """The serial the ``role`` camera ("picker", "container") records with: station.toml's, or the
+        simulator's (``SIM_SERIALS``) where it names none."""
+        return getattr(self, f"{role}_camera").serial or SIM_SERIALS[role]
+
     def to_toml(self) -> str:
         return tomli_w.dumps(dataclasses.asdict(self))
 

@@ -15,7 +15,6 @@ import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.realsense import rs
-from smartpack.station import SIM_SERIALS
 
 # Non-real-time playback gives no end-of-file event: poll in short waits, and call the file ended
 # once the device reports it stopped; give up on a device that neither delivers nor stops.
@@ -252,8 +251,7 @@ class PlaybackSource:
                         f"configuration ({role}_camera.serial = {wanted})"
                     )
                 other = "container" if role == "picker" else "picker"
-                other_serial = getattr(config, f"{other}_camera").serial or SIM_SERIALS[other]
-                if not wanted and serial == other_serial:  # a configured serial is checked above
+                if not wanted and serial == config.camera_serial(other):  # a configured serial is checked above
                     raise RecordingError(
                         f"{paths[role]}: holds the {other} camera's frames (serial {serial}), not the {role} "
                         "camera's: are the picker and container recordings swapped?"

@@ -20,7 +20,7 @@ from smartpack.planning.cost import Item, Placement
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.picker import HeldObject, picker_station_shapes
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World
-from smartpack.station import SIM_SERIALS, StationConfig
+from smartpack.station import StationConfig
 
 # Catalog kinds that are round: held upright they show a disc to the picker camera.
 ROUND_KINDS = ("bottle", "can", "cup", "tub")
@@ -67,9 +67,9 @@ class SimSource:
         cam_rng, self._item_rng, self._op_rng = np.random.default_rng(rng).spawn(3)
         pc, cc = config.picker_camera, config.container_camera
         self.picker_camera = SimulatedD435(pc.intrinsics.to_intrinsics(), np.eye(4),
-                                           serial=pc.serial or SIM_SERIALS["picker"], rng=cam_rng)
+                                           serial=config.camera_serial("picker"), rng=cam_rng)
         self.container_camera = SimulatedD435(cc.intrinsics.to_intrinsics(), cc.T,
-                                              serial=cc.serial or SIM_SERIALS["container"], rng=cam_rng)
+                                              serial=config.camera_serial("container"), rng=cam_rng)
         self.operator = operator or SimulatedOperator()
         self.world = World(tuple(config.container.inner_size_m))
         self._catalog = items or catalog_items(config)
