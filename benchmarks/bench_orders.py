@@ -26,8 +26,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from smartpack.domain import Item
 from smartpack.planning import PLANNERS
-from smartpack.planning.cost import Item
 from smartpack.sim.packing import pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smartpack.planning.cost import Item
+from smartpack.domain import Item
 
 ITEMS_COLUMNS = ("seq", "name", "w_mm", "h_mm", "d_mm")
 

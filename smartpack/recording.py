@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from smartpack.domain import Item
 from smartpack.geometry import DepthFrame, Intrinsics
-from smartpack.planning.cost import Item
 from smartpack.realsense import rs
 
 JOURNAL_FORMAT = 1  # version of the journal schema (docs/recordings.md)

@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from smartpack.domain import Item
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import measure_object
 from smartpack.planning import get_planner
-from smartpack.planning.cost import Item
 from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal, session_end
 from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
 from smartpack.station import StationConfig, load_config, loads_config

@@ -12,9 +12,9 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from smartpack.domain import Item, Placement
 from smartpack.heightmap import build_heightmap
 from smartpack.measure import ObjectMeasurement
-from smartpack.planning.cost import Item, Placement
 from smartpack.recording import journal_goods, read_journal, resolve_session, session_end, session_end_text
 from smartpack.replay import SessionFrames, reconfigured, roles_warning
 from smartpack.session import AWAIT_ITEM, NO_PLACEMENT, PLANNED, PlacedItem, StationState, StepRecord

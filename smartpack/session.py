@@ -16,11 +16,11 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from smartpack.domain import Item, Placement
 from smartpack.geometry import DepthFrame
 from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import ObjectMeasurement, measure_object
 from smartpack.planning import get_planner
-from smartpack.planning.cost import Item, Placement
 from smartpack.recording import measurement_fields, placement_fields
 from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
 from smartpack.station import StationConfig

@@ -26,9 +26,9 @@ import tomli_w
 import tomlkit
 import tomlkit.exceptions
 
+from smartpack.domain import Item
 from smartpack.geometry import Intrinsics, check_transform, make_T
 from smartpack.planning import get_planner
-from smartpack.planning.cost import Item
 
 # A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
 # pixels off the image centre (values of this order are read from real units' factory calibration).

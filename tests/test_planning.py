@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from smartpack.domain import Item
 from smartpack.heightmap import HeightMap
 from smartpack.planning import PLANNERS, get_planner
-from smartpack.planning.cost import Item, footprint_cells, segments, window_max
+from smartpack.planning.cost import footprint_cells, segments, window_max
 from smartpack.planning.smart import plan_smart
 from smartpack.station import PlanningConfig
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from smartpack.cli import main
+from smartpack.domain import Item
 from smartpack.items import catalog_goods, catalog_stream, load_catalog, random_cube_items, read_items_csv
 from smartpack.planning import PLANNERS
-from smartpack.planning.cost import Item
 from smartpack.planning.support import SupportRule
 from smartpack.sim.d435 import D435Model
 from smartpack.sim.packing import SET_ASIDE_IN_A_ROW, on_each_face, pack_container, station_for

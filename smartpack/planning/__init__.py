@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from smartpack.domain import Item, Placement
 from smartpack.planning.baselines import plan_dbl, plan_dbl_nosupport, plan_hm, plan_hm_nosupport
-from smartpack.planning.cost import Item, Placement
 from smartpack.planning.de import plan_de
 from smartpack.planning.exact import plan_exact
 from smartpack.planning.smart import plan_smart

@@ -12,8 +12,9 @@ import time
 
 import numpy as np
 
+from smartpack.domain import Item, Placement
 from smartpack.heightmap import HeightMap
-from smartpack.planning.cost import Item, Placement, orientations, quantise_up, window_sum
+from smartpack.planning.cost import orientations, quantise_up, window_sum
 from smartpack.planning.support import SupportRule, first_stable, inner_offsets, padded_heights
 
 

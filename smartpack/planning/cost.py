@@ -16,72 +16,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from smartpack.domain import Item
 from smartpack.heightmap import HeightMap
-
-INFEASIBLE_COST = 1_000_000.0  # eq. (1): the cost when A_f is empty
-
-
-@dataclass(frozen=True)
-class Item:
-    """What the planner knows about the incoming item (from ``ObjectMeasurement``)."""
-
-    w_m: float
-    """Longer footprint side, metres."""
-    h_m: float
-    """Shorter footprint side, metres."""
-    d_m: float
-    """Vertical extent as held, metres."""
-    phi_rad: float = 0.0
-    """Measured orientation of the ``w`` side (picker camera frame), radians."""
-    name: str = ""
-
-    def __post_init__(self) -> None:
-        for key in ("w_m", "h_m", "d_m"):
-            v = getattr(self, key)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"item {self.name!r}: expected a positive finite {key}, got {v!r}")
-
-    @classmethod
-    def from_measurement(cls, m, name: str = "") -> Item:
-        if not m:
-            raise ValueError(f"item: cannot plan for a failed measurement (code {m.code}: {m.reason})")
-        return cls(max(m.w_m, m.h_m), min(m.w_m, m.h_m), m.d_m, m.phi_rad, name)
-
-
-@dataclass(frozen=True)
-class Placement:
-    """A proposed placement, or no feasible placement (falsy, with a reason)."""
-
-    x_m: float = float("nan")
-    """Footprint centre, container frame, metres."""
-    y_m: float = float("nan")
-    yaw_rad: float = float("nan")
-    """Angle from container +x to the item's ``w`` side."""
-    h_thres_m: float = float("nan")
-    """The height the item is planned to rest above (quantised for eq. 1 planners)."""
-    cost: float = INFEASIBLE_COST
-    w_m: float = float("nan")
-    h_m: float = float("nan")
-    d_m: float = float("nan")
-    reason: str = ""
-    decision_s: float = 0.0
-    planner: str = ""
-
-    def __bool__(self) -> bool:
-        return not self.reason
-
-    @property
-    def footprint_m(self) -> tuple[float, float]:
-        """(along x, along y) sides of the footprint, metres."""
-        if abs(math.sin(self.yaw_rad)) > 0.5:
-            return self.h_m, self.w_m
-        return self.w_m, self.h_m
-
-    @classmethod
-    def none(cls, reason: str, item: Item | None = None, planner: str = "") -> Placement:
-        if item is None:
-            return cls(reason=reason, planner=planner)
-        return cls(reason=reason, w_m=item.w_m, h_m=item.h_m, d_m=item.d_m, planner=planner)
 
 
 @dataclass(frozen=True)

@@ -9,11 +9,9 @@ from dataclasses import replace
 import numpy as np
 from scipy.optimize import NonlinearConstraint, differential_evolution
 
+from smartpack.domain import INFEASIBLE_COST, Item, Placement
 from smartpack.heightmap import HeightMap
 from smartpack.planning.cost import (
-    INFEASIBLE_COST,
-    Item,
-    Placement,
     eq1_cost,
     footprint_cells,
     segments,

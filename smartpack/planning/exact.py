@@ -7,12 +7,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from smartpack.domain import INFEASIBLE_COST, Item, Placement
 from smartpack.heightmap import HeightMap
 from smartpack.planning.cost import (
-    INFEASIBLE_COST,
     Eq1,
-    Item,
-    Placement,
     eq1_cost,
     orientations,
     quantise_up,

@@ -24,10 +24,9 @@ from itertools import islice
 
 import numpy as np
 
+from smartpack.domain import Item, Placement
 from smartpack.heightmap import HeightMap
 from smartpack.planning.cost import (
-    Item,
-    Placement,
     footprints,
     integral,
     orientations,

@@ -11,10 +11,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from smartpack.domain import Item, Placement
 from smartpack.geometry import make_T
 from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.planning import get_planner
-from smartpack.planning.cost import Item, Placement
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World
 from smartpack.station import ContainerCameraConfig, ContainerConfig, StationConfig
 

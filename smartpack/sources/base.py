@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 from smartpack.geometry import DepthFrame
 
 if TYPE_CHECKING:  # for the annotation only: sources do not import the planner
-    from smartpack.planning.cost import Item
+    from smartpack.domain import Item
 
 
 class SourceError(RuntimeError):

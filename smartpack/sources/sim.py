@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from smartpack.domain import Item, Placement
 from smartpack.geometry import DepthFrame
 from smartpack.items import load_catalog
-from smartpack.planning.cost import Item, Placement
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.picker import HeldObject, picker_station_shapes
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World

@@ -9,7 +9,7 @@ import pytest
 
 from app.dashboard import start_guarded_server
 from app.view import StationView
-from smartpack.planning.cost import Placement
+from smartpack.domain import Placement
 from smartpack.session import CAMERA_LOST, PLANNED, Station
 from smartpack.station import StationConfig
 from tests.test_session import FlakySource
