@@ -1,0 +1,170 @@
+"""Planners on goods they were not tuned on: generated assortments and the fixed workloads, paired.
+
+Sets (``smartpack/sim/assortments.py``, docs/benchmarks.md "Planning on unseen goods"): ``tuning``
+(8 generated assortments, seeds 1000-1007: choose weights and rules here), ``test`` (8, seeds
+2000-2007: report, never tune), ``fixed`` (catalog, RS-like, cut sequences, BED-BPP cases) and
+``all``. Every planner packs the same containers (same items, same error draws, same noise); the
+table gives each planner's occupancy mean and the 95% t-interval of its paired difference to the
+first planner listed (the baseline, default ``smart``).
+
+``--knowledge`` says what every planner is told unless its name says otherwise (``smart:order``,
+``smart:none``, ``smart:blind`` = none): ``none``, ``assortment`` (the goods, ``pack_container(goods=)``)
+or ``order`` (the items still to come, ``order_known=True``).
+
+    nice -n 10 .venv/bin/python benchmarks/bench_generalise.py --set tuning --planners smart,de,dbl,hm \
+        --containers 20 --sensing ideal --json generalise.json
+
+One task per (assortment, container) on every core (``--jobs``), or on a Ray cluster
+(``--ray-address ADDR`` or ``auto``; ``pip install -e '.[ray]'``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+from smartpack.sim.assortments import SETS, workload_set
+from smartpack.sim.packing import SENSING
+from smartpack.sim.sweep import KNOWLEDGE, PlannerSpec, Task, default_jobs, run_tasks, summarise
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling benchmark scripts
+from bench_plan import cpu_model  # noqa: E402
+
+
+def pct(v: float) -> str:
+    return "n/a" if math.isnan(v) else f"{100 * v:+.1f}"
+
+
+def markdown(summary: dict, workloads: dict, baseline: str) -> str:
+    lines = []
+    for name, s in summary.items():
+        w = workloads[name]
+        size = "x".join(f"{1e3 * v:.0f}" for v in w.container_size_m)
+        lines.append(f"### {name}: {s['containers']} containers, {size} mm, margin {1e3 * w.margin_m:g} mm, "
+                     f"error +-{1e3 * w.error_m:g} mm / +-{math.degrees(w.error_rad):g} deg"
+                     + (f", {len(w.assortment.goods)} goods" if w.assortment is not None else ""))
+        lines.append("")
+        lines.append(f"| planner | told | occupancy mean | std | - {baseline} (points) | 95% CI | items/container |"
+                     " decision ms median | would tip |")
+        lines.append("|---|---|---|---|---|---|---|---|---|")
+        for p, r in s["planners"].items():
+            ci = "" if p == baseline or math.isnan(r["diff_low"]) else f"[{pct(r['diff_low'])}, {pct(r['diff_high'])}]"
+            lines.append(f"| {p} | {r['knowledge']} | {100 * r['occupancy_mean']:.1f}% | "
+                         f"{100 * r['occupancy_std']:.1f} | {'' if p == baseline else pct(r['diff_mean'])} | {ci} | "
+                         f"{r['items_placed_mean']:.1f} | {r['decision_ms_median']:.1f} | {r['unstable']} |")
+        lines.append("")
+    planners = list(next(iter(summary.values()))["planners"]) if summary else []
+    if len(summary) > 1 and len(planners) > 1:
+        lines.append(f"Against {baseline}, over {len(summary)} workloads (95% CI of the paired difference):")
+        lines.append("")
+        lines.append("| planner | mean of the workload means | above | overlapping zero | below |")
+        lines.append("|---|---|---|---|---|")
+        for p in planners[1:]:
+            rows = [s["planners"][p] for s in summary.values()]
+            above = sum(r["diff_low"] > 0 for r in rows)
+            below = sum(r["diff_high"] < 0 for r in rows)
+            mean = sum(r["occupancy_mean"] for r in rows) / len(rows)
+            lines.append(f"| {p} | {100 * mean:.1f}% | {above} | {len(rows) - above - below} | {below} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--set", choices=SETS, default="tuning", help="which workloads (default tuning)")
+    parser.add_argument("--planners", default="smart,de,dbl,hm",
+                        help="comma-separated, the first is the baseline; NAME:none|assortment|order overrides "
+                             "--knowledge (NAME:blind = none), NAME:literal, de:penalty as bench_plan.py")
+    parser.add_argument("--knowledge", choices=KNOWLEDGE, default="assortment",
+                        help="what the planners are told (default assortment, as bench_plan.py)")
+    parser.add_argument("--containers", type=int, default=20, help="containers per workload (default 20)")
+    parser.add_argument("--sensing", choices=SENSING, default="ideal",
+                        help="ideal: the exact height map; rendered: from a simulated D435 frame (slow)")
+    parser.add_argument("--resolution-mm", type=float, default=2.0)
+    parser.add_argument("--seed", type=int, default=0, help="the containers' items, errors and noise")
+    parser.add_argument("--workloads", default=None, help="comma-separated names: only these of the set")
+    parser.add_argument("--jobs", type=int, default=None, help="processes (default: every core)")
+    parser.add_argument("--ray-address", default=None, help="run on this Ray cluster (or auto) instead")
+    parser.add_argument("--bed-bpp", type=Path, default=None, help="the BED-BPP orders JSON (default: found beside "
+                        "the project, shared/data/bed-bpp/5_bed-bpp.json; skipped when absent)")
+    parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+
+    def fail(msg: str) -> int:
+        print(f"bench_generalise: {msg}", file=sys.stderr)
+        return 2
+
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    if not planners:
+        return fail("--planners: expected at least one planner")
+    try:
+        for p in planners:
+            PlannerSpec.parse(p)
+    except ValueError as exc:
+        return fail(str(exc))
+    if len(set(planners)) != len(planners):
+        return fail(f"--planners: a planner is listed twice ({args.planners})")
+    if args.containers < 1:
+        return fail(f"--containers: expected at least 1, got {args.containers}")
+    if args.jobs is not None and args.jobs < 1:
+        return fail(f"--jobs: expected at least 1, got {args.jobs}")
+    if not args.resolution_mm > 0:
+        return fail(f"--resolution-mm: expected a positive size, got {args.resolution_mm}")
+    if args.bed_bpp is not None and not args.bed_bpp.is_file():
+        return fail(f"--bed-bpp: {args.bed_bpp}: no such file")
+    try:
+        workloads = workload_set(args.set, args.bed_bpp)
+    except ValueError as exc:
+        return fail(str(exc))
+    if args.workloads:
+        wanted = [w.strip() for w in args.workloads.split(",") if w.strip()]
+        unknown = [w for w in wanted if w not in {x.name for x in workloads}]
+        if unknown:
+            return fail(f"--workloads: no workload {unknown[0]!r} in set {args.set} (it has: "
+                        f"{', '.join(w.name for w in workloads)})")
+        workloads = [w for w in workloads if w.name in wanted]
+    tasks = [Task(w, c, tuple(planners), args.knowledge, args.sensing, args.seed, args.resolution_mm / 1e3)
+             for w in workloads for c in range(args.containers)]
+    done = [0]
+
+    def progress(r: dict) -> None:
+        done[0] += 1
+        if not args.quiet:
+            occ = ", ".join(f"{p} {100 * v['occupancy']:.1f}%" for p, v in r["planners"].items())
+            print(f"bench_generalise: {done[0]}/{len(tasks)} {r['workload']} #{r['container']}: {occ}",
+                  file=sys.stderr, flush=True)
+
+    t0 = time.perf_counter()
+    jobs = default_jobs() if args.jobs is None else args.jobs
+    try:
+        results = run_tasks(tasks, jobs, args.ray_address, progress)
+    except RuntimeError as exc:  # ray missing
+        return fail(str(exc))
+    wall = time.perf_counter() - t0
+    summary = summarise(results, planners[0])
+    out = {"machine": {"cpu": cpu_model(), "cores": default_jobs(), "python": platform.python_version()},
+           "set": args.set, "planners": planners, "baseline": planners[0], "knowledge": args.knowledge,
+           "sensing": args.sensing, "seed": args.seed, "containers": args.containers,
+           "resolution_mm": args.resolution_mm, "jobs": None if args.ray_address else jobs,
+           "ray_address": args.ray_address, "wall_s": wall,
+           "assortments": {w.name: w.assortment.to_json() for w in workloads if w.assortment is not None},
+           "workloads": summary, "containers_raw": results}
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1))
+    print(f"{args.set} set, {args.sensing} sensing, told {args.knowledge} (unless the planner says), "
+          f"seed {args.seed}, {args.resolution_mm:g} mm cells\n")
+    print(markdown(summary, {w.name: w for w in workloads}, planners[0]))
+    where = f"Ray at {args.ray_address}" if args.ray_address else f"{jobs} processes"
+    print(f"machine: {out['machine']['cpu']}, {out['machine']['cores']} cores, Python {out['machine']['python']}; "
+          f"{where}; {wall / 60:.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""The paired sweep: same numbers however it runs, paired containers, clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from smartpack.sim.assortments import fixed_workloads, tuning_set
+from smartpack.sim.sweep import PlannerSpec, Task, run_task, run_tasks, summarise
+from tests.test_bench_plan import load_bench
+
+
+def tiny_tasks(planners=("smart", "dbl")) -> list[Task]:
+    workloads = [tuning_set()[0], fixed_workloads()[2]]  # a grocery assortment and cut sequences
+    return [Task(w, c, planners, resolution_m=0.004) for w in workloads for c in range(2)]
+
+
+def occupancies(results):
+    return [(r["workload"], r["container"], {p: v["occupancy"] for p, v in r["planners"].items()}) for r in results]
+
+
+def test_one_process_and_two_give_the_same_numbers():
+    tasks = tiny_tasks()
+    assert occupancies(run_tasks(tasks, jobs=1)) == occupancies(run_tasks(tasks, jobs=2))
+
+
+def test_a_planner_packs_the_same_container_alone_or_beside_others():
+    t = tiny_tasks()[0]
+    alone = run_task(Task(t.workload, t.container, ("dbl",), resolution_m=t.resolution_m))
+    both = run_task(t)
+    assert alone["planners"]["dbl"] == {**both["planners"]["dbl"], "decision_ms_median":
+                                        alone["planners"]["dbl"]["decision_ms_median"]}
+
+
+def test_summary_pairs_the_containers():
+    results = [{"workload": "w", "container": c, "items": 9, "planners": {
+        "a": {"occupancy": oa, "items_placed": 5, "unstable": 0, "decision_ms_median": 1.0, "knowledge": "none"},
+        "b": {"occupancy": ob, "items_placed": 4, "unstable": 1, "decision_ms_median": 2.0, "knowledge": "none"}}}
+        for c, (oa, ob) in enumerate([(0.5, 0.45), (0.6, 0.5), (0.55, 0.55), (0.7, 0.6)])]
+    s = summarise(results[::-1], "a")["w"]["planners"]  # in any order: paired by container
+    assert s["b"]["diff_mean"] == pytest.approx(-0.0625)
+    assert s["b"]["diff_low"] == pytest.approx(-0.0625 - 3.182446 * (0.006875 / 3) ** 0.5 / 2, abs=1e-6)
+    assert s["a"]["diff_mean"] == 0.0
+
+
+def test_planner_names_and_knowledge_variants():
+    assert PlannerSpec.parse("smart:blind").knowledge("order") == "none"
+    assert PlannerSpec.parse("smart:order").knowledge("none") == "order"
+    assert PlannerSpec.parse("dbl").knowledge("assortment") == "assortment"
+    for bad in ("nope", "smart:sideways", "dbl:penalty"):
+        with pytest.raises(ValueError, match="unknown planner"):
+            PlannerSpec.parse(bad)
+
+
+def test_command_line_table_and_json(tmp_path, capsys):
+    bench = load_bench("bench_generalise")
+    out = tmp_path / "g.json"
+    rc = bench.main(["--set", "fixed", "--workloads", "cut", "--planners", "dbl,hm", "--containers", "2",
+                     "--resolution-mm", "4", "--jobs", "1", "--json", str(out), "--quiet"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "### cut: 2 containers" in text and "| hm | assortment |" in text
+    data = json.loads(out.read_text())
+    assert data["baseline"] == "dbl" and len(data["containers_raw"]) == 2
+    assert set(data["workloads"]["cut"]["planners"]) == {"dbl", "hm"}
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--planners", "smart,bogus"], "unknown planner 'bogus'"),
+    (["--containers", "0"], "--containers"),
+    (["--workloads", "nosuch"], "no workload 'nosuch'"),
+    (["--jobs", "0"], "--jobs"),
+    (["--planners", "dbl,dbl"], "listed twice"),
+])
+def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
+    bench = load_bench("bench_generalise")
+    assert bench.main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
