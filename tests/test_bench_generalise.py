@@ -78,3 +78,40 @@ def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert bench.main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
+
+
+def test_the_same_tasks_on_a_local_ray_give_the_same_numbers():
+    ray = pytest.importorskip("ray")  # the test extra installs it; `ray.init` takes 10-30 s here
+    tasks = [Task(fixed_workloads()[2], c, ("dbl",), resolution_m=0.004) for c in range(2)]
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        on_ray = run_tasks(tasks, ray_address="auto")  # the session initialised here is used as it is
+    finally:
+        ray.shutdown()
+    assert occupancies(on_ray) == occupancies(run_tasks(tasks, jobs=1))
+
+
+def test_without_ray_the_command_says_how_to_install_it(monkeypatch, capsys):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_ray(name, *args, **kwargs):
+        if name == "ray":
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    bench = load_bench("bench_generalise")
+    assert bench.main(["--set", "fixed", "--workloads", "cut", "--planners", "dbl", "--containers", "1",
+                       "--ray-address", "auto", "--quiet"]) == 2
+    assert "pip install -e '.[ray]'" in capsys.readouterr().err
+
+
+def test_an_unreachable_cluster_is_a_one_line_error_not_a_hang(capsys):
+    pytest.importorskip("ray")
+    bench = load_bench("bench_generalise")
+    assert bench.main(["--set", "fixed", "--workloads", "cut", "--planners", "dbl", "--containers", "1",
+                       "--ray-address", "127.0.0.1:1", "--quiet"]) == 2  # port 1: nothing listens, refused at once
+    err = capsys.readouterr().err
+    assert "cannot reach the Ray cluster at '127.0.0.1:1'" in err and err.count("\n") == 1

@@ -133,6 +133,8 @@ def run_tasks(tasks: Sequence[Task], jobs: int | None = None, ray_address: str |
               on_result: Callable[[dict], None] | None = None) -> list[dict]:
     """Every task's ``run_task`` result, in task order.
 
+    Raises RuntimeError (one line) when Ray is wanted but not installed or its cluster cannot be reached.
+
     Args:
         jobs: processes of the local pool; 1 runs in this process; default every core.
         ray_address: run on this Ray cluster instead (``"auto"``: the one this machine belongs
@@ -171,13 +173,32 @@ def run_tasks(tasks: Sequence[Task], jobs: int | None = None, ray_address: str |
     return results  # type: ignore[return-value]
 
 
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Raises RuntimeError when ``host:port`` (or ``ray://host:port``) takes no connection: ``ray.init``
+    would retry for minutes. ``auto`` and other forms are left to Ray."""
+    import socket
+
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise RuntimeError(f"cannot reach the Ray cluster at {address!r}: {exc}") from None
+
+
 def _run_on_ray(tasks: list[Task], address: str, on_result) -> list[dict]:
     try:
         import ray
     except ImportError:
         raise RuntimeError(RAY_HINT) from None
     if not ray.is_initialized():
-        ray.init(address=address, log_to_driver=False)
+        _check_reachable(address)
+        try:
+            ray.init(address=address, log_to_driver=False)
+        except (ConnectionError, ValueError, RuntimeError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise RuntimeError(f"cannot reach the Ray cluster at {address!r}: {first}") from None
     remote = ray.remote(num_cpus=1)(run_task)
     refs = [remote.remote(t) for t in tasks]
     index = {ref: i for i, ref in enumerate(refs)}
