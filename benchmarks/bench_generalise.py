@@ -46,7 +46,7 @@ def markdown(summary: dict, workloads: dict, baseline: str) -> str:
         w = workloads[name]
         size = "x".join(f"{1e3 * v:.0f}" for v in w.container_size_m)
         lines.append(f"### {name}: {s['containers']} containers, {size} mm, margin {1e3 * w.margin_m:g} mm, "
-                     f"error +-{1e3 * w.error_m:g} mm / +-{math.degrees(w.error_rad):g} deg"
+                     f"error +-{1e3 * w.error_m:g} mm / +-{math.degrees(w.error_rad):g} deg, {s['sensing']} sensing"
                      + (f", {len(w.assortment.goods)} goods" if w.assortment is not None else ""))
         lines.append("")
         lines.append(f"| planner | told | occupancy mean | std | - {baseline} (points) | 95% CI | items/container |"
@@ -84,7 +84,8 @@ def main(argv=None) -> int:
                         help="what the planners are told (default assortment, as bench_plan.py)")
     parser.add_argument("--containers", type=int, default=20, help="containers per workload (default 20)")
     parser.add_argument("--sensing", choices=SENSING, default="ideal",
-                        help="ideal: the exact height map; rendered: from a simulated D435 frame (slow)")
+                        help="ideal: the exact height map; rendered: from a simulated D435 frame (slow); "
+                             "workloads without placement error (rs, cut) always use the exact one")
     parser.add_argument("--resolution-mm", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0, help="the containers' items, errors and noise")
     parser.add_argument("--workloads", default=None, help="comma-separated names: only these of the set")

@@ -115,3 +115,13 @@ def test_an_unreachable_cluster_is_a_one_line_error_not_a_hang(capsys):
                        "--ray-address", "127.0.0.1:1", "--quiet"]) == 2  # port 1: nothing listens, refused at once
     err = capsys.readouterr().err
     assert "cannot reach the Ray cluster at '127.0.0.1:1'" in err and err.count("\n") == 1
+
+
+def test_workloads_without_error_are_packed_on_the_exact_height_map():
+    cut = fixed_workloads()[2]
+    assert cut.exact and cut.sensing("rendered") == "ideal"
+    assert not tuning_set()[0].exact and tuning_set()[0].sensing("rendered") == "rendered"
+    r = run_task(Task(cut, 0, ("dbl",), sensing="rendered", resolution_m=0.004))
+    assert r["sensing"] == "ideal"
+    ideal = run_task(Task(cut, 0, ("dbl",), resolution_m=0.004))
+    assert r["planners"]["dbl"]["occupancy"] == ideal["planners"]["dbl"]["occupancy"]

@@ -341,6 +341,16 @@ class Workload:
     error_rad: float = math.radians(3.0)
     kind: str = "stream"
 
+    @property
+    def exact(self) -> bool:
+        """No placement error: the bin-packing literature's setting (RS-like, cut), always packed on the
+        exact height map, whatever sensing a sweep asks for."""
+        return self.error_m == 0 and self.error_rad == 0
+
+    def sensing(self, wanted: str) -> str:
+        """The sensing this workload is packed with when a sweep asks for ``wanted``."""
+        return "ideal" if self.exact else wanted
+
     def goods(self) -> list[Item]:
         """What ``pack_container(goods=...)`` is told about the assortment (nothing for cut sequences)."""
         return self.assortment.items() if self.assortment is not None else []

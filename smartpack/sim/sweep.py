@@ -106,13 +106,14 @@ def run_task(task: Task) -> dict:
     for text in task.planners:
         spec = PlannerSpec.parse(text)
         knowledge = spec.knowledge(task.knowledge)
-        r = pack_container(items, spec.config(base), spec.planner, operator=operator, sensing=task.sensing,
+        r = pack_container(items, spec.config(base), spec.planner, operator=operator, sensing=w.sensing(task.sensing),
                            rng=np.random.default_rng([*task.entropy(), 1]), seq=f"{w.name}/{task.container}",
                            goods=goods if knowledge == "assortment" else (), order_known=knowledge == "order")
         out[spec.spec] = {"occupancy": r.occupancy, "items_placed": r.items_placed, "unstable": r.unstable,
                           "decision_ms_median": float(np.median(r.decision_s) * 1e3) if r.decision_s else math.nan,
                           "closed": r.closed_reason, "knowledge": knowledge}
-    return {"workload": w.name, "container": task.container, "items": len(items), "planners": out}
+    return {"workload": w.name, "container": task.container, "items": len(items), "sensing": w.sensing(task.sensing),
+            "planners": out}
 
 
 def _quiet_worker() -> None:
@@ -236,5 +237,5 @@ def summarise(results: Sequence[dict], baseline: str) -> dict:
                       "unstable": int(sum(r["planners"][p]["unstable"] for r in rows)),
                       "knowledge": rows[0]["planners"][p]["knowledge"],
                       "occupancy_per_container": occ}
-        out[name] = {"containers": len(rows), "planners": per}
+        out[name] = {"containers": len(rows), "sensing": rows[0].get("sensing", ""), "planners": per}
     return out
