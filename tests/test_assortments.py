@@ -47,6 +47,18 @@ def test_every_generated_good_fits_the_crate_every_way_it_may_rest(family):
             assert a.is_upright(item.name) is False or item.d_m == next(g.d_m for g in a.goods if g.name == item.name)
 
 
+@pytest.mark.parametrize("size_m", [(0.3, 0.2, 0.15), (0.4, 0.4, 0.4), (1.2, 0.8, 0.2)])
+def test_goods_fit_other_containers_too(size_m):
+    for seed in range(10):
+        for family in FAMILIES:
+            for g in generate_assortment(seed, family, size_m).goods:
+                assert g.fits(size_m, CLEARANCE_M), (size_m, g)
+    with pytest.raises(ValueError, match="expected sides above"):
+        generate_assortment(0, "parcel", (0.02, 0.4, 0.3))
+    with pytest.raises(ValueError, match="family must be one of"):
+        generate_assortment(0, "furniture")
+
+
 def test_the_families_differ_in_the_way_their_names_say():
     grocery = [g for s in range(20) for g in generate_assortment(s, "grocery").goods]
     assert any(g.d_m > 0.2 and g.w_m < 0.12 and g.upright for g in grocery)  # tall bottles, upright
