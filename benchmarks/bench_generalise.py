@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     print(f"{args.set} set, {args.sensing} sensing, told {args.knowledge} (unless the planner says), "
           f"seed {args.seed}, {args.resolution_mm:g} mm cells\n")
     print(markdown(summary, {w.name: w for w in workloads}, planners[0]))
-    where = f"Ray at {args.ray_address}" if args.ray_address else f"{jobs} processes"
+    where = f"Ray at {args.ray_address}" if args.ray_address else f"{jobs} process{'es' if jobs > 1 else ''}"
     print(f"machine: {out['machine']['cpu']}, {out['machine']['cores']} cores, Python {out['machine']['python']}; "
           f"{where}; {wall / 60:.1f} min")
     return 0
