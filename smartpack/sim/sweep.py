@@ -174,9 +174,23 @@ def run_tasks(tasks: Sequence[Task], jobs: int | None = None, ray_address: str |
     return results  # type: ignore[return-value]
 
 
-def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+def _resolved(address: str) -> str:
+    """``auto`` as Ray resolves it (``RAY_ADDRESS``, else the last ``ray start`` on this machine), or ``address``."""
+    if address != "auto":
+        return address
+    try:
+        from ray._private.services import canonicalize_bootstrap_address
+    except ImportError:  # a private helper: where it moves, Ray alone decides
+        return address
+    try:
+        return canonicalize_bootstrap_address(address) or address
+    except Exception:  # whatever it raises, ray.init says it better
+        return address
+
+
+def _check_reachable(address: str, given: str, timeout_s: float = 5.0) -> None:
     """Raises RuntimeError when ``host:port`` (or ``ray://host:port``) takes no connection: ``ray.init``
-    would retry for minutes. ``auto`` and other forms are left to Ray."""
+    would retry for minutes (also for ``auto`` when the last ``ray start`` here has stopped)."""
     import socket
 
     host, sep, port = address.removeprefix("ray://").rpartition(":")
@@ -185,7 +199,8 @@ def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
     except OSError as exc:
-        raise RuntimeError(f"cannot reach the Ray cluster at {address!r}: {exc}") from None
+        where = repr(given) if given == address else f"{given!r} ({address})"
+        raise RuntimeError(f"cannot reach the Ray cluster at {where}: {exc}") from None
 
 
 def _run_on_ray(tasks: list[Task], address: str, on_result) -> list[dict]:
@@ -194,7 +209,7 @@ def _run_on_ray(tasks: list[Task], address: str, on_result) -> list[dict]:
     except ImportError:
         raise RuntimeError(RAY_HINT) from None
     if not ray.is_initialized():
-        _check_reachable(address)
+        _check_reachable(_resolved(address), address)
         try:
             ray.init(address=address, log_to_driver=False)
         except (ConnectionError, ValueError, RuntimeError) as exc:
