@@ -28,7 +28,7 @@ import tomlkit.exceptions
 
 from smartpack.domain import Item
 from smartpack.geometry import Intrinsics, check_transform, make_T
-from smartpack.planning import get_planner
+from smartpack.planner_names import check_planner_name
 
 # A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
 # pixels off the image centre (values of this order are read from real units' factory calibration).
@@ -231,7 +231,7 @@ def _validate(cfg: StationConfig) -> None:
     if cfg.planning.de_runs > MAX_DE_RUNS:
         raise ValueError(f"station config: planning.de_runs must be at most {MAX_DE_RUNS}, got {cfg.planning.de_runs}")
     try:
-        get_planner(cfg.planning.planner)
+        check_planner_name(cfg.planning.planner)
     except ValueError as exc:
         raise ValueError(f"station config: planning.planner: {exc}") from None
 

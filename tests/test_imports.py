@@ -1,0 +1,47 @@
+"""The library's layers: what importing a module loads.
+
+The configuration, the measurement, the sources and the recorder sit below the planners: importing
+them must not load ``smartpack.planning`` (every planner) nor SciPy's optimiser (``de``'s).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from smartpack.planner_names import PLANNER_NAMES, check_planner_name
+from smartpack.planning import PLANNERS, get_planner
+
+BELOW_THE_PLANNERS = [
+    "smartpack.station",
+    "smartpack.measure",
+    "smartpack.calibration",
+    "smartpack.recording",
+    "smartpack.sources",
+    "smartpack.sources.sim",
+    "smartpack.sources.playback",
+    "smartpack.sources.realsense",
+]
+
+
+def test_the_planner_names_are_the_planners():
+    assert PLANNER_NAMES == tuple(PLANNERS)
+    for name in PLANNER_NAMES:
+        assert check_planner_name(name) == name and get_planner(name) is PLANNERS[name]
+
+
+def test_an_unknown_planner_name_says_which_there_are():
+    with pytest.raises(ValueError, match="unknown planner 'foo' \\(expected one of: smart, exact, de,"):
+        check_planner_name("foo")
+    with pytest.raises(ValueError, match="unknown planner ''"):
+        check_planner_name("")
+
+
+@pytest.mark.parametrize("module", BELOW_THE_PLANNERS)
+def test_a_module_below_the_planners_loads_neither_them_nor_the_optimiser(module):
+    code = (f"import sys, {module}; "
+            "print(' '.join(m for m in sys.modules if m.startswith(('smartpack.planning', 'scipy.optimize'))))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert proc.stdout.split() == [], f"import {module} loads {proc.stdout.split()}"
