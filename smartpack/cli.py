@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-from smartpack.realsense import RealSenseUnavailable
+from smartpack.realsense_sdk import RealSenseUnavailable
 from smartpack.sources.base import SourceError
 
 # Modules that register subcommands, in the order ``smartpack --help`` lists them.

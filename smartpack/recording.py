@@ -36,7 +36,7 @@ import numpy as np
 
 from smartpack.domain import Item
 from smartpack.geometry import DepthFrame, Intrinsics
-from smartpack.realsense import rs
+from smartpack.realsense_sdk import rs
 
 JOURNAL_FORMAT = 1  # version of the journal schema (docs/recordings.md)
 CAMERAS = ("picker", "container")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from smartpack.geometry import DepthFrame
-from smartpack.realsense import rs
+from smartpack.realsense_sdk import rs
 from smartpack.recording import write_recording
 from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
 from smartpack.sources.playback import PlaybackSource, RecordingError

@@ -25,7 +25,7 @@ from smartpack.calibration import (
     parse_reference,
 )
 from smartpack.geometry import DepthFrame, Intrinsics
-from smartpack.realsense import RealSenseUnavailable
+from smartpack.realsense_sdk import RealSenseUnavailable
 from smartpack.station import load_config, write_config
 
 LIVE_WARMUP_FRAMES = 30  # let the D435's auto exposure settle (1 s at 30 fps)
@@ -71,7 +71,7 @@ def _frames_from_recording(path: Path, count: int) -> list[DepthFrame]:
 
 def capture_live(serial: str, count: int) -> list[DepthFrame]:
     """``count`` depth frames (1280x720 z16) from the live D435 ``serial`` (any D435 when empty)."""
-    from smartpack.realsense import rs
+    from smartpack.realsense_sdk import rs
 
     lib = rs()
     devices = lib.context().query_devices()

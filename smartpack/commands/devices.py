@@ -16,8 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from smartpack.realsense import rs
-    from smartpack.sources.playback import RecordingError, _check_file, _one_line
+    from smartpack.realsense_sdk import rs
+    from smartpack.sources.playback import check_recording_file, load_recording
     from smartpack.sources.realsense import list_devices
     from smartpack.station import load_config
 
@@ -25,11 +25,8 @@ def run(args: argparse.Namespace) -> int:
     ctx = rs().context()
     handles = []  # a loaded recording stays listed while its handle lives
     for path in args.recording:
-        _check_file(path)
-        try:
-            handles.append(ctx.load_device(str(path)))
-        except RuntimeError as exc:
-            raise RecordingError(f"{path}: not a readable RealSense recording ({_one_line(exc)})") from None
+        check_recording_file(path)
+        handles.append(load_recording(ctx, path))
     devices = list_devices(ctx)
     if args.recording:
         devices = [d for d in devices if d.file]

@@ -6,7 +6,6 @@ import re
 import shutil
 import sqlite3
 import tempfile
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -14,11 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
-from smartpack.realsense import rs
+from smartpack.realsense_sdk import rs, sdk_message
+from smartpack.sources.player import POLL_MS, end_polls, recorded_frame_count, wait_until_stopped
+from smartpack.sources.realsense import StationCameras
 
-# Non-real-time playback gives no end-of-file event: poll in short waits, and call the file ended
-# once the device reports it stopped; give up on a device that neither delivers nor stops.
-POLL_MS = 50
+# Give up on a player that neither delivers nor stops.
 STALL_TIMEOUT_MS = 20000  # a file never stalls this long but on a starved machine (load 9 on 2 cores: seconds)
 
 
@@ -26,7 +25,8 @@ class RecordingError(ValueError):
     """A recording that cannot be read, with a one-line reason."""
 
 
-def _check_file(path: Path) -> None:
+def check_recording_file(path: Path) -> None:
+    """RecordingError unless ``path`` is a non-empty .db3 or .bag file."""
     if not path.exists():
         raise RecordingError(f"{path}: no such file")
     if not path.is_file():
@@ -35,6 +35,16 @@ def _check_file(path: Path) -> None:
         raise RecordingError(f"{path}: expected a RealSense recording (.db3 or .bag), got '{path.suffix}'")
     if path.stat().st_size == 0:
         raise RecordingError(f"{path}: empty file")
+
+
+def load_recording(context, path: Path, shown: Path | None = None):
+    """The recording ``path`` loaded into ``context`` as a playback device, listed like a connected
+    camera while the returned handle lives; RecordingError (naming ``shown``, default ``path``) when
+    the SDK cannot read it."""
+    try:
+        return context.load_device(str(path))
+    except RuntimeError as exc:
+        raise RecordingError(f"{shown or path}: not a readable RealSense recording ({sdk_message(exc)})") from None
 
 
 def hot_journal(path: Path) -> Path | None:
@@ -81,7 +91,7 @@ def read_depth_frames(path: str | Path) -> Iterator[DepthFrame]:
     or one with no depth stream.
     """
     path = Path(path)
-    _check_file(path)
+    check_recording_file(path)
     with readable(path) as p:
         yield from _read_depth_frames(p, path)
 
@@ -94,7 +104,7 @@ def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
         config.enable_device_from_file(str(path), repeat_playback=False)
         profile = pipeline.start(config)
     except RuntimeError as exc:
-        raise RecordingError(f"{shown}: not a readable RealSense recording ({_one_line(exc)})") from None
+        raise RecordingError(f"{shown}: not a readable RealSense recording ({sdk_message(exc)})") from None
     try:
         device = profile.get_device()
         playback = device.as_playback()
@@ -138,45 +148,6 @@ def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
         pipeline.stop()
 
 
-def wait_until_stopped(playback, timeout_s: float = 1.0) -> None:
-    """Let the player reach the end of the file before the pipeline stops: stopping it while its
-    reader thread still runs crashed 3-7 of 30 processes of 20 reads each (benchmarks/playback_stress.py,
-    docs/recordings.md); waiting for "stopped" crashed none of 90."""
-    lib = rs()
-    t_end = time.monotonic() + timeout_s
-    while playback.current_status() != lib.playback_status.stopped and time.monotonic() < t_end:
-        time.sleep(POLL_MS / 1000)
-
-
-# The player also reports "stopped" for a moment right after it starts (2 of 40 starts here): the
-# end of a recording is a player that stays stopped, with no frame, for this many polls in a row;
-# when the file says more frames are to come, for LATE_STOPPED_POLLS (a starved player).
-STOPPED_POLLS = 3
-LATE_STOPPED_POLLS = 40
-
-
-def recorded_frame_count(path: str | Path) -> int | None:
-    """Depth frames in a .db3 by its message table (None for a .bag or an unreadable file)."""
-    path = Path(path)
-    if path.suffix != ".db3":
-        return None
-    try:
-        with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
-            (n,) = db.execute(
-                "select count(*) from messages m join topics t on m.topic_id = t.id "
-                "where t.name like '%/Depth_%/image/data%'"
-            ).fetchone()
-        db.close()
-    except sqlite3.Error:
-        return None
-    return int(n)
-
-
-def end_polls(remaining: int | None) -> int:
-    """How many stopped polls in a row end the playback, given the frames still expected."""
-    return STOPPED_POLLS if remaining is None or remaining <= 0 else LATE_STOPPED_POLLS
-
-
 def _next_frames(pipeline, playback, lib, remaining: int | None = None):
     """The next frameset, or None at the end of the recording (``remaining``: frames still expected)."""
     if remaining is not None and remaining <= 0:
@@ -193,14 +164,6 @@ def _next_frames(pipeline, playback, lib, remaining: int | None = None):
     raise RecordingError(f"{playback.file_name()}: playback stalled (no frame for {STALL_TIMEOUT_MS / 1000:.0f} s)")
 
 
-def _one_line(exc: BaseException) -> str:
-    """The SDK's message on one line, without its request preamble and SQL text."""
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    text = text.split("Reason: ", 1)[-1]
-    text = text.replace(" Error when processing SQL statement.", "")
-    return re.sub(r" '(SELECT|INSERT|CREATE)[^']*'", "", text)
-
-
 class PlaybackSource:
     """The station's two cameras played back from one recording each (.db3 or .bag), non-real-time.
 
@@ -215,8 +178,6 @@ class PlaybackSource:
 
     def __init__(self, config, picker: str | Path, container: str | Path, timeout_s: float | None = None,
                  goods: tuple = ()):
-        from smartpack.sources.realsense import StationCameras
-
         self.goods = tuple(goods)  # the assortment, when known (the recorded session's: ``open_source``)
         self._tmp: tempfile.TemporaryDirectory | None = None
         self._devices = []  # a loaded device stays listed only while its handle lives
@@ -228,19 +189,14 @@ class PlaybackSource:
             raise RecordingError(f"{paths['picker']}: the same recording for both cameras")
         try:
             for role, path in paths.items():
-                _check_file(path)
+                check_recording_file(path)
                 if hot_journal(path) is not None:
                     if self._tmp is None:
                         self._tmp = tempfile.TemporaryDirectory(prefix="smartpack-recovered-")
                     sub = Path(self._tmp.name) / role
                     sub.mkdir()
                     path = recover_copy(path, sub)
-                try:
-                    device = ctx.load_device(str(path))
-                except RuntimeError as exc:
-                    raise RecordingError(
-                        f"{paths[role]}: not a readable RealSense recording ({_one_line(exc)})"
-                    ) from None
+                device = load_recording(ctx, path, shown=paths[role])
                 self._devices.append(device)
                 has_serial = device.supports(lib.camera_info.serial_number)
                 serial = device.get_info(lib.camera_info.serial_number) if has_serial else ""

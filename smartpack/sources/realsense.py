@@ -12,12 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
-from smartpack.realsense import rs
+from smartpack.realsense_sdk import rs, sdk_message
 from smartpack.sources.base import EndOfRecording, SourceError
+from smartpack.sources.player import POLL_MS, end_polls, recorded_frame_count, wait_until_stopped
 
 LIVE_FPS = 30  # the D435 depth stream at 1280x720 runs at 30 fps at most (datasheet)
 FRAME_TIMEOUT_S = 5.0  # a D435 delivers every 33 ms; nothing for 5 s means it is gone (unplugged)
-POLL_MS = 50  # playback gives no end-of-file event: poll, and check whether the player stopped
 
 
 class CameraUnavailable(SourceError, ValueError):
@@ -56,10 +56,6 @@ def list_devices(context=None) -> list[DeviceInfo]:
     return [device_info(d) for d in ctx.query_devices()]
 
 
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
 class RsCamera:
     """One camera's z16 depth stream, opened by serial among the devices of ``context``.
 
@@ -84,7 +80,7 @@ class RsCamera:
             profile = self._pipeline.start(cfg)
         except RuntimeError as exc:
             raise CameraUnavailable(
-                f"{role} camera {serial}: cannot start a {width}x{height} z16 depth stream ({_one_line(exc)})"
+                f"{role} camera {serial}: cannot start a {width}x{height} z16 depth stream ({sdk_message(exc)})"
             ) from None
         self._started = True
         device = profile.get_device()
@@ -101,8 +97,6 @@ class RsCamera:
         self.frames_delivered = 0
         self._expected = None
         if self.playback is not None:
-            from smartpack.sources.playback import recorded_frame_count
-
             self._expected = recorded_frame_count(self.playback.file_name())
 
     @property
@@ -115,8 +109,6 @@ class RsCamera:
         """The next depth frame; EndOfRecording at the end of a recording, SourceError when the camera is lost."""
         if not self._started:
             raise SourceError(f"{self.what}: closed")
-        from smartpack.sources.playback import end_polls
-
         lib = rs()
         waited_ms, stopped = 0.0, 0
         remaining = None if self._expected is None else self._expected - self.frames_delivered
@@ -126,7 +118,7 @@ class RsCamera:
             try:
                 ok, frames = self._pipeline.try_wait_for_frames(POLL_MS)
             except RuntimeError as exc:
-                raise SourceError(f"{self.what}: {_one_line(exc)}") from None
+                raise SourceError(f"{self.what}: {sdk_message(exc)}") from None
             if ok:
                 depth = frames.get_depth_frame()
                 if depth:
@@ -157,8 +149,6 @@ class RsCamera:
         if self._started:
             self._started = False
             if self.playback is not None and self._expected is not None and self.frames_delivered >= self._expected:
-                from smartpack.sources.playback import wait_until_stopped
-
                 wait_until_stopped(self.playback)  # the same teardown crash as read_depth_frames' (SIGABRT here)
             try:
                 self._pipeline.stop()
