@@ -1,7 +1,9 @@
-"""The dashboard's subcommands of ``smartpack``: ``serve`` (live station) and ``review`` (recorded session).
+"""The dashboard's subcommands of ``smartpack``: ``serve`` (live station), ``review`` (recorded
+session) and ``export`` (a session's review page, in ``app.export_command``).
 
-They live in ``app/`` because they start viser; ``smartpack.cli`` lists this module by name and
-imports it only to register the commands, and viser only when one of them runs.
+They live in ``app/`` because they start viser or render the page; ``smartpack.cli`` finds
+``register`` through the ``smartpack.commands`` entry point (pyproject.toml) and imports viser only
+when one of them runs.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import sys
 import threading
 from pathlib import Path
 
+from app import export_command
 from smartpack.sources import SOURCES, open_source_from_args
 
 
@@ -52,6 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--token", default=None, help="access token (generated when --host is not loopback)")
     r.add_argument("--allow-origin", action="append", default=[], metavar="URL")
     r.set_defaults(handler=run_review)
+
+    export_command.register(sub)
 
 
 def _open_recorder(args, config):

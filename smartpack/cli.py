@@ -2,6 +2,9 @@
 
 Each subcommand lives in its own module that provides ``register(subparsers)``; the module's
 handler returns the exit code. Bad input ends in one line on stderr and a non-zero exit.
+Subcommands from outside the library (the dashboard's ``serve``, ``review`` and ``export``, in
+``app/``) come as ``register`` functions of the ``smartpack.commands`` entry-point group
+(pyproject.toml), listed after the library's.
 """
 
 from __future__ import annotations
@@ -9,22 +12,23 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from importlib.metadata import entry_points
 
 from smartpack.realsense_sdk import RealSenseUnavailable
 from smartpack.sources.base import SourceError
+
+COMMAND_GROUP = "smartpack.commands"  # entry points: ``register(subparsers)`` functions of other packages
 
 # Modules that register subcommands, in the order ``smartpack --help`` lists them.
 COMMAND_MODULES = [
     "smartpack.commands.measure",
     "smartpack.commands.bench",
     "smartpack.commands.demo",
-    "app.commands",
     "smartpack.commands.simulate",
     "smartpack.commands.calibrate",
     "smartpack.commands.assortment",
     "smartpack.commands.record",
     "smartpack.commands.replay",
-    "smartpack.commands.export",
     "smartpack.commands.devices",
 ]
 
@@ -40,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    for entry in entry_points(group=COMMAND_GROUP):
+        entry.load()(sub)
     return parser
 
 

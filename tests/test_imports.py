@@ -1,6 +1,8 @@
 """The library's layers: what importing a module loads.
 
-The configuration, the measurement, the sources and the recorder sit below the planners: importing
+``smartpack/`` imports neither viser nor ``app`` (app builds on the library), and no module of it
+imports itself through others (grimp's import graph counts the imports inside functions too). The
+configuration, the measurement, the sources and the recorder sit below the planners: importing
 them must not load ``smartpack.planning`` (every planner) nor SciPy's optimiser (``de``'s).
 """
 
@@ -9,6 +11,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import grimp
 import pytest
 
 from smartpack.planner_names import PLANNER_NAMES, check_planner_name
@@ -45,3 +48,21 @@ def test_a_module_below_the_planners_loads_neither_them_nor_the_optimiser(module
             "print(' '.join(m for m in sys.modules if m.startswith(('smartpack.planning', 'scipy.optimize'))))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert proc.stdout.split() == [], f"import {module} loads {proc.stdout.split()}"
+
+
+def test_the_library_imports_neither_viser_nor_the_app():
+    graph = grimp.build_graph("smartpack", "app", include_external_packages=True)
+    for outside in ("viser", "app"):
+        chains = graph.find_shortest_chains(importer="smartpack", imported=outside, as_packages=True)
+        assert not chains, f"smartpack imports {outside}: {sorted(' -> '.join(c) for c in chains)}"
+
+
+def test_the_library_has_no_import_cycle():
+    graph = grimp.build_graph("smartpack")
+    cycles = set()
+    for module in graph.modules:
+        for imported in graph.find_modules_directly_imported_by(module):
+            back = graph.find_shortest_chain(importer=imported, imported=module)
+            if back:
+                cycles.add(" -> ".join((module, *back)))
+    assert not cycles, f"import cycles: {sorted(cycles)}"

@@ -1,4 +1,7 @@
-"""``smartpack export SESSION``: a self-contained HTML review page and a CSV/JSON summary of a session."""
+"""``smartpack export SESSION``: a self-contained HTML review page and a CSV/JSON summary of a session.
+
+Registered by ``app.commands.register``; the page is ``app.export``'s.
+"""
 
 from __future__ import annotations
 
