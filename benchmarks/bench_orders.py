@@ -1,4 +1,4 @@
-"""Planners on real grocery orders: the five BED-BPP orders beside the project (``../shared/data/bed-bpp``).
+"""Planners on real grocery orders: the five BED-BPP orders vendored in ``benchmarks/data/bed-bpp/``.
 
 BED-BPP (Kagerer et al., IJRR 2023, MIT licence) records real chilled and frozen grocery orders:
 each an arrival sequence of cases (sizes in mm) bound for a euro pallet (1200 x 800 mm) or a roll
@@ -32,7 +32,7 @@ from smartpack.sim.packing import pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
 
-ORDERS_JSON = Path(__file__).resolve().parents[2] / "shared" / "data" / "bed-bpp" / "5_bed-bpp.json"
+ORDERS_JSON = Path(__file__).resolve().parent / "data" / "bed-bpp" / "5_bed-bpp.json"
 TARGETS_M = {"euro-pallet": (1.2, 0.8, 2.0), "rollcontainer": (0.8, 0.7, 2.0)}  # BED-BPP's bases, 2000 mm high
 
 
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     if not args.orders.is_file():
-        print(f"bench_orders: {args.orders}: no such file (the BED-BPP orders beside the project: --orders)",
+        print(f"bench_orders: {args.orders}: no such file (expected a BED-BPP orders JSON: --orders)",
               file=sys.stderr)
         return 2
     results = run(planners, args.resolution_mm / 1e3, args.seed, not args.quiet, args.orders)

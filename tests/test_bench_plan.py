@@ -53,3 +53,12 @@ def test_bed_bpp_orders_are_packed_in_their_recorded_order(tmp_path):
                                                                         ("second", 0.4, 0.3, 0.2)]
     out = bench.run(["dbl"], 0.005, 0, False, path)
     assert out["orders"][0]["planners"]["dbl"]["items_placed"] == 2
+
+
+def test_the_vendored_bed_bpp_orders_are_read_by_default():
+    """The five orders ship with the repo (benchmarks/data/bed-bpp/, beside their MIT licence)."""
+    bench = load_bench("bench_orders")
+    orders = bench.load_orders()
+    assert [o["order"] for o in orders] == ["00100408", "00100001", "00100002", "00100003", "00100004"]
+    assert all(26 <= len(o["items"]) <= 58 for o in orders)
+    assert (bench.ORDERS_JSON.parent / "LICENSE").read_text().startswith("MIT License")
