@@ -79,8 +79,8 @@ class ContainerCameraConfig(CameraConfig):
 
 @dataclass(frozen=True)
 class PickerConfig:
-    z_picker_m: float = 1.0  # Z_picker: lowest point of the picker from the lens (ARCHITECTURE.md)
-    d_obj_m: float = 0.3  # D_obj: the deepest object the station handles (ARCHITECTURE.md)
+    z_picker_m: float = 1.0  # Z_picker: lowest point of the picker from the lens (docs/architecture.md)
+    d_obj_m: float = 0.3  # D_obj: the deepest object the station handles (docs/architecture.md)
     a_min_m2: float = 0.0004  # A_min: 20 x 20 mm, the smallest cross-section worth a contour
     # Stereo matching grows a foreground edge by 0-1 px (mean 0.5 px) into the background; the
     # measurement removes this much from every side. `smartpack calibrate picker` refines it.
@@ -89,7 +89,7 @@ class PickerConfig:
 
 @dataclass(frozen=True)
 class ContainerConfig:
-    inner_size_m: tuple[float, float, float] = (0.600, 0.400, 0.300)  # crate L x W x H (ARCHITECTURE.md)
+    inner_size_m: tuple[float, float, float] = (0.600, 0.400, 0.300)  # crate L x W x H (docs/architecture.md)
 
 
 @dataclass(frozen=True)

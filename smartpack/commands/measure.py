@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("measure", help="measure the held object in every frame of a picker recording")
     p.add_argument("recording", type=Path, help="RealSense recording (.db3 or .bag) of the picker camera")
     p.add_argument("--config", type=Path, default=None, help="station.toml (default: the built-in station)")
-    p.add_argument("--json", action="store_true", help="print one JSON object (ARCHITECTURE.md contract)")
+    p.add_argument("--json", action="store_true", help="print one JSON object (docs/architecture.md contract)")
     p.add_argument(
         "--variant", choices=sorted(VARIANTS), default="station",
         help="station: metric sub-pixel fit (default); paper: Algorithm 1 as published",

@@ -50,7 +50,7 @@ class SmartParams:
     # The weights were chosen by a random search on both benchmark workloads with seeds other than
     # the benchmark's (docs/planning.md, "smart").
     w_top: float = 0.3  # the item's top height / H_max: pack low first (paper criterion 1)
-    w_waste: float = 1.0  # mean empty gap under the item / H_max (ARCHITECTURE.md, planning notes)
+    w_waste: float = 1.0  # mean empty gap under the item / H_max (docs/architecture.md, planning notes)
     w_contact: float = 0.5  # share of side area against walls or neighbours (planning notes)
     w_level: float = 0.25  # share of the border whose height matches the item's top (planning notes)
     w_corner: float = 0.3  # (x + y) / (L + W): a preference for the origin corner (planning notes)
