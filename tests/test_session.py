@@ -6,20 +6,9 @@ import threading
 import pytest
 
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, Station
-from smartpack.sources.base import SourceError
 from smartpack.sources.sim import CatalogItem, SimSource
 from smartpack.station import StationConfig
-
-
-class FlakySource(SimSource):
-    """The simulated station whose container camera can be unplugged."""
-
-    unplugged = False
-
-    def container_frame(self):
-        if self.unplugged:
-            raise SourceError("no frame for 5 s (unplugged?)")
-        return super().container_frame()
+from tests.helpers import FlakySource
 
 
 @pytest.fixture()

@@ -5,15 +5,11 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
-import time
 from pathlib import Path
 
 import pytest
 
-from smartpack.session import Station
-from smartpack.sources.sim import SimSource
-from smartpack.station import StationConfig
+from tests.helpers import free_port, make_station, wait_for  # noqa: F401 (wait_for: tests import it from here)
 
 CHROMIUM_ARGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
@@ -27,23 +23,6 @@ def chromium_path() -> str:
     if not path:
         pytest.fail("Chromium is missing: `make test` installs it (apt-get install chromium)")
     return path
-
-
-def wait_for(predicate, timeout_s: float = 90.0, what: str = "condition"):
-    """Poll ``predicate`` until it returns something truthy; fail after ``timeout_s``."""
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="session")
@@ -60,14 +39,6 @@ def browser():
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
-
-
-def make_station(tmp_path: Path, seed: int = 3):
-    from smartpack.recording import SessionRecorder
-
-    config = StationConfig()
-    recorder = SessionRecorder(tmp_path / "recordings", "browser-test", config)
-    return Station(config, SimSource(config, rng=seed), recorder), recorder
 
 
 @pytest.fixture()

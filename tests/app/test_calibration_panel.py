@@ -15,7 +15,7 @@ from smartpack.geometry import make_T, rot_x
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.world import crate_shapes
 from smartpack.station import StationConfig
-from tests.app.conftest import free_port, wait_for
+from tests.helpers import free_port, wait_for
 
 SIZE = (0.605, 0.398, 0.302)
 

@@ -15,8 +15,7 @@ from smartpack.replay import replay_session
 from smartpack.session import Station
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
-
-from .conftest import free_port
+from tests.helpers import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "recordings" / "sample"

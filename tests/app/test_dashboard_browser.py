@@ -14,8 +14,7 @@ from websockets.exceptions import InvalidStatus
 
 from app.dashboard import PROPOSAL_RGB
 from smartpack.session import PLANNED, PLAYBACK_ENDED
-
-from .conftest import free_port, wait_for
+from tests.helpers import free_port, wait_for
 
 SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
 

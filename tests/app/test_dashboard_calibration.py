@@ -10,8 +10,7 @@ from smartpack.recording import SessionRecorder
 from smartpack.session import PLANNED, Station
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig, load_config
-
-from .conftest import free_port, wait_for
+from tests.helpers import free_port, wait_for
 
 
 def test_apply_saves_station_toml_and_reconfigures_the_station(tmp_path):

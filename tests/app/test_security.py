@@ -20,8 +20,7 @@ from smartpack.review_states import load_session
 from smartpack.session import Station
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
-
-from .conftest import free_port
+from tests.helpers import free_port
 
 
 @pytest.fixture(scope="module")

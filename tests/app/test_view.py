@@ -12,7 +12,7 @@ from app.view import StationView
 from smartpack.domain import Placement
 from smartpack.session import CAMERA_LOST, PLANNED, Station
 from smartpack.station import StationConfig
-from tests.test_session import FlakySource
+from tests.helpers import FlakySource
 
 
 @pytest.fixture
