@@ -20,7 +20,7 @@ import viser
 
 from app import view
 from app.calibration_panel import add_calibration_panel
-from app.security import AccessPolicy, access_token, guarded_viser, url_hosts
+from app.security import AccessPolicy, MessageGuard, access_token, guarded_viser, url_hosts
 from app.view import PROPOSAL_RGB, StationView, planner_text
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station, StationState
 from smartpack.station import write_config
@@ -71,8 +71,10 @@ def start_guarded_server(host: str, port: int, token: str, allowed_origins: tupl
         policies.append(AccessPolicy.for_server(host, p, allowed_origins, token))
         return policies[-1]
 
-    with guarded_viser(policy_for_port):
+    messages = MessageGuard()
+    with guarded_viser(policy_for_port, messages):
         server = viser.ViserServer(host=host, port=port, label="Smart Pack", verbose=False)
+    messages.attach(server.gui)
     view.configure(server)
     return server
 

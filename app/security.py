@@ -12,7 +12,16 @@ that viser hands to ``websockets.serve`` while the server starts:
   those hosts) or one given with ``--allow-origin``; anything else gets 403;
 - with a token, every request needs it: ``?token=...`` once (which sets an HttpOnly cookie)
   or the cookie; without it, 401;
-- ``/static/...`` is served from the project's ``static/`` folder.
+- ``/static/...`` is served from the project's ``static/`` folder;
+- a request path that tries to leave the served folders (``..``, also percent-encoded or with
+  backslashes) gets 404;
+- websocket messages are checked before viser reads them (``MessageGuard``): a text frame, bytes
+  that are no viser message, a GUI update of anything but a control's value, for a control that is
+  gone or disabled, or of the wrong type is dropped; a message over ``MAX_MESSAGE_BYTES`` closes
+  the connection (1009).
+
+Each refusal is one warning line on the ``smartpack.access`` logger (stderr by default), and the
+connection, or the other connections, go on.
 """
 
 from __future__ import annotations
@@ -21,6 +30,8 @@ import contextlib
 import hmac
 import http
 import ipaddress
+import logging
+import math
 import mimetypes
 import secrets
 import socket
@@ -28,7 +39,7 @@ import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import parse_qs, unquote, urlsplit
 
 import websockets.asyncio.server
 from websockets.datastructures import Headers
@@ -36,7 +47,11 @@ from websockets.http11 import Response
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 COOKIE = "smartpack_token"
+MAX_MESSAGE_BYTES = 2**20
+"""Largest websocket message a browser may send (viser allows 50 MB). The dashboard's client sends
+clicks, values and camera poses of a few hundred bytes; it uploads no files."""
 _patch_lock = threading.Lock()
+log = logging.getLogger("smartpack.access")
 
 
 ALL_INTERFACES = ("0.0.0.0", "::", "")
@@ -206,18 +221,48 @@ def _cookie_token(cookie_header: str) -> str:
     return ""
 
 
-def _static(path: str) -> Response:
-    rel = path.removeprefix("/static/")
-    if not rel or any(seg in ("", "..") for seg in rel.split("/")):
-        return _reply(http.HTTPStatus.NOT_FOUND, "not found")
-    file = STATIC_DIR / rel
-    if not file.is_file():
-        return _reply(http.HTTPStatus.NOT_FOUND, "not found")
+def _decoded_path(path: str) -> str:
+    """``path`` (a request path without its query) percent-decoded until it no longer changes
+    (``%252e`` is ``%2e`` is ``.``), with backslashes as slashes (``..\\`` on a server that reads them)."""
+    for _ in range(4):
+        decoded = unquote(path)
+        if decoded == path:
+            break
+        path = decoded
+    return path.replace("\\", "/")
+
+
+def leaves_folder(path: str) -> bool:
+    """Whether a request path tries to leave the folder it is served from (a ``..`` segment, also
+    encoded, or a NUL byte)."""
+    decoded = _decoded_path(path)
+    return "\x00" in decoded or any(seg == ".." for seg in decoded.split("/"))
+
+
+def _static(path: str) -> Response | None:
+    """The file of ``/static/<rel>``; None when there is no such file (or it lies outside ``static/``)."""
+    rel = _decoded_path(path.removeprefix("/static/"))
+    if not rel or any(seg in ("", ".", "..") for seg in rel.split("/")):
+        return None
+    root = STATIC_DIR.resolve()
+    file = (root / rel).resolve()
+    if not file.is_relative_to(root) or not file.is_file():  # a symlink out of static/ is not served
+        return None
     body = file.read_bytes()
     mime = mimetypes.guess_type(file.name)[0] or "application/octet-stream"
     if mime.startswith("text/") or mime in ("application/javascript", "image/svg+xml"):
         mime += "; charset=utf-8"
     return Response(200, "OK", Headers({"Content-Type": mime, "Content-Length": str(len(body))}), body)
+
+
+def _peer(connection) -> str:
+    remote = getattr(connection, "remote_address", None)
+    return f"{_bracket(str(remote[0]))}:{remote[1]}" if isinstance(remote, tuple) and len(remote) >= 2 else "?"
+
+
+def refuse(connection, what: str, why: str) -> None:
+    """The one log line of a refused request or dropped message."""
+    log.warning("smartpack: refused %s from %s: %s", what, _peer(connection), why)
 
 
 def make_guard(policy: AccessPolicy, inner):
@@ -227,22 +272,30 @@ def make_guard(policy: AccessPolicy, inner):
         headers = request.headers
         local = getattr(connection, "local_address", None)
         local_address = local[0] if isinstance(local, tuple) and local else None
+        url = urlsplit(request.path)
+        what = f"request {url.path[:120]!r}"
+
+        def refused(status: http.HTTPStatus, text: str) -> Response:
+            refuse(connection, what, f"{status.value} {text}")
+            return _reply(status, text)
+
         if not policy.allows_host(headers.get("Host", ""), local_address):
-            return _reply(http.HTTPStatus.FORBIDDEN, "forbidden: unknown Host")
+            return refused(http.HTTPStatus.FORBIDDEN, "forbidden: unknown Host")
         is_websocket = headers.get("Upgrade", "").lower() == "websocket"
         if is_websocket and not policy.allows_origin(headers.get("Origin", ""), local_address):
-            return _reply(http.HTTPStatus.FORBIDDEN, "forbidden: cross-origin websocket")
-        url = urlsplit(request.path)
+            return refused(http.HTTPStatus.FORBIDDEN, "forbidden: cross-origin websocket")
         set_cookie = None
         if policy.token:
             query_token = parse_qs(url.query).get("token", [""])[0]
             supplied = query_token or _cookie_token(headers.get("Cookie", ""))
             if not hmac.compare_digest(supplied.encode(), policy.token.encode()):
-                return _reply(http.HTTPStatus.UNAUTHORIZED, "unauthorized: open the dashboard's URL with ?token=...")
+                return refused(http.HTTPStatus.UNAUTHORIZED, "unauthorized: open the dashboard's URL with ?token=...")
             if query_token:
                 set_cookie = f"{COOKIE}={policy.token}; HttpOnly; SameSite=Strict; Path=/"
+        if leaves_folder(url.path):
+            return refused(http.HTTPStatus.NOT_FOUND, "not found: the path leaves the served folder")
         if not is_websocket and url.path.startswith("/static/"):
-            response = _static(url.path)
+            response = _static(url.path) or _reply(http.HTTPStatus.NOT_FOUND, "not found")
         else:
             response = inner(connection, request) if inner is not None else None
         if response is not None and set_cookie:
@@ -252,19 +305,107 @@ def make_guard(policy: AccessPolicy, inner):
     return guard
 
 
+class MessageGuard:
+    """Checks every websocket message a browser sends before viser reads it (module docstring).
+
+    viser asserts on a text frame and on a GUI update of a property a control lacks, and casts a value
+    to the control's type, in tasks of its event loop: each was a traceback in the log. It also
+    applies any property a client sends (``disabled``, ``label``) and shows it to every browser, and
+    runs a disabled button's callbacks. ``attach`` gives it the server's GUI once the server exists.
+    """
+
+    def __init__(self) -> None:
+        self._gui = None
+
+    def attach(self, gui) -> None:
+        """Check GUI updates against ``gui``'s current controls (viser's ``server.gui``)."""
+        self._gui = gui
+
+    def problem(self, raw) -> str | None:
+        """Why the message ``raw`` (a websocket frame's payload) is dropped, or None to pass it on."""
+        from viser import _messages  # viser's own decoder: what passes here is what viser reads
+
+        if not isinstance(raw, bytes):
+            return "a text frame (viser speaks msgpack)"
+        try:
+            message = _messages.Message.deserialize(raw)
+        except Exception as exc:  # noqa: BLE001 - whatever the bytes were, they are no viser message
+            return f"not a viser message ({type(exc).__name__})"
+        if isinstance(message, _messages.GuiUpdateMessage):
+            return self._gui_update_problem(message)
+        return None
+
+    def _gui_update_problem(self, message) -> str | None:
+        updates = message.updates
+        if not isinstance(updates, dict) or set(updates) != {"value"}:
+            keys = sorted(map(str, updates)) if isinstance(updates, dict) else type(updates).__name__
+            return f"a GUI update of {keys} (a browser sends a control's value only)"
+        handles = getattr(self._gui, "_gui_input_handle_from_uuid", None)  # viser's uuid -> handle
+        if handles is None:
+            return None
+        handle = handles.get(message.uuid)
+        if handle is None or getattr(getattr(handle, "_impl", None), "removed", False):
+            return f"a GUI update for no current control ({str(message.uuid)[:40]!r}: removed since, or never was)"
+        if getattr(handle, "disabled", False):
+            return f"a GUI update for a disabled control ({getattr(handle, 'label', '')!r})"
+        return _value_problem(handle.value, updates["value"])
+
+    async def checked_recv(self, connection, recv, decode=None):
+        """``connection.recv`` that drops (one log line each) what ``problem`` finds."""
+        while True:
+            raw = await recv(decode)
+            why = self.problem(raw)
+            if why is None:
+                return raw
+            refuse(connection, "websocket message", why)
+
+    def wrap(self, handler):
+        """viser's connection handler with every message checked, and its failures one log line."""
+
+        async def guarded(connection):
+            recv = connection.recv
+            connection.recv = lambda decode=None: self.checked_recv(connection, recv, decode)
+            try:
+                await handler(connection)
+            except Exception as exc:  # noqa: BLE001 - one connection's failure must not reach the log as a traceback
+                refuse(connection, "websocket connection", f"closed on {type(exc).__name__}: {exc}")
+            sent = getattr(getattr(connection, "protocol", None), "close_sent", None)  # our close frame
+            if getattr(sent, "code", None) == 1009:
+                refuse(connection, "websocket message", f"over {MAX_MESSAGE_BYTES} bytes (connection closed, 1009)")
+
+        return guarded
+
+
+def _value_problem(current, value) -> str | None:
+    """Why ``value`` cannot be a control's value whose current one is ``current``, or None."""
+    if isinstance(current, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(current, int | float):
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    elif isinstance(current, str):
+        ok = isinstance(value, str)
+    elif isinstance(current, tuple):
+        ok = isinstance(value, list | tuple) and len(value) == len(current)
+    else:
+        return None
+    return None if ok else f"a GUI value of the wrong type ({type(value).__name__} for {type(current).__name__})"
+
+
 @contextlib.contextmanager
-def guarded_viser(policy_for_port) -> Iterator[None]:
+def guarded_viser(policy_for_port, messages: MessageGuard | None = None) -> Iterator[None]:
     """While active, servers started through ``websockets.asyncio.server.serve`` get the guard.
 
     ``policy_for_port(port) -> AccessPolicy`` is asked once the port is known (viser moves to the
-    next port when one is taken).
+    next port when one is taken). ``messages`` checks the websocket messages (a new one by default).
     """
     original = websockets.asyncio.server.serve
+    messages = messages or MessageGuard()
 
     class GuardedServe(original):  # type: ignore[misc, valid-type]
         def __init__(self, handler, host=None, port=None, **kwargs):
             kwargs["process_request"] = make_guard(policy_for_port(port), kwargs.get("process_request"))
-            super().__init__(handler, host, port, **kwargs)
+            kwargs["max_size"] = MAX_MESSAGE_BYTES
+            super().__init__(messages.wrap(handler), host, port, **kwargs)
 
     with _patch_lock:
         websockets.asyncio.server.serve = GuardedServe
