@@ -73,3 +73,28 @@ class Placement:
         if item is None:
             return cls(reason=reason, planner=planner)
         return cls(reason=reason, w_m=item.w_m, h_m=item.h_m, d_m=item.d_m, planner=planner)
+
+
+@dataclass(frozen=True)
+class PlacedItem:
+    """An item the operator confirmed, at its planned pose (container frame, metres, radians)."""
+
+    step: int
+    name: str
+    w_m: float
+    h_m: float
+    d_m: float
+    x_m: float
+    y_m: float
+    z_bottom_m: float
+    yaw_rad: float
+
+    @property
+    def volume_m3(self) -> float:
+        return self.w_m * self.h_m * self.d_m
+
+    @classmethod
+    def at(cls, placement: Placement, step: int, name: str) -> PlacedItem:
+        """The item of ``step`` placed where ``placement`` proposed (resting on its ``h_thres_m``)."""
+        p = placement
+        return cls(step, name, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.h_thres_m, p.yaw_rad)

@@ -36,9 +36,9 @@ import numpy as np
 
 from smartpack.domain import Item
 from smartpack.geometry import DepthFrame, Intrinsics
+from smartpack.journal.schema import JOURNAL_FORMAT, jsonable
 from smartpack.realsense import rs
 
-JOURNAL_FORMAT = 1  # version of the journal schema (docs/recordings.md)
 CAMERAS = ("picker", "container")
 # A session name is one plain path component: no separators, no "..", no hidden names.
 _SESSION_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -339,23 +339,6 @@ def resolve_session(spec: str | Path, root: str | Path = "recordings") -> Path:
     raise ValueError(f"{spec}: not a session directory (expected a directory holding journal.jsonl)")
 
 
-def _jsonable(value: Any) -> Any:
-    """JSON-safe copy: NaN/inf -> null, numpy scalars and arrays -> Python numbers and lists."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple | np.ndarray):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, str | int | float | bool) or value is None:
-        return value
-    if isinstance(value, Path):
-        return str(value)
-    raise ValueError(f"journal: cannot record a value of type {type(value).__name__} ({value!r})")
-
-
 class SessionRecorder:
     """Records one station session: ``root/<session>/`` with journal.jsonl, picker.db3, container.db3, station.toml.
 
@@ -393,7 +376,8 @@ class SessionRecorder:
         self._lock = threading.RLock()  # the dashboard may log from its worker threads
         self._config = config
         self._recordings: dict[str, DurableRecording] = {}
-        self.log("journal", format=JOURNAL_FORMAT, session=session)
+        self.header = self.log("journal", format=JOURNAL_FORMAT, session=session)
+        """The journal's first record."""
 
     def log(self, event: str, **fields: Any) -> dict:
         """Append ``{"seq", "t", "event", **fields}`` to the journal, flushed and fsynced; returns the record."""
@@ -408,7 +392,7 @@ class SessionRecorder:
         clash = {"seq", "t", "event"} & set(fields)
         if clash:
             raise ValueError(f"journal: field {sorted(clash)[0]!r} is reserved")
-        record = {"seq": self._seq, "t": time.time(), "event": event, **_jsonable(fields)}
+        record = {"seq": self._seq, "t": time.time(), "event": event, **jsonable(fields)}
         line = json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n"
         data = line.encode()
         size = os.lseek(self._fd, 0, os.SEEK_END)
@@ -481,17 +465,6 @@ def error_text(error: BaseException | str) -> str:
     return " ".join(text.split())
 
 
-def session_end(records: list[dict]) -> tuple[bool, str | None]:
-    """(the journal ends with a clean ``session_end``, the error its ``session_end`` names or None).
-
-    Journals written before ``session_end`` had ``error`` end cleanly whenever they have a ``session_end``.
-    """
-    end = records[-1] if records and records[-1].get("event") == "session_end" else None
-    error = end.get("error") if end is not None else None
-    error = str(error) if error not in (None, "") else None
-    return end is not None and error is None, error
-
-
 def session_end_text(ended_cleanly: bool, error: str | None) -> str:
     """How a session ended, in words (``session_end``'s result)."""
     if error:
@@ -499,39 +472,18 @@ def session_end_text(ended_cleanly: bool, error: str | None) -> str:
     return "ended cleanly" if ended_cleanly else "no session_end (still running, or killed)"
 
 
-# --- The journal's event fields (docs/recordings.md) -------------------------------------------
-
-_MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "center_x_m", "center_y_m", "z_bottom_m")
-_PLACEMENT_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m", "cost", "w_m", "h_m", "d_m")
-
-
-def measurement_fields(m) -> dict:
-    """The fields of a ``measurement`` event for an ``ObjectMeasurement`` (SI; null where not measured)."""
-    out = {"code": int(m.code), "reason": m.reason}
-    out.update({k: float(getattr(m, k)) for k in _MEASUREMENT_KEYS})
-    out["round"] = bool(m.round)
-    return out
-
-
-def placement_fields(p) -> dict:
-    """The fields of a ``plan`` event for a ``Placement`` (SI; null where not placed)."""
-    out = {"planner": p.planner, "ok": bool(p), "reason": p.reason}
-    out.update({k: float(getattr(p, k)) for k in _PLACEMENT_KEYS})
-    out["decision_s"] = float(p.decision_s)
-    return out
-
-
 def journal_goods(records: list[dict]) -> tuple[Item, ...]:
-    """The assortment the session's planner was told (``session_start`` ``goods``; none before 2026-12-12)."""
-    start = next((r for r in records if r.get("event") == "session_start"), None)
-    value = start.get("goods") if start else None
-    if value is None:
-        return ()
-    try:
-        return tuple(Item(float(w), float(h), float(d)) for w, h, d in value)
-    except (TypeError, ValueError) as exc:
-        seq = start.get("seq")
-        raise ValueError(f"journal seq {seq}: session_start goods must be [w_m, h_m, d_m] lists ({exc})") from None
+    """The assortment the session's planner was told (``session_start`` ``goods``; none before 2026-12-12).
+
+    Raises ValueError when ``goods`` is damaged.
+    """
+    from smartpack.journal.fold import fold  # the fold loads the measurement and the configuration
+
+    state = fold(records)
+    damage = next((n for n in state.notes if n.damage and n.event == "session_start"), None)
+    if damage is not None:
+        raise ValueError(damage.text)
+    return state.goods or ()
 
 
 class _NonFinite(ValueError):

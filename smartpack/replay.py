@@ -24,24 +24,25 @@ import numpy as np
 from smartpack.domain import Item
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.heightmap import HeightMap, build_heightmap
-from smartpack.measure import measure_object
+from smartpack.journal import schema as ev
+from smartpack.journal.fold import Attempt, SessionState, fold, walk
+from smartpack.measure import ObjectMeasurement, measure_object
 from smartpack.planning import get_planner
-from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal, session_end
+from smartpack.recording import TORN_LINE, read_journal
 from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
-from smartpack.station import StationConfig, load_config, loads_config
+from smartpack.station import StationConfig, load_config
 
-MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m")
-PLAN_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m")
+MEASUREMENT_KEYS = ev.DECISION_MEASUREMENT_KEYS
+PLAN_KEYS = ev.DECISION_PLAN_KEYS
 # The cost is the planner's score, not part of the decision: a change of its scale or offset that
 # leaves every placement where it was is reported as a note, and --check does not fail on it.
-NOTE_KEYS = ("cost",)
+NOTE_KEYS = ev.SCORE_KEYS
 # The journal keeps every float exactly (repr round trip), but a float32 height map or point cloud
 # computed in another order moves values by nanometres: a decision differs when a position moves
 # by more than 1 um, an angle by more than 1 urad (far below a D435's resolution), or a number by
 # more than 1e-9 relative.
 REL_TOL = 1e-9
 ABS_TOL = 1e-6
-DEFAULT_SEED = 0  # the Station's planner seed when the plan event names none (smartpack/session.py)
 
 
 @dataclass(frozen=True)
@@ -104,24 +105,11 @@ class ReplayReport:
 
 
 class DamagedEvent(Exception):
-    """A measurement or plan event that lacks what replaying it takes (one-line reason)."""
+    """An event that lacks what replaying it takes (one-line reason; the fold's ``Note``)."""
 
 
-def _checked_event(rec: dict, frame_key: str, keys: tuple[str, ...]) -> int:
-    """The event's frame index, after checking its decision fields are there (numbers or null)."""
-    where = f"journal seq {rec['seq']}: {rec['event']}"
-    index = rec.get(frame_key)
-    # The recorder writes every frame before the event that names it, so -1 (not recorded) never
-    # comes from a session recorder either.
-    if isinstance(index, bool) or not isinstance(index, int) or index < 0:
-        raise DamagedEvent(f"{where} {frame_key} must be a frame index (0 or more), got {index!r}")
-    for key in keys:
-        if key not in rec:
-            raise DamagedEvent(f"{where} lacks {key}")
-        value = rec[key]
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
-            raise DamagedEvent(f"{where} {key} must be a number or null, got {value!r}")
-    return index
+# Events whose damage ends a replay: the decisions after them would be re-run on what they should have set.
+_REPLAY_NEEDS = (ev.SESSION_START, ev.RECONFIGURE, ev.MEASUREMENT, ev.PLAN)
 
 
 class FrameUnavailable(Exception):
@@ -288,11 +276,6 @@ def _same_intrinsics(a: Intrinsics, b: Intrinsics) -> bool:
         math.isclose(getattr(a, k), getattr(b, k), rel_tol=0.0, abs_tol=1e-3) for k in ("fx", "fy", "ppx", "ppy"))
 
 
-def reconfigured(rec: dict) -> StationConfig:
-    """The configuration a ``reconfigure`` event put in force; ValueError naming the event when it is damaged."""
-    return loads_config(str(rec.get("station_toml") or ""), f"journal seq {rec.get('seq')}: reconfigure")
-
-
 def recorded_role(frame: DepthFrame, config: StationConfig) -> str | None:
     """The station camera ("picker", "container") that took ``frame``, None when nothing tells.
 
@@ -379,14 +362,18 @@ def load_session_config(session: Path) -> StationConfig:
 def replay_session(session: str | Path, planner: str | None = None) -> ReplayReport:
     """Re-run every recorded decision of ``session`` (a session directory) and compare.
 
+    The journal is read through its fold (``smartpack.journal.fold``): each ``measurement`` and
+    ``plan`` event is re-run on the frame, with the configuration, item and assortment the fold
+    holds at that event, and compared with what the fold read from it.
+
     Args:
         session: the session directory.
         planner: plan with this planner instead of the recorded one (a what-if replay; every plan
             is then likely to differ).
 
     Raises ValueError for what makes a replay impossible: no journal, an empty journal, no
-    station.toml. Everything else (a torn journal, a missing or damaged recording) ends the replay
-    at that point with a warning.
+    station.toml. Everything else (a torn journal, a damaged event, a missing or damaged recording)
+    ends the replay at that point with a warning.
     """
     session = Path(session)
     if not session.is_dir():
@@ -395,59 +382,19 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
     records, warnings = read_journal(session / "journal.jsonl")
     config = load_session_config(session)
     report = ReplayReport(session, events=len(records), warnings=list(warnings))
-    report.ended_cleanly, report.end_error = session_end(records)
+    final = fold(records, config)
+    report.ended_cleanly, report.end_error = final.ended_cleanly, final.end_error
     if warnings and TORN_LINE not in warnings[0]:
         report.stopped_at_seq = len(records)  # a damaged line; a torn last line is an event a kill cut short
-    header = records[0] if records else {}
-    if records and (header["event"] != "journal" or header.get("format") != JOURNAL_FORMAT):
-        report.warnings.append(f"{session / 'journal.jsonl'}: line 1 is not a format {JOURNAL_FORMAT} journal "
-                               f"header (event {header['event']!r}, format {header.get('format')!r}); nothing replayed")
-        report.stopped_at_seq, records = 0, []
     cams = {"picker": SessionFrames(session / "picker.db3"), "container": SessionFrames(session / "container.db3")}
-    heightmaps: dict[int, HeightMap] = {}
-    last_m, item_name = None, ""
-    goods = journal_goods(records)
     try:
-        decisions = [r["seq"] for r in records if r["event"] in ("measurement", "plan")]
-        swapped = roles_warning(config, cams["picker"].first(), cams["container"].first()) if decisions else ""
+        first_decision = next((r["seq"] for r in records if r["event"] in (ev.MEASUREMENT, ev.PLAN)), None)
+        swapped = "" if first_decision is None else roles_warning(config, cams["picker"].first(),
+                                                                   cams["container"].first())
         if swapped:  # every decision would be re-run on the other camera's frames
             report.warnings.append(f"{swapped}; nothing replayed")
-            report.stopped_at_seq, records = decisions[0], []
-        for rec in records:
-            event, seq, step = rec["event"], rec["seq"], rec.get("step")
-            try:
-                if event == "item_presented":
-                    item_name, last_m = rec.get("name") or "", None
-                elif event == "reconfigure":  # a calibration applied mid-session: the decisions after it used it
-                    try:
-                        config = reconfigured(rec)
-                    except ValueError as exc:
-                        raise DamagedEvent(str(exc)) from None
-                    heightmaps = {}  # built with the configuration before
-                elif event == "measurement":
-                    index = _checked_event(rec, "picker_frame", MEASUREMENT_KEYS)
-                    code = rec.get("code")
-                    if isinstance(code, bool) or not isinstance(code, int):
-                        raise DamagedEvent(f"journal seq {seq}: measurement code must be an integer, got {code!r}")
-                    m = measure_object(cams["picker"].get(index), config)
-                    report.measurements += 1
-                    _compare_measurement(report, rec, m, step)
-                    last_m = m
-                elif event == "plan":
-                    index = _checked_event(rec, "container_frame", (*PLAN_KEYS, *NOTE_KEYS))
-                    if not isinstance(rec.get("ok"), bool):
-                        raise DamagedEvent(f"journal seq {seq}: plan ok must be true or false, got {rec.get('ok')!r}")
-                    if isinstance(rec.get("seed"), bool) or not isinstance(rec.get("seed", DEFAULT_SEED), int):
-                        raise DamagedEvent(f"journal seq {seq}: plan seed must be an integer, got {rec.get('seed')!r}")
-                    if last_m is None:
-                        raise DamagedEvent(f"journal seq {seq}: plan with no measurement of the item before it")
-                    if index not in heightmaps:
-                        heightmaps = {index: build_heightmap(cams["container"].get(index), config)}
-                    _replay_plan(report, rec, heightmaps[index], last_m, item_name, config, planner, step, goods)
-            except (FrameUnavailable, DamagedEvent) as exc:
-                report.warnings.append(f"{exc}; replayed up to seq {seq - 1}")
-                report.stopped_at_seq = seq
-                break
+            report.stopped_at_seq, records = first_decision, []
+        _replay_decisions(report, session, records, config, cams, planner)
     finally:
         for c in cams.values():
             report.warnings[len(warnings):len(warnings)] = c.warnings
@@ -457,46 +404,83 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
     return report
 
 
-def _compare_measurement(report: ReplayReport, rec: dict, m, step) -> None:
-    seq = rec["seq"]
-    if rec.get("code") != m.code:
-        report.differences.append(Difference(seq, "measurement", step, "code", rec.get("code"), m.code))
+def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], config: StationConfig,
+                      cams: dict[str, SessionFrames], planner: str | None) -> None:
+    heightmaps: dict[int, HeightMap] = {}
+    heightmaps_config = config
+    replayed: dict[int, Any] = {}  # measurement seq -> the measurement re-run on its frame
+    notes = 0
+    for rec, state in walk(records, config):
+        seq, step = rec["seq"], rec.get("step")
+        damage = next((n for n in state.notes[notes:] if n.damage), None)
+        notes = len(state.notes)
+        if damage is not None and rec is records[0]:  # the fold reads nothing of a journal without its header
+            report.warnings.append(f"{session / 'journal.jsonl'}: {damage}; nothing replayed")
+            report.stopped_at_seq = 0
+            return
+        try:
+            if damage is not None and rec["event"] in _REPLAY_NEEDS:
+                raise DamagedEvent(str(damage))
+            if rec["event"] == ev.MEASUREMENT:
+                m = measure_object(cams["picker"].get(state.picker_frame), state.config)
+                report.measurements += 1
+                replayed[seq] = m
+                _compare_measurement(report, seq, state.measurement, m, step)
+            elif rec["event"] == ev.PLAN:
+                attempt = state.attempts[-1] if state.attempt_open else None
+                if attempt is None or attempt.plan_seq != seq:
+                    raise DamagedEvent(f"journal seq {seq}: plan with no measurement of the item before it")
+                if state.config is not heightmaps_config:  # a calibration applied: built with the one before
+                    heightmaps, heightmaps_config = {}, state.config
+                index = state.container_frame
+                if index not in heightmaps:
+                    heightmaps = {index: build_heightmap(cams["container"].get(index), state.config)}
+                _replay_plan(report, seq, state, attempt, heightmaps[index], replayed[attempt.seq], planner, step)
+        except (FrameUnavailable, DamagedEvent) as exc:
+            report.warnings.append(f"{exc}; replayed up to seq {seq - 1}")
+            report.stopped_at_seq = seq
+            return
+
+
+def _compare_measurement(report: ReplayReport, seq: int, recorded: ObjectMeasurement, m, step) -> None:
+    if recorded.code != m.code:
+        report.differences.append(Difference(seq, "measurement", step, "code", recorded.code, m.code))
         return
     if m.code != 0:
         return
     for key in MEASUREMENT_KEYS:
-        if key in rec and not _same(_num(rec[key]), float(getattr(m, key))):
-            report.differences.append(Difference(seq, "measurement", step, key, rec[key], float(getattr(m, key))))
+        was = _num(getattr(recorded, key))
+        if not _same(was, float(getattr(m, key))):
+            report.differences.append(Difference(seq, "measurement", step, key, was, float(getattr(m, key))))
 
 
-def _replay_plan(
-    report: ReplayReport, rec: dict, hm: HeightMap, m, item_name: str, config, planner, step, goods=()
-) -> None:
-    seq = rec["seq"]
-    name = planner if planner is not None else rec.get("planner") or config.planning.planner
+def _replay_plan(report: ReplayReport, seq: int, state: SessionState, attempt: Attempt, hm: HeightMap, m,
+                 planner: str | None, step) -> None:
+    recorded, config = attempt.plan, state.config
+    name = planner if planner is not None else recorded.planner or config.planning.planner
     report.plans += 1
     if not m:
         report.differences.append(Difference(seq, "plan", step, "measurement", "ok", f"code {m.code}"))
         return
-    item = Item.from_measurement(m, item_name)
-    seed = rec.get("seed", DEFAULT_SEED)
+    item = Item.from_measurement(m, state.item_name)
     t0 = time.perf_counter()
-    p = get_planner(name)(hm, item, config.planning, rng=seed, goods=goods)
+    p = get_planner(name)(hm, item, config.planning, rng=attempt.plan_seed, goods=state.goods or ())
     decision_s = time.perf_counter() - t0
+    keys = (*PLAN_KEYS, *NOTE_KEYS)
     report.decisions.append({
         "seq": seq, "step": step, "planner": name,
-        "recorded": {k: rec.get(k) for k in ("ok", *PLAN_KEYS, *NOTE_KEYS)},
-        "replayed": {"ok": bool(p), **{k: _num(getattr(p, k)) for k in (*PLAN_KEYS, *NOTE_KEYS)}},
+        "recorded": {"ok": bool(recorded), **{k: _num(getattr(recorded, k)) for k in keys}},
+        "replayed": {"ok": bool(p), **{k: _num(getattr(p, k)) for k in keys}},
         "decision_s": decision_s,
     })
-    if bool(rec.get("ok")) != bool(p):
-        report.differences.append(Difference(seq, "plan", step, "ok", rec.get("ok"), bool(p)))
+    if bool(recorded) != bool(p):
+        report.differences.append(Difference(seq, "plan", step, "ok", bool(recorded), bool(p)))
         return
     if not p:
         return
     found = [
-        Difference(seq, "plan", step, key, rec[key], float(getattr(p, key)))
-        for key in (*PLAN_KEYS, *NOTE_KEYS) if key in rec and not _same(_num(rec[key]), float(getattr(p, key)))
+        Difference(seq, "plan", step, key, _num(getattr(recorded, key)), float(getattr(p, key)))
+        for key in keys if not _same(_num(getattr(recorded, key)), float(getattr(p, key)))
     ]
     moved = any(d.key in PLAN_KEYS for d in found)
     # The cost alone is a note; beside a moved placement it is part of the difference.

@@ -1,7 +1,7 @@
 """A recorded session summarised for export: items, placements, occupancy over time and timings.
 
-Read from the journal alone (docs/recordings.md), so a session killed mid-way is summarised up to
-its last complete line. Millimetres and degrees here: this is an edge of the library (CSV/JSON for
+Read from the journal alone, through its fold (docs/recordings.md), so a session killed mid-way is
+summarised up to its last complete line. Millimetres and degrees here: this is an edge of the library (CSV/JSON for
 people and spreadsheets).
 """
 
@@ -14,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from smartpack.recording import read_journal, session_end
+from smartpack.domain import PlacedItem
+from smartpack.journal.fold import Attempt, fold
+from smartpack.recording import read_journal
 
 CSV_COLUMNS = (
     "step", "container", "name", "code", "w_mm", "h_mm", "d_mm", "phi_deg", "planner", "ok", "x_mm", "y_mm",
@@ -38,103 +40,76 @@ def _stats_ms(values_s: list[float]) -> dict:
             "max_ms": round(float(a.max()), 3)}
 
 
+def _num(v: float | None) -> float | None:
+    """A journal value as JSON holds it: NaN (not recorded) -> None."""
+    return None if v is None or math.isnan(v) else v
+
+
+def _row(a: Attempt) -> dict:
+    """An attempt as the summary's ``items`` row (mm, degrees, ms)."""
+    m, p = a.measurement, a.plan
+    row = {
+        "step": a.step, "container": a.container, "name": a.name, "code": m.code,
+        "w_mm": _mm(_num(m.w_m)), "h_mm": _mm(_num(m.h_m)), "d_mm": _mm(_num(m.d_m)),
+        "phi_deg": _deg(_num(m.phi_rad)), "measure_ms": _mm(a.measure_s),
+        "planner": None, "ok": None, "x_mm": None, "y_mm": None, "yaw_deg": None, "h_thres_mm": None,
+        "cost": None, "decision_ms": None, "outcome": a.outcome, "occupancy_after": a.occupancy_after, "seq": a.seq,
+    }
+    if p is not None:
+        row.update({
+            "planner": p.planner or None, "ok": bool(p), "x_mm": _mm(_num(p.x_m)), "y_mm": _mm(_num(p.y_m)),
+            "yaw_deg": _deg(_num(p.yaw_rad)), "h_thres_mm": _mm(_num(p.h_thres_m)), "cost": _num(p.cost),
+            "decision_ms": _mm(_num(p.decision_s)),
+        })
+    return row
+
+
+def _box(container: int, b: PlacedItem) -> dict:
+    return {"step": b.step, "container": container, "name": b.name, "w_m": b.w_m, "h_m": b.h_m, "d_m": b.d_m,
+            "x_m": b.x_m, "y_m": b.y_m, "z_bottom_m": b.z_bottom_m, "yaw_rad": b.yaw_rad}
+
+
 def session_summary(session: str | Path, journal: tuple[list[dict], list[str]] | None = None) -> dict:
-    """The session's items (one per item presented and planned), placements, containers and timings.
+    """The session's items (one per measurement), placements, containers and timings: the journal's
+    fold (``smartpack.journal.fold``) in the export's words.
 
     ``journal``: ``read_journal`` of the session's journal, when the caller has read it already.
     """
     session = Path(session)
     records, warnings = journal if journal is not None else read_journal(session / "journal.jsonl")
-    t0 = records[0]["t"] if records else 0.0
-    start = next((r for r in records if r["event"] == "session_start"), {})
-    items: list[dict] = []
-    placed: list[dict] = []  # the items in the current container, in order
-    containers: list[dict] = []
-    occupancy: list[dict] = []
-    container, name, current = 1, "", None
-    measure_s, decision_s, confirm_t = [], [], []
-    for r in records:
-        ev = r["event"]
-        if ev == "item_presented":
-            name, current = r.get("name") or "", None
-        elif ev == "measurement":
-            if r.get("time_s") is not None:
-                measure_s.append(r["time_s"])
-            current = {
-                "step": r.get("step"), "container": container, "name": name, "code": r.get("code"),
-                "w_mm": _mm(r.get("w_m")), "h_mm": _mm(r.get("h_m")), "d_mm": _mm(r.get("d_m")),
-                "phi_deg": _deg(r.get("phi_rad")), "measure_ms": _mm(r.get("time_s")),
-                "planner": None, "ok": None, "x_mm": None, "y_mm": None, "yaw_deg": None, "h_thres_mm": None,
-                "cost": None, "decision_ms": None, "outcome": "measurement failed" if r.get("code") else "",
-                "occupancy_after": None, "seq": r["seq"],
-            }
-            items.append(current)
-        elif ev == "plan" and current is not None:
-            decision_s.append(r.get("decision_s") or 0.0)
-            current.update({
-                "planner": r.get("planner"), "ok": r.get("ok"), "x_mm": _mm(r.get("x_m")), "y_mm": _mm(r.get("y_m")),
-                "yaw_deg": _deg(r.get("yaw_rad")), "h_thres_mm": _mm(r.get("h_thres_m")), "cost": r.get("cost"),
-                "decision_ms": _mm(r.get("decision_s")),
-                "outcome": "proposed" if r.get("ok") else f"no placement: {r.get('reason', '')}",
-            })
-            current["_plan"] = r
-        elif ev == "confirm" and current is not None and current.get("_plan"):
-            p = current["_plan"]
-            current["outcome"] = "placed"
-            confirm_t.append(r["t"])
-            placed.append({
-                "step": r.get("step"), "container": container, "name": r.get("name") or current["name"],
-                "w_m": p["w_m"], "h_m": p["h_m"], "d_m": p["d_m"], "x_m": p["x_m"], "y_m": p["y_m"],
-                "z_bottom_m": p["h_thres_m"], "yaw_rad": p["yaw_rad"],
-            })
-        elif ev == "skip" and current is not None:
-            current["outcome"] = "skipped"
-        elif ev == "undo":
-            for it in reversed(items):
-                if it["step"] == r.get("step") and it["outcome"] == "placed":
-                    it["outcome"] = "undone"
-                    break
-            placed = [b for b in placed if b["step"] != r.get("step")]
-        elif ev == "new_container":
-            containers.append({"container": container, "occupancy": r.get("occupancy"), "items": r.get("items"),
-                               "boxes": placed})
-            container, placed = container + 1, []
-        elif ev == "container_capture":
-            occupancy.append({"seq": r["seq"], "t_s": round(r["t"] - t0, 3), "step": r.get("step"),
-                              "container": r.get("container", container), "occupancy": r.get("occupancy")})
-            if current is not None and current["outcome"] == "placed" and current["occupancy_after"] is None:
-                current["occupancy_after"] = r.get("occupancy")
-    containers.append({"container": container, "occupancy": occupancy[-1]["occupancy"] if occupancy else 0.0,
-                       "items": len(placed), "boxes": placed})
-    for it in items:
-        it.pop("_plan", None)
-    steps_s = list(np.diff(confirm_t)) if len(confirm_t) > 1 else []
+    s = fold(records)
+    t0 = s.t_first or 0.0
+    occupancy = [{"seq": c.seq, "t_s": round(c.t - t0, 3), "step": c.step, "container": c.container,
+                  "occupancy": c.occupancy} for c in s.captures]
+    containers = [{"container": c.container, "occupancy": c.occupancy, "items": c.items,
+                   "boxes": [_box(c.container, b) for b in c.placed]} for c in s.closed]
+    containers.append({"container": s.container, "occupancy": occupancy[-1]["occupancy"] if occupancy else 0.0,
+                       "items": len(s.placed), "boxes": [_box(s.container, b) for b in s.placed]})
+    planned = [a.plan for a in s.attempts if a.plan is not None]
+    confirm_t = [a.placed_t for a in s.attempts if a.placed_t is not None]
     frames = {}
     for cam in ("picker", "container"):
         f = session / f"{cam}.db3"
         frames[cam] = {"bytes": f.stat().st_size if f.exists() else 0}
-    end = next((r for r in reversed(records) if r["event"] == "session_end"), None)
-    if end is not None:
-        for cam, n in (end.get("frames") or {}).items():
-            frames.setdefault(cam, {})["frames"] = n
-    ended_cleanly, end_error = session_end(records)
+    for cam, n in s.end.frames if s.end is not None else ():
+        frames.setdefault(cam, {})["frames"] = n
     return {
         "session": session.name,
-        "source": start.get("source"),
-        "planner": start.get("planner"),
+        "source": s.source or None,
+        "planner": s.planner or None,
         "events": len(records),
-        "ended_cleanly": ended_cleanly,
-        "end_error": end_error,
-        "duration_s": round(records[-1]["t"] - t0, 3) if records else 0.0,
+        "ended_cleanly": s.ended_cleanly,
+        "end_error": s.end_error,
+        "duration_s": round((s.t_last or t0) - t0, 3),
         "warnings": warnings,
-        "items": items,
+        "items": [_row(a) for a in s.attempts],
         "containers": containers,
         "occupancy": occupancy,
-        "timings": {"measurement": _stats_ms(measure_s), "decision": _stats_ms(decision_s),
-                    "step": _stats_ms(steps_s)},
+        "timings": {"measurement": _stats_ms([a.measure_s for a in s.attempts if a.measure_s is not None]),
+                    "decision": _stats_ms([_num(p.decision_s) or 0.0 for p in planned]),
+                    "step": _stats_ms(list(np.diff(confirm_t)) if len(confirm_t) > 1 else [])},
         "recordings": frames,
-        "errors": [{"seq": r["seq"], "camera": r.get("camera"), "message": r.get("message")}
-                   for r in records if r["event"] == "error"],
+        "errors": [{"seq": f.seq, "camera": f.camera, "message": f.message} for f in s.faults],
     }
 
 

@@ -1,0 +1,84 @@
+"""The journal's schema: event names and the fields their records carry (docs/recordings.md).
+
+Every line of ``journal.jsonl`` is ``{"seq": n, "t": unix_seconds, "event": name, **fields}``, SI
+units, ``null`` for a value not measured. This module imports nothing of the project but the
+domain types, so the recorder, the Station and the fold share it.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+JOURNAL_FORMAT = 1
+"""Version of the journal schema (the ``journal`` header's ``format``)."""
+
+DEFAULT_SEED = 0
+"""The planner's seed when a ``plan`` event names none (the Station's default)."""
+
+# Event names. The writer is named beside each: the Station unless said otherwise.
+JOURNAL = "journal"  # the recorder's first line: format, session
+SESSION_START = "session_start"  # source, planner, goods
+CONTAINER_CAPTURE = "container_capture"  # step, container, container_frame, occupancy
+ITEM_PRESENTED = "item_presented"  # step, name (the simulator's picker)
+MEASUREMENT = "measurement"  # step, picker_frame, code, reason, MEASUREMENT_KEYS, round, time_s
+PLAN = "plan"  # step, container_frame, seed, planner, ok, reason, PLACEMENT_KEYS, decision_s
+CONFIRM = "confirm"  # step, container, name
+CONFIRM_REFUSED = "confirm_refused"  # step, current_step, phase
+SKIP = "skip"  # step, name
+UNDO = "undo"  # step, name
+NOTHING_TO_UNDO = "nothing_to_undo"  # step, container
+NEW_CONTAINER = "new_container"  # closed, occupancy, items
+RECONFIGURE = "reconfigure"  # station_toml
+RETRY = "retry"  # step, phase
+POLL = "poll"  # step: a look while waiting for an item whose outcome changed
+STALE_REFUSED = ("skip_refused", "undo_refused", "new_container_refused")  # seen_version, version, step
+ERROR = "error"  # camera, message
+END_OF_RECORDING = "end_of_recording"  # camera, frames, message
+SESSION_END = "session_end"  # the recorder, on close: frames, error
+
+MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "center_x_m", "center_y_m", "z_bottom_m")
+"""A ``measurement`` event's ``ObjectMeasurement`` fields (metres, radians)."""
+PLACEMENT_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m", "cost", "w_m", "h_m", "d_m")
+"""A ``plan`` event's ``Placement`` fields (container frame, metres, radians)."""
+# The fields replay re-computes and compares: an event that lacks one cannot be replayed (damage).
+DECISION_MEASUREMENT_KEYS = MEASUREMENT_KEYS[:6]
+DECISION_PLAN_KEYS = PLACEMENT_KEYS[:4]
+SCORE_KEYS = ("cost",)
+"""The planner's score: a change that leaves the placement as it was is a note, not a difference."""
+
+
+def measurement_fields(m) -> dict:
+    """The fields of a ``measurement`` event for an ``ObjectMeasurement`` (SI; null where not measured)."""
+    out = {"code": int(m.code), "reason": m.reason}
+    out.update({k: float(getattr(m, k)) for k in MEASUREMENT_KEYS})
+    out["round"] = bool(m.round)
+    return out
+
+
+def placement_fields(p) -> dict:
+    """The fields of a ``plan`` event for a ``Placement`` (SI; null where not placed)."""
+    out = {"planner": p.planner, "ok": bool(p), "reason": p.reason}
+    out.update({k: float(getattr(p, k)) for k in PLACEMENT_KEYS})
+    out["decision_s"] = float(p.decision_s)
+    return out
+
+
+def jsonable(value: Any) -> Any:
+    """JSON-safe copy of an event's fields: NaN/inf -> null, numpy scalars and arrays -> Python numbers and lists."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, str | int | float | bool) or value is None:
+        return value
+    if isinstance(value, Path):
+        return str(value)
+    raise ValueError(f"journal: cannot record a value of type {type(value).__name__} ({value!r})")
