@@ -36,7 +36,7 @@ import numpy as np
 
 from smartpack.domain import Item
 from smartpack.geometry import DepthFrame, Intrinsics
-from smartpack.journal.schema import JOURNAL_FORMAT, jsonable
+from smartpack.journal import schema as ev
 from smartpack.realsense import rs
 
 CAMERAS = ("picker", "container")
@@ -376,7 +376,7 @@ class SessionRecorder:
         self._lock = threading.RLock()  # the dashboard may log from its worker threads
         self._config = config
         self._recordings: dict[str, DurableRecording] = {}
-        self.header = self.log("journal", format=JOURNAL_FORMAT, session=session)
+        self.header = self.log(ev.JOURNAL, format=ev.JOURNAL_FORMAT, session=session)
         """The journal's first record."""
 
     def log(self, event: str, **fields: Any) -> dict:
@@ -392,7 +392,7 @@ class SessionRecorder:
         clash = {"seq", "t", "event"} & set(fields)
         if clash:
             raise ValueError(f"journal: field {sorted(clash)[0]!r} is reserved")
-        record = {"seq": self._seq, "t": time.time(), "event": event, **jsonable(fields)}
+        record = {"seq": self._seq, "t": time.time(), "event": event, **ev.jsonable(fields)}
         line = json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n"
         data = line.encode()
         size = os.lseek(self._fd, 0, os.SEEK_END)
@@ -438,7 +438,7 @@ class SessionRecorder:
             if error is not None:
                 fields["error"] = error_text(error)
             try:
-                self._log("session_end", fields)
+                self._log(ev.SESSION_END, fields)
             finally:  # a full disk may refuse even this line: the files are closed all the same
                 for rec in self._recordings.values():
                     rec.close()
@@ -480,7 +480,7 @@ def journal_goods(records: list[dict]) -> tuple[Item, ...]:
     from smartpack.journal.fold import fold  # the fold loads the measurement and the configuration
 
     state = fold(records)
-    damage = next((n for n in state.notes if n.damage and n.event == "session_start"), None)
+    damage = next((n for n in state.notes if n.damage and n.event == ev.SESSION_START), None)
     if damage is not None:
         raise ValueError(damage.text)
     return state.goods or ()

@@ -25,7 +25,7 @@ from smartpack.domain import Item
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.journal import schema as ev
-from smartpack.journal.fold import Attempt, SessionState, fold, walk
+from smartpack.journal.fold import SessionState, fold, walk
 from smartpack.measure import ObjectMeasurement, measure_object
 from smartpack.planning import get_planner
 from smartpack.recording import TORN_LINE, read_journal
@@ -106,10 +106,6 @@ class ReplayReport:
 
 class DamagedEvent(Exception):
     """An event that lacks what replaying it takes (one-line reason; the fold's ``Note``)."""
-
-
-# Events whose damage ends a replay: the decisions after them would be re-run on what they should have set.
-_REPLAY_NEEDS = (ev.SESSION_START, ev.RECONFIGURE, ev.MEASUREMENT, ev.PLAN)
 
 
 class FrameUnavailable(Exception):
@@ -322,14 +318,13 @@ def check_recordings(
     and on to its end.
     """
     warnings, first, last = [], {}, {}
+    final = fold(records, config)  # frames are recorded in order: the last one named is the latest
+    named = {"picker": final.picker_frame, "container": final.container_frame}
     for camera in ("picker", "container"):
-        key = f"{camera}_frame"
-        indices = [r[key] for r in records if type(r.get(key)) is int and r[key] >= 0]
         frames = SessionFrames(session / f"{camera}.db3")
         try:
             first[camera] = frames.first()
-            if indices:
-                frames.find(max(indices))
+            frames.find(named[camera])
         finally:
             frames.close()
         warnings += frames.warnings
@@ -388,7 +383,7 @@ def replay_session(session: str | Path, planner: str | None = None) -> ReplayRep
         report.stopped_at_seq = len(records)  # a damaged line; a torn last line is an event a kill cut short
     cams = {"picker": SessionFrames(session / "picker.db3"), "container": SessionFrames(session / "container.db3")}
     try:
-        first_decision = next((r["seq"] for r in records if r["event"] in (ev.MEASUREMENT, ev.PLAN)), None)
+        first_decision = final.attempts[0].seq if final.attempts else None
         swapped = "" if first_decision is None else roles_warning(config, cams["picker"].first(),
                                                                    cams["container"].first())
         if swapped:  # every decision would be re-run on the other camera's frames
@@ -411,7 +406,7 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
     replayed: dict[int, Any] = {}  # measurement seq -> the measurement re-run on its frame
     notes = 0
     for rec, state in walk(records, config):
-        seq, step = rec["seq"], rec.get("step")
+        seq = rec["seq"]
         damage = next((n for n in state.notes[notes:] if n.damage), None)
         notes = len(state.notes)
         if damage is not None and rec is records[0]:  # the fold reads nothing of a journal without its header
@@ -419,48 +414,49 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
             report.stopped_at_seq = 0
             return
         try:
-            if damage is not None and rec["event"] in _REPLAY_NEEDS:
+            if damage is not None:  # what it should have set, every decision after it would be re-run without
                 raise DamagedEvent(str(damage))
-            if rec["event"] == ev.MEASUREMENT:
+            if state.measured is not None:
                 m = measure_object(cams["picker"].get(state.picker_frame), state.config)
                 report.measurements += 1
                 replayed[seq] = m
-                _compare_measurement(report, seq, state.measurement, m, step)
-            elif rec["event"] == ev.PLAN:
-                attempt = state.attempts[-1] if state.attempt_open else None
-                if attempt is None or attempt.plan_seq != seq:
-                    raise DamagedEvent(f"journal seq {seq}: plan with no measurement of the item before it")
+                _compare_measurement(report, rec, state.measurement, m)
+            elif state.planned is not None:
                 if state.config is not heightmaps_config:  # a calibration applied: built with the one before
                     heightmaps, heightmaps_config = {}, state.config
                 index = state.container_frame
                 if index not in heightmaps:
                     heightmaps = {index: build_heightmap(cams["container"].get(index), state.config)}
-                _replay_plan(report, seq, state, attempt, heightmaps[index], replayed[attempt.seq], planner, step)
+                _replay_plan(report, rec, state, heightmaps[index], replayed[state.planned.seq], planner)
         except (FrameUnavailable, DamagedEvent) as exc:
             report.warnings.append(f"{exc}; replayed up to seq {seq - 1}")
             report.stopped_at_seq = seq
             return
 
 
-def _compare_measurement(report: ReplayReport, seq: int, recorded: ObjectMeasurement, m, step) -> None:
+def _compare_measurement(report: ReplayReport, rec: dict, recorded: ObjectMeasurement, m) -> None:
+    """``m``, re-measured, against ``recorded`` (the fold's reading of ``rec``)."""
+    seq, event, step = rec["seq"], rec["event"], rec.get("step")
     if recorded.code != m.code:
-        report.differences.append(Difference(seq, "measurement", step, "code", recorded.code, m.code))
+        report.differences.append(Difference(seq, event, step, "code", recorded.code, m.code))
         return
     if m.code != 0:
         return
     for key in MEASUREMENT_KEYS:
         was = _num(getattr(recorded, key))
         if not _same(was, float(getattr(m, key))):
-            report.differences.append(Difference(seq, "measurement", step, key, was, float(getattr(m, key))))
+            report.differences.append(Difference(seq, event, step, key, was, float(getattr(m, key))))
 
 
-def _replay_plan(report: ReplayReport, seq: int, state: SessionState, attempt: Attempt, hm: HeightMap, m,
-                 planner: str | None, step) -> None:
+def _replay_plan(report: ReplayReport, rec: dict, state: SessionState, hm: HeightMap, m, planner: str | None) -> None:
+    """Plan again for ``m`` (the item re-measured) on ``hm`` and compare with the plan the fold read from ``rec``."""
+    seq, event, step = rec["seq"], rec["event"], rec.get("step")
+    attempt = state.planned
     recorded, config = attempt.plan, state.config
     name = planner if planner is not None else recorded.planner or config.planning.planner
     report.plans += 1
     if not m:
-        report.differences.append(Difference(seq, "plan", step, "measurement", "ok", f"code {m.code}"))
+        report.differences.append(Difference(seq, event, step, "measurement", "ok", f"code {m.code}"))
         return
     item = Item.from_measurement(m, state.item_name)
     t0 = time.perf_counter()
@@ -474,12 +470,12 @@ def _replay_plan(report: ReplayReport, seq: int, state: SessionState, attempt: A
         "decision_s": decision_s,
     })
     if bool(recorded) != bool(p):
-        report.differences.append(Difference(seq, "plan", step, "ok", bool(recorded), bool(p)))
+        report.differences.append(Difference(seq, event, step, "ok", bool(recorded), bool(p)))
         return
     if not p:
         return
     found = [
-        Difference(seq, "plan", step, key, _num(getattr(recorded, key)), float(getattr(p, key)))
+        Difference(seq, event, step, key, _num(getattr(recorded, key)), float(getattr(p, key)))
         for key in keys if not _same(_num(getattr(recorded, key)), float(getattr(p, key)))
     ]
     moved = any(d.key in PLAN_KEYS for d in found)

@@ -13,7 +13,6 @@ from pathlib import Path
 
 from smartpack.domain import Item
 from smartpack.heightmap import build_heightmap
-from smartpack.journal import schema as ev
 from smartpack.journal.fold import SessionState, walk
 from smartpack.recording import read_journal, resolve_session, session_end_text
 from smartpack.replay import SessionFrames, roles_warning
@@ -85,7 +84,7 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
             session.warnings += [f"{n}; ignored" if n.damage else str(n) for n in kept_out]
             if kept_out:
                 continue
-            if rec["event"] == ev.PLAN or (rec["event"] == ev.MEASUREMENT and not state.measurement):
+            if state.planned is not None or (state.measured is not None and not state.measurement):
                 snapshot(rec["seq"], state, state.message)
         if state is not None and session.states:  # what the operator did after the last decision (a confirm)
             last = session.states[-1]

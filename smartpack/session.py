@@ -212,7 +212,7 @@ class Station:
         """Set the held item aside and present the next one. ``seen_version``: the ``StationState.version``
         the operator acted on; a press on an older state changes nothing (as for ``confirm``)."""
         with self._lock:
-            if self._stale("skip", seen_version) or self._ended():
+            if self._stale(ev.SKIP, seen_version) or self._ended():
                 return self.state()
             s = self.journal.state
             self._write(ev.SKIP, step=s.step, name=s.item_name)
@@ -224,7 +224,7 @@ class Station:
 
         ``seen_version``: as for ``skip``."""
         with self._lock:
-            if self._stale("new_container", seen_version) or self._ended():
+            if self._stale(ev.NEW_CONTAINER, seen_version) or self._ended():
                 return self.state()
             s = self.journal.state
             self._write(ev.NEW_CONTAINER, closed=s.container, occupancy=s.occupancy, items=len(s.placed))
@@ -236,7 +236,7 @@ class Station:
 
         ``seen_version``: as for ``skip``."""
         with self._lock:
-            if self._stale("undo", seen_version) or self._ended():
+            if self._stale(ev.UNDO, seen_version) or self._ended():
                 return self.state()
             s = self.journal.state
             if not s.placed:

@@ -1,13 +1,15 @@
-"""The journal's one fold: hand-made event lists, and recorded sessions against the live Station.
+r"""The journal's one fold: hand-made event lists, and recorded sessions against the live Station.
 
 The fold (``smartpack.journal.fold``) is the only place that turns journal events into a session's
-state. A reader checks it so: ``git grep -nE '"(confirm|undo|skip|new_container|reconfigure|plan|measurement)"'
--- smartpack app`` finds no event name outside ``smartpack/journal/``; the Station, replay, review and the
-summary name events through ``smartpack.journal.schema``, and only the Station writes them.
+state: ``test_only_writers_name_events`` reads every module of smartpack/ and app/ and finds event
+names (literals or ``smartpack.journal.schema`` constants) only in the journal package and in the
+modules that write events (the Station's, the recorder's). By hand: ``git grep -nE
+'"(confirm|undo|skip|plan|measurement|reconfigure)"|ev\.[A-Z]' -- smartpack app ':!smartpack/journal'``.
 """
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import json
 import math
@@ -383,3 +385,40 @@ def test_a_station_with_no_recorder_folds_its_events_too():
     state = station.confirm(station.start().step)
     assert state.step == 1 and len(state.placed) == 1 and state.phase in (PLANNED, NO_PLACEMENT)
     assert repr(fold([station.journal.header, *seen], cfg)) == repr(station.journal.state)
+
+
+EVENTS = {v for k, v in vars(ev).items() if k.isupper() and isinstance(v, str)} | set(ev.STALE_REFUSED)
+WRITERS = {"smartpack/session.py", "smartpack/cycle.py", "smartpack/recording.py"}
+# Replay labels each difference with the name of the event it re-ran (rec["event"]), and reads nothing else of it.
+LABELS = {("smartpack/replay.py", "event")}
+
+
+def journal_uses(path: Path) -> set[str]:
+    """The events ``path`` names through the schema (``ev.NAME``), and "event" if it reads a record's event name."""
+    uses = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "ev":
+            value = getattr(ev, node.attr)
+            uses |= {value} if isinstance(value, str) and value in EVENTS else set()
+        if isinstance(node, ast.Subscript):
+            key = node.slice
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "get":
+            key = node.args[0] if node.args else None
+        else:
+            key = None
+        if isinstance(key, ast.Constant) and key.value == "event":
+            uses.add("event")
+    return uses
+
+
+def test_only_writers_name_events():
+    """No module but the journal package and the writers looks at which event a record is."""
+    users = {}
+    for path in sorted([*(REPO / "smartpack").rglob("*.py"), *(REPO / "app").rglob("*.py")]):
+        rel = path.relative_to(REPO).as_posix()
+        if not rel.startswith("smartpack/journal/"):
+            users[rel] = {use for use in journal_uses(path) if (rel, use) not in LABELS}
+    assert {rel for rel, uses in users.items() if uses} <= WRITERS, {
+        rel: uses for rel, uses in users.items() if uses and rel not in WRITERS}
+    assert {ev.CONFIRM, ev.UNDO, ev.PLAN, ev.MEASUREMENT} <= users["smartpack/session.py"] | users["smartpack/cycle.py"]
+

@@ -182,6 +182,18 @@ class SessionState:
         return sum(p.volume_m3 for p in self.placed) / math.prod(self.config.container.inner_size_m)
 
     @property
+    def measured(self) -> Attempt | None:
+        """The attempt whose measurement the last event folded is (None: it was no measurement)."""
+        a = self.attempts[-1] if self.attempt_open else None
+        return a if a is not None and a.seq == self.seq else None
+
+    @property
+    def planned(self) -> Attempt | None:
+        """The attempt whose plan the last event folded is (None: it was no plan)."""
+        a = self.attempts[-1] if self.attempt_open else None
+        return a if a is not None and a.plan_seq == self.seq else None
+
+    @property
     def ended_cleanly(self) -> bool:
         """The journal ends with ``session_end`` naming no error (the recorder was closed, not killed)."""
         return self.end is not None and self.end.error is None
@@ -380,6 +392,8 @@ def _plan(state: SessionState, rec: dict) -> SessionState:
     values = {k: _number(rec, k) for k in ev.PLACEMENT_KEYS}
     reason = "" if rec["ok"] else (_text(rec, "reason") or "no placement")
     p = Placement(reason=reason, decision_s=_number(rec, "decision_s"), planner=_text(rec, "planner"), **values)
+    if not state.attempt_open:
+        raise Damaged(f"{_where(rec)} with no measurement of the item before it")
     outcome = "proposed" if p else f"no placement: {rec.get('reason', '')}"
     state = _last_attempt(state, plan=p, plan_seq=rec["seq"], plan_seed=seed, outcome=outcome)
     if p:
