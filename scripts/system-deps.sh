@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Install the system packages Smart Pack needs, where they are missing (Debian/Ubuntu).
+# PYTHON: the interpreter the Makefile chose (python3.11, python3.12 or python3.13).
 set -euo pipefail
+PYTHON=${PYTHON:-python3}
 need=()
 ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || need+=(libusb-1.0-0)      # pyrealsense2
-if ! command -v python3.11 >/dev/null; then
-  need+=(python3.11 python3.11-venv)
-elif ! python3.11 -c "import ensurepip, venv" 2>/dev/null; then
-  need+=(python3.11-venv)                                                           # Debian splits venv out
+if ! "$PYTHON" -c "import ensurepip, venv" 2>/dev/null; then                     # Debian splits venv out
+  need+=("$("$PYTHON" -c 'import sys; print("python%d.%d-venv" % sys.version_info[:2])')")
 fi
 if [ -z "${SMARTPACK_NO_BROWSER:-}" ]; then
   command -v chromium >/dev/null || need+=(chromium)                             # browser tests
