@@ -28,6 +28,7 @@ import tomlkit.exceptions
 
 from smartpack.domain import Item
 from smartpack.geometry import Intrinsics, check_transform, make_T
+from smartpack.placement_check import PlacementCheck
 from smartpack.planning import get_planner
 
 # A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
@@ -123,6 +124,9 @@ class StationConfig:
     picker: PickerConfig = field(default_factory=PickerConfig)
     container: ContainerConfig = field(default_factory=ContainerConfig)
     planning: PlanningConfig = field(default_factory=PlanningConfig)
+    # The placement check's tolerances and auto-confirm (smartpack/placement_check.py). Added after
+    # the first release.
+    placement_check: PlacementCheck = field(default_factory=PlacementCheck)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -140,15 +144,17 @@ class StationConfig:
 
 
 # Keys added after the first release: files written before them (older recordings) may lack them,
-# and the default applies. For goods_m that is the old behaviour (no goods known); for
+# and the default applies. For goods_m that is the old behaviour (no goods known), for
+# placement_check the default tolerances and no auto-confirm; for
 # de_constraint it is not (files of its day meant "penalty"): de sessions recorded before it
 # replay with differences, as smart's do since the support tolerance changed (docs/recordings.md).
-_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint"}
+_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint", "placement_check"}
 
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {
     "depth_scale_m", "baseline_m", "fx", "fy", "width", "height", "z_picker_m", "d_obj_m",
     "a_min_m2", "inner_size_m", "resolution_m", "h_quantum_m", "de_runs",
+    "offset_m", "yaw_rad", "top_m", "still_s",
 }
 _NON_NEGATIVE = {"margin_m", "subpixel_rms_px", "k1", "k2"}
 _CHOICES = {"eq1_walls": ("corner", "none"), "yaws": ("axis", "zero"), "de_constraint": ("lampinen", "penalty")}
@@ -254,6 +260,10 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
         if not isinstance(value, dict):
             raise ValueError(f"station config: {key} must be a table, got {type(value).__name__}")
         return _build(tp, value, key + ".")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"station config: {key} must be true or false, got {value!r}")
+        return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"station config: {key} must be a number, got {value!r}")

@@ -190,6 +190,8 @@ def pack_container(
             break
         in_a_row = 0
         box = operator.place(world, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.yaw_rad, op_rng, item.name)
+        if box is None:  # a gross error on request (SimulatedOperator.gross_error_share): not put in
+            continue
         if box.z_top_m > H + 1e-6 and top_rule == "item":
             reason = (
                 f"item {n + 1} ({item.name or 'unnamed'}) came to rest {1e3 * (box.z_top_m - H):.1f} mm "

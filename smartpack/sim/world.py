@@ -202,27 +202,79 @@ class World:
         return HeightMap(heights, resolution_m, tuple(self.container_size_m))
 
 
+GROSS_ERRORS = ("offset", "turned", "elsewhere", "not_put")
+"""The simulated operator's gross errors (issue 18): put 20-80 mm off, turned 90 degrees, put in
+another spot, not put in."""
+
+
+@dataclass(frozen=True)
+class OperatorAction:
+    """What the simulated operator did with one item."""
+
+    box: PlacedBox | None
+    """The box as it ends up, not yet added to the world; None when it was not put in."""
+    mistake: str = ""
+    """"" (the proposal, with the small error) or one of ``GROSS_ERRORS``."""
+
+
 @dataclass(frozen=True)
 class SimulatedOperator:
     """Places an item at the proposed pose plus a uniform error, as a person (or robot) would.
 
-    The item drops onto whatever is highest under its footprint; the walls push it back inside.
+    The item drops onto whatever is highest under its footprint; the walls push it back inside. On
+    request a share of placements are gross errors (``GROSS_ERRORS``, equally likely), so that the
+    placement check is measured on real mistakes.
     """
 
     error_m: float = 0.003  # +-3 mm, the paper's manipulation error (section 5.2)
     error_rad: float = math.radians(3.0)  # +-3 deg (paper section 5.2)
+    gross_error_share: float = 0.0  # share of placements that are gross errors; 0: none (the paper's operator)
+    gross_offset_m: tuple[float, float] = (0.020, 0.080)  # "put 20-80 mm off" (issue 18)
+    elsewhere_min_m: float = 0.100  # "another spot": at least this far from the proposal, beyond any offset
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.gross_error_share <= 1.0:
+            raise ValueError(
+                f"simulated operator: expected a gross error share in [0, 1], got {self.gross_error_share}"
+            )
 
     def place(
         self, world: World, sx_m: float, sy_m: float, sz_m: float, x_m: float, y_m: float, yaw_rad: float,
         rng: np.random.Generator, name: str = "",
-    ) -> PlacedBox:
-        """The box as it ends up, not yet added to ``world``."""
+    ) -> PlacedBox | None:
+        """The box as it ends up, not yet added to ``world``; None when the operator did not put it in."""
+        return self.act(world, sx_m, sy_m, sz_m, x_m, y_m, yaw_rad, rng, name).box
+
+    def act(
+        self, world: World, sx_m: float, sy_m: float, sz_m: float, x_m: float, y_m: float, yaw_rad: float,
+        rng: np.random.Generator, name: str = "",
+    ) -> OperatorAction:
+        """``place``, saying which gross error (if any) was made.
+
+        With ``gross_error_share`` 0 it draws from ``rng`` exactly as the operator without gross errors.
+        """
+        mistake = ""
+        if self.gross_error_share > 0 and rng.uniform() < self.gross_error_share:
+            mistake = GROSS_ERRORS[int(rng.integers(len(GROSS_ERRORS)))]
+        L, W, _ = world.container_size_m
+        if mistake == "not_put":
+            return OperatorAction(None, mistake)
+        if mistake == "offset":
+            a, dist = rng.uniform(-math.pi, math.pi), rng.uniform(*self.gross_offset_m)
+            x_m, y_m = x_m + dist * math.cos(a), y_m + dist * math.sin(a)
+        elif mistake == "turned":
+            yaw_rad += math.pi / 2
+        elif mistake == "elsewhere":
+            for _ in range(100):  # a spot far enough away exists in any container the item fits
+                x, y = rng.uniform(0, L), rng.uniform(0, W)
+                if math.hypot(x - x_m, y - y_m) >= self.elsewhere_min_m:
+                    break
+            x_m, y_m = x, y
         dx, dy = rng.uniform(-self.error_m, self.error_m, 2) if self.error_m > 0 else (0.0, 0.0)
         dyaw = rng.uniform(-self.error_rad, self.error_rad) if self.error_rad > 0 else 0.0
         box = PlacedBox(sx_m, sy_m, sz_m, x_m + dx, y_m + dy, 0.0, yaw_rad + dyaw, name)
         hx, hy = box.half_extents_xy()
-        L, W, _ = world.container_size_m
         x = min(max(box.x_m, hx), L - hx) if 2 * hx <= L else L / 2
         y = min(max(box.y_m, hy), W - hy) if 2 * hy <= W else W / 2
         box = PlacedBox(sx_m, sy_m, sz_m, x, y, 0.0, box.yaw_rad, name)
-        return PlacedBox(sx_m, sy_m, sz_m, x, y, world.rest_height(box), box.yaw_rad, name)
+        return OperatorAction(PlacedBox(sx_m, sy_m, sz_m, x, y, world.rest_height(box), box.yaw_rad, name), mistake)

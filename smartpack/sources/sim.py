@@ -103,8 +103,9 @@ class SimSource:
     def container_frame(self) -> DepthFrame:
         return self.container_camera.render(self.world.shapes())
 
-    def place(self, placement: Placement) -> PlacedBox:
-        """The operator puts the held item's true box where ``placement`` says (with error)."""
+    def place(self, placement: Placement) -> PlacedBox | None:
+        """The operator puts the held item's true box where ``placement`` says (with error); None when
+        they did not put it in (a gross error on request: ``SimulatedOperator.gross_error_share``)."""
         if self._held_item is None:
             raise ValueError("simulated operator: no item is held")
         it = self._held_item
@@ -113,7 +114,8 @@ class SimSource:
             self.world, max(it.w_m, it.h_m), min(it.w_m, it.h_m), it.d_m, placement.x_m, placement.y_m,
             placement.yaw_rad, self._op_rng, it.name,
         )
-        self.world.add(box)
+        if box is not None:
+            self.world.add(box)
         self.held, self._held_item = None, None
         return box
 
