@@ -16,6 +16,7 @@ from smartpack.sources.base import SourceError
 # Modules that register subcommands, in the order ``smartpack --help`` lists them.
 COMMAND_MODULES = [
     "smartpack.commands.measure",
+    "smartpack.commands.check_placement",
     "smartpack.commands.bench",
     "smartpack.commands.demo",
     "app.commands",

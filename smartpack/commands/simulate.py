@@ -35,6 +35,9 @@ def register(subparsers) -> None:
     add("--margin-mm", metavar="M", default=None, help="object boundary margin in mm (default: the config's, 5)")
     add("--error-mm", metavar="E", default="3", help="placement error, uniform in +-E mm (default 3, the paper)")
     add("--error-deg", metavar="A", default="3", help="placement error, uniform in +-A deg (default 3, the paper)")
+    add("--gross-error-share", metavar="F", default="0",
+        help="share of placements the operator gets badly wrong: 20-80 mm off, turned 90 deg, elsewhere, "
+             "not put in (default 0)")
     add("--sensing", metavar="rendered|ideal", default="rendered",
         help="rendered: D435-simulated container frames (default); ideal: the exact height map")
     add("--resolution-mm", metavar="R", default=None, help="height-map cell in mm, 1-5 (default: the config's, 2)")
@@ -109,7 +112,10 @@ def run(args) -> int:
         containers, seqs = None, list(range(n))
     catalog = catalog_goods(size)
     streams = root.spawn(len(seqs))
-    operator = SimulatedOperator(error_m, error_rad)
+    share = _number(args.gross_error_share, "--gross-error-share")
+    if share > 1:
+        raise CliError(f"--gross-error-share expects a share from 0 to 1, got {args.gross_error_share!r}")
+    operator = SimulatedOperator(error_m, error_rad, gross_error_share=share)
     results = []
     for c, (seq, ss) in enumerate(zip(seqs, streams)):
         items_ss, run_ss = ss.spawn(2)
