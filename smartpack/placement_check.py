@@ -25,13 +25,14 @@ class PlacementCheck:
     """Tolerances of the placement check (station.toml ``[placement_check]``).
 
     The operator's own error is +-3 mm and +-3 degrees (paper section 5.2); the tolerances leave room
-    for that and for the check's pose error on the simulated D435 (docs/benchmarks.md, "Placement
-    check"), and stay below the smallest gross error the check must find (20 mm off, issue 18).
+    for that and for the check's own error on the simulated D435 (its worst on the tuning placements
+    of benchmarks/bench_check.py; docs/benchmarks.md, "Placement check"), and stay below the
+    smallest gross error the check must find (20 mm off, issue 18).
     """
 
-    offset_m: float = 0.012  # footprint centre: 3 mm * sqrt(2) of the operator + the check's p95 error, < 20 mm
-    yaw_rad: float = math.radians(10.0)  # 3 degrees of the operator + the check's p95, far below a 90-degree turn
-    top_m: float = 0.015  # top height: the measured d (a few mm) + the height maps' noise; a face is >= 20 mm
+    offset_m: float = 0.012  # the operator's 3 mm * sqrt(2) + the check's worst 7 mm; below the 20 mm to find
+    yaw_rad: float = math.radians(10.0)  # the operator's 3 degrees + the check's worst 5; a turn is 90
+    top_m: float = 0.010  # the check's worst 5 mm (the measured d adds a few); lying on another face: more
     auto_confirm: bool = False  # confirm by itself when the item is seen in place and the scene is still
     still_s: float = 2.0  # auto_confirm: how long the scene must stay still, seconds
 
@@ -73,7 +74,7 @@ OPEN_M = 0.006  # rises narrower than this are edge artefacts (flying pixels, 0-
 
 def check_placement(
     before: HeightMap, after: HeightMap, item: Item, planned: Placement, config: PlacementCheck = PlacementCheck(),
-    imagers_xy_m: np.ndarray | tuple = (),
+    imagers_m: np.ndarray | tuple = (),
 ) -> PlacementObservation:
     """Find the item that appeared between two height maps and compare its pose with the proposal.
 
@@ -84,8 +85,8 @@ def check_placement(
             footprint side, ``d_m`` the vertical extent.
         planned: the proposal (``x_m``, ``y_m``: footprint centre, container frame; ``yaw_rad``).
         config: the tolerances.
-        imagers_xy_m: (k, 2) container-frame (x, y) of the container camera's imagers, metres
-            (``imagers_xy``); without them the footprint is centred on what rose.
+        imagers_m: (k, 3) container-frame positions of the container camera's imagers, metres
+            (``imager_positions``); without them the footprint is centred on what rose.
     """
     if before.shape != after.shape or not math.isclose(before.resolution_m, after.resolution_m):
         raise ValueError(f"placement check: expected two height maps of one grid, got {before.shape} at "
@@ -109,9 +110,10 @@ def check_placement(
     contour = contours[int(np.argmax(areas_m2))]
     region = np.zeros(mask.shape, np.uint8)
     cv2.drawContours(region, [contour], -1, 1, thickness=cv2.FILLED)
-    x_m, y_m, yaw_rad = _footprint_pose(region & mask, r, w, h, imagers_xy_m, planned.yaw_rad)
     inner = cv2.erode(region, np.ones((3, 3), np.uint8))  # off the edges, where the top is seen clearly
     top_m = float(np.median(after.heights_m[(inner if inner.any() else region).astype(bool)]))
+    view = _View(np.asarray(imagers_m, np.float64).reshape(-1, 3), top_m, after.container_size_m[:2])
+    x_m, y_m, yaw_rad = _footprint_pose(region & mask, r, w, h, view, planned.yaw_rad)
     planned_top_m = rest_height(before, planned.x_m, planned.y_m, w, h, planned.yaw_rad) + d
     period = math.pi / 2 if abs(w - h) < SQUARE_M else math.pi
     yaw_error = wrap_angle(yaw_rad - planned.yaw_rad, period)
@@ -132,7 +134,7 @@ def wrap_angle(angle_rad: float, period_rad: float) -> float:
 
 
 def _footprint_pose(
-    region: np.ndarray, r: float, w: float, h: float, imagers_xy_m: np.ndarray, planned_yaw_rad: float,
+    region: np.ndarray, r: float, w: float, h: float, view: _View, planned_yaw_rad: float,
 ) -> tuple[float, float, float]:
     """(x_m, y_m, yaw_rad of the ``w`` side) of the ``w`` x ``h`` footprint that best explains a rise region.
 
@@ -142,7 +144,6 @@ def _footprint_pose(
     """
     i, j = np.nonzero(region)
     pts = np.column_stack([(j + 0.5) * r, (i + 0.5) * r])  # cell centres, (x, y) metres
-    imagers = np.asarray(imagers_xy_m, np.float64).reshape(-1, 2)
 
     def rect_yaw(p: np.ndarray) -> float:
         (_, _), (a, b), angle = cv2.minAreaRect(p.astype(np.float32))
@@ -152,32 +153,55 @@ def _footprint_pose(
     best = None
     base = rect_yaw(pts)
     for yaw in (base, base + math.pi / 2, planned_yaw_rad, planned_yaw_rad + math.pi / 2):
-        x, y, covered = _place(pts, r, w, h, imagers, yaw)
+        x, y, covered = _place(pts, r, w, h, view, yaw)
         if best is None or covered > best[2]:
             best = (x, y, covered, yaw)
     # Refine the yaw: the footprint covers most of the region over a range of yaws (all of them
     # where the region is larger than the item); the middle of that range.
     yaws = best[3] + np.radians(np.arange(-YAW_SCAN_DEG, YAW_SCAN_DEG + 1e-9, 0.5))
-    covered = np.array([_place(pts, r, w, h, imagers, a)[2] for a in yaws])
+    covered = np.array([_place(pts, r, w, h, view, a)[2] for a in yaws])
     yaw = float(np.mean(yaws[covered >= covered.max() - 0.002 * w * h / (r * r)]))
-    x, y, _ = _place(pts, r, w, h, imagers, yaw)
+    x, y, _ = _place(pts, r, w, h, view, yaw)
     return x, y, yaw
 
 
-def _place(pts: np.ndarray, r: float, w: float, h: float, imagers: np.ndarray, yaw: float) -> tuple[float, float, int]:
+@dataclass(frozen=True)
+class _View:
+    """What decides where the height map fills hidden floor with the item's top."""
+
+    imagers_m: np.ndarray
+    """(k, 3) container-frame positions of the imagers, metres."""
+    top_m: float
+    """The item's top height, metres."""
+    container_xy_m: tuple[float, float]
+    """Inner L x W, metres: a hidden strip ends at the wall."""
+
+    def hidden_m(self, edge_xy: np.ndarray, outward: np.ndarray) -> float:
+        """Length of the floor strip beyond an edge point, along ``outward`` (unit), that an imager
+        cannot see past the item's top; 0 where every imager lies beyond the edge."""
+        if len(self.imagers_m) == 0:
+            return 0.0
+        t = self.top_m
+        behind = (edge_xy - self.imagers_m[:, :2]) @ outward  # > 0: the imager looks across the edge outward
+        strip = float(np.max(np.maximum(behind, 0.0) * t / np.maximum(self.imagers_m[:, 2] - t, 1e-3)))
+        to_wall = [((size if u > 0 else 0.0) - e) / u for e, u, size in zip(edge_xy, outward, self.container_xy_m)
+                   if abs(u) > 1e-9]
+        return max(min([strip, *to_wall]), 0.0)
+
+
+def _place(pts: np.ndarray, r: float, w: float, h: float, view: _View, yaw: float) -> tuple[float, float, int]:
     """The footprint centre at ``yaw`` for rise cells ``pts`` ((N, 2) metres), and how many it covers.
 
     Along each footprint axis the region's extent is taken where it is at least half the item wide
     (a spur between neighbours is not the item), less the edge cells the item only partly covers
     (each cell takes its highest point). Where that extent is longer than the item's side, the
-    excess is a strip the imagers could not see beyond an edge (the floor the item hides from them
-    has no depth, and filling that hole from its border continues the item's top into it), longer
-    the farther that edge is from them: it is cut from both ends in that proportion.
+    excess is floor the imagers could not see past the item (it has no depth, and filling that
+    hole from its border continues the item's top into it): it is cut from the two ends in
+    proportion to the strips hidden beyond them (``_View.hidden_m``).
     """
     axes = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])  # rows: w side, h side
     centre = pts.mean(axis=0)
     local = (pts - centre) @ axes.T  # (N, 2): along w, along h
-    seen_from = (imagers - centre) @ axes.T
     mid = np.zeros(2)
     for k, (side, across) in enumerate(((w, h), (h, w))):
         bins = np.floor(local[:, k] / r).astype(np.int64)
@@ -188,21 +212,22 @@ def _place(pts: np.ndarray, r: float, w: float, h: float, imagers: np.ndarray, y
         # The extent between cell edges, less the edge cells the item only partly covers.
         lo, hi = (full[0] + bins.min() + 1) * r, (full[-1] + bins.min()) * r
         excess = (hi - lo) - side
-        if excess > 0 and len(seen_from):
-            # A hidden strip beyond an edge is longer the farther that edge is from the imagers.
-            c = min(max(float(np.mean(seen_from[:, k])), lo), hi)
-            lo, hi = lo + excess * (c - lo) / (hi - lo), hi - excess * (hi - c) / (hi - lo)
+        if excess > 0:
+            beyond_lo = view.hidden_m(centre + lo * axes[k], -axes[k])
+            beyond_hi = view.hidden_m(centre + hi * axes[k], axes[k])
+            share_lo = beyond_lo / (beyond_lo + beyond_hi) if beyond_lo + beyond_hi > 0 else 0.5
+            lo, hi = lo + excess * share_lo, hi - excess * (1.0 - share_lo)
         mid[k] = (lo + hi) / 2
     covered = int(np.count_nonzero((np.abs(local[:, 0] - mid[0]) <= w / 2) & (np.abs(local[:, 1] - mid[1]) <= h / 2)))
     x, y = centre + mid @ axes
     return float(x), float(y), covered
 
 
-def imagers_xy(T_container_camera: np.ndarray, baseline_m: float) -> np.ndarray:
-    """(2, 2) container-frame (x, y) of a D435's two imagers, metres: the depth origin (left imager)
-    and the right imager ``baseline_m`` along the camera's +x."""
+def imager_positions(T_container_camera: np.ndarray, baseline_m: float) -> np.ndarray:
+    """(2, 3) container-frame positions of a D435's two imagers, metres: the depth origin (left
+    imager) and the right imager ``baseline_m`` along the camera's +x."""
     T = np.asarray(T_container_camera, np.float64)
-    return np.array([T[:2, 3], T[:2, 3] + baseline_m * T[:2, 0]])
+    return np.array([T[:3, 3], T[:3, 3] + baseline_m * T[:3, 0]])
 
 
 def footprint_mask(shape: tuple[int, int], resolution_m: float, x_m: float, y_m: float, w_m: float, h_m: float,

@@ -9,7 +9,7 @@ import pytest
 
 from smartpack.domain import Item, Placement
 from smartpack.heightmap import build_heightmap
-from smartpack.placement_check import PlacementCheck, check_placement, imagers_xy, wrap_angle
+from smartpack.placement_check import PlacementCheck, check_placement, imager_positions, wrap_angle
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.world import GROSS_ERRORS, PlacedBox, SimulatedOperator, World
 from smartpack.station import StationConfig, loads_config
@@ -116,7 +116,7 @@ def rendered_check(world: World, box: PlacedBox, item: Item, planned: Placement,
     camera = SimulatedD435(cc.intrinsics.to_intrinsics(), cc.T, rng=seed, serial="SIMCONTAINER")
     before = build_heightmap(camera.render(world.shapes()), config)
     after = build_heightmap(camera.render(World(SIZE, [*world.boxes, box]).shapes()), config)
-    return check_placement(before, after, item, planned, imagers_xy_m=imagers_xy(cc.T, cc.baseline_m))
+    return check_placement(before, after, item, planned, imagers_m=imager_positions(cc.T, cc.baseline_m))
 
 
 @pytest.mark.parametrize(("x", "y", "d"), [(0.5, 0.08, 0.2), (0.2, 0.3, 0.06), (0.19, 0.2, 0.12)])
@@ -147,7 +147,7 @@ def test_placement_check_in_station_toml_is_optional_and_checked():
     with pytest.raises(ValueError, match="placement_check.auto_confirm must be true or false"):
         loads_config(text.replace("auto_confirm = false", "auto_confirm = 1"))
     with pytest.raises(ValueError, match="placement_check.top_m must be positive"):
-        loads_config(text.replace("top_m = 0.015", "top_m = -0.01"))
+        loads_config(text.replace("top_m = 0.01", "top_m = -0.01"))
 
 
 def test_the_operator_without_gross_errors_draws_as_before():

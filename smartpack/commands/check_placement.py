@@ -14,7 +14,7 @@ from smartpack.cli import CliError
 from smartpack.domain import Item, Placement
 from smartpack.geometry import DepthFrame
 from smartpack.heightmap import build_heightmap
-from smartpack.placement_check import PlacementObservation, check_placement, imagers_xy
+from smartpack.placement_check import PlacementObservation, check_placement, imager_positions
 from smartpack.replay import recorded_role
 from smartpack.sources.playback import read_depth_frames
 from smartpack.station import StationConfig, load_config
@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
                        f"{after.serial or '-'}); both must be the container camera's")
     cam = config.container_camera
     obs = check_placement(build_heightmap(before, config), build_heightmap(after, config), item, planned,
-                          config.placement_check, imagers_xy(cam.T, cam.baseline_m))
+                          config.placement_check, imager_positions(cam.T, cam.baseline_m))
     if args.json:
         json.dump(observation_json(obs), sys.stdout)
         sys.stdout.write("\n")
