@@ -191,6 +191,18 @@ def _no_frame_written(segment: Path) -> Exception:
     return _no_room(segment) or RuntimeError(f"{segment}: the SDK wrote no frame into the segment")
 
 
+def _unwritable(path: Path) -> OSError | None:
+    """The OSError that stops a file being created at ``path`` (a read-only or full folder), or None."""
+    try:
+        os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+    except FileExistsError:
+        return None
+    except OSError as exc:
+        return exc
+    path.unlink()
+    return None
+
+
 class DurableRecording:
     """A RealSense recording of one camera that grows one frame at a time and survives a kill.
 
@@ -222,7 +234,10 @@ class DurableRecording:
             raise ValueError(f"{self.path}: recording is closed")
         self._camera.check(frame, self.path)
         self._segment.unlink(missing_ok=True)  # left by a kill between segment and append
-        recorder = rs().recorder(str(self._segment), self._camera.device)
+        try:
+            recorder = rs().recorder(str(self._segment), self._camera.device)
+        except RuntimeError as exc:  # the SDK says only "unable to open database file"
+            raise _unwritable(self._segment) or exc from exc
         try:
             self._camera.start()
             self._camera.send(frame, frame.frame_number or self._count + 1)

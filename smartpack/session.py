@@ -10,6 +10,7 @@ snapshots and calls these methods from worker threads.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -21,8 +22,9 @@ from smartpack.geometry import DepthFrame
 from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import ObjectMeasurement, measure_object
 from smartpack.planning import get_planner
-from smartpack.recording import measurement_fields, placement_fields
+from smartpack.recording import error_text, measurement_fields, placement_fields
 from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
+from smartpack.sources.checks import FrameChecks
 from smartpack.station import StationConfig
 
 # Phases of the cycle.
@@ -134,6 +136,7 @@ class Station:
         self._s = _Mutable()
         self._version = 0
         self._listeners: list = []
+        self._checks = FrameChecks()
         size = config.container.inner_size_m
         self._volume_m3 = size[0] * size[1] * size[2]
 
@@ -168,7 +171,21 @@ class Station:
             self.recorder.log(event, **fields)
 
     def _record(self, camera: str, frame: DepthFrame) -> int:
-        return self.recorder.record_frame(camera, frame) if self.recorder is not None else -1
+        """The frame's index in its recording. A frame that cannot be recorded (a full disk, a read-only
+        folder) is a camera fault to the operator (no plan is made on a frame the session lacks; Retry
+        takes a new one): journalled when the journal can still be written, shown, then raised."""
+        if self.recorder is None:
+            return -1
+        try:
+            return self.recorder.record_frame(camera, frame)
+        except OSError as exc:
+            s = self._s
+            s.phase, s.heightmap, s.placement = CAMERA_LOST, None, None
+            s.message = f"{camera} camera: its frame could not be recorded: {error_text(exc)}"
+            with contextlib.suppress(OSError):
+                self._log("error", camera=camera, message=s.message)
+            self._changed()
+            raise
 
     def reconfigure(self, config: StationConfig) -> StationState:
         """Adopt a new configuration (e.g. a calibrated container camera), then capture and plan again."""
@@ -326,7 +343,7 @@ class Station:
     def _capture_container(self) -> bool:
         s = self._s
         try:
-            frame = self.source.container_frame()
+            frame = self._checks("container", self.source.container_frame())
             hm = build_heightmap(frame, self.config)
         except EndOfRecording as exc:
             self._playback_ended("container", exc)
@@ -339,8 +356,8 @@ class Station:
             s.heightmap, s.placement = None, None
             self._log("error", camera="container", message=str(exc))
             return False
-        s.container_frame, s.heightmap = frame, hm
         s.container_index = self._record("container", frame)
+        s.container_frame, s.heightmap = frame, hm
         self._log("container_capture", step=s.step, container=s.container, container_frame=s.container_index,
                   occupancy=self._occupancy())
         return True
@@ -357,7 +374,7 @@ class Station:
     def _measure_and_plan(self, record_failure: bool = True, failure_changed_from: int | None = None) -> None:
         s = self._s
         try:
-            frame = self.source.picker_frame()
+            frame = self._checks("picker", self.source.picker_frame())
         except EndOfRecording as exc:
             self._playback_ended("picker", exc)
             return
