@@ -147,6 +147,7 @@ class Dashboard:
             except Exception as exc:  # noqa: BLE001 - the page must stay up; the message says what failed
                 self._notify("Station error", f"{type(exc).__name__}: {exc}", "red")
                 print(f"smartpack serve: {command.__name__} failed: {exc}", file=sys.stderr)
+                self._on_state(self.station.state())  # what the failed command left (a frame not recorded)
                 return None
 
         return self._executor.submit(job)

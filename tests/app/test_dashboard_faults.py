@@ -13,7 +13,7 @@ from smartpack.sources.faults import Fault, FaultySource
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
 
-from .conftest import free_port
+from tests.helpers import free_port
 
 
 @pytest.fixture()

@@ -29,7 +29,7 @@ from smartpack.recording import read_journal
 from smartpack.review_states import load_session
 from smartpack.session import PLANNED
 
-from .conftest import free_port, make_station, wait_for
+from tests.helpers import free_port, make_station, wait_for
 
 TOKEN = "hostile-test-token"
 SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
