@@ -13,6 +13,8 @@ import os
 import socket
 import sys
 import threading
+import time
+from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
@@ -23,11 +25,14 @@ from app.calibration_panel import add_calibration_panel
 from app.security import AccessPolicy, access_token, guarded_viser, url_hosts
 from app.view import PROPOSAL_RGB, StationView, planner_text
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station, StationState
+from smartpack.sources.base import preview_frame
 from smartpack.station import write_config
 
 __all__ = ["Dashboard", "PROPOSAL_RGB", "check_listen", "start_guarded_server"]
 
 POLL_S = 0.5  # how often to look for an item while waiting for one
+STREAM_HZ = 15.0  # the live view asks each camera for a frame at most this often (the D435s deliver 30)
+STREAM_PHASES = (AWAIT_ITEM, PLANNED, NO_PLACEMENT)  # the station waits for the operator: the view streams
 
 
 def check_listen(host: str, port: int) -> int:
@@ -104,6 +109,11 @@ class Dashboard:
                                                  self._apply_config)
         station.subscribe(self._on_state)
         self._poller = threading.Thread(target=self._poll_loop, daemon=True, name="station-poll")
+        self._pending = 0  # station commands queued or running: the live view pauses for them
+        self._pending_lock = threading.Lock()
+        self.stream_updates: dict[str, deque] = {c: deque(maxlen=1000) for c in ("picker", "container")}
+        """Per camera, (monotonic time, server seconds) of the latest live-view updates (frame, cloud, send)."""
+        self._streamer = threading.Thread(target=self._stream_loop, daemon=True, name="live-view")
 
     @property
     def nodes(self) -> dict:
@@ -127,11 +137,14 @@ class Dashboard:
         """
         state = self._executor.submit(self.station.start).result()
         self._poller.start()
+        self._streamer.start()
         return state
 
     def stop(self) -> None:
         """Stop polling and serving; the session's recording is closed by the thread that wrote it."""
         self._stop.set()
+        if self._streamer.is_alive():
+            self._streamer.join(timeout=5.0)
         self._executor.submit(self.station.close)
         self._executor.shutdown(wait=True, cancel_futures=False)
         self.server.stop()
@@ -146,7 +159,12 @@ class Dashboard:
                 self._notify("Station error", f"{type(exc).__name__}: {exc}", "red")
                 print(f"smartpack serve: {command.__name__} failed: {exc}", file=sys.stderr)
                 return None
+            finally:
+                with self._pending_lock:
+                    self._pending -= 1
 
+        with self._pending_lock:
+            self._pending += 1
         return self._executor.submit(job)
 
     def _poll_loop(self) -> None:
@@ -154,6 +172,33 @@ class Dashboard:
             shown = self._shown
             if shown is not None and shown.phase == AWAIT_ITEM and self.station.source.name != "sim":
                 self._run(self.station.poll).result()
+
+    def _stream_loop(self) -> None:
+        """The live view: while the station waits for the operator, both clouds follow the cameras.
+
+        Frames come from the source's preview path (``preview_frame``), never from the decision
+        path; at most STREAM_HZ a second per camera, only while a browser is connected, and not
+        while a station command is queued or running, so a press gets the CPU at once.
+        """
+        period_s = 1.0 / STREAM_HZ
+        next_s = time.monotonic()
+        while not self._stop.wait(max(0.0, next_s - time.monotonic())):
+            next_s = max(next_s + period_s, time.monotonic() - period_s)  # no burst after a pause
+            shown = self._shown
+            if self._pending or shown is None or shown.phase not in STREAM_PHASES or not self.server.get_clients():
+                continue
+            for camera in ("picker", "container"):
+                t0 = time.perf_counter()
+                try:
+                    frame = preview_frame(self.station.source, camera)
+                except Exception as exc:  # noqa: BLE001 - a view that fails must not stop the station
+                    print(f"smartpack serve: live view of the {camera} camera: {exc}", file=sys.stderr)
+                    frame = None
+                if frame is None or self._pending:
+                    continue
+                with self._draw_lock:
+                    self.view.stream_cloud(camera, frame)
+                self.stream_updates[camera].append((time.monotonic(), time.perf_counter() - t0))
 
     # -- controls ------------------------------------------------------------------------------
     def _build_controls(self) -> None:

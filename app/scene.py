@@ -11,7 +11,7 @@ import math
 import cv2
 import numpy as np
 
-from smartpack.geometry import DepthFrame, depth_to_points, invert_T, make_T, project, transform_points
+from smartpack.geometry import DepthFrame, Intrinsics, depth_to_points, invert_T, make_T, project, transform_points
 from smartpack.heightmap import HeightMap
 from smartpack.measure import ObjectMeasurement
 from smartpack.station import StationConfig
@@ -19,6 +19,8 @@ from smartpack.station import StationConfig
 # Where the upward-looking picker camera stands in the scene: beside the container's +x end.
 PICKER_OFFSET_M = 0.45
 MAX_POINTS = 150_000  # per camera: keeps viser's float16 stream at 15-30 Hz on loopback
+STREAM_POINTS = 40_000  # per camera and live-view update: ~0.4 MB a cloud, 10 a second to a software-WebGL page
+STREAM_WIDTH_PX = 640  # live-view frames are decimated to at most this width before they become points
 
 
 def T_world_picker(config: StationConfig) -> np.ndarray:
@@ -59,6 +61,18 @@ def _thin(points: np.ndarray, max_points: int) -> np.ndarray:
         return points
     step = math.ceil(len(points) / max_points)
     return points[::step]
+
+
+def decimated(frame: DepthFrame, max_width_px: int) -> DepthFrame:
+    """``frame`` with every k-th pixel of every k-th row, k the least that makes it at most
+    ``max_width_px`` wide; intrinsics to match (pixel centres at integers). No copy when k = 1."""
+    k = math.ceil(frame.intrinsics.width / max_width_px)
+    if k <= 1:
+        return frame
+    raw = np.ascontiguousarray(frame.depth_raw[::k, ::k])
+    K = frame.intrinsics
+    intrinsics = Intrinsics(raw.shape[1], raw.shape[0], K.fx / k, K.fy / k, K.ppx / k, K.ppy / k)
+    return DepthFrame(raw, intrinsics, frame.depth_scale_m, frame.timestamp_s, frame.serial, frame.frame_number)
 
 
 def container_roi(frame: DepthFrame, config: StationConfig, margin_m: float = 0.05) -> tuple[int, int, int, int]:

@@ -19,6 +19,8 @@ from smartpack.station import StationConfig
 PROPOSAL_RGB = (255, 0, 255)  # magenta: nothing else in the scene has it
 PLACED_RGB = (150, 160, 175)
 RECT_RGB = (255, 255, 255)
+CLOUD_PATHS = {"picker": "/picker/cloud", "container": "/container/cloud"}
+CLOUD_POINT_M = 0.003
 PHASE_TEXT = {
     AWAIT_ITEM: "waiting for an item",
     PLANNED: "place the item and confirm",
@@ -135,7 +137,7 @@ class StationView:
         m = st.measurement
         if st.picker_frame is not None and (prev is None or st.picker_frame is not prev.picker_frame):
             pts, rgb = scene.picker_cloud(st.picker_frame, cfg)
-            self.nodes["picker_cloud"] = s.add_point_cloud("/picker/cloud", pts, rgb, point_size=0.003)
+            self.nodes["picker_cloud"] = s.add_point_cloud(CLOUD_PATHS["picker"], pts, rgb, point_size=CLOUD_POINT_M)
             self.picker_img.image = scene.picker_image(st.picker_frame, cfg, m)
         elif st.picker_frame is None and prev is not None and prev.picker_frame is not None:
             # No frame for this step (review of a recording that lacks it): blank, never the last object's view.
@@ -162,7 +164,8 @@ class StationView:
         if prev is None or st.container_frame is not prev.container_frame:
             if st.container_frame is not None:
                 pts, rgb = scene.container_cloud(st.container_frame, cfg)
-                self.nodes["container_cloud"] = s.add_point_cloud("/container/cloud", pts, rgb, point_size=0.003)
+                self.nodes["container_cloud"] = s.add_point_cloud(CLOUD_PATHS["container"], pts, rgb,
+                                                                     point_size=CLOUD_POINT_M)
             else:  # no frame for this step (review): no cloud of another step's container
                 self._remove("container_cloud")
             if st.heightmap is not None:
@@ -204,6 +207,22 @@ class StationView:
                                   np.array([1e3 * h.decision_s for h in st.history]))
             else:
                 self.plot.data = (np.zeros(1), np.zeros(1), np.zeros(1))
+
+    def stream_cloud(self, camera: str, frame) -> None:
+        """The live view: ``camera``'s cloud ("picker" or "container") from ``frame``, updated in place.
+
+        Only the points and colours are sent (viser sends the props that changed), in one message
+        batch so a browser never draws new points with old colours."""
+        cfg = self.config
+        cloud = scene.picker_cloud if camera == "picker" else scene.container_cloud
+        pts, rgb = cloud(scene.decimated(frame, scene.STREAM_WIDTH_PX), cfg, max_points=scene.STREAM_POINTS)
+        key = f"{camera}_cloud"
+        node = self.nodes.get(key)
+        if node is None:
+            self.nodes[key] = self.server.scene.add_point_cloud(CLOUD_PATHS[camera], pts, rgb, point_size=CLOUD_POINT_M)
+            return
+        with self.server.atomic():
+            node.points, node.colors = pts, rgb
 
     def _draw_placed(self, st: StationState) -> None:
         s = self.server.scene

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -164,3 +165,60 @@ def test_devices_lists_recorded_serials(recordings):
     assert "812612345678" in out.stdout and "812687654321" in out.stdout and str(p) in out.stdout
     out = smartpack("devices", "--recording", str(p.with_name("nothing.db3")))
     assert out.returncode == 2 and "no such file" in out.stderr
+
+
+def test_a_continuous_recording_streams_to_the_live_view_in_order(recordings, config, tmp_path):
+    """The live view takes frames from the same stream as the station: the decision frame is the
+    one after the last frame shown (as with a live camera)."""
+    p, c, pick, _ = recordings
+    src = PlaybackSource(config, p, c)
+    try:
+        assert src.streams
+        shown = None
+        for _ in range(200):  # the player delivers asynchronously: poll, as the view does
+            shown = src.preview_frame("picker")
+            if shown is not None:
+                break
+            time.sleep(0.01)
+        assert shown is not None and np.array_equal(shown.depth_raw, pick[0].depth_raw)
+        assert np.array_equal(src.picker_frame().depth_raw, pick[1].depth_raw)
+    finally:
+        src.close()
+
+
+def test_a_recorded_sessions_frames_are_not_streamed(recordings, config, tmp_path):
+    """Each frame of a session recording belongs to the decision it was recorded for."""
+    p, c, pick, _ = recordings
+    for path in (p, c):
+        (tmp_path / path.name).write_bytes(path.read_bytes())
+    (tmp_path / "journal.jsonl").write_text("")
+    src = PlaybackSource(config, tmp_path / p.name, tmp_path / c.name)
+    try:
+        assert not src.streams
+        assert all(src.preview_frame("picker") is None for _ in range(20))
+        assert np.array_equal(src.picker_frame().depth_raw, pick[0].depth_raw)
+    finally:
+        src.close()
+
+
+def test_the_simulators_live_view_follows_the_scene_and_leaves_the_decision_frames_alone(config):
+    from smartpack.domain import Placement
+    from smartpack.sources.sim import PREVIEW_SCALE, SimSource
+
+    viewed, unviewed = SimSource(config, rng=2), SimSource(config, rng=2)
+    for src in (viewed, unviewed):
+        src.present_item()
+    a, b = viewed.preview_frame("container"), viewed.preview_frame("container")
+    assert a.depth_raw.shape == (round(720 * PREVIEW_SCALE), round(1280 * PREVIEW_SCALE))
+    assert (a.depth_raw > 0).mean() > 0.1 and not np.array_equal(a.depth_raw, b.depth_raw)  # fresh noise
+    assert (viewed.preview_frame("picker").depth_raw > 0).any()
+    # An item placed shows in the next view (nearer the camera where it stands).
+    viewed.place(Placement(x_m=0.2, y_m=0.15, yaw_rad=0.0, w_m=0.1, h_m=0.1, d_m=0.1, h_thres_m=0.0, cost=0.0))
+    after = viewed.preview_frame("container")
+    near = (after.depth_raw > 0) & (b.depth_raw > 0) & (after.depth_raw + 50 < b.depth_raw)
+    assert near.sum() > 100
+    # The decision frames are those of an unviewed station with the same seed.
+    unviewed.place(Placement(x_m=0.2, y_m=0.15, yaw_rad=0.0, w_m=0.1, h_m=0.1, d_m=0.1, h_thres_m=0.0, cost=0.0))
+    assert np.array_equal(viewed.container_frame().depth_raw, unviewed.container_frame().depth_raw)
+    with pytest.raises(ValueError, match="camera must be"):
+        viewed.preview_frame("side")

@@ -46,3 +46,12 @@ class FrameSource(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+def preview_frame(source: FrameSource, camera: str) -> DepthFrame | None:
+    """A frame of ``camera`` ("picker" or "container") for the live view only, or None when the source
+    has none new (or no live view: the method is optional). Called from the dashboard's stream
+    thread while the station waits; the decision frames still come from ``picker_frame`` and
+    ``container_frame``."""
+    method = getattr(source, "preview_frame", None)
+    return method(camera) if method is not None else None

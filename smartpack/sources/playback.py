@@ -269,9 +269,19 @@ class PlaybackSource:
             self.close()
             raise
         self.paths = paths
+        # A recorded session's recordings hold only the frames its decisions were made on, each for
+        # its decision: the live view must not take one. Other recordings (a continuous stream, as
+        # rs-record writes) play as a live camera would: the view shows them, the station decides
+        # on the frame that follows.
+        self.streams = not any((p.parent / "journal.jsonl").is_file() for p in paths.values())
 
     def picker_frame(self) -> DepthFrame:
         return self._cameras.picker_frame()
+
+    def preview_frame(self, camera: str) -> DepthFrame | None:
+        """For the live view: the next frame of a continuous recording (``StationCameras.preview_frame``);
+        None for a recorded session's (see ``streams``)."""
+        return self._cameras.preview_frame(camera) if self.streams else None
 
     def container_frame(self) -> DepthFrame:
         return self._cameras.container_frame()

@@ -7,6 +7,7 @@ through this code path, so the live path is tested with recordings.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,6 +88,7 @@ class RsCamera:
                 f"{role} camera {serial}: cannot start a {width}x{height} z16 depth stream ({_one_line(exc)})"
             ) from None
         self._started = True
+        self._lock = threading.Lock()  # the station's reads and the live view's polls share the pipeline
         device = profile.get_device()
         self.playback = device.as_playback() if device.is_playback() else None
         if self.playback is not None:
@@ -113,6 +115,27 @@ class RsCamera:
 
     def frame(self) -> DepthFrame:
         """The next depth frame; EndOfRecording at the end of a recording, SourceError when the camera is lost."""
+        with self._lock:
+            return self._frame()
+
+    def poll(self) -> DepthFrame | None:
+        """The next depth frame if one is ready now, else None (none yet, the end of a recording, a
+        lost camera, or the station reading this camera at the moment): for the live view, never waits."""
+        if not self._lock.acquire(blocking=False):
+            return None
+        try:
+            if not self._started or (self._expected is not None and self.frames_delivered >= self._expected):
+                return None
+            try:
+                frames = self._pipeline.poll_for_frames()
+            except RuntimeError:
+                return None  # the station's next read says what happened
+            depth = frames.get_depth_frame() if frames else None
+            return self._depth_frame(depth) if depth else None
+        finally:
+            self._lock.release()
+
+    def _frame(self) -> DepthFrame:
         if not self._started:
             raise SourceError(f"{self.what}: closed")
         from smartpack.sources.playback import end_polls
@@ -139,6 +162,9 @@ class RsCamera:
             waited_ms += POLL_MS
             if waited_ms >= self.timeout_s * 1000.0:
                 raise SourceError(f"{self.what}: no frame for {self.timeout_s:g} s (unplugged?)")
+        return self._depth_frame(depth)
+
+    def _depth_frame(self, depth) -> DepthFrame:
         self.frames_delivered += 1
         return DepthFrame(
             depth_raw=np.asanyarray(depth.get_data()).copy(),
@@ -154,6 +180,10 @@ class RsCamera:
                               self.frames_delivered)
 
     def close(self) -> None:
+        with self._lock:
+            self._close()
+
+    def _close(self) -> None:
         if self._started:
             self._started = False
             if self.playback is not None and self._expected is not None and self.frames_delivered >= self._expected:
@@ -189,6 +219,14 @@ class StationCameras:
 
     def container_frame(self) -> DepthFrame:
         return self._cameras["container"].frame()
+
+    def preview_frame(self, camera: str) -> DepthFrame | None:
+        """For the live view: ``camera``'s next frame if one is ready now, else None (``RsCamera.poll``).
+
+        It is taken from the same stream as the decision frames: the station decides on the frame
+        that arrives after the press, as it would without the view."""
+        cam = self._cameras.get(camera)
+        return cam.poll() if cam is not None else None
 
     def close(self) -> None:
         for cam in self._cameras.values():

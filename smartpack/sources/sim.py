@@ -9,19 +9,23 @@ plus a uniform manipulation error, so real placement errors reach the next decis
 from __future__ import annotations
 
 import math
+import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from smartpack.domain import Item, Placement
-from smartpack.geometry import DepthFrame
+from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.items import load_catalog
-from smartpack.sim.d435 import SimulatedD435
+from smartpack.sim.d435 import DepthRenderer, SimulatedD435, apply_d435_artefacts
 from smartpack.sim.picker import HeldObject, picker_station_shapes
-from smartpack.sim.world import PlacedBox, SimulatedOperator, World
+from smartpack.sim.world import PlacedBox, SimulatedOperator, World, crate_shapes
 from smartpack.station import StationConfig
 
+PREVIEW_SCALE = 0.5  # preview frames: half the width and height, a quarter of the pixels to add noise to
+PREVIEW_PICKER_RANGE_M = 0.3  # the picker camera's preview sees this far beyond the picker's lowest point
 # Catalog kinds that are round: held upright they show a disc to the picker camera.
 ROUND_KINDS = ("bottle", "can", "cup", "tub")
 
@@ -80,6 +84,10 @@ class SimSource:
         self.held: HeldObject | None = None
         self._held_item: CatalogItem | None = None
         self._sequence: Iterator[CatalogItem] | None = None
+        self._preview: dict[str, tuple] = {}  # camera -> (renderer, T_world_camera, scene key, ideal depth, hidden)
+        self._preview_rng = np.random.default_rng(cam_rng.integers(2**63))  # never the decision frames' noise
+        self._preview_lock = threading.Lock()
+        self._preview_frames = 0
 
     # -- the picker -------------------------------------------------------------------------
     def present_item(self) -> str:
@@ -125,5 +133,54 @@ class SimSource:
         """A fresh, empty crate."""
         self.world = World(tuple(self.config.container.inner_size_m))
 
+    # -- the live view ----------------------------------------------------------------------
+    def preview_frame(self, camera: str) -> DepthFrame | None:
+        """A display-only frame of ``camera`` ("picker" or "container") as the scene is now.
+
+        At PREVIEW_SCALE of the camera's resolution, with fresh D435 noise on every call; the ideal
+        depth is ray-cast again only when the scene changed (another item held, one placed), so a
+        frame costs the noise, not the render (~0.15 s at full size), and the noise is drawn only
+        in the window that sees the crate or the item (the picker camera's view ends
+        PREVIEW_PICKER_RANGE_M beyond the picker, before the ceiling). Safe to call from a thread
+        other than the station's: it reads the world and the held item and draws its own noise,
+        so the decision frames stay as seeded.
+        """
+        if camera == "picker":
+            held, sensor = self.held, self.picker_camera
+            key, range_m = held, self.config.picker.z_picker_m + PREVIEW_PICKER_RANGE_M
+
+            def shapes_of():
+                return picker_station_shapes(held, self.config.picker.z_picker_m)
+        elif camera == "container":
+            world, sensor = self.world, self.container_camera
+            key, range_m = (id(world), tuple(world.boxes)), math.inf  # a snapshot: the station may place one now
+
+            def shapes_of():
+                return crate_shapes(world.container_size_m) + [b.to_shape() for b in key[1]]
+        else:
+            raise ValueError(f"preview_frame: camera must be 'picker' or 'container', got {camera!r}")
+        with self._preview_lock:
+            renderer, cached_key, window, z, hidden = self._preview.get(camera) or (
+                DepthRenderer(scaled_intrinsics(sensor.intrinsics, PREVIEW_SCALE)), None, None, None, None)
+            if cached_key != key:
+                z, scene = renderer.ideal_depth(shapes_of(), sensor.T_world_camera)
+                hidden = renderer.right_imager_hidden(scene, z, sensor.model.baseline_m)
+                rows, cols = np.nonzero(z < range_m)
+                window = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1)) if len(rows) else None
+                self._preview[camera] = (renderer, key, window, z, hidden)
+            K = renderer.intrinsics
+            raw = np.zeros((K.height, K.width), np.uint16)
+            if window is not None:
+                z_seen = np.where(z[window] < range_m, z[window], np.inf)
+                raw[window] = apply_d435_artefacts(z_seen, hidden[window], K.fx, sensor.model, self._preview_rng)
+            self._preview_frames += 1
+            return DepthFrame(raw, K, sensor.model.depth_scale_m, time.monotonic(), sensor.serial, self._preview_frames)
+
     def close(self) -> None:
         pass
+
+
+def scaled_intrinsics(K: Intrinsics, scale: float) -> Intrinsics:
+    """``K`` for the same lens at ``scale`` times the resolution (pixel centres at integers)."""
+    return Intrinsics(max(1, round(K.width * scale)), max(1, round(K.height * scale)), K.fx * scale, K.fy * scale,
+                      (K.ppx + 0.5) * scale - 0.5, (K.ppy + 0.5) * scale - 0.5)

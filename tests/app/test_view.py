@@ -65,3 +65,16 @@ def test_a_failed_plan_shows_its_decision_time(station_and_view):
     view.draw(dataclasses.replace(station.start(), placement=failed), None)
     assert view.plan_md.content.startswith("no placement: no feasible placement")
     assert "decision 12.3 ms (smart)" in view.plan_md.content
+
+
+def test_the_live_view_updates_a_cloud_in_place(station_and_view):
+    """A stream update sends the new points and colours of the same node (no new node, no re-add)."""
+    station, view = station_and_view
+    state = station.start()
+    view.draw(state, None)
+    node = view.nodes["container_cloud"]
+    before = np.array(node.points)
+    view.stream_cloud("container", station.source.preview_frame("container"))
+    assert view.nodes["container_cloud"] is node
+    assert len(node.points) > 10_000 and not np.array_equal(np.asarray(node.points), before)
+    assert len(node.colors) == len(node.points)
