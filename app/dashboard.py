@@ -31,7 +31,7 @@ from smartpack.station import write_config
 __all__ = ["Dashboard", "PROPOSAL_RGB", "check_listen", "start_guarded_server"]
 
 POLL_S = 0.5  # how often to look for an item while waiting for one
-STREAM_HZ = 15.0  # the live view asks each camera for a frame at most this often (the D435s deliver 30)
+STREAM_HZ = 12.0  # the live view asks each camera for a frame at most this often (the D435s deliver 30)
 STREAM_PHASES = (AWAIT_ITEM, PLANNED, NO_PLACEMENT)  # the station waits for the operator: the view streams
 
 
@@ -173,6 +173,24 @@ class Dashboard:
             if shown is not None and shown.phase == AWAIT_ITEM and self.station.source.name != "sim":
                 self._run(self.station.poll).result()
 
+    def _press(self, what: str, command, *args) -> Future:
+        """An operator's press: "planning…" on every screen at once (the next proposal takes a while
+        to reach a software-WebGL page), then the command; a press the station refused (stale, a
+        double-click) changes no state, so the state shown is drawn again."""
+        with self._draw_lock:
+            shown = self._shown
+            self.view.show_planning(what)
+
+        def redraw_if_unchanged(_) -> None:
+            with self._draw_lock:
+                if self._shown is shown and shown is not None:
+                    with self.server.atomic():
+                        self.view.draw(shown, None)
+
+        future = self._run(command, *args)
+        future.add_done_callback(redraw_if_unchanged)
+        return future
+
     def _stream_loop(self) -> None:
         """The live view: while the station waits for the operator, both clouds follow the cameras.
 
@@ -211,7 +229,7 @@ class Dashboard:
             self.retry_btn = gui.add_button("Retry", icon=viser.Icon.REFRESH, hint="Measure and plan again", order=5)
         self._arm_confirm(0, False)
         self._arm_actions(-1, True)
-        self.retry_btn.on_click(lambda _: self._run(self.station.retry))
+        self.retry_btn.on_click(lambda _: self._press("measuring again", self.station.retry))
 
     def _arm_actions(self, version: int, enabled: bool) -> None:
         """New Skip, New container and Undo buttons for every state, bound to its version (as "Confirm
@@ -232,8 +250,9 @@ class Dashboard:
             self.new_btn = gui.add_button("New container", icon=viser.Icon.BOX, order=3, disabled=not enabled)
             self.undo_btn = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, order=4, disabled=not enabled)
         self._actions = [self.skip_btn, self.new_btn, self.undo_btn]
-        for button, command in zip(self._actions, (self.station.skip, self.station.new_container, self.station.undo)):
-            button.on_click(lambda _, command=command: self._run(command, seen))
+        commands = (self.station.skip, self.station.new_container, self.station.undo)
+        for button, command, what in zip(self._actions, commands, ("next item", "new container", "taking one out")):
+            button.on_click(lambda _, command=command, what=what: self._press(what, command, seen))
 
     def _capture_container(self):
         # On the station's worker, so the capture never races the station for the camera.
@@ -276,7 +295,7 @@ class Dashboard:
                 "Confirm placed", color="green", icon=viser.Icon.CHECK, disabled=not enabled, order=1,
                 hint="The item sits where the magenta box shows",
             )
-        self.confirm_btn.on_click(lambda _: self._run(self.station.confirm, step))
+        self.confirm_btn.on_click(lambda _: self._press("capturing the container", self.station.confirm, step))
 
     def _notify(self, title: str, body: str, color: str) -> None:
         self.last_notice = (title, body, color)

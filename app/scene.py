@@ -7,6 +7,7 @@ the container frame (metres, z up); the picker station stands beside the contain
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -19,7 +20,7 @@ from smartpack.station import StationConfig
 # Where the upward-looking picker camera stands in the scene: beside the container's +x end.
 PICKER_OFFSET_M = 0.45
 MAX_POINTS = 150_000  # per camera: keeps viser's float16 stream at 15-30 Hz on loopback
-STREAM_POINTS = 40_000  # per camera and live-view update: ~0.4 MB a cloud, 10 a second to a software-WebGL page
+STREAM_POINTS = 30_000  # per camera and live-view update: ~0.3 MB a cloud, 10 a second to a software-WebGL page
 STREAM_WIDTH_PX = 640  # live-view frames are decimated to at most this width before they become points
 
 
@@ -50,10 +51,17 @@ def default_camera_pose(config: StationConfig) -> tuple[np.ndarray, np.ndarray]:
 _TURBO_RGB = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_TURBO)[:, 0, ::-1].copy()
 
 
+TURBO_FLOOR = 30  # the colour of the lowest height: TURBO's medium blue, not its near-black violet
+
+
 def colors_by_height(z_m: np.ndarray, lo_m: float, hi_m: float) -> np.ndarray:
-    """(N, 3) uint8 TURBO colors of heights ``z_m`` scaled from ``lo_m`` (blue) to ``hi_m`` (red)."""
-    t = np.clip((np.asarray(z_m, np.float32) - lo_m) * np.float32(255 / max(hi_m - lo_m, 1e-6)), 0, 255)
-    return _TURBO_RGB[t.astype(np.uint8)]
+    """(N, 3) uint8 TURBO colors of heights ``z_m`` scaled from ``lo_m`` (blue) to ``hi_m`` (red).
+
+    From TURBO_FLOOR up: the floor is a medium blue, so the proposal's outline (white and black)
+    and magenta stand out on every height's colour."""
+    span = 255 - TURBO_FLOOR
+    t = np.clip((np.asarray(z_m, np.float32) - lo_m) * np.float32(span / max(hi_m - lo_m, 1e-6)), 0, span)
+    return _TURBO_RGB[t.astype(np.uint8) + TURBO_FLOOR]
 
 
 def _thin(points: np.ndarray, max_points: int) -> np.ndarray:
@@ -91,13 +99,48 @@ def container_roi(frame: DepthFrame, config: StationConfig, margin_m: float = 0.
 
 
 def container_cloud(frame: DepthFrame, config: StationConfig, max_points: int | None = None):
-    """(N, 3) points in the container frame around the container, and (N, 3) colors by height."""
+    """(N, 3) points in the container frame around the container, and (N, 3) colors by height, shaded.
+
+    Shaded as under a light from above (``surface_shade``): a carton's side, whose points climb
+    the height colours as the floor's never do, is dark beside its lit top and the lit floor, so it
+    does not read as a ramp of free floor."""
     L, W, H = config.container.inner_size_m
-    pts = transform_points(config.container_camera.T, depth_to_points(frame, roi=container_roi(frame, config)))
+    roi = container_roi(frame, config)
+    T = config.container_camera.T
+    pts = transform_points(T, depth_to_points(frame, roi=roi))
+    u0, v0, u1, v1 = roi
+    shade = surface_shade(frame, roi, T[:3, :3].T @ np.array([0.0, 0.0, 1.0]))[frame.depth_raw[v0:v1, u0:u1] > 0]
     keep = (pts[:, 0] > -0.05) & (pts[:, 0] < L + 0.05) & (pts[:, 1] > -0.05) & (pts[:, 1] < W + 0.05)
     keep &= (pts[:, 2] > -0.03) & (pts[:, 2] < H + 0.15)
-    pts = _thin(pts[keep], max_points or MAX_POINTS).astype(np.float32)
-    return pts, colors_by_height(pts[:, 2], 0.0, H)
+    pts, shade = _thin(pts[keep], max_points or MAX_POINTS), _thin(shade[keep], max_points or MAX_POINTS)
+    rgb = colors_by_height(pts[:, 2], 0.0, H).astype(np.float32) * shade[:, None]
+    return pts.astype(np.float32), rgb.astype(np.uint8)
+
+
+SHADE_AMBIENT = 0.35  # the light a vertical surface still gets: dark, yet its height colour shows
+SHADE_WINDOW_PX = 5  # depth is smoothed over this window before normals: D435 noise is ~1 px of slope
+
+
+def surface_shade(frame: DepthFrame, roi: tuple[int, int, int, int], up_camera: np.ndarray) -> np.ndarray:
+    """(v1 - v0, u1 - u0) float32 in [SHADE_AMBIENT, 1]: how much a light along ``up_camera`` (unit,
+    camera frame) lights each pixel's surface, from the normals of the smoothed depth image; 1 where
+    the depth has no valid neighbours to tell."""
+    u0, v0, u1, v1 = roi
+    K = frame.intrinsics
+    raw = frame.depth_raw[v0:v1, u0:u1]
+    valid = (raw > 0).astype(np.float32)
+    z = raw.astype(np.float32) * np.float32(frame.depth_scale_m)
+    box = (SHADE_WINDOW_PX, SHADE_WINDOW_PX)
+    weight = cv2.blur(valid, box)
+    z = np.where(weight > 0.5, cv2.blur(z, box) / np.maximum(weight, 1e-6), 0.0).astype(np.float32)
+    u, v = np.meshgrid(np.arange(u0, u1, dtype=np.float32), np.arange(v0, v1, dtype=np.float32))
+    P = np.stack([(u - K.ppx) / K.fx * z, (v - K.ppy) / K.fy * z, z], axis=-1)
+    du, dv = np.gradient(P, axis=1), np.gradient(P, axis=0)
+    n = np.cross(du, dv)
+    norm = np.linalg.norm(n, axis=-1)
+    lit = np.abs(n @ up_camera.astype(np.float32)) / np.maximum(norm, 1e-12)
+    shade = SHADE_AMBIENT + (1.0 - SHADE_AMBIENT) * lit
+    return np.where((z > 0) & (norm > 0), shade, 1.0).astype(np.float32)
 
 
 def picker_cloud(frame: DepthFrame, config: StationConfig, max_points: int | None = None):
@@ -167,41 +210,127 @@ def side_label_band(text: str, width: int) -> np.ndarray:
     return band
 
 
-def heightmap_image(hm: HeightMap, placement=None, scale: int = 2) -> np.ndarray:
-    """(H, W, 3) uint8 image of the height map seen from above (x right, y up), proposal outlined.
+def heightmap_image(hm: HeightMap, placement=None, scale: int = 2, observed=None) -> np.ndarray:
+    """(H, W, 3) uint8 image of the height map seen from above (x right, y up), proposal drawn.
 
     As the operator sees the crate (the dashboard's default view looks from over the front wall):
     the front wall (y = 0, the operator's side; docs/conventions.md) is the bottom edge, marked by a
     "front (operator)" strip below the map, and the back wall (y = W) by a "back" strip above it.
+    The container's origin (the front-left floor corner, where x and y are measured from) is marked
+    with its x and y axes. The proposal is filled magenta with a white-and-black outline (legible on
+    every height's colour) and a thick white edge on the item's front side (``front_edge``);
+    ``observed``: a footprint seen in the container (``Footprint``), outlined in yellow beside it.
     """
     rgb = colors_by_height(hm.heights_m.ravel(), 0.0, hm.H_max_m).reshape(*hm.shape, 3)
     img = cv2.resize(np.ascontiguousarray(rgb[::-1]), None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    rows = hm.shape[0]
+
+    def pixels(xy_m) -> np.ndarray:
+        return np.round([(x / hm.resolution_m * scale, (rows - y / hm.resolution_m) * scale) for x, y in xy_m]
+                        ).astype(np.int32)
+
     if placement:
-        rows = hm.shape[0]
         from smartpack.session import placement_box_corners
 
-        px = [(x / hm.resolution_m * scale, (rows - y / hm.resolution_m) * scale) for x, y in
-              placement_box_corners(placement)]
-        cv2.polylines(img, [np.round(px).astype(np.int32)], True, (255, 0, 255), 2)
+        footprint = pixels(placement_box_corners(placement))
+        fill = img.copy()
+        cv2.fillPoly(fill, [footprint], PROPOSAL_FILL_RGB)
+        img = cv2.addWeighted(fill, 0.55, img, 0.45, 0.0)
+        cv2.polylines(img, [footprint], True, (255, 255, 255), 5, cv2.LINE_AA)
+        cv2.polylines(img, [footprint], True, (0, 0, 0), 2, cv2.LINE_AA)
+        a, b = pixels(front_edge(placement))
+        cv2.line(img, tuple(a), tuple(b), (0, 0, 0), 7, cv2.LINE_AA)
+        cv2.line(img, tuple(a), tuple(b), (255, 255, 255), 3, cv2.LINE_AA)
+    if observed is not None:
+        ring = pixels(observed.corners_xy())
+        cv2.polylines(img, [ring], True, (0, 0, 0), 5, cv2.LINE_AA)
+        cv2.polylines(img, [ring], True, OBSERVED_RGB, 2, cv2.LINE_AA)
+    _draw_origin(img)
     width = img.shape[1]
     return np.concatenate([side_label_band(BACK_TEXT, width), img, side_label_band(FRONT_TEXT, width)])
 
 
+PROPOSAL_FILL_RGB = (255, 0, 255)
+OBSERVED_RGB = (255, 220, 0)  # the observed footprint: yellow, unlike the magenta proposal
+
+
+def _draw_origin(img: np.ndarray, length_px: int = 44) -> None:
+    """The container frame's origin at the image's bottom-left corner, its x axis right, y up."""
+    h = img.shape[0]
+    o = (6, h - 6)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for colour, width in (((0, 0, 0), 5), ((255, 255, 255), 2)):  # a dark halo, then white: legible on any colour
+        cv2.arrowedLine(img, o, (o[0] + length_px, o[1]), colour, width, cv2.LINE_AA, tipLength=0.3)
+        cv2.arrowedLine(img, o, (o[0], o[1] - length_px), colour, width, cv2.LINE_AA, tipLength=0.3)
+        cv2.putText(img, "x", (o[0] + length_px + 4, o[1] - 2), font, 0.6, colour, width, cv2.LINE_AA)
+        cv2.putText(img, "y", (o[0] + 6, o[1] - length_px - 2), font, 0.6, colour, width, cv2.LINE_AA)
+
+
+def front_edge(p) -> np.ndarray:
+    """(2, 2) the ends (x, y) of the footprint's front side, container frame, metres: the ``w`` side
+    on the item's own -y, which faces the operator (the front wall) at yaw 0."""
+    from smartpack.session import placement_box_corners
+
+    corners = placement_box_corners(p)
+    return np.array([corners[0], corners[1]])
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """A rectangle on the container floor (an observed placement): centre, sides, yaw, top height.
+
+    Container frame, metres and radians; ``w_m`` along the yaw direction."""
+
+    x_m: float
+    y_m: float
+    w_m: float
+    h_m: float
+    yaw_rad: float
+    top_m: float
+
+    def corners_xy(self) -> np.ndarray:
+        """(4, 2) corners (x, y), counter-clockwise from the item's own (-w/2, -h/2)."""
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * [self.w_m / 2, self.h_m / 2]
+        return local @ np.array([[c, s], [-s, c]]) + [self.x_m, self.y_m]
+
+
+def footprint_segments(fp: Footprint) -> np.ndarray:
+    """(4, 2, 3) segments of ``fp``'s outline at its top height, for the 3D scene."""
+    corners = np.c_[fp.corners_xy(), np.full(4, fp.top_m + 0.002)]
+    return closed_polyline_segments(corners)
+
+
+PICKER_CROP_MARGIN = 0.3  # the picker image shows the object with this share of its size around it
+
+
 def picker_image(frame: DepthFrame, config: StationConfig, m: ObjectMeasurement | None, width: int = 480):
-    """(h, w, 3) uint8 image of the picker depth frame in the depth band, with the fitted rectangle."""
+    """(h, w, 3) uint8 image of the picker depth frame in the depth band, with the fitted rectangle.
+
+    Cropped to the object when one was measured (with PICKER_CROP_MARGIN around it, at the frame's
+    aspect), so it fills the panel; the whole view otherwise."""
     K = frame.intrinsics
-    scale = width / K.width
-    # Colour a downsized frame: the panel image is a quarter of the sensor's width.
-    z = cv2.resize(frame.depth_raw, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    u0, v0, u1, v1 = 0, 0, K.width, K.height
+    if m and math.isfinite(m.z_bottom_m):
+        uv = project(K, rectangle_corners_camera(m))
+        (cu, cv), (su, sv) = uv.mean(axis=0), np.ptp(uv, axis=0) * (1 + 2 * PICKER_CROP_MARGIN)
+        aspect = K.width / K.height
+        crop_w = min(max(su, sv * aspect, 160.0), K.width)
+        crop_h = crop_w / aspect
+        u0 = int(np.clip(cu - crop_w / 2, 0, K.width - crop_w))
+        v0 = int(np.clip(cv - crop_h / 2, 0, K.height - crop_h))
+        u1, v1 = u0 + int(crop_w), v0 + int(crop_h)
+    scale = width / (u1 - u0)
+    z = cv2.resize(frame.depth_raw[v0:v1, u0:u1], None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     z = z.astype(np.float32) * np.float32(frame.depth_scale_m)
     zp, dobj = config.picker.z_picker_m, config.picker.d_obj_m
     rgb = colors_by_height(z.ravel(), zp - dobj, zp).reshape(*z.shape, 3)
     rgb[(z <= 0) | (z >= zp) | (z <= zp - dobj)] = (30, 30, 30)
     if m and math.isfinite(m.z_bottom_m):
-        corners = rectangle_corners_camera(m)
-        uv = project(K, corners)
-        cv2.polylines(rgb, [np.round(uv * scale).astype(np.int32)], True, (255, 255, 255), 2)
-        cv2.drawMarker(rgb, (round(K.ppx * scale), round(K.ppy * scale)), (255, 0, 255), cv2.MARKER_CROSS, 12, 2)
+        uv = project(K, rectangle_corners_camera(m))
+        cv2.polylines(rgb, [np.round((uv - [u0, v0]) * scale).astype(np.int32)], True, (255, 255, 255), 2)
+        cv2.drawMarker(rgb, (round((K.ppx - u0) * scale), round((K.ppy - v0) * scale)), (255, 0, 255),
+                       cv2.MARKER_CROSS, 12, 2)
     return rgb
 
 

@@ -18,9 +18,12 @@ from smartpack.station import StationConfig
 
 PROPOSAL_RGB = (255, 0, 255)  # magenta: nothing else in the scene has it
 PLACED_RGB = (150, 160, 175)
+PLACED_EDGE_RGB = (40, 40, 40)
 RECT_RGB = (255, 255, 255)
+PROPOSAL_NODES = ("proposal", "proposal_edges", "proposal_front", "proposal_label", "proposal_front_label")
 CLOUD_PATHS = {"picker": "/picker/cloud", "container": "/container/cloud"}
 CLOUD_POINT_M = 0.003
+STREAM_POINT_M = 0.005  # the live view's clouds are decimated (every 2nd pixel): larger points close the gaps
 PHASE_TEXT = {
     AWAIT_ITEM: "waiting for an item",
     PLANNED: "place the item and confirm",
@@ -61,16 +64,19 @@ class StationView:
         """``planner``: the Plan panel's planner line (``planner_text``)."""
         self.server, self.config = server, config
         self.nodes: dict[str, object] = {}
+        self._heightmap = self._placement = self._observed = None  # what the height-map image shows
         gui = server.gui
         self.status_md = gui.add_markdown("**Step 0** · starting…", order=0)
         self.controls = gui.add_folder("Operator", order=1)  # callers fill it
-        with gui.add_folder("Measurement", order=2):
+        # The top view first, right under the buttons: the clearest picture of where the item goes,
+        # above the fold at 1280 x 800.
+        with gui.add_folder("Plan", order=2):
+            self.hm_img = gui.add_image(np.zeros((200, 300, 3), np.uint8), label="height map (top view)")
+            self.plan_md = gui.add_markdown("–")
+            self.planner_md = gui.add_markdown(planner or "–")
+        with gui.add_folder("Measurement", order=3):
             self.measure_md = gui.add_markdown("–")
             self.picker_img = gui.add_image(np.zeros((270, 480, 3), np.uint8), label="picker camera (depth band)")
-        with gui.add_folder("Plan", order=3):
-            self.planner_md = gui.add_markdown(planner or "–")
-            self.plan_md = gui.add_markdown("–")
-            self.hm_img = gui.add_image(np.zeros((200, 300, 3), np.uint8), label="height map (top view)")
         with gui.add_folder("History", order=4):
             self.plot = gui.add_uplot(
                 data=(np.zeros(1), np.zeros(1), np.zeros(1)),
@@ -114,6 +120,11 @@ class StationView:
         )
         s.add_label("/picker_camera/label", "picker camera", position=(0, 0.06, 0))
         s.add_label("/container_camera/label", "container camera", position=(0, 0.06, 0))
+        # The container frame, where the plan's x and y are measured from: the front-left floor corner.
+        s.add_frame("/container/origin", axes_length=0.08, axes_radius=0.004, origin_radius=0.008)
+        s.add_label("/container/origin/x", "x", position=(0.1, 0.0, 0.0))
+        s.add_label("/container/origin/y", "y", position=(0.0, 0.1, 0.0))
+        s.add_label("/container/origin/label", "origin (x 0, y 0)", position=(-0.02, -0.04, 0.0))
 
     def set_config(self, config: StationConfig) -> None:
         """A new configuration (after calibration): redraw what depends on it."""
@@ -174,39 +185,76 @@ class StationView:
                 self.nodes["heightmap"] = s.add_mesh_trimesh(
                     "/container/heightmap", trimesh.Trimesh(v, f, vertex_colors=rgba, process=False)
                 )
+        self._heightmap, self._placement = st.heightmap, st.placement
         if st.heightmap is not None:
-            self.hm_img.image = scene.heightmap_image(st.heightmap, st.placement)
+            self.hm_img.image = scene.heightmap_image(st.heightmap, st.placement, observed=self._observed)
         elif prev is not None and prev.heightmap is not None:  # the container camera was lost: its view is stale
             self._remove("heightmap")
             self.hm_img.image = np.zeros((200, 300, 3), np.uint8)
         self._draw_placed(st)
         p = st.placement
         if p:
-            pose = {"wxyz": scene.yaw_quaternion(p.yaw_rad), "position": (p.x_m, p.y_m, p.h_thres_m + p.d_m / 2)}
-            dims = (p.w_m, p.h_m, p.d_m)
-            self.nodes["proposal"] = s.add_box("/container/proposal", PROPOSAL_RGB, dims, wireframe=True, **pose)
-            self.nodes["proposal_fill"] = s.add_box(
-                "/container/proposal_fill", PROPOSAL_RGB, dims, opacity=0.25, cast_shadow=False, **pose
-            )
+            self._draw_proposal(p)
             self.plan_md.content = (
-                f"x {p.x_m * 1e3:.0f} mm · y {p.y_m * 1e3:.0f} mm · yaw {math.degrees(p.yaw_rad):.0f}°\n\n"
+                f"x {p.x_m * 1e3:.0f} mm · y {p.y_m * 1e3:.0f} mm from the origin (front-left corner) · "
+                f"yaw {math.degrees(p.yaw_rad):.0f}°\n\n"
                 f"h_thres {p.h_thres_m * 1e3:.0f} mm · cost {round(p.cost, 1) + 0.0:.1f} "  # + 0.0: no "-0.0"
                 f"· decision {p.decision_s * 1e3:.1f} ms "
                 f"({p.planner})\n\noccupancy so far {100 * st.occupancy:.1f}%"
             )
         else:
-            self._remove("proposal", "proposal_fill")
+            self._remove(*PROPOSAL_NODES)
             timed = p is not None and p.planner and math.isfinite(p.decision_s)  # the planner ran and found nothing
             self.plan_md.content = "–" if p is None else f"no placement: {p.reason}" + (
                 f"\n\ndecision {p.decision_s * 1e3:.1f} ms ({p.planner}) · occupancy {100 * st.occupancy:.1f}%"
                 if timed else "")
         if prev is None or st.history != prev.history:
             if st.history:
-                steps = np.array([h.step + 1 for h in st.history], float)
+                steps = np.array([h.step for h in st.history], float)  # as the status line numbers them
                 self.plot.data = (steps, np.array([100 * h.occupancy for h in st.history]),
                                   np.array([1e3 * h.decision_s for h in st.history]))
             else:
                 self.plot.data = (np.zeros(1), np.zeros(1), np.zeros(1))
+
+    def _draw_proposal(self, p) -> None:
+        """The proposed box: solid magenta (lit by the scene's lights) with black edges, its size on
+        a label above it and a thick white bar along its front side (``scene.front_edge``)."""
+        s = self.server.scene
+        z_mid = p.h_thres_m + p.d_m / 2
+        pose = {"wxyz": scene.yaw_quaternion(p.yaw_rad), "position": (p.x_m, p.y_m, z_mid)}
+        dims = (p.w_m, p.h_m, p.d_m)
+        self.nodes["proposal"] = s.add_box("/container/proposal", PROPOSAL_RGB, dims, opacity=0.8, cast_shadow=False,
+                                           **pose)
+        edges = scene.box_outline_segments(dims) - np.array(dims) / 2
+        self.nodes["proposal_edges"] = s.add_line_segments("/container/proposal_edges", edges, (0, 0, 0),
+                                                           thickness=0.004, **pose)
+        top = p.h_thres_m + p.d_m + 0.003
+        front = np.c_[scene.front_edge(p), np.full(2, top)][None]
+        self.nodes["proposal_front"] = s.add_line_segments("/container/proposal_front", front, (255, 255, 255),
+                                                           thickness=0.012)
+        self.nodes["proposal_label"] = s.add_label(
+            "/container/proposal_label", f"{p.w_m * 1e3:.0f} x {p.h_m * 1e3:.0f} x {p.d_m * 1e3:.0f} mm",
+            position=(p.x_m, p.y_m, top + 0.03), font_screen_scale=1.3, anchor="bottom-center")
+        self.nodes["proposal_front_label"] = s.add_label(
+            "/container/proposal_front_label", "front", position=(*front[0].mean(axis=0)[:2], top + 0.01))
+
+    def show_observed(self, footprint) -> None:
+        """An observed footprint (``scene.Footprint``, e.g. the placement check's) beside the proposal:
+        a yellow outline at its top height in the scene and on the height map; None removes it."""
+        self._observed = footprint
+        if footprint is None:
+            self._remove("observed")
+        else:
+            self.nodes["observed"] = self.server.scene.add_line_segments(
+                "/container/observed", scene.footprint_segments(footprint), scene.OBSERVED_RGB, thickness=0.006)
+        if self._heightmap is not None:
+            self.hm_img.image = scene.heightmap_image(self._heightmap, self._placement, observed=footprint)
+
+    def show_planning(self, what: str) -> None:
+        """Between a press and the next proposal: say so at once, and take the old proposal away."""
+        self.status_md.content = f"{self.status_md.content.split(chr(10))[0]}\n\n**planning…** ({what})"
+        self._remove(*PROPOSAL_NODES)
+        self.plan_md.content = "**planning…**"
 
     def stream_cloud(self, camera: str, frame) -> None:
         """The live view: ``camera``'s cloud ("picker" or "container") from ``frame``, updated in place.
@@ -219,19 +267,25 @@ class StationView:
         key = f"{camera}_cloud"
         node = self.nodes.get(key)
         if node is None:
-            self.nodes[key] = self.server.scene.add_point_cloud(CLOUD_PATHS[camera], pts, rgb, point_size=CLOUD_POINT_M)
+            self.nodes[key] = self.server.scene.add_point_cloud(CLOUD_PATHS[camera], pts, rgb,
+                                                                point_size=STREAM_POINT_M)
             return
         with self.server.atomic():
             node.points, node.colors = pts, rgb
+            if node.point_size != STREAM_POINT_M:  # a decision frame's denser cloud was drawn meanwhile
+                node.point_size = STREAM_POINT_M
 
     def _draw_placed(self, st: StationState) -> None:
         s = self.server.scene
         wanted = {f"/container/placed/{p.step}": p for p in st.placed}
         for name in [n for n in self.nodes if n.startswith("/container/placed/") and n not in wanted]:
-            self._remove(name)
+            self._remove(name, name.replace("/placed/", "/placed_edges/"))
         for name, p in wanted.items():
             if name not in self.nodes:
-                self.nodes[name] = s.add_box(
-                    name, PLACED_RGB, (p.w_m, p.h_m, p.d_m), opacity=0.55, wxyz=scene.yaw_quaternion(p.yaw_rad),
-                    position=(p.x_m, p.y_m, p.z_bottom_m + p.d_m / 2),
-                )
+                # Grey with dark edges: an item put in, not the crate's wall or floor.
+                dims = (p.w_m, p.h_m, p.d_m)
+                pose = {"wxyz": scene.yaw_quaternion(p.yaw_rad), "position": (p.x_m, p.y_m, p.z_bottom_m + p.d_m / 2)}
+                self.nodes[name] = s.add_box(name, PLACED_RGB, dims, opacity=0.55, **pose)
+                edges = name.replace("/placed/", "/placed_edges/")
+                self.nodes[edges] = s.add_line_segments(edges, scene.box_outline_segments(dims) - np.array(dims) / 2,
+                                                        PLACED_EDGE_RGB, thickness=0.003, **pose)

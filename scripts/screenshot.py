@@ -1,8 +1,9 @@
 """Screenshot of the dashboard on the simulated station after a few confirmed steps.
 
-    .venv/bin/python scripts/screenshot.py docs/img/dashboard.png [--steps 6]
+    .venv/bin/python scripts/screenshot.py docs/img/dashboard.png [--steps 6] [--size 1600x1000]
 
-Uses Debian's chromium (headless, software WebGL) through Playwright.
+The dashboard runs as ``smartpack serve`` runs it (the live view streaming); the steps are
+confirmed through it. Uses Debian's chromium (headless, software WebGL) through Playwright.
 """
 
 from __future__ import annotations
@@ -30,28 +31,28 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--port", type=int, default=8097)
+    ap.add_argument("--size", default="1600x1000", help="browser viewport, WIDTHxHEIGHT (default 1600x1000)")
     args = ap.parse_args()
+    width, height = (int(v) for v in args.size.split("x"))
     cfg = StationConfig()
     with tempfile.TemporaryDirectory() as d, SessionRecorder(d, "screenshot", cfg) as rec:
         station = Station(cfg, SimSource(cfg, rng=args.seed), rec)
-        st = station.start()
+        dash = Dashboard(station, port=args.port)
+        st = dash.start()
         for _ in range(args.steps):
             if st.phase != PLANNED:
                 break
-            st = station.confirm(st.step)
-        dash = Dashboard(station, port=args.port)
-        dash._on_state(station.state())
+            st = dash._run(station.confirm, st.step).result()
         try:
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=shutil.which("chromium"), args=ARGS)
-                page = browser.new_page(viewport={"width": 1400, "height": 860})
+                page = browser.new_page(viewport={"width": width, "height": height})
                 page.set_default_timeout(120_000)
                 page.goto(dash.url)
                 page.get_by_text(f"Step {st.step}").first.wait_for()
                 time.sleep(6)  # software WebGL: let the streamed clouds render
                 # Close viser's "software WebGL" notice so it does not cover the scene.
-                for button in page.locator(".mantine-Notification-closeButton").all():
-                    button.click()
+                page.evaluate("document.querySelectorAll('.mantine-Notification-closeButton').forEach(b => b.click())")
                 time.sleep(1)
                 page.screenshot(path=args.out)
                 browser.close()

@@ -170,3 +170,62 @@ def test_the_height_map_image_marks_the_front_at_the_front_wall():
     floor_rgb = drawn[0, 0]
     item_rows = np.flatnonzero((drawn != floor_rgb).any(axis=(1, 2)))
     assert item_rows.max() == len(drawn) - 1 and item_rows.min() == len(drawn) - 2 * round(0.1 / 0.002)
+
+
+def test_a_tall_cartons_side_is_shaded_darker_than_the_floor_and_its_top():
+    """Coloured by height alone, the side of a 95 x 95 x 260 mm carton by the front wall read as a
+    ramp of free floor; lit from above, the side is dark between the lit floor and the lit top."""
+    from smartpack.sim.world import PlacedBox
+    from smartpack.sources.sim import SimSource
+
+    cfg = StationConfig()
+    src = SimSource(cfg, rng=3)
+    src.world.add(PlacedBox(0.095, 0.095, 0.26, 0.3, 0.06, 0.0))
+    pts, rgb = scene.container_cloud(src.container_frame(), cfg)
+    unshaded = scene.colors_by_height(pts[:, 2], 0.0, cfg.container.inner_size_m[2]).astype(float).sum(axis=1)
+    light = rgb.astype(float).sum(axis=1) / np.maximum(unshaded, 1)
+    inside_x = np.abs(pts[:, 0] - 0.3) < 0.03
+    side = inside_x & (np.abs(pts[:, 1] - (0.06 + 0.0475)) < 0.004) & (pts[:, 2] > 0.05) & (pts[:, 2] < 0.2)
+    top = inside_x & (np.abs(pts[:, 1] - 0.06) < 0.03) & (pts[:, 2] > 0.25)
+    floor = (np.abs(pts[:, 0] - 0.45) < 0.05) & (np.abs(pts[:, 1] - 0.25) < 0.05) & (pts[:, 2] < 0.01)
+    assert side.sum() > 50 and top.sum() > 50 and floor.sum() > 50
+    assert np.median(light[side]) < 0.6 < 0.9 < min(np.median(light[top]), np.median(light[floor]))
+
+
+def test_the_top_view_draws_the_proposal_its_front_the_origin_and_an_observed_footprint():
+    from smartpack.domain import Placement
+
+    cfg = StationConfig()
+    hm = World(cfg.container.inner_size_m).heightmap(0.002)
+    p = Placement(x_m=0.3, y_m=0.2, yaw_rad=0.0, h_thres_m=0.0, cost=0.0, w_m=0.2, h_m=0.1, d_m=0.1)
+    plain, planned = scene.heightmap_image(hm, scale=2), scene.heightmap_image(hm, p, scale=2)
+    band = scene.SIDE_BAND_PX
+    rows = hm.shape[0] * 2
+
+    def px(x_m, y_m):  # image pixel of a container point (x right, y up)
+        return band + rows - round(y_m / 0.002 * 2), round(x_m / 0.002 * 2)
+
+    assert tuple(planned[px(0.3, 0.2)]) != tuple(plain[px(0.3, 0.2)])  # filled
+    r, c = px(0.3, 0.15)  # the front edge (y - h/2): white, with a dark halo beside it
+    assert planned[r, c].min() > 200 and planned[r + 4, c].max() < 60
+    r0, c0 = px(0.0, 0.0)  # the origin's axes at the bottom-left corner
+    assert (planned[r0 - 30:r0, c0:c0 + 10].min(axis=2) > 200).sum() > 10
+    seen = scene.Footprint(x_m=0.45, y_m=0.25, w_m=0.1, h_m=0.1, yaw_rad=0.0, top_m=0.1)
+    observed = scene.heightmap_image(hm, p, scale=2, observed=seen)
+    assert tuple(observed[px(0.4, 0.25)]) == scene.OBSERVED_RGB and tuple(planned[px(0.4, 0.25)]) != scene.OBSERVED_RGB
+    assert len(scene.footprint_segments(seen)) == 4
+
+
+def test_the_picker_image_is_cropped_to_the_object():
+    """The object was about 25 px wide in a 345 px panel image (7%); now a third of it or more."""
+    from smartpack.measure import measure_object
+    from smartpack.sources.sim import SimSource
+
+    cfg = StationConfig()
+    src = SimSource(cfg, rng=1)
+    src.present_item()
+    frame = src.picker_frame()
+    m = measure_object(frame, cfg)
+    img = scene.picker_image(frame, cfg, m)
+    lit = np.flatnonzero((img.max(axis=2) > 40).any(axis=0))  # columns the object (or its outline) covers
+    assert img.shape[1] == 480 and np.ptp(lit) > 0.3 * img.shape[1]

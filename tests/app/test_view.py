@@ -78,3 +78,24 @@ def test_the_live_view_updates_a_cloud_in_place(station_and_view):
     assert view.nodes["container_cloud"] is node
     assert len(node.points) > 10_000 and not np.array_equal(np.asarray(node.points), before)
     assert len(node.colors) == len(node.points)
+
+
+def test_a_press_says_planning_at_once_and_an_observed_footprint_shows_beside_the_proposal(station_and_view):
+    from app import scene
+
+    station, view = station_and_view
+    state = station.start()
+    view.draw(state, None)
+    assert "proposal" in view.nodes and "front" in view.nodes["proposal_front_label"].text
+    view.show_planning("capturing the container")
+    assert "planning…" in view.status_md.content and "planning…" in view.plan_md.content
+    assert "proposal" not in view.nodes
+    view.draw(state, state)  # the next state arrives: the proposal is back
+    plain = np.asarray(view.hm_img.image).copy()
+    p = state.placement
+    view.show_observed(scene.Footprint(p.x_m + 0.03, p.y_m, p.w_m, p.h_m, p.yaw_rad, p.h_thres_m + p.d_m))
+    assert "observed" in view.nodes and not np.array_equal(np.asarray(view.hm_img.image), plain)
+    view.draw(state, state)  # it stays until it is taken away
+    assert "observed" in view.nodes
+    view.show_observed(None)
+    assert "observed" not in view.nodes and np.array_equal(np.asarray(view.hm_img.image), plain)
