@@ -28,7 +28,7 @@ import tomlkit.exceptions
 
 from smartpack.domain import Item
 from smartpack.geometry import Intrinsics, check_transform, make_T
-from smartpack.planning import get_planner
+from smartpack.planner_names import check_planner_name
 
 # A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
 # pixels off the image centre (values of this order are read from real units' factory calibration).
@@ -79,8 +79,8 @@ class ContainerCameraConfig(CameraConfig):
 
 @dataclass(frozen=True)
 class PickerConfig:
-    z_picker_m: float = 1.0  # Z_picker: lowest point of the picker from the lens (ARCHITECTURE.md)
-    d_obj_m: float = 0.3  # D_obj: the deepest object the station handles (ARCHITECTURE.md)
+    z_picker_m: float = 1.0  # Z_picker: lowest point of the picker from the lens (docs/architecture.md)
+    d_obj_m: float = 0.3  # D_obj: the deepest object the station handles (docs/architecture.md)
     a_min_m2: float = 0.0004  # A_min: 20 x 20 mm, the smallest cross-section worth a contour
     # Stereo matching grows a foreground edge by 0-1 px (mean 0.5 px) into the background; the
     # measurement removes this much from every side. `smartpack calibrate picker` refines it.
@@ -89,7 +89,7 @@ class PickerConfig:
 
 @dataclass(frozen=True)
 class ContainerConfig:
-    inner_size_m: tuple[float, float, float] = (0.600, 0.400, 0.300)  # crate L x W x H (ARCHITECTURE.md)
+    inner_size_m: tuple[float, float, float] = (0.600, 0.400, 0.300)  # crate L x W x H (docs/architecture.md)
 
 
 @dataclass(frozen=True)
@@ -231,7 +231,7 @@ def _validate(cfg: StationConfig) -> None:
     if cfg.planning.de_runs > MAX_DE_RUNS:
         raise ValueError(f"station config: planning.de_runs must be at most {MAX_DE_RUNS}, got {cfg.planning.de_runs}")
     try:
-        get_planner(cfg.planning.planner)
+        check_planner_name(cfg.planning.planner)
     except ValueError as exc:
         raise ValueError(f"station config: planning.planner: {exc}") from None
 
