@@ -39,7 +39,7 @@ def planner_text(planner: str, goods: int | None, live: bool = True) -> str:
     if goods is None:
         return "planner **smart** (whether it knew the assortment was not recorded)"
     if goods:
-        return f"planner **smart**, keeping room for the most demanding of {goods} known good{'s' * (goods != 1)}"
+        return f"planner **smart**, looking ahead with {goods} known good{'s' * (goods != 1)}"
     text = "planner **smart**, blind: no assortment known"
     if live:
         text += " (`smartpack assortment ITEMS.csv --config station.toml --write` sets one; then restart)"
@@ -190,6 +190,7 @@ class StationView:
                 f"h_thres {p.h_thres_m * 1e3:.0f} mm · cost {round(p.cost, 1) + 0.0:.1f} "  # + 0.0: no "-0.0"
                 f"· decision {p.decision_s * 1e3:.1f} ms "
                 f"({p.planner})\n\noccupancy so far {100 * st.occupancy:.1f}%"
+                f"\n\ntold {'nothing' if p.knowledge == 'none' else 'the ' + p.knowledge} · {p.rollouts} rollouts"
             )
         else:
             self._remove("proposal", "proposal_fill")

@@ -5,7 +5,7 @@ each an arrival sequence of cases (sizes in mm) bound for a euro pallet (1200 x 
 container (800 x 700 mm), stacked to at most 2000 mm (the benchmark's limits). Each order is packed
 once per planner, in its recorded arrival order, with the catalog workload's margin (5 mm) and
 placement error (+-3 mm / +-3 deg) and the exact height map (a pallet is not under the station's
-container camera). ``smart`` is told the rest of the order (``pack_container(order_known=True)``,
+container camera). ``smart`` is told the rest of the order (``pack_container(knowledge="order")``,
 as ``smartpack simulate --items`` does); ``smart:blind`` is not. As everywhere in this project,
 the first case without a feasible placement closes the target, and the measure is how much of the
 order a planner gets onto it.
@@ -28,6 +28,7 @@ import numpy as np
 
 from smartpack.domain import Item
 from smartpack.planning import PLANNERS
+from smartpack.planning.knowledge import Knowledge
 from smartpack.sim.packing import pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
@@ -67,7 +68,7 @@ def run(planners: list[str], resolution_m: float, seed: int, progress: bool, pat
             t0 = time.perf_counter()
             r = pack_container(order["items"], config, planner, operator=SimulatedOperator(0.003, math.radians(3.0)),
                                sensing="ideal", rng=np.random.default_rng([seed, int(order["order"])]),
-                               seq=order["order"], order_known=variant != "blind")
+                               seq=order["order"], knowledge="order" if variant != "blind" else Knowledge())
             placed_volume = r.occupancy * size[0] * size[1] * size[2]
             row["planners"][spec] = {
                 "items_placed": r.items_placed, "share_of_order_volume": placed_volume / volume,

@@ -32,15 +32,17 @@ import math
 import platform
 import sys
 import time
+from itertools import islice
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from smartpack.items import catalog_goods, catalog_stream, cube_goods, random_cube_items
+from smartpack.items import catalog_goods, catalog_stream, cube_assortment, random_cube_items
 from smartpack.planning import PLANNERS
+from smartpack.planning.knowledge import Knowledge
 from smartpack.sim.d435 import D435Model
-from smartpack.sim.packing import FACES, TOP_RULES, pack_container, station_for
+from smartpack.sim.packing import CATALOG_ORDER_ITEMS, FACES, TOP_RULES, Analysis, pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
 
@@ -51,6 +53,7 @@ ORDERS = {  # --order: the sort key of an offline order (largest first)
     "height": lambda item: (item.d_m, item.w_m * item.h_m),
     "volume": lambda item: item.w_m * item.h_m * item.d_m,
 }
+VARIANTS = ("", "literal", "blind", "order", "penalty")  # NAME:VARIANT (--planners)
 PAPER = {"occupancy_mean": 0.632, "decision_ms_mean": 293.5, "decision_ms_max": 346.7}  # Table 2
 
 
@@ -107,7 +110,9 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         operator, sensing = SimulatedOperator(0.0, 0.0), "ideal"
     config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, resolution_m=resolution_m))
     size = config.container.inner_size_m
-    goods = catalog_goods(size) if name == "catalog" else cube_goods()  # the assortment the items come from
+    # The assortment the items come from: catalog_stream and random_cube_items draw every good equally often
+    # (random_cube_items draws each side: a box's frequency is its number of side permutations).
+    assortment = Knowledge.assortment(catalog_goods(size) if name == "catalog" else cube_assortment())
     out = {}
     for spec in planners:
         # A fresh seed tree per planner: spawning mutates a SeedSequence, so sharing one would hand
@@ -115,7 +120,8 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         streams = np.random.SeedSequence([seed, 0 if name == "catalog" else 1]).spawn(n)
         planner, _, variant = spec.partition(":")
         run_config = config
-        run_goods = () if variant == "blind" else goods  # blind: the planner is not told the assortment
+        # blind: told nothing; order: told the items still to come; else: the assortment
+        run_knowledge = {"blind": Knowledge(), "order": "order"}.get(variant, assortment)
         if variant == "literal":  # eq. (1) read literally: no wall segments
             run_config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, eq1_walls="none"))
         if variant == "penalty":  # DE with the 1,000,000 penalty alone, no constraint handling
@@ -131,14 +137,18 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
                 if order != "arrival":  # offline: the whole order sorted, every item tried, the rest set aside
                     order_items = [next(items) for _ in range(ORDER_ITEMS)]
                     items = sorted(order_items, key=ORDERS[order], reverse=True)
-                    offline = {"set_aside": SET_ASIDE["any"], "set_aside_in_a_row": ORDER_ITEMS + 1,
-                               "order_known": variant != "blind"}
-                    run_goods = ()  # told the order instead (order_known), unless blind
+                    offline = {"set_aside": SET_ASIDE["any"], "set_aside_in_a_row": ORDER_ITEMS + 1}
+                elif variant == "order":  # a finite order, as simulate --knowledge order
+                    items = list(islice(items, CATALOG_ORDER_ITEMS))
             else:
                 items = random_cube_items(200, np.random.default_rng(items_ss))
-            r = pack_container(items, run_config, planner, operator=operator, sensing=sensing, goods=run_goods,
+            told = run_knowledge
+            if offline and variant != "blind":
+                told = "order"  # offline: told the order (unless blind)
+            analysis = Analysis(**({"set_aside": SET_ASIDE[set_aside]} | offline), top_rule=top_rule, faces=faces)
+            r = pack_container(items, run_config, planner, operator=operator, sensing=sensing, knowledge=told,
                                rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model,
-                               **({"set_aside": SET_ASIDE[set_aside]} | offline), top_rule=top_rule, faces=faces)
+                               analysis=analysis)
             occ.append(r.occupancy)
             inside.append(volume_inside(r.boxes, size) / (size[0] * size[1] * size[2]))
             dec.extend(r.decision_s)
@@ -225,8 +235,10 @@ def markdown(results: dict) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--planners", default=",".join(PLANNERS),
-                        help="comma-separated; NAME:literal reads eq. (1) literally, NAME:blind is not told the "
-                             "assortment, de:penalty has no constraint handling (default: all)")
+                        help="comma-separated; NAME:literal reads eq. (1) literally, NAME:blind is told nothing, "
+                             "NAME:order the order (catalog: an order of the stream's first "
+                             f"{CATALOG_ORDER_ITEMS} items), NAME the assortment; de:penalty has no constraint "
+                             "handling (default: all)")
     parser.add_argument("--rs-planners", default=None, help="planners of the RS-like workload (default: --planners)")
     parser.add_argument("--depth-mode", default="1280x720",
                         help="container camera depth stream for rendered sensing (D435 modes: 1280x720, 848x480)")
@@ -257,11 +269,11 @@ def main(argv=None) -> int:
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     rs_planners = [p.strip() for p in (args.rs_planners or args.planners).split(",") if p.strip()]
     unknown = [p for p in planners + rs_planners
-               if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in ("", "literal", "blind", "penalty")
+               if p.partition(":")[0] not in PLANNERS or p.partition(":")[2] not in VARIANTS
                or p.partition(":")[2] == "penalty" and p.partition(":")[0] != "de"]
     if unknown:
         print(f"bench_plan: unknown planner {unknown[0]!r} (expected: {', '.join(PLANNERS)}; "
-              "variants :literal, :blind, de:penalty)", file=sys.stderr)
+              "variants :literal, :blind, :order, de:penalty)", file=sys.stderr)
         return 2
     if args.faces == "any" and args.top_rule == "paper":
         print("bench_plan: --faces any and --top-rule paper cannot be combined", file=sys.stderr)

@@ -57,6 +57,10 @@ class Placement:
     reason: str = ""
     decision_s: float = 0.0
     planner: str = ""
+    knowledge: str = "none"
+    """What the planner was told of the goods to come: "none", "assortment" or "order" (``smart``'s lookahead)."""
+    rollouts: int = 0
+    """Rollouts of sampled futures the decision ran (0: greedy)."""
 
     def __bool__(self) -> bool:
         return not self.reason

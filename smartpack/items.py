@@ -127,9 +127,10 @@ def catalog_stream(rng: np.random.Generator | int | None, container_size_m=None,
 CUBE_SIDES_M = (0.08, 0.12, 0.16, 0.20)  # the RS-like setting's box sides
 
 
-def cube_goods(sides_m=CUBE_SIDES_M) -> list[Item]:
-    """Every box ``random_cube_items`` can draw (the RS-like setting's assortment)."""
-    return [Item(max(a, b), min(a, b), c, 0.0, "box") for a in sides_m for b in sides_m if a >= b for c in sides_m]
+def cube_assortment(sides_m=CUBE_SIDES_M) -> list[Item]:
+    """``random_cube_items``' boxes with their frequencies: each box once per ordered draw of its sides."""
+    return [Item(float(max(a, b)), float(min(a, b)), float(c), 0.0, "box") for a in sides_m for b in sides_m
+            for c in sides_m]
 
 
 def random_cube_items(n: int, rng: np.random.Generator | int | None, sides_m=CUBE_SIDES_M) -> list[Item]:

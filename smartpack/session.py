@@ -21,6 +21,7 @@ from smartpack.geometry import DepthFrame
 from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import ObjectMeasurement, measure_object
 from smartpack.planning import get_planner
+from smartpack.planning.knowledge import Knowledge
 from smartpack.recording import measurement_fields, placement_fields
 from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
 from smartpack.station import StationConfig
@@ -130,6 +131,8 @@ class Station:
         # and replay plans with it): the source's when it knows it (the simulator's catalog, a
         # recorded session's), else the configured one (planning.goods_m).
         self.goods: tuple[Item, ...] = tuple(source.goods) or config.planning.goods()
+        # What smart looks ahead with: the recorded goods, else the configured order or goods_m with frequencies.
+        self.knowledge = Knowledge.assortment(source.goods) if source.goods else config.planning.knowledge()
         self._lock = threading.RLock()
         self._s = _Mutable()
         self._version = 0
@@ -381,7 +384,8 @@ class Station:
             return  # no plan without a current view of the container
         item = Item.from_measurement(m, s.item_name)
         t0 = time.perf_counter()
-        p = self._plan(s.heightmap, item, self.config.planning, rng=self._rng_seed, goods=self.goods)
+        told = self.knowledge.without([*s.placed, item])  # an order: the items not yet placed
+        p = self._plan(s.heightmap, item, self.config.planning, rng=self._rng_seed, goods=told)
         p = replace(p, decision_s=time.perf_counter() - t0)
         s.placement = p
         self._log("plan", step=s.step, container_frame=s.container_index, seed=self._rng_seed,

@@ -107,13 +107,32 @@ class PlanningConfig:
     # "penalty": 1,000,000 for every infeasible candidate and nothing else (docs/planning.md). Added
     # after the first release.
     de_constraint: str = "lampinen"
-    # The station's assortment, (w, h, d) of each good as held (metres): smart keeps room for its
-    # most demanding goods (docs/planning.md). Empty: not known. Added after the first release.
-    goods_m: tuple[tuple[float, float, float], ...] = ()
+    # The station's assortment: [w, h, d] of each good as held (metres), optionally with its arrival
+    # frequency as a fourth number, [w, h, d, frequency] (any positive scale; missing: 1). smart looks
+    # ahead by sampling goods from it (docs/planning.md, "Lookahead"). Empty: not known. Added after
+    # the first release; frequencies later still (older files list three numbers per good).
+    goods_m: tuple[tuple[float, ...], ...] = ()
+    # The order being packed, where one is given: [w, h, d] of each of its items (metres, as held).
+    # When set it is what smart looks ahead with (the items not yet placed), instead of goods_m.
+    # Added after the first release.
+    order_m: tuple[tuple[float, ...], ...] = ()
+    # Sampled futures per candidate position when smart looks ahead (docs/planning.md, "Lookahead");
+    # 0: greedy even when goods are known. Added after the first release.
+    rollouts: int = 8
 
     def goods(self) -> tuple[Item, ...]:
         """``goods_m`` as planner items (``w_m`` the longer footprint side, as measured items have it)."""
-        return tuple(Item(max(w, h), min(w, h), d) for w, h, d in self.goods_m)
+        return tuple(Item(max(g[0], g[1]), min(g[0], g[1]), g[2]) for g in self.goods_m)
+
+    def knowledge(self):
+        """What the station knows of the goods to come (a ``smartpack.planning.knowledge.Knowledge``):
+        the order (``order_m``) where given, else the assortment with its frequencies (``goods_m``),
+        else nothing."""
+        from smartpack.planning.knowledge import Knowledge  # the configuration does not import the planners
+
+        if self.order_m:
+            return Knowledge.order([Item(max(w, h), min(w, h), d) for w, h, d in self.order_m])
+        return Knowledge.assortment(self.goods(), [g[3] if len(g) > 3 else 1.0 for g in self.goods_m])
 
 
 @dataclass(frozen=True)
@@ -143,7 +162,7 @@ class StationConfig:
 # and the default applies. For goods_m that is the old behaviour (no goods known); for
 # de_constraint it is not (files of its day meant "penalty"): de sessions recorded before it
 # replay with differences, as smart's do since the support tolerance changed (docs/recordings.md).
-_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint"}
+_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint", "planning.order_m", "planning.rollouts"}
 
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {
@@ -158,6 +177,7 @@ MAX_CONTAINER_SIDE_M = 2.0  # beyond any packing-station container (a Euro palle
 MAX_IMAGE_SIDE_PX = 4096  # beyond any RealSense depth stream (the D435's largest is 1280 x 720)
 EDGE_BIAS_RANGE_PX = (-1.0, 3.0)  # stereo edge fattening is 0-1 px; beyond: something else (calibration's range)
 MAX_DE_RUNS = 100  # the paper runs DE 3 times; each run takes about 0.1 s
+MAX_ROLLOUTS = 1000  # rollouts per candidate; each takes a few ms (docs/planning.md, "Lookahead")
 
 
 def _is_size(v: Any) -> bool:
@@ -172,10 +192,12 @@ def _validate(cfg: StationConfig) -> None:
                 walk(value, key + ".")
                 continue
             values = value if isinstance(value, tuple) else (value,)
-            if f.name == "goods_m":
+            if f.name in ("goods_m", "order_m"):
+                lengths = (3, 4) if f.name == "goods_m" else (3,)
+                what = "[w, h, d] or [w, h, d, frequency]" if f.name == "goods_m" else "[w, h, d]"
                 for n, good in enumerate(value):
-                    if len(good) != 3 or not all(_is_size(v) for v in good):
-                        raise ValueError(f"station config: {key}[{n}] must be three positive sizes, got {list(good)}")
+                    if len(good) not in lengths or not all(_is_size(v) for v in good):
+                        raise ValueError(f"station config: {key}[{n}] must be {what}, positive, got {list(good)}")
             if not all(math.isfinite(v) for v in _numbers(values)):
                 raise ValueError(f"station config: {key} must be finite, got {value!r}")
             if f.name in _POSITIVE and not all(isinstance(v, int | float) and v > 0 for v in values):
@@ -228,6 +250,8 @@ def _validate(cfg: StationConfig) -> None:
     lo, hi = EDGE_BIAS_RANGE_PX
     if not lo <= p.edge_bias_px <= hi:
         raise ValueError(f"station config: picker.edge_bias_px must be {lo:g} to {hi:g}, got {p.edge_bias_px}")
+    if not 0 <= cfg.planning.rollouts <= MAX_ROLLOUTS:
+        raise ValueError(f"station config: planning.rollouts must be 0-{MAX_ROLLOUTS}, got {cfg.planning.rollouts}")
     if cfg.planning.de_runs > MAX_DE_RUNS:
         raise ValueError(f"station config: planning.de_runs must be at most {MAX_DE_RUNS}, got {cfg.planning.de_runs}")
     try:

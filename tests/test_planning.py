@@ -11,8 +11,11 @@ import pytest
 from smartpack.domain import Item
 from smartpack.heightmap import HeightMap
 from smartpack.planning import PLANNERS, get_planner
-from smartpack.planning.cost import footprint_cells, segments, window_max
-from smartpack.planning.smart import plan_smart
+from smartpack.planning.cost import footprint_cells, orientations, segments, window_max
+from smartpack.planning.knowledge import Knowledge
+from smartpack.planning.lookahead import CoarseMap, LookaheadParams, _BasePlanner
+from smartpack.planning.smart import SmartParams, plan_smart, ranked_positions
+from smartpack.planning.support import inner_offsets, padded_heights, rests_stably
 from smartpack.station import PlanningConfig
 
 CRATE = (0.6, 0.4, 0.3)
@@ -179,78 +182,123 @@ def test_smart_starts_in_the_corner_on_the_floor():
     assert p.x_m - sx / 2 == pytest.approx(0.005) and p.y_m - sy / 2 == pytest.approx(0.005)
 
 
-def test_smart_keeps_the_last_floor_spot_for_a_tall_good():
-    # A flat layer 100 mm high covers the crate but for a 100 x 100 mm hole in the corner. A short
-    # item fits the hole best (lowest top). A 250 mm tall good fits nowhere else: told the
-    # assortment, smart puts the short item on the layer and leaves the hole.
+def _hole_scene():
+    """A flat layer 100 mm high covers the crate but for a 100 x 100 mm hole in the corner."""
     h = flat(0.10)
     h[cells(0, 0.10), cells(0, 0.10)] = 0.0
-    hm, short = HeightMap(h, R, CRATE), Item(0.09, 0.09, 0.06)  # the tall one would not fit on it
+    return HeightMap(h, R, CRATE)
+
+
+def test_told_the_order_smart_leaves_the_last_floor_spot_for_a_tall_good():
+    # A short item fits the hole best (lowest top); a 250 mm tall good fits nowhere else. Told
+    # nothing, smart fills the hole; told that the tall one is still to come, the rollouts find that
+    # it fits only if the hole stays free, and the short item goes on the layer.
+    hm, short = _hole_scene(), Item(0.09, 0.09, 0.06)
     tall = Item(0.09, 0.09, 0.25, name="tall bottle")
     blind = plan_smart(hm, short, PlanningConfig())
-    told = plan_smart(hm, short, PlanningConfig(), goods=[short, tall])
+    told = plan_smart(hm, short, PlanningConfig(), goods=Knowledge.order([tall]), rng=0)
     assert blind and blind.h_thres_m == 0.0 and blind.x_m < 0.1 and blind.y_m < 0.1
+    assert blind.knowledge == "none" and blind.rollouts == 0
     assert told and told.h_thres_m == pytest.approx(0.10)
-    assert plan_smart(hm, tall, PlanningConfig(), goods=[short, tall]).h_thres_m == 0.0  # and the tall one goes there
+    assert told.knowledge == "order" and told.rollouts == PlanningConfig().rollouts * LookaheadParams().candidates
+    assert plan_smart(hm, tall, PlanningConfig(), goods=Knowledge.order([short])).h_thres_m == 0.0
+    # Told an assortment that holds it, too.
+    assortment = Knowledge.assortment([short, tall], [3.0, 1.0])
+    assert plan_smart(hm, short, PlanningConfig(), goods=assortment, rng=0).h_thres_m == pytest.approx(0.10)
 
 
-def test_room_taken_counts_the_overlapped_windows_where_a_good_no_longer_fits():
-    """``_room_taken`` (integral images) against a plain count over every window of the goods."""
-    from smartpack.planning.cost import footprints, orientations
-    from smartpack.planning.smart import _room_for, _room_taken
-
-    rng = np.random.default_rng(4)
-    size = (0.1, 0.08, 0.1)
-    for _ in range(10):
-        hm = HeightMap(_random_blocks(rng, (40, 50)), 0.002, size)
-        goods = [Item(0.03, 0.02, 0.06), Item(0.02, 0.02, 0.045)]
-        room = _room_for(hm, goods, 0.002, "axis", 2)
-        o = orientations(hm, Item(0.024, 0.018, 0.02), 0.002, "axis")[1]
-        ii, jj = (a.ravel() for a in np.mgrid[: o.M.shape[0], : o.M.shape[1]])
-        top = o.M[ii, jj] + 0.02
-        taken = _room_taken(room, ii, jj, o.kx, o.ky, top, size[2])
-        expected = np.zeros(len(ii))
-        entries = [(g, kx, ky) for g in goods for _, _, _, kx, ky in footprints(g, 0.002, 0.002, "axis")]
-        assert len(entries) == len(room) == 3
-        for g, kx, ky in entries:
-            fits = window_max(hm.heights_m, kx, ky) + g.d_m <= size[2] + 1e-9
-            p, q = np.nonzero(fits)
-            for n in range(len(ii)):
-                over = (p < ii[n] + o.ky) & (p + ky > ii[n]) & (q < jj[n] + o.kx) & (q + kx > jj[n])
-                expected[n] += over.sum() / len(p) if top[n] + g.d_m > size[2] + 1e-9 else 0.0
-        assert np.allclose(taken, expected / len(entries))
-        assert (taken > 0).any() and (taken == 0).any()
+def _same(p, q) -> bool:
+    return (p.x_m, p.y_m, p.yaw_rad, p.h_thres_m, p.cost) == (q.x_m, q.y_m, q.yaw_rad, q.h_thres_m, q.cost)
 
 
-def test_demanding_goods_are_the_tallest_and_the_largest_footprints():
-    from smartpack.planning.smart import demanding_goods
-
-    goods = [Item(0.1, 0.1, 0.05, name="small"), Item(0.08, 0.08, 0.26, name="bottle"),
-             Item(0.09, 0.09, 0.26, name="carton"), Item(0.3, 0.2, 0.06, name="tray"),
-             Item(0.3, 0.2, 0.06, name="same tray"), Item(0.25, 0.2, 0.04, name="bag")]
-    assert [g.name for g in demanding_goods(goods, 2)] == ["carton", "bottle", "tray", "bag"]
-    assert [g.name for g in demanding_goods(goods, 1)] == ["carton", "tray"]
-    assert demanding_goods([], 2) == []
-    # A good that does not fit hands its place to the next one in its ranking.
-    no_carton = demanding_goods(goods, 1, fits=lambda g: g.name != "carton")
-    assert [g.name for g in no_carton] == ["bottle", "tray"]
-    # fits (an image pass each in the planner) is asked only until enough goods of a ranking fit.
-    asked = []
-    demanding_goods(goods, 1, fits=lambda g: asked.append(g.name) or g.name != "carton")
-    assert asked == ["carton", "bottle", "tray"]
+@pytest.mark.parametrize("seed", range(6))
+def test_told_nothing_the_lookahead_is_the_greedy_planner(seed):
+    hm = HeightMap(random_scene(seed), R, CRATE)
+    item = Item(0.15, 0.1, 0.08)
+    greedy = ranked_positions(hm, item, PlanningConfig(), SmartParams())[0]
+    for goods in ((), [], Knowledge(), Knowledge.order([])):
+        p = plan_smart(hm, item, PlanningConfig(), goods=goods, rng=seed)
+        assert (p.x_m, p.y_m, p.yaw_rad, p.h_thres_m) == (greedy.x_m, greedy.y_m, greedy.yaw_rad, greedy.rest_m)
+        assert p.knowledge == "none" and p.rollouts == 0
+    told = Knowledge.assortment([Item(0.2, 0.1, 0.1), Item(0.08, 0.08, 0.2)])
+    no_rollouts = dataclasses.replace(PlanningConfig(), rollouts=0)
+    assert _same(plan_smart(hm, item, no_rollouts, goods=told), plan_smart(hm, item, PlanningConfig()))
 
 
-def test_room_is_kept_for_the_tallest_good_that_still_fits():
-    """On a floor covered 40 mm deep, a 270 mm good no longer fits a 300 mm crate: the room term
-    counts the windows of the next tallest, which still does (and the largest footprint's)."""
-    from smartpack.planning.smart import _room_for
+@pytest.mark.parametrize("seed", range(8))
+def test_rollouts_propose_only_feasible_stable_positions_and_repeat_per_rng(seed):
+    hm = HeightMap(random_scene(seed), R, CRATE)
+    rng = np.random.default_rng(seed)
+    goods = [Item(*sorted(rng.uniform(0.04, 0.25, 2), reverse=True), rng.uniform(0.02, 0.25)) for _ in range(5)]
+    knowledge = Knowledge.order(goods) if seed % 2 else Knowledge.assortment(goods)
+    item, config, P = goods[0], PlanningConfig(), SmartParams()
+    p = plan_smart(hm, item, config, goods=knowledge, rng=seed)
+    ranked = ranked_positions(hm, item, config, P)
+    assert bool(p) == bool(ranked)
+    if not p:
+        return
+    # The chosen position is one the greedy ranked as stable; clear of everything, under H_max.
+    assert any((q.x_m, q.y_m, q.yaw_rad, q.rest_m) == (p.x_m, p.y_m, p.yaw_rad, p.h_thres_m) for q in ranked)
+    ys, xs = grown_window(hm, p, config.margin_m)
+    assert hm.heights_m[ys, xs].max() <= p.h_thres_m + 1e-6
+    assert p.h_thres_m + item.d_m <= CRATE[2] + 1e-9
+    o = next(o for o in orientations(hm, item, config.margin_m, config.yaws) if o.yaw_rad == p.yaw_rad)
+    xs_c, ys_c = o.centres(hm, config.margin_m)
+    i, j = int(np.argmin(np.abs(ys_c - p.y_m))), int(np.argmin(np.abs(xs_c - p.x_m)))
+    mx, my = inner_offsets(o, config.margin_m, R)
+    assert rests_stably(padded_heights(hm.heights_m), o, i, j, p.h_thres_m, mx, my, P.support, R)[0]
+    assert _same(p, plan_smart(hm, item, config, goods=knowledge, rng=seed))  # deterministic per rng
+    assert _same(p, plan_smart(hm, item, config, goods=knowledge, rng=np.random.default_rng(seed)))
 
-    size = (0.1, 0.08, 0.3)
-    heights = np.full((40, 50), 0.04, np.float32)
-    goods = [Item(0.02, 0.02, 0.27, name="too tall"), Item(0.03, 0.02, 0.25, name="fits"),
-             Item(0.04, 0.03, 0.05, name="flat")]
-    room = _room_for(HeightMap(heights, 0.002, size), goods, 0.0, "axis", 1)
-    assert sorted((g.kx, g.ky, g.d_m) for g in room) == [(10, 15, 0.25), (15, 10, 0.25), (15, 20, 0.05), (20, 15, 0.05)]
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_rollouts_base_planner_places_only_where_a_good_fits_and_is_supported(seed):
+    """On a coarse map each placement rests on the highest cell under it, under H_max; a good that
+    fits nowhere is refused and changes nothing."""
+    hm = HeightMap(random_scene(seed), R, CRATE)
+    P = LookaheadParams()
+    cm = CoarseMap(hm, P.cell_m)
+    f = int(round(P.cell_m / R))
+    assert cm.heights.shape == (hm.shape[0] // f, hm.shape[1] // f)
+    assert cm.heights[1, 2] == hm.heights_m[f : 2 * f, 2 * f : 3 * f].max()  # conservative: the highest fine cell
+    base = _BasePlanner(cm, 0.005, "axis", P)
+    rng = np.random.default_rng(seed)
+    h = cm.heights.copy()
+    placed = 0
+    for _ in range(15):
+        good = Item(*sorted(rng.uniform(0.03, 0.2, 2), reverse=True), rng.uniform(0.02, 0.2))
+        before = h.copy()
+        if not base.place(h, good):
+            np.testing.assert_array_equal(h, before)
+            continue
+        placed += 1
+        raised = h != before
+        rows, cols = np.nonzero(raised)
+        top = float(h[raised].max())
+        assert top <= CRATE[2] + 1e-6
+        under = before[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1]
+        assert top == pytest.approx(float(under.max()) + good.d_m, abs=1e-6)  # rests on the highest cell under it
+        assert np.all(h[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1] == np.float32(top))
+    assert placed > 0
+
+
+def test_knowledge_samples_the_rest_of_an_order_or_goods_by_frequency():
+    a, b, c = Item(0.1, 0.1, 0.1, name="a"), Item(0.2, 0.1, 0.1, name="b"), Item(0.3, 0.1, 0.1, name="c")
+    order = Knowledge.order([a, b, b, c])
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        assert sorted(g.name for g in order.sample(rng, 10)) == ["a", "b", "b", "c"]
+    assert len(order.sample(rng, 2)) == 2
+    counted = Knowledge.assortment([a, b, b, b])  # an items file's goods with their counts
+    assert [g.name for g in counted.goods] == ["a", "b"] and counted.weights == (1.0, 3.0)
+    draws = [g.name for g in counted.sample(np.random.default_rng(1), 4000)]
+    assert draws.count("b") / len(draws) == pytest.approx(0.75, abs=0.03)
+    assert not Knowledge() and not Knowledge.order([]) and not Knowledge.of(())
+    assert Knowledge.of([a, a]).weights == (2.0,)
+    with pytest.raises(ValueError, match="knowledge must be one of"):
+        Knowledge("everything")
+    with pytest.raises(ValueError, match="weights"):
+        Knowledge.assortment([a, b], [1.0, -1.0])
 
 
 def test_de_finds_a_rare_feasible_spot_that_the_penalty_alone_misses():

@@ -145,7 +145,7 @@ def test_the_configured_assortment_is_planned_with_when_the_source_knows_none(tm
     told_planner = []
 
     def noting(hm, item, config, rng=None, goods=()):
-        told_planner.append([(g.w_m, g.h_m, g.d_m) for g in goods])
+        told_planner.append([(g.w_m, g.h_m, g.d_m) for g in goods.goods])
         return plan_smart(hm, item, config, rng=rng, goods=goods)
 
     monkeypatch.setitem(PLANNERS, "noting", noting)

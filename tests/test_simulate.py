@@ -13,9 +13,10 @@ from smartpack.cli import main
 from smartpack.domain import Item
 from smartpack.items import catalog_goods, catalog_stream, load_catalog, random_cube_items, read_items_csv
 from smartpack.planning import PLANNERS
+from smartpack.planning.knowledge import Knowledge
 from smartpack.planning.support import SupportRule
 from smartpack.sim.d435 import D435Model
-from smartpack.sim.packing import SET_ASIDE_IN_A_ROW, on_each_face, pack_container, station_for
+from smartpack.sim.packing import SET_ASIDE_IN_A_ROW, Analysis, on_each_face, pack_container, station_for
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World, footprints_overlap
 
 CRATE = (0.6, 0.4, 0.3)
@@ -72,7 +73,7 @@ def test_packing_is_physical_for_every_planner(name, error):
     op = SimulatedOperator(0.003, math.radians(3)) if error else SimulatedOperator(0.0, 0.0)
     items = catalog_stream(np.random.default_rng(3), CRATE)
     r = pack_container(items, config, name, operator=op, sensing="ideal", rng=1, max_items=60,
-                       goods=catalog_goods(CRATE))
+                       knowledge=Knowledge.assortment(catalog_goods(CRATE)))
     assert r.items_placed >= 5
     assert_physical(r.boxes, CRATE)
     L, W, H = CRATE
@@ -109,16 +110,17 @@ def test_set_aside_goes_on_past_an_item_that_does_not_fit_for_analysis_only():
     items = [Item(0.2, 0.2, 0.2)] * 4 + [Item(0.2, 0.2, 0.4)] + [Item(0.2, 0.2, 0.2)] * 20
     closed = pack_container(items, config, "smart", sensing="ideal")
     assert closed.items_placed == 4 and closed.set_aside == 0 and "item 5" in closed.closed_reason
-    tall = pack_container(items, config, "smart", sensing="ideal", set_aside=lambda item: item.d_m > 0.3)
+    tall = pack_container(items, config, "smart", sensing="ideal",
+                          analysis=Analysis(set_aside=lambda item: item.d_m > 0.3))
     assert tall.items_placed == 8 and tall.set_aside == 1 and "item 10" in tall.closed_reason
-    every = pack_container(items, config, "smart", sensing="ideal", set_aside=lambda item: True)
+    every = pack_container(items, config, "smart", sensing="ideal", analysis=Analysis(set_aside=lambda item: True))
     assert every.items_placed == 8 and every.set_aside == 1 + (SET_ASIDE_IN_A_ROW - 1)  # the tall one, then 9
     assert f"item {5 + 4 + SET_ASIDE_IN_A_ROW}" in every.closed_reason
     assert every.occupancy == pytest.approx(1.0)
 
 
 def test_an_order_tells_the_planner_the_items_still_to_come(monkeypatch):
-    """``order_known`` (``simulate --items``): each item is planned knowing the rest of the order,
+    """``knowledge="order"`` (``simulate --items``): each item is planned knowing the rest of the order,
     not the items already packed, nor nothing. A planner that notes what it is told, then plans as smart."""
     from smartpack.planning import PLANNERS
     from smartpack.planning.smart import plan_smart
@@ -126,7 +128,7 @@ def test_an_order_tells_the_planner_the_items_still_to_come(monkeypatch):
     told = []
 
     def noting(hm, item, config, rng=None, goods=()):
-        told.append([g.name for g in goods])
+        told.append((goods.kind, [g.name for g in goods.goods]))
         return plan_smart(hm, item, config, rng=rng, goods=goods)
 
     monkeypatch.setitem(PLANNERS, "noting", noting)
@@ -134,15 +136,15 @@ def test_an_order_tells_the_planner_the_items_still_to_come(monkeypatch):
     cfg = station_for(station_for_default(), crate)
     by_name = {g.name: g for g in catalog_goods(crate)}
     names = ["eggs carton 6", "yoghurt cup 150 g", "pudding cup 2-pack", "milk carton 1 L", "triangle kimbap"]
-    r = pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", order_known=True)
+    r = pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", knowledge="order")
     assert r.items_placed == len(told) == 5
-    assert told == [names[k + 1 :] for k in range(5)]
+    assert told == [("order", names[k + 1 :]) if k < 4 else ("none", []) for k in range(5)]
     told.clear()
-    pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", goods=[by_name["tofu 300 g"]])
-    assert told == [["tofu 300 g"]] * 5  # an assortment, not an order: the same every time
-    with pytest.raises(ValueError, match="goods must be empty"):
-        pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", order_known=True,
-                       goods=[by_name["tofu 300 g"]])
+    tofu = Knowledge.assortment([by_name["tofu 300 g"]])
+    pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", knowledge=tofu)
+    assert told == [("assortment", ["tofu 300 g"])] * 5  # an assortment, not an order: the same every time
+    with pytest.raises(ValueError, match="knowledge must be"):
+        pack_container([by_name[n] for n in names], cfg, "noting", sensing="ideal", knowledge="orders")
 
 
 @pytest.mark.parametrize("name", ["smart", "de", "dbl"])
@@ -152,11 +154,11 @@ def test_the_papers_top_rule_lets_items_stick_out_until_one_rests_at_h_max(name)
     items = [Item(0.2, 0.2, 0.12, name="sticks out"), Item(0.1, 0.1, 0.05, name="on top")]
     as_specified = pack_container(items, cfg, name, sensing="ideal", rng=0)
     assert as_specified.items_placed == 0 and "sticks out" in as_specified.closed_reason
-    paper = pack_container(items, cfg, name, sensing="ideal", rng=0, top_rule="paper")
+    paper = pack_container(items, cfg, name, sensing="ideal", rng=0, analysis=Analysis(top_rule="paper"))
     assert paper.items_placed == 1 and "on top" in paper.closed_reason  # it would rest at 120 mm >= H_max
     assert paper.occupancy == pytest.approx(1.2)  # the whole volume counts
     with pytest.raises(ValueError, match="top_rule"):
-        pack_container(items, cfg, name, sensing="ideal", top_rule="lid")
+        Analysis(top_rule="lid")
 
 
 def test_each_face_is_listed_once_held_first():
@@ -173,14 +175,14 @@ def test_on_any_face_a_bottle_too_tall_to_stand_is_laid_down_for_analysis_only(n
     items = [Item(0.08, 0.08, 0.25, name="bottle")]
     held = pack_container(items, cfg, name, sensing="ideal", rng=0)
     assert held.items_placed == 0 and "bottle" in held.closed_reason
-    laid = pack_container(items, cfg, name, sensing="ideal", rng=0, faces="any")
+    laid = pack_container(items, cfg, name, sensing="ideal", rng=0, analysis=Analysis(faces="any"))
     assert laid.items_placed == 1
     box = laid.boxes[0]
     assert box.sz_m == pytest.approx(0.08) and sorted((box.sx_m, box.sy_m)) == pytest.approx([0.08, 0.25])
     with pytest.raises(ValueError, match="faces"):
-        pack_container(items, cfg, name, sensing="ideal", faces="upside down")
+        Analysis(faces="upside down")
     with pytest.raises(ValueError, match="cannot be combined"):
-        pack_container(items, cfg, name, sensing="ideal", faces="any", top_rule="paper")
+        Analysis(faces="any", top_rule="paper")
 
 
 def test_an_artefact_free_camera_sees_the_empty_crate_flat():

@@ -45,9 +45,13 @@ def test_defaults_match_the_paper_and_architecture():
         ("resolution_m = 0.002", "resolution_m = 0.01", "planning.resolution_m must be 0.001-0.005"),
         ("z_picker_m = 1.0", "z_picker_m = true", "picker.z_picker_m must be a number"),
         ("[picker]", "[picker", "not valid TOML"),
-        ("goods_m = []", "goods_m = [[0.07, 0.07]]", r"planning.goods_m\[0\] must have 3 elements"),
-        ("goods_m = []", "goods_m = [[0.07, 0.0, 0.2]]", r"planning.goods_m\[0\] must be three positive sizes"),
-        ("goods_m = []", "goods_m = [[0.07, nan, 0.2]]", r"planning.goods_m\[0\] must be three positive sizes"),
+        ("goods_m = []", "goods_m = [[0.07, 0.07]]", r"planning.goods_m\[0\] must be \[w, h, d\] or \[w, h, d, freq"),
+        ("goods_m = []", "goods_m = [[0.07, 0.0, 0.2]]", r"planning.goods_m\[0\] must be .*positive"),
+        ("goods_m = []", "goods_m = [[0.07, nan, 0.2]]", r"planning.goods_m\[0\] must be .*positive"),
+        ("goods_m = []", "goods_m = [[0.07, 0.07, 0.2, 0]]", r"planning.goods_m\[0\] must be .*positive"),
+        ("order_m = []", "order_m = [[0.07, 0.07, 0.2, 1]]", r"planning.order_m\[0\] must be \[w, h, d\], positive"),
+        ("rollouts = 8", "rollouts = -1", r"planning.rollouts must be 0-1000"),
+        ("rollouts = 8", "rollouts = 1.5", r"planning.rollouts must be an integer"),
         ("goods_m = []", "goods_m = 0.07", "planning.goods_m must be an array"),
         # Values that loaded before and then crashed, hung or exhausted memory (tracebacks, an
         # endless record loop, the OOM killer at 24 GB).
@@ -86,12 +90,25 @@ def test_a_min_is_below_what_the_picker_camera_can_see():
 def test_a_file_written_before_an_added_key_loads_with_its_default():
     """Recordings keep the station.toml of their day: keys added later may be missing."""
     old = DEFAULT_TOML.replace("goods_m = []\n", "").replace('de_constraint = "lampinen"\n', "")
-    assert old.count("\n") == DEFAULT_TOML.count("\n") - 2
+    old = old.replace("order_m = []\n", "").replace("rollouts = 8\n", "")
+    assert old.count("\n") == DEFAULT_TOML.count("\n") - 4
     assert loads_config(old) == StationConfig()
     told = DEFAULT_TOML.replace("goods_m = []", "goods_m = [[0.071, 0.071, 0.235], [0.3, 0.22, 0.06]]")
     goods = loads_config(told.replace("[0.3, 0.22, 0.06]", "[0.22, 0.3, 0.06]")).planning.goods()
     # w is the longer footprint side, as in measured items.
     assert [(g.w_m, g.h_m, g.d_m) for g in goods] == [(0.071, 0.071, 0.235), (0.3, 0.22, 0.06)]
+    assert loads_config(told).planning.knowledge().weights == (1.0, 1.0)  # three numbers a good: equally often
+
+
+def test_the_station_knows_the_order_or_the_goods_with_their_frequencies():
+    told = DEFAULT_TOML.replace("goods_m = []", "goods_m = [[0.071, 0.071, 0.235, 3], [0.3, 0.22, 0.06]]")
+    k = loads_config(told).planning.knowledge()
+    assert k.kind == "assortment" and k.weights == (3.0, 1.0)
+    assert [(g.w_m, g.h_m, g.d_m) for g in k.goods] == [(0.071, 0.071, 0.235), (0.3, 0.22, 0.06)]
+    order = loads_config(told.replace("order_m = []", "order_m = [[0.2, 0.3, 0.05], [0.1, 0.1, 0.1]]")).planning
+    k = order.knowledge()
+    assert k.kind == "order" and [(g.w_m, g.h_m, g.d_m) for g in k.goods] == [(0.3, 0.2, 0.05), (0.1, 0.1, 0.1)]
+    assert not StationConfig().planning.knowledge() and StationConfig().planning.rollouts == 8
 
 
 def test_bad_transform_is_refused():

@@ -5,15 +5,25 @@ from __future__ import annotations
 import json
 import math
 import sys
+from itertools import islice
 
 import numpy as np
 
 from smartpack.cli import CliError
 from smartpack.items import catalog_goods, catalog_stream, fits_container, load_catalog, read_items_csv
 from smartpack.planning import PLANNERS
-from smartpack.sim.packing import SENSING, pack_container, station_for, summarise
+from smartpack.planning.knowledge import KNOWLEDGE, Knowledge
+from smartpack.sim.packing import (
+    CATALOG_ORDER_ITEMS,
+    SENSING,
+    TOP_RULES,
+    Analysis,
+    pack_container,
+    station_for,
+    summarise,
+)
 from smartpack.sim.world import SimulatedOperator
-from smartpack.station import load_config
+from smartpack.station import MAX_ROLLOUTS, load_config
 
 
 def register(subparsers) -> None:
@@ -38,6 +48,17 @@ def register(subparsers) -> None:
     add("--sensing", metavar="rendered|ideal", default="rendered",
         help="rendered: D435-simulated container frames (default); ideal: the exact height map")
     add("--resolution-mm", metavar="R", default=None, help="height-map cell in mm, 1-5 (default: the config's, 2)")
+    add("--knowledge", metavar="order|assortment|none", default=None,
+        help="what the planner is told of the goods to come: order (the container's items still to come, not "
+             f"their order; for catalog runs an order of the first {CATALOG_ORDER_ITEMS} items of each container's "
+             "stream), assortment (the goods with their counts in --items, or the catalog), none "
+             "(default: order with --items, assortment for catalog runs)")
+    add("--top-rule", metavar="item|paper", default="item",
+        help="item: every item's top stays under H_max (default); paper: the paper's section 5.2 rule, an item "
+             "may stick out of the top while it rests below H_max (analysis)")
+    add("--rollouts", metavar="N", default=None,
+        help="sampled futures per candidate position when smart looks ahead (default: the config's, "
+             "planning.rollouts; 0: greedy)")
     p.add_argument("--config", metavar="station.toml", default=None, help="station configuration (default: built-in)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -85,7 +106,19 @@ def run(args) -> int:
     error_m = _number(args.error_mm, "--error-mm") / 1000.0
     error_rad = math.radians(_number(args.error_deg, "--error-deg"))
     seed = _integer(args.seed, "--seed", 0)
+    knowledge = args.knowledge or ("order" if args.items else "assortment")
+    if knowledge not in KNOWLEDGE:
+        raise CliError(f"--knowledge expects one of {', '.join(KNOWLEDGE)}, got {args.knowledge!r}")
+    if args.top_rule not in TOP_RULES:
+        raise CliError(f"--top-rule expects one of {', '.join(TOP_RULES)}, got {args.top_rule!r}")
     config = station_for(config, size, margin)
+    if args.rollouts is not None:
+        import dataclasses
+
+        rollouts = _integer(args.rollouts, "--rollouts", 0)
+        if rollouts > MAX_ROLLOUTS:
+            raise CliError(f"--rollouts expects at most {MAX_ROLLOUTS}, got {args.rollouts!r}")
+        config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, rollouts=rollouts))
     if args.resolution_mm is not None:
         import dataclasses
 
@@ -107,19 +140,25 @@ def run(args) -> int:
         if not any(fits_container(w, h, d, size) for _, w, h, d in load_catalog()):
             raise CliError("no catalog item fits the container")
         containers, seqs = None, list(range(n))
-    catalog = catalog_goods(size)
+    if containers is not None:  # the file's goods with their counts
+        assortment = Knowledge.assortment([it for items in containers for it in items])
+    else:  # catalog_stream draws every catalog good equally often
+        assortment = Knowledge.assortment(catalog_goods(size))
+    told = {"order": "order", "assortment": assortment, "none": Knowledge()}[knowledge]
     streams = root.spawn(len(seqs))
     operator = SimulatedOperator(error_m, error_rad)
     results = []
     for c, (seq, ss) in enumerate(zip(seqs, streams)):
         items_ss, run_ss = ss.spawn(2)
-        if containers is not None:  # an order: the planner is told the items still to come
-            items, goods = containers[c], ()
+        if containers is not None:
+            items = containers[c]
         else:
-            items, goods = catalog_stream(np.random.default_rng(items_ss), size), catalog
+            items = catalog_stream(np.random.default_rng(items_ss), size)
+            if knowledge == "order":  # a finite order, known to the planner
+                items = list(islice(items, CATALOG_ORDER_ITEMS))
         r = pack_container(
-            items, config, planner, operator=operator, sensing=args.sensing, goods=goods,
-            order_known=containers is not None, rng=np.random.default_rng(run_ss), seq=str(seq),
+            items, config, planner, operator=operator, sensing=args.sensing, knowledge=told,
+            rng=np.random.default_rng(run_ss), seq=str(seq), analysis=Analysis(top_rule=args.top_rule),
         )
         results.append((seq, r))
         if not args.quiet:

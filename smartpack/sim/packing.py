@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -15,6 +15,7 @@ from smartpack.domain import Item, Placement
 from smartpack.geometry import make_T
 from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.planning import get_planner
+from smartpack.planning.knowledge import Knowledge
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World
 from smartpack.station import ContainerCameraConfig, ContainerConfig, StationConfig
 
@@ -22,9 +23,11 @@ if TYPE_CHECKING:  # the simulated camera is imported only for rendered sensing 
     from smartpack.sim.d435 import D435Model
 
 SENSING = ("rendered", "ideal")
-SET_ASIDE_IN_A_ROW = 10  # pack_container(set_aside=...): this many items in a row set aside close the container
-TOP_RULES = ("item", "paper")  # pack_container(top_rule=...)
-FACES = ("held", "any")  # pack_container(faces=...)
+SET_ASIDE_IN_A_ROW = 10  # Analysis.set_aside: this many items in a row set aside close the container
+TOP_RULES = ("item", "paper")  # Analysis.top_rule
+FACES = ("held", "any")  # Analysis.faces
+NOTHING = Knowledge()  # pack_container(knowledge=...): the planner is told nothing
+CATALOG_ORDER_ITEMS = 120  # an order of catalog goods (simulate --knowledge order): about two crates' volume
 
 
 def on_each_face(item: Item) -> list[Item]:
@@ -57,7 +60,7 @@ class ContainerResult:
     decision_cpu_s: tuple[float, ...] = ()
     """CPU time of the calling thread for each decision (unaffected by other processes' load)."""
     set_aside: int = 0
-    """Items set aside instead of closing the container (only with ``pack_container(set_aside=...)``)."""
+    """Items set aside instead of closing the container (only with ``Analysis.set_aside``)."""
 
 
 def station_for(config: StationConfig, container_size_m=None, margin_m=None) -> StationConfig:
@@ -77,6 +80,36 @@ def station_for(config: StationConfig, container_size_m=None, margin_m=None) -> 
     return config
 
 
+@dataclass(frozen=True)
+class Analysis:
+    """Settings of ``pack_container`` for analysis only (``benchmarks/bench_plan.py``), never the station's.
+
+    The defaults are the issue's setting: every item packed as held, its top under H_max, the
+    container closed by the first item with no feasible placement.
+    """
+
+    set_aside: Callable[[Item], bool] | None = None
+    """An item with no feasible placement for which this is true is set aside, not counted, and
+    packing goes on (``bench_plan.py --set-aside``)."""
+    set_aside_in_a_row: int = SET_ASIDE_IN_A_ROW
+    """This many items set aside in a row close the container."""
+    top_rule: str = "item"
+    """``"item"``: the item's top must stay under H_max. ``"paper"`` (``bench_plan.py --top-rule
+    paper``): the paper's section 5.2, "packed until h_thres >= H_max": an item is feasible while it
+    rests below H_max, its top may stick out, and occupancy counts its whole volume."""
+    faces: str = "held"
+    """``"held"``: the item goes down as it was held. ``"any"`` (``bench_plan.py --faces any``): the
+    operator may lay it on any face; the planner plans each and the placement with its lowest cost is kept."""
+
+    def __post_init__(self) -> None:
+        if self.top_rule not in TOP_RULES:
+            raise ValueError(f"top_rule must be one of {', '.join(TOP_RULES)}, got {self.top_rule!r}")
+        if self.faces not in FACES:
+            raise ValueError(f"faces must be one of {', '.join(FACES)}, got {self.faces!r}")
+        if self.faces == "any" and self.top_rule == "paper":  # each face would be planned in a crate of another
+            raise ValueError("faces='any' and top_rule='paper' cannot be combined")  # height: costs differ in scale
+
+
 def pack_container(
     items: Iterable[Item],
     config: StationConfig,
@@ -86,17 +119,13 @@ def pack_container(
     sensing: str = "rendered",
     rng: np.random.Generator | int | None = None,
     seq: str = "0",
+    knowledge: Knowledge | str = NOTHING,
     max_items: int = 10_000,
     on_heightmap: Callable[[HeightMap, Placement | None], None] | None = None,
     camera_model: D435Model | None = None,
-    set_aside: Callable[[Item], bool] | None = None,
-    goods: Sequence[Item] = (),
-    order_known: bool = False,
-    top_rule: str = "item",
-    faces: str = "held",
-    set_aside_in_a_row: int = SET_ASIDE_IN_A_ROW,
+    analysis: Analysis = Analysis(),
 ) -> ContainerResult:
-    """Pack ``items`` in arrival order until one has no feasible placement (no skipping, unless ``set_aside``).
+    """Pack ``items`` in arrival order until one has no feasible placement (no skipping, unless set aside).
 
     An item whose resting pose would rise above H_max (the operator's error put it on a
     neighbour's edge) also closes the container and is not counted. The simulated world does not
@@ -109,31 +138,21 @@ def pack_container(
         operator: placement error model; default no error.
         sensing: ``"rendered"`` (the D435 simulator renders the container and the planner sees the
             height map built from that frame) or ``"ideal"`` (the exact height map).
-        rng: seeds the operator, the camera's noise and DE, in that order.
+        rng: seeds the operator, the camera's noise and the planner (DE, smart's rollouts), in that order.
+        knowledge: what the planner is told at every decision: a ``Knowledge`` (the assortment the
+            items come from, or nothing), or ``"order"``: ``items`` is a whole order whose goods are
+            known but not their arrival order (``smartpack simulate --items``), and the planner is
+            told the items still to come.
         camera_model: the rendered camera's artefacts; default ``D435Model()``, a D435's
             (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the view's).
-        goods: the assortment the items come from (``smart`` keeps room for its most demanding goods).
-        order_known: ``items`` is a whole order, its goods known but not their arrival order
-            (``smartpack simulate --items``): the planner is told the items still to come, not ``goods``.
-        set_aside: for analysis only (``benchmarks/bench_plan.py --set-aside``), never on the station: an item
-            with no feasible placement for which this is true is set aside, not counted, and packing
-            goes on; ``set_aside_in_a_row`` such items in a row close the container.
-        top_rule: ``"item"`` (the issue's rule): the item's top must stay under H_max. ``"paper"``,
-            for analysis only (``bench_plan.py --top-rule paper``): the paper's section 5.2, "packed
-            until h_thres >= H_max": an item is feasible while it rests below H_max, its top may
-            stick out, and occupancy counts its whole volume.
-        faces: ``"held"`` (the issue's setting): the item goes down as it was held. ``"any"``, for
-            analysis only (``bench_plan.py --faces any``): the operator may lay it on any face; the
-            planner plans each and the placement with its lowest cost is kept.
+        analysis: settings for analysis only (``Analysis``).
     """
     if sensing not in SENSING:
         raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
-    if top_rule not in TOP_RULES:
-        raise ValueError(f"top_rule must be one of {', '.join(TOP_RULES)}, got {top_rule!r}")
-    if faces not in FACES:
-        raise ValueError(f"faces must be one of {', '.join(FACES)}, got {faces!r}")
-    if faces == "any" and top_rule == "paper":  # each face would be planned in a crate of another height,
-        raise ValueError("faces='any' and top_rule='paper' cannot be combined")  # smart's costs then differ in scale
+    order_known = knowledge == "order"
+    if not order_known and not isinstance(knowledge, Knowledge):
+        raise ValueError(f"knowledge must be a Knowledge or 'order', got {knowledge!r}")
+    set_aside, top_rule, faces = analysis.set_aside, analysis.top_rule, analysis.faces
     plan = get_planner(planner or config.planning.planner)
     operator = operator or SimulatedOperator(0.0, 0.0)
     op_rng, cam_rng, plan_rng = np.random.default_rng(rng).spawn(3)
@@ -155,8 +174,6 @@ def pack_container(
     reason = "no more items"
     unstable = skipped = in_a_row = 0
     if order_known:
-        if goods:
-            raise ValueError("pack_container: order_known tells the planner the rest of the order; goods must be empty")
         items = list(items)
     for n, item in enumerate(items):
         if n >= max_items:
@@ -168,7 +185,7 @@ def pack_container(
         else:
             hm = build_heightmap(camera.render(world.shapes()), config)
         t1, c1 = time.perf_counter(), time.thread_time()
-        told = items[n + 1 :] if order_known else goods
+        told = Knowledge.order(items[n + 1 :]) if order_known else knowledge
         plan_hm = hm
         if top_rule == "paper":  # the planners test the item's top against H_max: raise it by the item's height
             plan_hm = dataclasses.replace(hm, container_size_m=(size[0], size[1], H + item.d_m))
@@ -182,7 +199,7 @@ def pack_container(
         decisions_cpu.append(c2 - c1)
         if on_heightmap is not None:
             on_heightmap(hm, p)
-        if not p and set_aside is not None and set_aside(item) and in_a_row + 1 < set_aside_in_a_row:
+        if not p and set_aside is not None and set_aside(item) and in_a_row + 1 < analysis.set_aside_in_a_row:
             skipped, in_a_row = skipped + 1, in_a_row + 1
             continue
         if not p:

@@ -50,7 +50,7 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
     page = open_page(browser, dash)
     page.get_by_text("Step 0").first.wait_for()
     # The simulated station knows its catalog: smart keeps room for its demanding goods, and says so.
-    page.get_by_text(f"keeping room for the most demanding of {len(dash.station.goods)} known goods").first.wait_for()
+    page.get_by_text(f"looking ahead with {len(dash.station.goods)} known goods").first.wait_for()
     # The scene holds both clouds, the height map, the fitted rectangle and the proposed box.
     for key in ("picker_cloud", "container_cloud", "heightmap", "rectangle", "proposal", "outline"):
         assert key in dash.nodes, key

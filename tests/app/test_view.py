@@ -34,6 +34,8 @@ def test_no_proposal_is_shown_while_the_container_camera_is_lost(station_and_vie
     assert planned.phase == PLANNED
     view.draw(planned, None)
     assert {"proposal", "heightmap"} <= set(view.nodes) and view.plan_md.content.startswith("x ")
+    p = planned.placement
+    assert f"told the assortment · {p.rollouts} rollouts" in view.plan_md.content and p.rollouts > 0
     assert view.hm_img.image.any()
     station.source.unplugged = True
     lost = station.confirm(planned.step)

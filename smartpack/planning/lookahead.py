@@ -1,0 +1,197 @@
+"""Looking ahead: compare a planner's best few positions by rollouts of sampled futures.
+
+A container closes at the first item that fits nowhere, so a position is worth its item's volume
+plus what can still be packed after it. Told what may come (``knowledge.py``), the planner samples
+``rollouts`` futures (the rest of the order shuffled, or goods drawn by their frequencies) and
+packs each of them, after each candidate position, with a fast base planner on a coarse copy of
+the height map (``LookaheadParams.cell_m``, cells the maximum of the fine cells they cover), until
+a good of the future fits nowhere. Every candidate sees the same futures (paired comparison); the
+one with the most volume packed on average wins, the greedy's own choice (the first candidate) on a
+tie or when no other gains ``min_gain`` of the container's volume. The candidates are the greedy
+planner's stable positions, so the lookahead never proposes a position the greedy would reject.
+
+The base planner places each good at the lowest score of ``w_top * top / H + w_waste * gap / H +
+w_corner * (x + y) / (L + W)`` (``smart``'s cheap terms) among the windows where it fits under
+H_max and every quadrant of its footprint has support within ``support_tol_m`` of its rest height.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from smartpack.domain import Item
+from smartpack.heightmap import HeightMap
+from smartpack.planning.cost import footprints, integral, window_max
+from smartpack.planning.knowledge import Knowledge
+
+
+@dataclass(frozen=True)
+class LookaheadParams:
+    """How the lookahead compares positions; defaults say where they come from."""
+
+    candidates: int = 3  # positions compared, the greedy's choice first (docs/planning.md, "Lookahead")
+    distinct_m: float = 0.02  # a position this close to a kept one at the same yaw is not another candidate
+    cell_m: float = 0.010  # coarse grid of the rollouts (the issue's 8-10 mm)
+    horizon: int = 40  # goods packed per rollout at most
+    min_gain: float = 0.0  # share of the container's volume a candidate must gain over the greedy's choice
+    w_top: float = 0.3  # base planner's weights: smart's cheap terms (smart.SmartParams)
+    w_waste: float = 1.0
+    w_corner: float = 0.3
+    support_tol_m: float = 0.005  # a quadrant supports when its highest cell is this close below the rest height
+
+
+class CoarseMap:
+    """A coarse height map for rollouts: (rows, cols) float32 heights of ``cell_m`` cells, and the crate."""
+
+    def __init__(self, hm: HeightMap, cell_m: float):
+        f = max(int(round(cell_m / hm.resolution_m)), 1)
+        rows, cols = hm.shape[0] // f, hm.shape[1] // f  # whole coarse cells only: never past a wall
+        h = hm.heights_m[: rows * f, : cols * f].reshape(rows, f, cols, f).max(axis=(1, 3))
+        self.heights = np.ascontiguousarray(h, dtype=np.float32)
+        self.cell_m = f * hm.resolution_m
+        self.L, self.W, self.H = hm.container_size_m
+
+    def cover(self, heights: np.ndarray, x_m: float, y_m: float, sx_m: float, sy_m: float, top_m: float) -> None:
+        """Raise the cells whose centres lie under the ``sx x sy`` footprint centred at (x, y) to ``top_m``."""
+        c = self.cell_m
+        j0 = max(math.ceil((x_m - sx_m / 2) / c - 0.5 - 1e-9), 0)
+        j1 = min(math.floor((x_m + sx_m / 2) / c - 0.5 + 1e-9), heights.shape[1] - 1)
+        i0 = max(math.ceil((y_m - sy_m / 2) / c - 0.5 - 1e-9), 0)
+        i1 = min(math.floor((y_m + sy_m / 2) / c - 0.5 + 1e-9), heights.shape[0] - 1)
+        j1, i1 = max(j1, j0), max(i1, i0)  # at least one cell
+        block = heights[i0 : i1 + 1, j0 : j1 + 1]
+        np.maximum(block, np.float32(top_m), out=block)
+
+
+class _BasePlanner:
+    """The rollouts' fast planner on a ``CoarseMap`` (module docstring)."""
+
+    def __init__(self, cm: CoarseMap, margin_m: float, yaws: str, P: LookaheadParams):
+        self.cm, self.margin_m, self.yaws, self.P = cm, margin_m, yaws, P
+        self._fp: dict[tuple[float, float, float], list] = {}
+        self._corner: dict[tuple[int, int], tuple] = {}
+
+    def footprints(self, good: Item) -> list:
+        key = (good.w_m, good.h_m, good.d_m)
+        if key not in self._fp:
+            self._fp[key] = footprints(good, self.margin_m, self.cm.cell_m, self.yaws)
+        return self._fp[key]
+
+    def _terms(self, kx: int, ky: int) -> tuple[np.ndarray, np.ndarray]:
+        """(rows - ky + 1, cols - kx + 1) corner term of each window, and the window centres (x, y), metres."""
+        key = (kx, ky)
+        if key not in self._corner:
+            cm, c = self.cm, self.cm.cell_m
+            rows, cols = cm.heights.shape
+            x = np.arange(cols - kx + 1) * c + kx * c / 2
+            y = np.arange(rows - ky + 1) * c + ky * c / 2
+            corner = (self.P.w_corner * (x[None, :] + y[:, None]) / (cm.L + cm.W)).astype(np.float32)
+            self._corner[key] = (corner, x, y)
+        return self._corner[key]
+
+    def place(self, heights: np.ndarray, good: Item) -> bool:
+        """Put ``good`` at its best position on ``heights`` (changed in place); False when it fits nowhere."""
+        cm, P = self.cm, self.P
+        d = good.d_m
+        rows, cols = heights.shape
+        S = None
+        best = None
+        for _, sx, sy, kx, ky in self.footprints(good):
+            if kx > cols or ky > rows:
+                continue
+            M = window_max(heights, kx, ky)
+            ok = M <= np.float32(cm.H - d + 1e-9)
+            if not ok.any():
+                continue
+            qx, qy = (kx + 1) // 2, (ky + 1) // 2  # quadrants (overlapping on odd sides)
+            Q = window_max(heights, qx, qy)
+            nr, nc = M.shape
+            ox, oy = kx - qx, ky - qy
+            q = np.minimum(np.minimum(Q[:nr, :nc], Q[:nr, ox : ox + nc]),
+                           np.minimum(Q[oy : oy + nr, :nc], Q[oy : oy + nr, ox : ox + nc]))
+            ok &= q >= M - np.float32(P.support_tol_m)
+            if not ok.any():
+                continue
+            if S is None:
+                S = integral(heights)
+            total = S[ky:, kx:] - S[:-ky, kx:] - S[ky:, :-kx] + S[:-ky, :-kx]
+            corner, x, y = self._terms(kx, ky)
+            # (w_top * (M + d) + w_waste * (M - mean)) / H + corner, lower is better
+            score = ((P.w_top + P.w_waste) * M - (P.w_waste / (kx * ky)) * total) * (1.0 / cm.H) + corner
+            score[~ok] = np.inf
+            k = int(np.argmin(score))
+            s = score.flat[k] + P.w_top * d / cm.H
+            if best is None or s < best[0]:
+                i, j = divmod(k, nc)
+                best = (s, float(x[j]), float(y[i]), sx, sy, float(M[i, j]) + d)
+        if best is None:
+            return False
+        _, x, y, sx, sy, top = best
+        cm.cover(heights, x, y, sx, sy, top)
+        return True
+
+    def rollout(self, heights: np.ndarray, future: list[Item]) -> float:
+        """m^3 packed from ``future`` in order on a copy of ``heights``, until a good fits nowhere."""
+        h = heights.copy()
+        packed = 0.0
+        for good in future:
+            if not self.place(h, good):
+                break
+            packed += good.w_m * good.h_m * good.d_m
+        return packed
+
+
+def distinct_candidates(ranked: list, n: int, distinct_m: float) -> list:
+    """Up to ``n`` of ``ranked`` (best first), skipping any within ``distinct_m`` of a kept one at the same yaw."""
+    kept: list = []
+    for p in ranked:
+        if len(kept) >= n:
+            break
+        if all(p.yaw_rad != q.yaw_rad or math.hypot(p.x_m - q.x_m, p.y_m - q.y_m) >= distinct_m for q in kept):
+            kept.append(p)
+    return kept
+
+
+def rollout_values(
+    hm: HeightMap, item: Item, candidates: list, knowledge: Knowledge, config, P: LookaheadParams, rollouts: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """(candidates, rollouts) m^3 packed after each candidate in each sampled future (the same futures for all)."""
+    cm = CoarseMap(hm, P.cell_m)
+    base = _BasePlanner(cm, config.margin_m, config.yaws, P)
+    futures = [knowledge.sample(rng, P.horizon) for _ in range(rollouts)]
+    values = np.zeros((len(candidates), rollouts))
+    for a, p in enumerate(candidates):
+        h = cm.heights.copy()
+        cm.cover(h, p.x_m, p.y_m, p.sx_m, p.sy_m, p.rest_m + item.d_m)
+        for b, future in enumerate(futures):
+            values[a, b] = base.rollout(h, future)
+    return values
+
+
+def choose_by_rollouts(
+    hm: HeightMap, item: Item, ranked: list, knowledge: Knowledge, config, P: LookaheadParams, rollouts: int,
+    rng: np.random.Generator,
+):
+    """(position, rollouts run): the candidate of ``ranked`` with the most expected volume packed after it.
+
+    ``ranked``: the greedy planner's positions, best first (each with ``x_m, y_m, yaw_rad, rest_m,
+    sx_m, sy_m``). With a single distinct candidate no rollout runs and the greedy's choice is kept.
+    """
+    candidates = distinct_candidates(ranked, P.candidates, P.distinct_m)
+    if len(candidates) < 2:
+        return ranked[0], 0
+    values = rollout_values(hm, item, candidates, knowledge, config, P, rollouts, rng).mean(axis=1)
+    k = int(np.argmax(values))  # the first on a tie: the greedy's choice
+    if values[k] - values[0] <= P.min_gain * cm_volume(hm):
+        k = 0
+    return candidates[k], len(candidates) * rollouts
+
+
+def cm_volume(hm: HeightMap) -> float:
+    """The container's volume, m^3."""
+    L, W, H = hm.container_size_m
+    return L * W * H
