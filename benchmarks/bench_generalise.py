@@ -8,8 +8,8 @@ table gives each planner's occupancy mean and the 95% t-interval of its paired d
 first planner listed (the baseline, default ``smart``).
 
 ``--knowledge`` says what every planner is told unless its name says otherwise (``smart:order``,
-``smart:none``, ``smart:blind`` = none): ``none``, ``assortment`` (the goods, ``pack_container(goods=)``)
-or ``order`` (the items still to come, ``order_known=True``).
+``smart:none``, ``smart:blind`` = none): ``none``, ``assortment`` (the goods by frequency, ``Workload.knowledge``)
+or ``order`` (the items still to come, ``pack_container(knowledge="order")``).
 
     nice -n 10 .venv/bin/python benchmarks/bench_generalise.py --set tuning --planners smart,de,dbl,hm \
         --containers 20 --sensing ideal --json generalise.json

@@ -36,6 +36,7 @@ import numpy as np
 
 from smartpack.domain import Item
 from smartpack.items import CUBE_SIDES_M, catalog_goods, fits_container
+from smartpack.planning.knowledge import Knowledge
 
 CRATE_M = (0.6, 0.4, 0.3)  # the station's crate, inner size
 CLEARANCE_M = 0.010  # every generated good fits the crate with this much to spare along each side
@@ -93,7 +94,7 @@ class Assortment:
                              f"{sum(g.frequency for g in self.goods):.6f}")
 
     def items(self) -> list[Item]:
-        """The goods as items, upright (what ``pack_container(goods=...)`` is told)."""
+        """The goods as items, upright (``Workload.knowledge`` tells every face)."""
         return [Item(g.w_m, g.h_m, g.d_m, 0.0, g.name) for g in self.goods]
 
     def is_upright(self, name: str) -> bool:
@@ -342,8 +343,17 @@ class Workload:
     kind: str = "stream"
 
     def goods(self) -> list[Item]:
-        """What ``pack_container(goods=...)`` is told about the assortment (nothing for cut sequences)."""
+        """The goods, upright (nothing for cut sequences)."""
         return self.assortment.items() if self.assortment is not None else []
+
+    def knowledge(self) -> Knowledge:
+        """The assortment as the planner is told it (``pack_container(knowledge=...)``): every face a
+        good may arrive on, with its share of the good's frequency (nothing for cut sequences)."""
+        if self.assortment is None:
+            return Knowledge()
+        faces = [(Item(w, h, d, 0.0, g.name), g.frequency / len(g.faces())) for g in self.assortment.goods
+                 for w, h, d in g.faces()]
+        return Knowledge.assortment([it for it, _ in faces], [f for _, f in faces])
 
     def container_items(self, rng: np.random.Generator | int) -> list[Item]:
         """One container's arrival sequence: finite, and more than the container holds (unless ``cut``)."""

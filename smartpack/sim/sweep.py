@@ -28,11 +28,11 @@ import numpy as np
 from smartpack.planning import PLANNERS
 from smartpack.sim.assortments import Workload
 from smartpack.sim.compare import paired_difference
-from smartpack.sim.packing import SENSING, pack_container, station_for
+from smartpack.sim.packing import NOTHING, SENSING, pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
 
-KNOWLEDGE = ("none", "assortment", "order")  # what the planner is told (pack_container's goods= / order_known=)
+KNOWLEDGE = ("none", "assortment", "order")  # what the planner is told (pack_container's knowledge=)
 VARIANTS = ("literal", "penalty", "blind", *KNOWLEDGE)  # NAME:VARIANT (``blind`` is ``none``)
 RAY_HINT = "ray is not installed: pip install -e '.[ray]'"
 
@@ -101,14 +101,14 @@ def run_task(task: Task) -> dict:
     base = dataclasses.replace(base, planning=dataclasses.replace(base.planning, resolution_m=task.resolution_m))
     operator = SimulatedOperator(w.error_m, w.error_rad)
     items = w.container_items(np.random.default_rng([*task.entropy(), 0]))
-    goods = w.goods()
+    told = {"none": NOTHING, "assortment": w.knowledge(), "order": "order"}
     out = {}
     for text in task.planners:
         spec = PlannerSpec.parse(text)
         knowledge = spec.knowledge(task.knowledge)
         r = pack_container(items, spec.config(base), spec.planner, operator=operator, sensing=task.sensing,
                            rng=np.random.default_rng([*task.entropy(), 1]), seq=f"{w.name}/{task.container}",
-                           goods=goods if knowledge == "assortment" else (), order_known=knowledge == "order")
+                           knowledge=told[knowledge])
         out[spec.spec] = {"occupancy": r.occupancy, "items_placed": r.items_placed, "unstable": r.unstable,
                           "decision_ms_median": float(np.median(r.decision_s) * 1e3) if r.decision_s else math.nan,
                           "closed": r.closed_reason, "knowledge": knowledge}
