@@ -202,8 +202,9 @@ def test_told_the_order_smart_leaves_the_last_floor_spot_for_a_tall_good():
     assert told and told.h_thres_m == pytest.approx(0.10)
     assert told.knowledge == "order" and told.rollouts == PlanningConfig().rollouts * LookaheadParams().candidates
     assert plan_smart(hm, tall, PlanningConfig(), goods=Knowledge.order([short])).h_thres_m == 0.0
-    # Told an assortment that holds it, too.
-    assortment = Knowledge.assortment([short, tall], [3.0, 1.0])
+    # Told an assortment in which it is frequent, too (the rollouts' base planner fills a free hole
+    # with the next short good, so keeping it pays in the futures where the tall one comes next).
+    assortment = Knowledge.assortment([short, tall], [1.0, 3.0])
     assert plan_smart(hm, short, PlanningConfig(), goods=assortment, rng=0).h_thres_m == pytest.approx(0.10)
 
 
@@ -507,3 +508,15 @@ def test_the_batched_support_filter_never_rules_out_a_stable_window():
             ruled_out += not maybe[k]
             kept += bool(maybe[k])
     assert ruled_out > 100 and kept > 100  # the filter did both
+
+
+def test_the_lookahead_leaves_the_greedy_choice_only_for_a_clear_paired_gain():
+    from smartpack.planning.lookahead import better_than_greedy
+
+    v = np.array([[1.0, 2.0, 3.0, 4.0], [1.1, 2.1, 3.1, 4.1], [5.0, 0.0, 5.0, 0.0]])
+    # Candidate 1 gains 0.1 in every future (no spread): taken. Candidate 2 gains 0 on average, with spread.
+    assert better_than_greedy(v, 0.0, 2.0) == 1
+    assert better_than_greedy(v, 0.2, 2.0) == 0  # less than the minimum gain
+    noisy = np.array([[1.0, 1.0, 1.0, 1.0], [2.0, 0.5, 2.0, 0.5]])  # mean gain 0.25, standard error 0.43
+    assert better_than_greedy(noisy, 0.0, 2.0) == 0 and better_than_greedy(noisy, 0.0, 0.5) == 1
+    assert better_than_greedy(np.zeros((3, 5)), 0.0, 2.0) == 0  # a tie keeps the greedy's choice

@@ -6,8 +6,9 @@ plus what can still be packed after it. Told what may come (``knowledge.py``), t
 packs each of them, after each candidate position, with a fast base planner on a coarse copy of
 the height map (``LookaheadParams.cell_m``, cells the maximum of the fine cells they cover), until
 a good of the future fits nowhere. Every candidate sees the same futures (paired comparison); the
-one with the most volume packed on average wins, the greedy's own choice (the first candidate) on a
-tie or when no other gains ``min_gain`` of the container's volume. The candidates are the greedy
+one with the most volume packed on average wins, if its paired gain over the greedy's own choice
+(the first candidate) is more than ``min_gain`` of the container's volume and ``confidence``
+standard errors; else the greedy's choice is kept. The candidates are the greedy
 planner's stable positions, so the lookahead never proposes a position the greedy would reject.
 
 The base planner places each good at the lowest score of ``w_top * top / H + w_waste * gap / H +
@@ -37,6 +38,9 @@ class LookaheadParams:
     cell_m: float = 0.010  # coarse grid of the rollouts (the issue's 8-10 mm)
     horizon: int = 40  # goods packed per rollout at most
     min_gain: float = 0.0  # share of the container's volume a candidate must gain over the greedy's choice
+    # ... and by this many standard errors of its paired mean gain: rollouts that miss a rare good must not
+    # move the item off the greedy's choice by chance (docs/planning.md, "Lookahead").
+    confidence: float = 2.0
     w_top: float = 0.3  # base planner's weights: smart's cheap terms (smart.SmartParams)
     w_waste: float = 1.0
     w_corner: float = 0.3
@@ -184,11 +188,23 @@ def choose_by_rollouts(
     candidates = distinct_candidates(ranked, P.candidates, P.distinct_m)
     if len(candidates) < 2:
         return ranked[0], 0
-    values = rollout_values(hm, item, candidates, knowledge, config, P, rollouts, rng).mean(axis=1)
-    k = int(np.argmax(values))  # the first on a tie: the greedy's choice
-    if values[k] - values[0] <= P.min_gain * cm_volume(hm):
-        k = 0
-    return candidates[k], len(candidates) * rollouts
+    values = rollout_values(hm, item, candidates, knowledge, config, P, rollouts, rng)
+    return candidates[better_than_greedy(values, P.min_gain * cm_volume(hm), P.confidence)], len(candidates) * rollouts
+
+
+def better_than_greedy(values: np.ndarray, min_gain_m3: float, confidence: float) -> int:
+    """Index of the candidate to take from (candidates, rollouts) ``values``: the one with the largest
+    mean gain over candidate 0 (the greedy's choice) among those whose paired gain exceeds both
+    ``min_gain_m3`` and ``confidence`` standard errors of its mean; 0 when none does."""
+    if values.shape[1] == 0:
+        return 0
+    gain = values[1:] - values[:1]  # paired: the same futures
+    mean = gain.mean(axis=1)
+    se = gain.std(axis=1, ddof=1) / np.sqrt(gain.shape[1]) if gain.shape[1] > 1 else np.zeros(len(mean))
+    ok = (mean > min_gain_m3) & (mean > confidence * se)
+    if not ok.any():
+        return 0
+    return 1 + int(np.argmax(np.where(ok, mean, -np.inf)))
 
 
 def cm_volume(hm: HeightMap) -> float:
