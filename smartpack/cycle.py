@@ -20,6 +20,7 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.journal import schema as ev
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement, measure_object
+from smartpack.planning.knowledge import Knowledge
 from smartpack.recording import error_text
 from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
 from smartpack.sources.checks import FrameChecks
@@ -90,11 +91,11 @@ class PackingCycle:
         plan: the planner, ``(heightmap, item, planning, rng=, goods=) -> Placement``.
         planner_name: its name, journalled with each plan.
         rng_seed: the planner's seed, journalled with each plan.
-        goods: the assortment the planner keeps room for.
+        knowledge: what the planner is told of the goods to come (an order: less what is placed).
     """
 
     def __init__(self, journal: JournalWriter, source: FrameSource, hooks: SimulatedStation, plan, planner_name: str,
-                 rng_seed: int | None, goods: tuple[Item, ...]):
+                 rng_seed: int | None, knowledge: Knowledge):
         self.journal = journal
         self.source = source
         self.hooks = hooks
@@ -102,7 +103,7 @@ class PackingCycle:
         self._plan = plan
         self._planner_name = planner_name
         self._rng_seed = rng_seed
-        self._goods = goods
+        self._knowledge = knowledge
         self._frames = {"picker": 0, "container": 0}  # frames taken, when none is recorded
         self._checks = FrameChecks()  # a frame of another size, or a stale one, is a camera fault
 
@@ -201,7 +202,8 @@ class PackingCycle:
         s = self.journal.state
         item = Item.from_measurement(m, s.item_name)
         t0 = time.perf_counter()
-        p = self._plan(self.views.heightmap, item, self.config.planning, rng=self._rng_seed, goods=self._goods)
+        told = self._knowledge.without([*s.placed, item])  # an order: the items not yet placed
+        p = self._plan(self.views.heightmap, item, self.config.planning, rng=self._rng_seed, goods=told)
         p = replace(p, decision_s=time.perf_counter() - t0, planner=p.planner or self._planner_name)
         self.journal.write(ev.PLAN, step=s.step, container_frame=s.container_frame, seed=self._rng_seed,
                            **ev.placement_fields(p))

@@ -12,7 +12,6 @@ from smartpack.session import CAMERA_LOST, PLANNED, Station
 from smartpack.sources.faults import Fault, FaultySource
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
-
 from tests.helpers import free_port
 
 
