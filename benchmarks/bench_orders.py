@@ -1,11 +1,11 @@
-"""Planners on real grocery orders: the five BED-BPP orders beside the project (``../shared/data/bed-bpp``).
+"""Planners on real grocery orders: the five BED-BPP orders vendored in ``benchmarks/data/bed-bpp/``.
 
 BED-BPP (Kagerer et al., IJRR 2023, MIT licence) records real chilled and frozen grocery orders:
 each an arrival sequence of cases (sizes in mm) bound for a euro pallet (1200 x 800 mm) or a roll
 container (800 x 700 mm), stacked to at most 2000 mm (the benchmark's limits). Each order is packed
 once per planner, in its recorded arrival order, with the catalog workload's margin (5 mm) and
 placement error (+-3 mm / +-3 deg) and the exact height map (a pallet is not under the station's
-container camera). ``smart`` is told the rest of the order (``pack_container(order_known=True)``,
+container camera). ``smart`` is told the rest of the order (``pack_container(knowledge="order")``,
 as ``smartpack simulate --items`` does); ``smart:blind`` is not. As everywhere in this project,
 the first case without a feasible placement closes the target, and the measure is how much of the
 order a planner gets onto it.
@@ -28,11 +28,12 @@ import numpy as np
 
 from smartpack.domain import Item
 from smartpack.planning import PLANNERS
+from smartpack.planning.knowledge import Knowledge
 from smartpack.sim.packing import pack_container, station_for
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
 
-ORDERS_JSON = Path(__file__).resolve().parents[2] / "shared" / "data" / "bed-bpp" / "5_bed-bpp.json"
+ORDERS_JSON = Path(__file__).resolve().parent / "data" / "bed-bpp" / "5_bed-bpp.json"
 TARGETS_M = {"euro-pallet": (1.2, 0.8, 2.0), "rollcontainer": (0.8, 0.7, 2.0)}  # BED-BPP's bases, 2000 mm high
 
 
@@ -67,7 +68,7 @@ def run(planners: list[str], resolution_m: float, seed: int, progress: bool, pat
             t0 = time.perf_counter()
             r = pack_container(order["items"], config, planner, operator=SimulatedOperator(0.003, math.radians(3.0)),
                                sensing="ideal", rng=np.random.default_rng([seed, int(order["order"])]),
-                               seq=order["order"], order_known=variant != "blind")
+                               seq=order["order"], knowledge="order" if variant != "blind" else Knowledge())
             placed_volume = r.occupancy * size[0] * size[1] * size[2]
             row["planners"][spec] = {
                 "items_placed": r.items_placed, "share_of_order_volume": placed_volume / volume,
@@ -115,7 +116,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     if not args.orders.is_file():
-        print(f"bench_orders: {args.orders}: no such file (the BED-BPP orders beside the project: --orders)",
+        print(f"bench_orders: {args.orders}: no such file (expected a BED-BPP orders JSON: --orders)",
               file=sys.stderr)
         return 2
     results = run(planners, args.resolution_mm / 1e3, args.seed, not args.quiet, args.orders)
