@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from smartpack.sim.assortments import fixed_workloads, tuning_set
+from smartpack.sim.assortments import Assortment, Good, Workload, fixed_workloads, tuning_set
 from smartpack.sim.sweep import PlannerSpec, Task, run_task, run_tasks, summarise
 from tests.test_bench_plan import load_bench
 
@@ -20,6 +20,7 @@ def occupancies(results):
     return [(r["workload"], r["container"], {p: v["occupancy"] for p, v in r["planners"].items()}) for r in results]
 
 
+@pytest.mark.subprocess
 def test_one_process_and_two_give_the_same_numbers():
     tasks = tiny_tasks()
     assert occupancies(run_tasks(tasks, jobs=1)) == occupancies(run_tasks(tasks, jobs=2))
@@ -31,6 +32,17 @@ def test_a_planner_packs_the_same_container_alone_or_beside_others():
     both = run_task(t)
     assert alone["planners"]["dbl"] == {**both["planners"]["dbl"], "decision_ms_median":
                                         alone["planners"]["dbl"]["decision_ms_median"]}
+
+
+@pytest.mark.rendering
+def test_rendered_containers_are_paired_too():
+    """The camera's noise of the k-th frame is the same draw for every planner of a container."""
+    # One good of which about a dozen fit the crate: few frames to render.
+    w = Workload("boxes", Assortment("boxes", (Good("box", 0.19, 0.14, 0.14, 1.0),)))
+    alone = run_task(Task(w, 0, ("dbl",), sensing="rendered", resolution_m=0.004))
+    both = run_task(Task(w, 0, ("hm", "dbl"), sensing="rendered", resolution_m=0.004))
+    for key in ("occupancy", "items_placed", "closed"):
+        assert alone["planners"]["dbl"][key] == both["planners"]["dbl"][key]
 
 
 def test_summary_pairs_the_containers():
@@ -80,6 +92,7 @@ def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert message in err and err.count("\n") == 1
 
 
+@pytest.mark.subprocess
 def test_the_same_tasks_on_a_local_ray_give_the_same_numbers():
     ray = pytest.importorskip("ray")  # the test extra installs it; `ray.init` takes 10-30 s here
     tasks = [Task(fixed_workloads()[2], c, ("dbl",), resolution_m=0.004) for c in range(2)]
