@@ -94,9 +94,11 @@ def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
 
 @pytest.mark.subprocess
 def test_the_same_tasks_on_a_local_ray_give_the_same_numbers():
-    ray = pytest.importorskip("ray")  # the test extra installs it; `ray.init` takes 10-30 s here
+    import ray  # the test extra installs it (a missing ray fails this test); `ray.init` takes 10-30 s here
+
     tasks = [Task(fixed_workloads()[2], c, ("dbl",), resolution_m=0.004) for c in range(2)]
-    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)  # a new local one
+    # A new local cluster, on loopback only (by default Ray's node takes the machine's LAN address).
+    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
     try:
         on_ray = run_tasks(tasks, ray_address="auto")  # the session initialised here is used as it is
     finally:
