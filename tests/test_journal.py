@@ -316,6 +316,24 @@ def test_the_journal_on_disk_folds_to_what_the_live_station_held(live):
             assert not shown.measurement or _same_fields(shown.measurement, s.measurement), seq
 
 
+def test_journals_from_before_retry_and_poll_were_written_read_back_the_same(live):
+    """Without its retry, poll and nothing_to_undo events (written since 2026-12-17), the live session's
+    journal still folds to what the Station showed after every command that journalled anything else."""
+    records, _ = read_journal(live.path / "journal.jsonl")
+    kept = [r for r in records if r["event"] not in (ev.RETRY, ev.POLL, ev.NOTHING_TO_UNDO)]
+    assert len(kept) < len(records) - 3
+    old_seq = {r["seq"]: k for k, r in enumerate(kept)}
+    states = [s for _, s in walk([dict(r, seq=k) for k, r in enumerate(kept)], load_config(live.path / "station.toml"))]
+    compared = 0
+    for seq, shown in live.commands:
+        if seq in old_seq:
+            s = states[old_seq[seq]]
+            assert (shown.step, shown.container, shown.phase, shown.message) == (
+                s.step, s.container, s.phase, s.message), seq
+            compared += 1
+    assert compared >= len(live.commands) - 3
+
+
 def test_review_shows_what_the_live_station_said(live):
     """Review said "undid step 4" where the live view said "undid step 4 (triangle kimbap)"."""
     review = load_session(live.path)

@@ -137,6 +137,9 @@ class SessionState:
     """What the operator's last command did ("step 3 confirmed (tea)"), said before ``status``."""
     status: str = ""
     """The cycle's latest word: the proposal, a measurement error, a lost camera."""
+    settled: bool = False
+    """The cycle has come to rest (a plan, a failed measurement, a lost camera, the end of a playback):
+    the next capture or measurement comes from a new command."""
     item_name: str = ""
     need_item: bool = True
     """The held item was placed or set aside: the next one is to be presented."""
@@ -326,7 +329,19 @@ def parse_goods(value, rec: dict) -> tuple[Item, ...]:
 def _after_command(state: SessionState, done: str, **changes) -> SessionState:
     """An operator's command: what it did is said before whatever the cycle says next; the held
     item's proposal is gone (placed, set aside, or made on a container that changed since)."""
-    return replace(state, done=done, status="", phase=AWAIT_ITEM, placement=None, **changes)
+    return replace(state, done=done, status="", phase=AWAIT_ITEM, placement=None, settled=False, **changes)
+
+
+def _cycle_step(state: SessionState) -> SessionState:
+    """A step of the cycle (a capture, an item presented, a measurement, a camera lost, the end of a
+    playback). One that comes after the cycle came to rest, with no command between, was a retry or a
+    poll in a journal from before those were written: the last command's word is gone, as from the
+    live view."""
+    return replace(state, done="", settled=False) if state.settled else state
+
+
+def _settle(state: SessionState, **changes) -> SessionState:
+    return replace(state, settled=True, **changes)
 
 
 def _last_attempt(state: SessionState, **changes) -> SessionState:
@@ -347,7 +362,7 @@ def _nothing_changes(state: SessionState, rec: dict) -> SessionState:
 
 @folds(ev.SESSION_START)
 def _session_start(state: SessionState, rec: dict) -> SessionState:
-    state = replace(state, source=_text(rec, "source"), planner=_text(rec, "planner"))
+    state = replace(state, source=_text(rec, "source"), planner=_text(rec, "planner"), settled=False)
     if rec.get("goods") is None:
         return state
     try:
@@ -358,7 +373,8 @@ def _session_start(state: SessionState, rec: dict) -> SessionState:
 
 @folds(ev.ITEM_PRESENTED)
 def _item_presented(state: SessionState, rec: dict) -> SessionState:
-    return replace(state, item_name=_text(rec, "name"), need_item=False, measurement=None, attempt_open=False)
+    return replace(_cycle_step(state), item_name=_text(rec, "name"), need_item=False, measurement=None,
+                   attempt_open=False)
 
 
 @folds(ev.MEASUREMENT)
@@ -371,6 +387,7 @@ def _measurement(state: SessionState, rec: dict) -> SessionState:
         # Journals before z_bottom_m was recorded: the object hung straight below the picker.
         values["z_bottom_m"] = state.config.picker.z_picker_m - values["d_m"]
     m = ObjectMeasurement(code=code, reason=_text(rec, "reason"), round=bool(rec.get("round", False)), **values)
+    state = _cycle_step(state)
     if state.need_item:  # a source that names no item (journals before item_presented was always written)
         state = replace(state, item_name="", need_item=False, attempt_open=False)
     time_s = rec.get("time_s")
@@ -378,7 +395,7 @@ def _measurement(state: SessionState, rec: dict) -> SessionState:
                       None if time_s is None else float(time_s), outcome="" if m else "measurement failed")
     state = replace(state, picker_frame=index, measurement=m, attempts=(*state.attempts, attempt), attempt_open=True)
     if not m:
-        return replace(state, phase=AWAIT_ITEM, placement=None, status=f"measurement {m.code}: {m.reason}")
+        return _settle(state, phase=AWAIT_ITEM, placement=None, status=f"measurement {m.code}: {m.reason}")
     return state
 
 
@@ -400,7 +417,7 @@ def _plan(state: SessionState, rec: dict) -> SessionState:
         status, phase = f"place {state.item_name or 'the item'} as shown, then confirm", PLANNED
     else:
         status, phase = f"no feasible placement: {p.reason}", NO_PLACEMENT
-    return replace(state, container_frame=index, placement=p, phase=phase, status=status)
+    return _settle(state, container_frame=index, placement=p, phase=phase, status=status)
 
 
 @folds(ev.CONTAINER_CAPTURE)
@@ -410,7 +427,7 @@ def _container_capture(state: SessionState, rec: dict) -> SessionState:
     occupancy = None if occupancy is None else float(occupancy)
     capture = Capture(rec["seq"], float(rec.get("t") or 0.0), _integer(rec, "step", state.step),
                       _integer(rec, "container", state.container), occupancy)
-    state = replace(state, container_frame=index, captures=(*state.captures, capture))
+    state = replace(_cycle_step(state), container_frame=index, captures=(*state.captures, capture))
     if state.attempt_open and state.attempts[-1].outcome == "placed" and state.attempts[-1].occupancy_after is None:
         state = _last_attempt(state, occupancy_after=occupancy)
     return state
@@ -451,7 +468,7 @@ def _undo(state: SessionState, rec: dict) -> SessionState:
 
 @folds(ev.NOTHING_TO_UNDO)
 def _nothing_to_undo(state: SessionState, rec: dict) -> SessionState:
-    return replace(state, done="", status="nothing to undo in this container")
+    return replace(state, done="", status="nothing to undo in this container", settled=False)
 
 
 @folds(ev.NEW_CONTAINER)
@@ -476,13 +493,13 @@ def _reconfigure(state: SessionState, rec: dict) -> SessionState:
 @folds(ev.RETRY, ev.POLL)
 def _look_again(state: SessionState, rec: dict) -> SessionState:
     """The held item is measured again: what comes next replaces the last word."""
-    return replace(state, done="", status="")
+    return replace(state, done="", status="", settled=False)
 
 
 @folds(ev.ERROR)
 def _error(state: SessionState, rec: dict) -> SessionState:
     camera, message = _text(rec, "camera"), _text(rec, "message")
-    return replace(state, phase=CAMERA_LOST, placement=None, status=f"{camera} camera: {message}",
+    return _settle(_cycle_step(state), phase=CAMERA_LOST, placement=None, status=f"{camera} camera: {message}",
                    faults=(*state.faults, Fault(rec["seq"], camera, message)))
 
 
@@ -492,7 +509,7 @@ def _end_of_recording(state: SessionState, rec: dict) -> SessionState:
     status = (f"playback ended: {placed} item{'s' * (placed != 1)} placed"
               + (f" in {containers} containers" if containers > 1 else "")
               + f"; the {_text(rec, 'camera')} recording has no more frames ({rec.get('frames')} played)")
-    return replace(state, phase=PLAYBACK_ENDED, placement=None, status=status)
+    return _settle(_cycle_step(state), phase=PLAYBACK_ENDED, placement=None, status=status)
 
 
 @folds(ev.SESSION_END)
