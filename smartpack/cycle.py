@@ -9,6 +9,7 @@ Called with the Station's lock held.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, replace
 from typing import Any, Protocol, runtime_checkable
@@ -19,7 +20,10 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.journal import schema as ev
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement, measure_object
+from smartpack.planning.knowledge import Knowledge
+from smartpack.recording import error_text
 from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
+from smartpack.sources.checks import FrameChecks
 
 
 @runtime_checkable
@@ -87,11 +91,11 @@ class PackingCycle:
         plan: the planner, ``(heightmap, item, planning, rng=, goods=) -> Placement``.
         planner_name: its name, journalled with each plan.
         rng_seed: the planner's seed, journalled with each plan.
-        goods: the assortment the planner keeps room for.
+        knowledge: what the planner is told of the goods to come (an order: less what is placed).
     """
 
     def __init__(self, journal: JournalWriter, source: FrameSource, hooks: SimulatedStation, plan, planner_name: str,
-                 rng_seed: int | None, goods: tuple[Item, ...]):
+                 rng_seed: int | None, knowledge: Knowledge):
         self.journal = journal
         self.source = source
         self.hooks = hooks
@@ -99,8 +103,9 @@ class PackingCycle:
         self._plan = plan
         self._planner_name = planner_name
         self._rng_seed = rng_seed
-        self._goods = goods
+        self._knowledge = knowledge
         self._frames = {"picker": 0, "container": 0}  # frames taken, when none is recorded
+        self._checks = FrameChecks()  # a frame of another size, or a stale one, is a camera fault
 
     @property
     def config(self):
@@ -110,14 +115,22 @@ class PackingCycle:
         """The frame's index in its camera's recording (with no recorder: among the frames taken)."""
         recorder = self.journal.recorder
         if recorder is not None:
-            return recorder.record_frame(camera, frame)
+            try:
+                return recorder.record_frame(camera, frame)
+            except OSError as exc:  # a full disk, a read-only folder: raised on, after saying so
+                # No plan on a view the session lacks: the camera counts as lost until a Retry records one.
+                self.views.heightmap = None
+                with contextlib.suppress(OSError):  # the journal may be on the full disk too
+                    self.journal.write(ev.ERROR, camera=camera,
+                                       message=f"its frame could not be recorded: {error_text(exc)}")
+                raise
         self._frames[camera] += 1
         return self._frames[camera] - 1
 
     def capture_container(self) -> bool:
         """Capture the container and build its height map; False when the camera gave none."""
         try:
-            frame = self.source.container_frame()
+            frame = self._checks("container", self.source.container_frame())
             hm = build_heightmap(frame, self.config)
         except EndOfRecording as exc:
             self.views.heightmap = None  # as for a lost camera: the container changed since
@@ -157,7 +170,7 @@ class PackingCycle:
 
         Raises SourceError (EndOfRecording) when the picker camera gives none: ``picker_failed``.
         """
-        frame = self.source.picker_frame()
+        frame = self._checks("picker", self.source.picker_frame())
         t0 = time.perf_counter()
         m = measure_object(frame, self.config)
         measure_s = time.perf_counter() - t0
@@ -189,7 +202,8 @@ class PackingCycle:
         s = self.journal.state
         item = Item.from_measurement(m, s.item_name)
         t0 = time.perf_counter()
-        p = self._plan(self.views.heightmap, item, self.config.planning, rng=self._rng_seed, goods=self._goods)
+        told = self._knowledge.without([*s.placed, item])  # an order: the items not yet placed
+        p = self._plan(self.views.heightmap, item, self.config.planning, rng=self._rng_seed, goods=told)
         p = replace(p, decision_s=time.perf_counter() - t0, planner=p.planner or self._planner_name)
         self.journal.write(ev.PLAN, step=s.step, container_frame=s.container_frame, seed=self._rng_seed,
                            **ev.placement_fields(p))

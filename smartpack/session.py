@@ -37,6 +37,7 @@ from smartpack.journal.fold import (  # noqa: F401  (the phases and StepRecord a
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement
 from smartpack.planning import get_planner
+from smartpack.planning.knowledge import Knowledge
 from smartpack.sources.base import FrameSource, SourceError
 from smartpack.station import StationConfig
 
@@ -89,10 +90,12 @@ class Station:
         # and replay plans with it): the source's when it knows it (the simulator's catalog, a
         # recorded session's), else the configured one (planning.goods_m).
         self.goods: tuple[Item, ...] = tuple(source.goods) or config.planning.goods()
+        # What smart looks ahead with: the recorded goods, else the configured order or goods_m with frequencies.
+        self.knowledge = Knowledge.assortment(source.goods) if source.goods else config.planning.knowledge()
         self.journal = JournalWriter(config, recorder)
         self.hooks = hooks if hooks is not None else station_hooks(source)
         self._cycle = PackingCycle(self.journal, source, self.hooks, get_planner(self.planner_name),
-                                   self.planner_name, rng, self.goods)
+                                   self.planner_name, rng, self.knowledge)
         self._lock = threading.RLock()
         self._version = 0
         self._listeners: list = []
