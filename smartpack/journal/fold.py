@@ -5,11 +5,13 @@ every event it writes with it, and replay, review and the export summary fold a 
 with it, so all of them hold the same state after the same events (the same step, containers,
 placed items, phase and operator message).
 
-Each event type has one function in ``FOLDS`` (registered with ``@folds(name)``); a new event is
-one more such function and a line in docs/recordings.md. An event with no function is kept out
-of the state with a ``Note`` (a journal from a newer station still reads); so is an event whose
-fields cannot be read (``Note.damage``), and the state stays as it was before it. Pure: no I/O,
-no clock, no frames (the state names frames by their index in ``picker.db3`` / ``container.db3``).
+Each event type has one function in ``FOLDS`` (registered with ``@folds(name)``). A new event (a
+placement check, a staging-shelf move) is its name in ``schema.py``, one such function here, and
+a row in docs/recordings.md; the Station writes it (``JournalWriter`` refuses one the fold lacks).
+A recorded event with no function is kept out of the state with a ``Note`` (a journal from a newer
+station still reads); so is an event whose fields cannot be read (``Note.damage``), and the state
+stays as it was before it. Pure: no I/O, no clock, no frames (the state names frames by their index
+in ``picker.db3`` / ``container.db3``).
 """
 
 from __future__ import annotations

@@ -42,8 +42,9 @@ class JournalWriter:
     def write(self, event: str, **fields: Any) -> SessionState:
         """Journal ``event`` with ``fields`` (SI) and fold it; returns the new state.
 
-        Raises RuntimeError when the fold cannot read the event just written (a defect of the
-        writer or of the fold, never of the operator's input).
+        Raises RuntimeError when the fold cannot read the event just written: an event with no
+        transition in ``fold.FOLDS``, or fields it cannot read (a defect of the writer or of the fold,
+        never of the operator's input).
         """
         if self.recorder is not None:
             record = self.recorder.log(event, **fields)
