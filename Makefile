@@ -13,7 +13,7 @@ NEED_PYTHON = @test -n "$(PYTHON)" && $(PYTHON) -c 'import sys; sys.exit(not (3,
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-FAST   := not browser and not subprocess and not rendering
+FAST   := not browser and not subprocess and not rendering and not slow
 
 .PHONY: setup system-deps run test check bench lint clean
 

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from smartpack.cli import main
 from smartpack.geometry import DepthFrame
@@ -41,6 +42,7 @@ def test_record_into_a_file_or_an_unwritable_folder(tmp_path, capsys):
     assert "Not a directory" in _one_line(capsys.readouterr().err)
 
 
+@pytest.mark.rendering  # record renders the simulated station inside smartpack.cli
 def test_record_stops_when_nothing_can_be_measured(tmp_path, capsys):
     """A configuration under which no item is ever measurable (here A_min of 0.1 m2, more than any
     simulated good's footprint) once made ``record`` skip items forever; it now stops after MAX_SKIPS
