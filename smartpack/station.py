@@ -28,7 +28,8 @@ import tomlkit.exceptions
 
 from smartpack.domain import Item
 from smartpack.geometry import Intrinsics, check_transform, make_T
-from smartpack.planning import get_planner
+from smartpack.placement_check import PlacementCheck
+from smartpack.planner_names import check_planner_name
 
 # A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
 # pixels off the image centre (values of this order are read from real units' factory calibration).
@@ -107,13 +108,32 @@ class PlanningConfig:
     # "penalty": 1,000,000 for every infeasible candidate and nothing else (docs/planning.md). Added
     # after the first release.
     de_constraint: str = "lampinen"
-    # The station's assortment, (w, h, d) of each good as held (metres): smart keeps room for its
-    # most demanding goods (docs/planning.md). Empty: not known. Added after the first release.
-    goods_m: tuple[tuple[float, float, float], ...] = ()
+    # The station's assortment: [w, h, d] of each good as held (metres), optionally with its arrival
+    # frequency as a fourth number, [w, h, d, frequency] (any positive scale; missing: 1). smart looks
+    # ahead by sampling goods from it (docs/planning.md, "Lookahead"). Empty: not known. Added after
+    # the first release; frequencies later still (older files list three numbers per good).
+    goods_m: tuple[tuple[float, ...], ...] = ()
+    # The order being packed, where one is given: [w, h, d] of each of its items (metres, as held).
+    # When set it is what smart looks ahead with (the items not yet placed), instead of goods_m.
+    # Added after the first release.
+    order_m: tuple[tuple[float, ...], ...] = ()
+    # Sampled futures per candidate position when smart looks ahead (docs/planning.md, "Lookahead");
+    # 0: greedy even when goods are known. Added after the first release.
+    rollouts: int = 8
 
     def goods(self) -> tuple[Item, ...]:
         """``goods_m`` as planner items (``w_m`` the longer footprint side, as measured items have it)."""
-        return tuple(Item(max(w, h), min(w, h), d) for w, h, d in self.goods_m)
+        return tuple(Item(max(g[0], g[1]), min(g[0], g[1]), g[2]) for g in self.goods_m)
+
+    def knowledge(self):
+        """What the station knows of the goods to come (a ``smartpack.planning.knowledge.Knowledge``):
+        the order (``order_m``) where given, else the assortment with its frequencies (``goods_m``),
+        else nothing."""
+        from smartpack.planning.knowledge import Knowledge  # the configuration does not import the planners
+
+        if self.order_m:
+            return Knowledge.order([Item(max(w, h), min(w, h), d) for w, h, d in self.order_m])
+        return Knowledge.assortment(self.goods(), [g[3] if len(g) > 3 else 1.0 for g in self.goods_m])
 
 
 @dataclass(frozen=True)
@@ -123,6 +143,9 @@ class StationConfig:
     picker: PickerConfig = field(default_factory=PickerConfig)
     container: ContainerConfig = field(default_factory=ContainerConfig)
     planning: PlanningConfig = field(default_factory=PlanningConfig)
+    # The placement check's tolerances and auto-confirm (smartpack/placement_check.py). Added after
+    # the first release.
+    placement_check: PlacementCheck = field(default_factory=PlacementCheck)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -140,15 +163,17 @@ class StationConfig:
 
 
 # Keys added after the first release: files written before them (older recordings) may lack them,
-# and the default applies. For goods_m that is the old behaviour (no goods known); for
+# and the default applies. For goods_m that is the old behaviour (no goods known), for
+# placement_check the default tolerances and no auto-confirm; for
 # de_constraint it is not (files of its day meant "penalty"): de sessions recorded before it
 # replay with differences, as smart's do since the support tolerance changed (docs/recordings.md).
-_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint"}
+_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint", "planning.order_m", "planning.rollouts", "placement_check"}
 
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {
     "depth_scale_m", "baseline_m", "fx", "fy", "width", "height", "z_picker_m", "d_obj_m",
     "a_min_m2", "inner_size_m", "resolution_m", "h_quantum_m", "de_runs",
+    "offset_m", "yaw_rad", "top_m", "still_s",
 }
 _NON_NEGATIVE = {"margin_m", "subpixel_rms_px", "k1", "k2"}
 _CHOICES = {"eq1_walls": ("corner", "none"), "yaws": ("axis", "zero"), "de_constraint": ("lampinen", "penalty")}
@@ -158,6 +183,7 @@ MAX_CONTAINER_SIDE_M = 2.0  # beyond any packing-station container (a Euro palle
 MAX_IMAGE_SIDE_PX = 4096  # beyond any RealSense depth stream (the D435's largest is 1280 x 720)
 EDGE_BIAS_RANGE_PX = (-1.0, 3.0)  # stereo edge fattening is 0-1 px; beyond: something else (calibration's range)
 MAX_DE_RUNS = 100  # the paper runs DE 3 times; each run takes about 0.1 s
+MAX_ROLLOUTS = 1000  # rollouts per candidate; each takes a few ms (docs/planning.md, "Lookahead")
 
 
 def _is_size(v: Any) -> bool:
@@ -172,10 +198,12 @@ def _validate(cfg: StationConfig) -> None:
                 walk(value, key + ".")
                 continue
             values = value if isinstance(value, tuple) else (value,)
-            if f.name == "goods_m":
+            if f.name in ("goods_m", "order_m"):
+                lengths = (3, 4) if f.name == "goods_m" else (3,)
+                what = "[w, h, d] or [w, h, d, frequency]" if f.name == "goods_m" else "[w, h, d]"
                 for n, good in enumerate(value):
-                    if len(good) != 3 or not all(_is_size(v) for v in good):
-                        raise ValueError(f"station config: {key}[{n}] must be three positive sizes, got {list(good)}")
+                    if len(good) not in lengths or not all(_is_size(v) for v in good):
+                        raise ValueError(f"station config: {key}[{n}] must be {what}, positive, got {list(good)}")
             if not all(math.isfinite(v) for v in _numbers(values)):
                 raise ValueError(f"station config: {key} must be finite, got {value!r}")
             if f.name in _POSITIVE and not all(isinstance(v, int | float) and v > 0 for v in values):
@@ -228,10 +256,12 @@ def _validate(cfg: StationConfig) -> None:
     lo, hi = EDGE_BIAS_RANGE_PX
     if not lo <= p.edge_bias_px <= hi:
         raise ValueError(f"station config: picker.edge_bias_px must be {lo:g} to {hi:g}, got {p.edge_bias_px}")
+    if not 0 <= cfg.planning.rollouts <= MAX_ROLLOUTS:
+        raise ValueError(f"station config: planning.rollouts must be 0-{MAX_ROLLOUTS}, got {cfg.planning.rollouts}")
     if cfg.planning.de_runs > MAX_DE_RUNS:
         raise ValueError(f"station config: planning.de_runs must be at most {MAX_DE_RUNS}, got {cfg.planning.de_runs}")
     try:
-        get_planner(cfg.planning.planner)
+        check_planner_name(cfg.planning.planner)
     except ValueError as exc:
         raise ValueError(f"station config: planning.planner: {exc}") from None
 
@@ -254,6 +284,10 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
         if not isinstance(value, dict):
             raise ValueError(f"station config: {key} must be a table, got {type(value).__name__}")
         return _build(tp, value, key + ".")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"station config: {key} must be true or false, got {value!r}")
+        return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"station config: {key} must be a number, got {value!r}")
