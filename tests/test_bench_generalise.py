@@ -8,7 +8,7 @@ import pytest
 
 from smartpack.sim.assortments import fixed_workloads, tuning_set
 from smartpack.sim.sweep import PlannerSpec, Task, run_task, run_tasks, summarise
-from tests.test_bench_plan import load_bench
+from tests.helpers import load_bench
 
 
 def tiny_tasks(planners=("smart", "dbl")) -> list[Task]:

@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="frame of BEFORE.db3 to use, from 0; negative from the end (default -1, the last)")
     p.add_argument("--after-frame", type=int, default=-1, metavar="K", help="frame of AFTER.db3 to use (default -1)")
     p.add_argument("--config", type=Path, default=None, help="station.toml (default: the built-in station)")
-    p.add_argument("--json", action="store_true", help="print one JSON object (ARCHITECTURE.md contract)")
+    p.add_argument("--json", action="store_true", help="print one JSON object (docs/architecture.md contract)")
     p.set_defaults(handler=run)
 
 
@@ -104,7 +104,7 @@ def _deg(value_rad: float) -> float | None:
 
 
 def observation_json(obs: PlacementObservation) -> dict:
-    """The ``--json`` object (ARCHITECTURE.md): millimetres and degrees, null where not found."""
+    """The ``--json`` object (docs/architecture.md): millimetres and degrees, null where not found."""
     return {
         "found": obs.found, "ok": obs.ok, "x_mm": _mm(obs.x_m), "y_mm": _mm(obs.y_m), "yaw_deg": _deg(obs.yaw_rad),
         "top_mm": _mm(obs.top_m), "offset_mm": _mm(obs.offset_m), "yaw_error_deg": _deg(obs.yaw_error_rad),
