@@ -127,7 +127,7 @@ class Station:
         self.planner_name = planner or config.planning.planner
         self._plan = get_planner(self.planner_name)
         self._rng_seed = rng
-        # The assortment the planner keeps room for, fixed for the session (session_start records it,
+        # The assortment the planner looks ahead with, fixed for the session (session_start records it,
         # and replay plans with it): the source's when it knows it (the simulator's catalog, a
         # recorded session's), else the configured one (planning.goods_m).
         self.goods: tuple[Item, ...] = tuple(source.goods) or config.planning.goods()

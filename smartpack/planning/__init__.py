@@ -1,9 +1,10 @@
 """Placement planners on the container's height map (paper section 4), selectable by name.
 
 Every planner is ``plan(hm, item, config, rng=None, goods=()) -> Placement`` with ``config`` a
-``PlanningConfig`` and ``goods`` the station's assortment (``Item``s that may arrive later; only
-``smart`` uses it, to keep room for the most demanding); a falsy ``Placement`` (with a reason)
-means no feasible placement.
+``PlanningConfig`` and ``goods`` what is known of the goods to come (a ``knowledge.Knowledge``: the
+assortment or the rest of the order; a plain sequence of ``Item``s is an assortment). Only
+``smart`` uses it, to look ahead (``lookahead.py``); a falsy ``Placement`` (with a reason) means
+no feasible placement.
 """
 
 from __future__ import annotations

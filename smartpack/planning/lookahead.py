@@ -189,7 +189,8 @@ def choose_by_rollouts(
     if len(candidates) < 2:
         return ranked[0], 0
     values = rollout_values(hm, item, candidates, knowledge, config, P, rollouts, rng)
-    return candidates[better_than_greedy(values, P.min_gain * cm_volume(hm), P.confidence)], len(candidates) * rollouts
+    k = better_than_greedy(values, P.min_gain * container_volume_m3(hm), P.confidence)
+    return candidates[k], len(candidates) * rollouts
 
 
 def better_than_greedy(values: np.ndarray, min_gain_m3: float, confidence: float) -> int:
@@ -207,7 +208,7 @@ def better_than_greedy(values: np.ndarray, min_gain_m3: float, confidence: float
     return 1 + int(np.argmax(np.where(ok, mean, -np.inf)))
 
 
-def cm_volume(hm: HeightMap) -> float:
+def container_volume_m3(hm: HeightMap) -> float:
     """The container's volume, m^3."""
     L, W, H = hm.container_size_m
     return L * W * H

@@ -33,7 +33,7 @@ class FrameSource(Protocol):
     goods: tuple[Item, ...]
     """The assortment the items come from, when the source knows it (the simulator's catalog, a
     recorded session's), else empty and the station uses station.toml's ``planning.goods_m``; the
-    planner keeps room for its most demanding goods."""
+    planner looks ahead with them (docs/planning.md, "Lookahead")."""
 
     def picker_frame(self) -> DepthFrame:
         """The picker camera's next depth frame; raises SourceError when none can be had
