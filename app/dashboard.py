@@ -13,6 +13,8 @@ import os
 import socket
 import sys
 import threading
+import time
+from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
@@ -20,14 +22,17 @@ import viser
 
 from app import view
 from app.calibration_panel import add_calibration_panel
-from app.security import AccessPolicy, access_token, guarded_viser, url_hosts
+from app.security import AccessPolicy, MessageGuard, access_token, guarded_viser, url_hosts
 from app.view import PROPOSAL_RGB, StationView, planner_text
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station, StationState
+from smartpack.sources.base import preview_frame
 from smartpack.station import write_config
 
 __all__ = ["Dashboard", "PROPOSAL_RGB", "check_listen", "start_guarded_server"]
 
 POLL_S = 0.5  # how often to look for an item while waiting for one
+STREAM_HZ = 12.0  # the live view asks each camera for a frame at most this often (the D435s deliver 30)
+STREAM_PHASES = (AWAIT_ITEM, PLANNED, NO_PLACEMENT)  # the station waits for the operator: the view streams
 
 
 def check_listen(host: str, port: int) -> int:
@@ -71,8 +76,10 @@ def start_guarded_server(host: str, port: int, token: str, allowed_origins: tupl
         policies.append(AccessPolicy.for_server(host, p, allowed_origins, token))
         return policies[-1]
 
-    with guarded_viser(policy_for_port):
+    messages = MessageGuard()
+    with guarded_viser(policy_for_port, messages):
         server = viser.ViserServer(host=host, port=port, label="Smart Pack", verbose=False)
+    messages.attach(server.gui)
     view.configure(server)
     return server
 
@@ -104,6 +111,11 @@ class Dashboard:
                                                  self._apply_config)
         station.subscribe(self._on_state)
         self._poller = threading.Thread(target=self._poll_loop, daemon=True, name="station-poll")
+        self._pending = 0  # station commands queued or running: the live view pauses for them
+        self._pending_lock = threading.Lock()
+        self.stream_updates: dict[str, deque] = {c: deque(maxlen=1000) for c in ("picker", "container")}
+        """Per camera, (monotonic time, server seconds) of the latest live-view updates (frame, cloud, send)."""
+        self._streamer = threading.Thread(target=self._stream_loop, daemon=True, name="live-view")
 
     @property
     def nodes(self) -> dict:
@@ -127,11 +139,14 @@ class Dashboard:
         """
         state = self._executor.submit(self.station.start).result()
         self._poller.start()
+        self._streamer.start()
         return state
 
     def stop(self) -> None:
         """Stop polling and serving; the session's recording is closed by the thread that wrote it."""
         self._stop.set()
+        if self._streamer.is_alive():
+            self._streamer.join(timeout=5.0)
         self._executor.submit(self.station.close)
         self._executor.shutdown(wait=True, cancel_futures=False)
         self.server.stop()
@@ -145,8 +160,14 @@ class Dashboard:
             except Exception as exc:  # noqa: BLE001 - the page must stay up; the message says what failed
                 self._notify("Station error", f"{type(exc).__name__}: {exc}", "red")
                 print(f"smartpack serve: {command.__name__} failed: {exc}", file=sys.stderr)
+                self._on_state(self.station.state())  # what the failed command left (a frame not recorded)
                 return None
+            finally:
+                with self._pending_lock:
+                    self._pending -= 1
 
+        with self._pending_lock:
+            self._pending += 1
         return self._executor.submit(job)
 
     def _poll_loop(self) -> None:
@@ -154,6 +175,51 @@ class Dashboard:
             shown = self._shown
             if shown is not None and shown.phase == AWAIT_ITEM and self.station.source.name != "sim":
                 self._run(self.station.poll).result()
+
+    def _press(self, what: str, command, *args) -> Future:
+        """An operator's press: "planning…" on every screen at once (the next proposal takes a while
+        to reach a software-WebGL page), then the command; a press the station refused (stale, a
+        double-click) changes no state, so the state shown is drawn again."""
+        with self._draw_lock:
+            shown = self._shown
+            self.view.show_planning(what)
+
+        def redraw_if_unchanged(_) -> None:
+            with self._draw_lock:
+                if self._shown is shown and shown is not None:
+                    with self.server.atomic():
+                        self.view.draw(shown, None)
+
+        future = self._run(command, *args)
+        future.add_done_callback(redraw_if_unchanged)
+        return future
+
+    def _stream_loop(self) -> None:
+        """The live view: while the station waits for the operator, both clouds follow the cameras.
+
+        Frames come from the source's preview path (``preview_frame``), never from the decision
+        path; at most STREAM_HZ a second per camera, only while a browser is connected, and not
+        while a station command is queued or running, so a press gets the CPU at once.
+        """
+        period_s = 1.0 / STREAM_HZ
+        next_s = time.monotonic()
+        while not self._stop.wait(max(0.0, next_s - time.monotonic())):
+            next_s = max(next_s + period_s, time.monotonic() - period_s)  # no burst after a pause
+            shown = self._shown
+            if self._pending or shown is None or shown.phase not in STREAM_PHASES or not self.server.get_clients():
+                continue
+            for camera in ("picker", "container"):
+                t0 = time.perf_counter()
+                try:
+                    frame = preview_frame(self.station.source, camera)
+                except Exception as exc:  # noqa: BLE001 - a view that fails must not stop the station
+                    print(f"smartpack serve: live view of the {camera} camera: {exc}", file=sys.stderr)
+                    frame = None
+                if frame is None or self._pending:
+                    continue
+                with self._draw_lock:
+                    self.view.stream_cloud(camera, frame)
+                self.stream_updates[camera].append((time.monotonic(), time.perf_counter() - t0))
 
     # -- controls ------------------------------------------------------------------------------
     def _build_controls(self) -> None:
@@ -166,7 +232,7 @@ class Dashboard:
             self.retry_btn = gui.add_button("Retry", icon=viser.Icon.REFRESH, hint="Measure and plan again", order=5)
         self._arm_confirm(0, False)
         self._arm_actions(-1, True)
-        self.retry_btn.on_click(lambda _: self._run(self.station.retry))
+        self.retry_btn.on_click(lambda _: self._press("measuring again", self.station.retry))
 
     def _arm_actions(self, version: int, enabled: bool) -> None:
         """New Skip, New container and Undo buttons for every state, bound to its version (as "Confirm
@@ -187,8 +253,9 @@ class Dashboard:
             self.new_btn = gui.add_button("New container", icon=viser.Icon.BOX, order=3, disabled=not enabled)
             self.undo_btn = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP, order=4, disabled=not enabled)
         self._actions = [self.skip_btn, self.new_btn, self.undo_btn]
-        for button, command in zip(self._actions, (self.station.skip, self.station.new_container, self.station.undo)):
-            button.on_click(lambda _, command=command: self._run(command, seen))
+        commands = (self.station.skip, self.station.new_container, self.station.undo)
+        for button, command, what in zip(self._actions, commands, ("next item", "new container", "taking one out")):
+            button.on_click(lambda _, command=command, what=what: self._press(what, command, seen))
 
     def _capture_container(self):
         # On the station's worker, so the capture never races the station for the camera.
@@ -231,7 +298,7 @@ class Dashboard:
                 "Confirm placed", color="green", icon=viser.Icon.CHECK, disabled=not enabled, order=1,
                 hint="The item sits where the magenta box shows",
             )
-        self.confirm_btn.on_click(lambda _: self._run(self.station.confirm, step))
+        self.confirm_btn.on_click(lambda _: self._press("capturing the container", self.station.confirm, step))
 
     def _notify(self, title: str, body: str, color: str) -> None:
         self.last_notice = (title, body, color)

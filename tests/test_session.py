@@ -6,20 +6,9 @@ import threading
 import pytest
 
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, Station
-from smartpack.sources.base import SourceError
 from smartpack.sources.sim import CatalogItem, SimSource
 from smartpack.station import StationConfig
-
-
-class FlakySource(SimSource):
-    """The simulated station whose container camera can be unplugged."""
-
-    unplugged = False
-
-    def container_frame(self):
-        if self.unplugged:
-            raise SourceError("no frame for 5 s (unplugged?)")
-        return super().container_frame()
+from tests.helpers import FlakySource
 
 
 @pytest.fixture()
@@ -145,7 +134,7 @@ def test_the_configured_assortment_is_planned_with_when_the_source_knows_none(tm
     told_planner = []
 
     def noting(hm, item, config, rng=None, goods=()):
-        told_planner.append([(g.w_m, g.h_m, g.d_m) for g in goods])
+        told_planner.append([(g.w_m, g.h_m, g.d_m) for g in goods.goods])
         return plan_smart(hm, item, config, rng=rng, goods=goods)
 
     monkeypatch.setitem(PLANNERS, "noting", noting)
