@@ -102,7 +102,8 @@ def test_a_serve_whose_station_fails_to_start_journals_the_failed_start(tmp_path
     line = error_line(proc)
     assert line.startswith("smartpack serve: error: the station did not start: OSError: ") and "ulimit -f" in line
     records, warnings = read_journal(tmp_path / "s" / "journal.jsonl")
-    assert not warnings and [r["event"] for r in records] == ["journal", "session_start", "session_end"]
+    assert not warnings and [r["event"] for r in records] == ["journal", "session_start", "error", "session_end"]
+    assert records[2]["camera"] == "container" and "could not be recorded" in records[2]["message"]
     assert records[-1]["error"] == line.removeprefix("smartpack serve: error: ")
     report = replay_session(tmp_path / "s")
     assert not report.ended_cleanly and report.end_error.startswith("the station did not start: OSError")
