@@ -12,7 +12,6 @@ from smartpack.session import CAMERA_LOST, PLANNED, Station
 from smartpack.sources.faults import Fault, FaultySource
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
-
 from tests.helpers import free_port
 
 
@@ -49,8 +48,8 @@ def test_a_frame_that_cannot_be_recorded_is_shown_and_retry_resumes(faulty):
     try:
         state = dash._run(dash.station.confirm, 0).result()  # None: the command raised, and said so
         assert state is None
-        title, body, color = dash.last_notice
-        assert title == "Station error" and color == "red" and "Operation not permitted" in body
+        title, body, color = dash.last_notice  # after "Station error", the state it left
+        assert title == "Camera lost" and color == "red" and "could not be recorded: Operation not permitted" in body
         shown = dash._shown
         assert shown.phase == CAMERA_LOST and "could not be recorded" in shown.message
         assert "could not be recorded" in dash.view.status_md.content
