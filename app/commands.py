@@ -29,6 +29,16 @@ def port_number(text: str) -> int:
     return port
 
 
+def live_view_rate(text: str) -> float:
+    try:
+        hz = float(text)
+    except ValueError:
+        hz = -1.0
+    if not 0 <= hz <= 30:
+        raise argparse.ArgumentTypeError(f"expected updates a second from 0 to 30 (the D435 rate), got {text!r}")
+    return hz
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("serve", help="start the station dashboard (viser) in the browser")
     p.add_argument("--source", choices=SOURCES, default="sim", help="sim (default), playback or realsense")
@@ -45,6 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--session", default=None, help="session name (default: the start time)")
     p.add_argument("--seed", type=int, default=None, help="--source sim: seed of the simulated station")
     p.add_argument("--no-record", action="store_true", help="do not record this session")
+    p.add_argument("--live-view-hz", type=live_view_rate, default=None, metavar="HZ",
+                   help="cloud updates a second while the station waits (default 12; 0: off, for a PC whose "
+                        "browser draws in software)")
     p.set_defaults(handler=run_serve)
 
     r = sub.add_parser("review", help="review a recorded session in the browser (read-only)")
@@ -132,7 +145,8 @@ def run_serve(args: argparse.Namespace) -> int:
         recorder = _open_recorder(args, config)
         station = Station(config, source, recorder, planner=args.planner)
         dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
-                         allowed_origins=tuple(args.allow_origin), config_path=args.config)
+                         allowed_origins=tuple(args.allow_origin), config_path=args.config,
+                         live_view_hz=args.live_view_hz)  # None: the dashboard's default
         try:
             dash.start()
         except Exception as exc:  # noqa: BLE001 - whatever stopped it, nothing on the page could work

@@ -93,7 +93,8 @@ class Dashboard:
     """Serve ``station`` on ``host:port`` (see module docstring)."""
 
     def __init__(self, station: Station, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
-                 allowed_origins: tuple[str, ...] = (), config_path: Path | None = None):
+                 allowed_origins: tuple[str, ...] = (), config_path: Path | None = None,
+                 live_view_hz: float | None = None):
         self.station = station
         self.host = host
         self.token = access_token(host, token)
@@ -115,6 +116,8 @@ class Dashboard:
         self._pending_lock = threading.Lock()
         self.stream_updates: dict[str, deque] = {c: deque(maxlen=1000) for c in ("picker", "container")}
         """Per camera, (monotonic time, server seconds) of the latest live-view updates (frame, cloud, send)."""
+        self.live_view_hz = STREAM_HZ if live_view_hz is None else live_view_hz
+        """The live view's cloud updates a second at most (0: off)."""
         self._streamer = threading.Thread(target=self._stream_loop, daemon=True, name="live-view")
 
     @property
@@ -139,7 +142,8 @@ class Dashboard:
         """
         state = self._executor.submit(self.station.start).result()
         self._poller.start()
-        self._streamer.start()
+        if self.live_view_hz > 0:
+            self._streamer.start()
         return state
 
     def stop(self) -> None:
@@ -197,10 +201,10 @@ class Dashboard:
         """The live view: while the station waits for the operator, both clouds follow the cameras.
 
         Frames come from the source's preview path (``preview_frame``), never from the decision
-        path; at most STREAM_HZ a second per camera, only while a browser is connected, and not
-        while a station command is queued or running, so a press gets the CPU at once.
+        path; at most ``live_view_hz`` a second per camera, only while a browser is connected, and
+        not while a station command is queued or running, so a press gets the CPU at once.
         """
-        period_s = 1.0 / STREAM_HZ
+        period_s = 1.0 / self.live_view_hz
         next_s = time.monotonic()
         while not self._stop.wait(max(0.0, next_s - time.monotonic())):
             next_s = max(next_s + period_s, time.monotonic() - period_s)  # no burst after a pause

@@ -23,7 +23,7 @@ RECT_RGB = (255, 255, 255)
 PROPOSAL_NODES = ("proposal", "proposal_edges", "proposal_front", "proposal_label", "proposal_front_label")
 CLOUD_PATHS = {"picker": "/picker/cloud", "container": "/container/cloud"}
 CLOUD_POINT_M = 0.003
-STREAM_POINT_M = 0.005  # the live view's clouds are decimated (every 2nd pixel): larger points close the gaps
+STREAM_POINT_M = 0.0045  # the live view's clouds are decimated (every 2nd pixel): larger points close the gaps
 PHASE_TEXT = {
     AWAIT_ITEM: "waiting for an item",
     PLANNED: "place the item and confirm",

@@ -37,7 +37,7 @@ def main() -> None:
     cfg = StationConfig()
     with tempfile.TemporaryDirectory() as d, SessionRecorder(d, "screenshot", cfg) as rec:
         station = Station(cfg, SimSource(cfg, rng=args.seed), rec)
-        dash = Dashboard(station, port=args.port)
+        dash = Dashboard(station, port=args.port, live_view_hz=2.0)  # a software-WebGL page keeps up
         st = dash.start()
         for _ in range(args.steps):
             if st.phase != PLANNED:
