@@ -21,7 +21,7 @@ from smartpack.station import StationConfig
 PICKER_OFFSET_M = 0.45
 MAX_POINTS = 150_000  # per camera: keeps viser's float16 stream at 15-30 Hz on loopback
 STREAM_POINTS = 30_000  # per camera and live-view update: ~0.3 MB a cloud, 10 a second to a software-WebGL page
-STREAM_WIDTH_PX = 640  # live-view frames are decimated to at most this width before they become points
+CLOUD_WIDTH_PX = 640  # the dashboard's clouds come from frames decimated to this width: 4x fewer points to build
 
 
 def T_world_picker(config: StationConfig) -> np.ndarray:

@@ -22,8 +22,7 @@ PLACED_EDGE_RGB = (40, 40, 40)
 RECT_RGB = (255, 255, 255)
 PROPOSAL_NODES = ("proposal", "proposal_edges", "proposal_front", "proposal_label", "proposal_front_label")
 CLOUD_PATHS = {"picker": "/picker/cloud", "container": "/container/cloud"}
-CLOUD_POINT_M = 0.003
-STREAM_POINT_M = 0.0045  # the live view's clouds are decimated (every 2nd pixel): larger points close the gaps
+CLOUD_POINT_M = 0.0045  # clouds are built from frames decimated to scene.CLOUD_WIDTH_PX: points that close the gaps
 PHASE_TEXT = {
     AWAIT_ITEM: "waiting for an item",
     PLANNED: "place the item and confirm",
@@ -147,7 +146,7 @@ class StationView:
         )
         m = st.measurement
         if st.picker_frame is not None and (prev is None or st.picker_frame is not prev.picker_frame):
-            pts, rgb = scene.picker_cloud(st.picker_frame, cfg)
+            pts, rgb = scene.picker_cloud(scene.decimated(st.picker_frame, scene.CLOUD_WIDTH_PX), cfg)
             self.nodes["picker_cloud"] = s.add_point_cloud(CLOUD_PATHS["picker"], pts, rgb, point_size=CLOUD_POINT_M)
             self.picker_img.image = scene.picker_image(st.picker_frame, cfg, m)
         elif st.picker_frame is None and prev is not None and prev.picker_frame is not None:
@@ -174,7 +173,7 @@ class StationView:
             self.measure_md.content = f"code {m.code}: {m.reason}" if m is not None else "–"
         if prev is None or st.container_frame is not prev.container_frame:
             if st.container_frame is not None:
-                pts, rgb = scene.container_cloud(st.container_frame, cfg)
+                pts, rgb = scene.container_cloud(scene.decimated(st.container_frame, scene.CLOUD_WIDTH_PX), cfg)
                 self.nodes["container_cloud"] = s.add_point_cloud(CLOUD_PATHS["container"], pts, rgb,
                                                                      point_size=CLOUD_POINT_M)
             else:  # no frame for this step (review): no cloud of another step's container
@@ -263,17 +262,15 @@ class StationView:
         batch so a browser never draws new points with old colours."""
         cfg = self.config
         cloud = scene.picker_cloud if camera == "picker" else scene.container_cloud
-        pts, rgb = cloud(scene.decimated(frame, scene.STREAM_WIDTH_PX), cfg, max_points=scene.STREAM_POINTS)
+        pts, rgb = cloud(scene.decimated(frame, scene.CLOUD_WIDTH_PX), cfg, max_points=scene.STREAM_POINTS)
         key = f"{camera}_cloud"
         node = self.nodes.get(key)
         if node is None:
             self.nodes[key] = self.server.scene.add_point_cloud(CLOUD_PATHS[camera], pts, rgb,
-                                                                point_size=STREAM_POINT_M)
+                                                                point_size=CLOUD_POINT_M)
             return
         with self.server.atomic():
             node.points, node.colors = pts, rgb
-            if node.point_size != STREAM_POINT_M:  # a decision frame's denser cloud was drawn meanwhile
-                node.point_size = STREAM_POINT_M
 
     def _draw_placed(self, st: StationState) -> None:
         s = self.server.scene

@@ -53,7 +53,7 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
     # The scene holds both clouds, the height map, the fitted rectangle and the proposed box.
     for key in ("picker_cloud", "container_cloud", "heightmap", "rectangle", "proposal", "outline"):
         assert key in dash.nodes, key
-    assert len(dash.nodes["picker_cloud"].points) > 1000
+    assert len(dash.nodes["picker_cloud"].points) > 300  # clouds come from frames at half the width
     assert len(dash.nodes["container_cloud"].points) > 10_000
     # Look straight down into the container, where the proposal is, whatever the default view.
     L, W, _ = dash.station.config.container.inner_size_m

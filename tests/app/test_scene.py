@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from app import scene
+from smartpack.geometry import depth_to_points
 from smartpack.measure import ObjectMeasurement
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.world import World, crate_shapes
@@ -229,3 +230,17 @@ def test_the_picker_image_is_cropped_to_the_object():
     img = scene.picker_image(frame, cfg, m)
     lit = np.flatnonzero((img.max(axis=2) > 40).any(axis=0))  # columns the object (or its outline) covers
     assert img.shape[1] == 480 and np.ptp(lit) > 0.3 * img.shape[1]
+
+
+def test_a_decimated_frame_sees_the_same_points():
+    from smartpack.geometry import DepthFrame, Intrinsics
+
+    K = Intrinsics(1280, 720, 640.0, 640.0, 641.3, 359.7)
+    raw = np.zeros((720, 1280), np.uint16)
+    raw[100, 200] = raw[300, 600] = 1000
+    small = scene.decimated(DepthFrame(raw, K, 0.001), 640)
+    assert small.depth_raw.shape == (360, 640)
+    assert np.allclose(sorted(map(tuple, depth_to_points(small))), sorted(map(tuple, depth_to_points(
+        DepthFrame(raw, K, 0.001)))))
+    full = DepthFrame(raw, K, 0.001)
+    assert scene.decimated(full, 1280) is full
