@@ -124,7 +124,11 @@ SHADE_WINDOW_PX = 5  # depth is smoothed over this window before normals: D435 n
 def surface_shade(frame: DepthFrame, roi: tuple[int, int, int, int], up_camera: np.ndarray) -> np.ndarray:
     """(v1 - v0, u1 - u0) float32 in [SHADE_AMBIENT, 1]: how much a light along ``up_camera`` (unit,
     camera frame) lights each pixel's surface, from the normals of the smoothed depth image; 1 where
-    the depth has no valid neighbours to tell."""
+    the depth has no valid neighbours to tell.
+
+    The normal of the surface ``P(u, v) = z(u, v) * ((u - ppx) / fx, (v - ppy) / fy, 1)`` is
+    ``dP/du x dP/dv = (-b z_u, -a z_v, a b + b x z_u + a y z_v)`` with ``a = z / fx``, ``b = z / fy``,
+    ``x, y`` the pixel's ray slopes and ``z_u, z_v`` the depth's derivatives (Sobel)."""
     u0, v0, u1, v1 = roi
     K = frame.intrinsics
     raw = frame.depth_raw[v0:v1, u0:u1]
@@ -133,12 +137,14 @@ def surface_shade(frame: DepthFrame, roi: tuple[int, int, int, int], up_camera: 
     box = (SHADE_WINDOW_PX, SHADE_WINDOW_PX)
     weight = cv2.blur(valid, box)
     z = np.where(weight > 0.5, cv2.blur(z, box) / np.maximum(weight, 1e-6), 0.0).astype(np.float32)
-    u, v = np.meshgrid(np.arange(u0, u1, dtype=np.float32), np.arange(v0, v1, dtype=np.float32))
-    P = np.stack([(u - K.ppx) / K.fx * z, (v - K.ppy) / K.fy * z, z], axis=-1)
-    du, dv = np.gradient(P, axis=1), np.gradient(P, axis=0)
-    n = np.cross(du, dv)
-    norm = np.linalg.norm(n, axis=-1)
-    lit = np.abs(n @ up_camera.astype(np.float32)) / np.maximum(norm, 1e-12)
+    z_u, z_v = cv2.Sobel(z, cv2.CV_32F, 1, 0, ksize=3) / 8, cv2.Sobel(z, cv2.CV_32F, 0, 1, ksize=3) / 8
+    x = ((np.arange(u0, u1, dtype=np.float32) - K.ppx) / K.fx)[None, :]
+    y = ((np.arange(v0, v1, dtype=np.float32) - K.ppy) / K.fy)[:, None]
+    a, b = z / np.float32(K.fx), z / np.float32(K.fy)
+    n = (-b * z_u, -a * z_v, a * b + b * x * z_u + a * y * z_v)
+    norm = np.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
+    up = up_camera.astype(np.float32)
+    lit = np.abs(n[0] * up[0] + n[1] * up[1] + n[2] * up[2]) / np.maximum(norm, 1e-12)
     shade = SHADE_AMBIENT + (1.0 - SHADE_AMBIENT) * lit
     return np.where((z > 0) & (norm > 0), shade, 1.0).astype(np.float32)
 
