@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from smartpack.session import PLANNED
+from tests.helpers import free_port, make_station, wait_for
 
-from .conftest import free_port, make_station, wait_for
 from .test_dashboard_browser import open_page
 
 # Headless Chromium draws in software on a shared 2-core machine: at the default rate its page
