@@ -11,15 +11,10 @@ stopped it is a warning, not an exception.
 from __future__ import annotations
 
 import math
-import tempfile
 import time
-import zlib
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from smartpack.domain import Item
 from smartpack.geometry import DepthFrame, Intrinsics
@@ -27,7 +22,7 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.measure import measure_object
 from smartpack.planning import get_planner
 from smartpack.recording import JOURNAL_FORMAT, TORN_LINE, journal_goods, read_journal, session_end
-from smartpack.sources.playback import RecordingError, read_depth_frames, salvage_copy
+from smartpack.session_frames import FrameUnavailable, SessionFrames
 from smartpack.station import StationConfig, load_config, loads_config
 
 MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m")
@@ -122,165 +117,6 @@ def _checked_event(rec: dict, frame_key: str, keys: tuple[str, ...]) -> int:
         if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
             raise DamagedEvent(f"{where} {key} must be a number or null, got {value!r}")
     return index
-
-
-class FrameUnavailable(Exception):
-    """A frame the journal names that the recording does not hold (one-line reason)."""
-
-
-class SessionFrames:
-    """One camera's recording of a session (``picker.db3`` or ``container.db3``), read by frame index.
-
-    Replay and review both read a session's frames through this. Frames are read in order as they are
-    asked for; a damaged recording is read on from a salvaged copy of its intact part (one line in
-    ``warnings``). A frame the recording lacks (a missing, empty, damaged or short file) raises
-    ``FrameUnavailable``, worded the same for every reader: ``"<file>: <what it holds>; the journal
-    names frame N"``.
-
-    Args:
-        path: the recording.
-        keep: keep every frame read, zlib-compressed in memory (z16 depth packs ~5x), so going back
-            reads nothing again (review); otherwise only the last frame is kept and going back
-            restarts the reader (replay).
-    """
-
-    def __init__(self, path: Path, keep: bool = False):
-        self.path = path
-        self.keep = keep
-        self.read_s = 0.0
-        self.warnings: list[str] = []
-        self._read_path = path
-        self._it: Iterator[DepthFrame] | None = None
-        self._next = 0
-        self._last: tuple[int, DepthFrame] | None = None
-        self._packed: dict[int, tuple] = {}  # index -> (zlib bytes, intrinsics, depth scale, timestamp, serial, number)
-        self._tmp: tempfile.TemporaryDirectory | None = None
-        self._held: int | None = None  # frames the recording holds, once its end (or its damage) is met
-        self._holds = ""  # what it holds then, for the message
-        self._found_lacking = False
-        self._first: DepthFrame | None = None
-
-    def first(self) -> DepthFrame | None:
-        """The recording's first frame, None when it has none (the reason is ``get``'s to give)."""
-        if self._first is None:
-            try:
-                self.get(0)
-            except FrameUnavailable:
-                pass
-        return self._first
-
-    @property
-    def last(self) -> DepthFrame | None:
-        """The last frame read; after ``close``, the recording's last readable frame."""
-        return None if self._last is None else self._last[1]
-
-    def get(self, index: int) -> DepthFrame:
-        if isinstance(index, bool) or not isinstance(index, int) or index < 0:
-            raise FrameUnavailable(f"{self.path.name}: the journal names frame {index!r}, which is no frame index")
-        if self._last is not None and self._last[0] == index:
-            return self._last[1]
-        if index in self._packed:
-            data, K, scale, ts, serial, number = self._packed[index]
-            raw = np.frombuffer(zlib.decompress(data), np.uint16).reshape(K.height, K.width)
-            return DepthFrame(raw, K, scale, ts, serial, number)
-        if self._held is None and not self.path.is_file():
-            self._held, self._holds = 0, "not a file" if self.path.exists() else "missing"
-        if self._held is not None and index >= self._held:
-            raise FrameUnavailable(self._lacks(index))
-        t0 = time.perf_counter()
-        try:
-            while True:
-                try:
-                    return self._advance(index)
-                except RecordingError as exc:
-                    if not self._salvage(exc):
-                        self._it = None  # the reader ended with the error
-                        after = f" after {self._next} frame(s)" if self._next else ""
-                        self._held, self._holds = self._next, self._reason(exc) + after
-                        raise FrameUnavailable(self._lacks(index)) from None
-        finally:
-            self.read_s += time.perf_counter() - t0
-
-    def find(self, index: int | None) -> DepthFrame | None:
-        """``get``, or None for no index or a frame the recording lacks: the first such frame is one
-        line in ``warnings`` (a missing recording shows as blank views, and says so once)."""
-        if index is None:
-            return None
-        try:
-            return self.get(index)
-        except FrameUnavailable as exc:
-            if not self._found_lacking:
-                self._found_lacking = True
-                self.warnings.append(str(exc))
-            return None
-
-    def _lacks(self, index: int) -> str:
-        return f"{self.path.name}: {self._holds}; the journal names frame {index}"
-
-    def _reason(self, exc: RecordingError) -> str:
-        """The reader's message about this recording, without the path it read (a salvaged copy's, too)."""
-        text = str(exc)
-        for p in (self._read_path, self.path):
-            if text.startswith(f"{p}: "):
-                return text[len(f"{p}: "):]
-        return text
-
-    def _salvage(self, exc: RecordingError) -> bool:
-        """Read on from the intact part of a damaged recording; False when nothing can be saved."""
-        if self._tmp is not None:
-            return False
-        self._tmp = tempfile.TemporaryDirectory(prefix="smartpack-salvage-")
-        try:
-            read_path, _ = salvage_copy(self.path, Path(self._tmp.name))
-            n = sum(1 for _ in read_depth_frames(read_path))
-        except RecordingError:
-            return False
-        if n == 0:
-            return False
-        self.warnings.append(f"{self.path.name}: {self._reason(exc)}; using the {n} frame(s) before the damage")
-        self._read_path, self._it, self._next = read_path, None, 0
-        return True
-
-    def _advance(self, index: int) -> DepthFrame:
-        if self._it is None or index < self._next:
-            self._drain()
-            self._it, self._next = read_depth_frames(self._read_path), 0
-        while self._next <= index:
-            try:
-                frame = next(self._it)
-            except StopIteration:
-                self._it = None
-                damaged = " before the damage" if self._read_path != self.path else ""
-                self._held, self._holds = self._next, f"holds {self._next} frame(s){damaged}"
-                raise FrameUnavailable(self._lacks(index)) from None
-            if self.keep:
-                meta = (frame.intrinsics, frame.depth_scale_m, frame.timestamp_s, frame.serial, frame.frame_number)
-                self._packed[self._next] = (zlib.compress(frame.depth_raw.tobytes(), 1), *meta)
-            if self._next == 0:
-                self._first = frame
-            self._last = (self._next, frame)
-            self._next += 1
-        return self._last[1]
-
-    def _drain(self) -> None:
-        if self._it is None:
-            return
-        # Read to the end: closing the reader mid-recording stops the pipeline while the player's
-        # thread still runs, which crashes the process now and then (SIGSEGV, docs/recordings.md).
-        try:
-            for frame in self._it:
-                self._last = (self._next, frame)
-                self._next += 1
-        except RecordingError:
-            pass  # the damage was reported where it was met, or lies past what the journal names
-        self._it.close()
-        self._it = None
-
-    def close(self) -> None:
-        self._drain()
-        if self._tmp is not None:
-            self._tmp.cleanup()
-            self._tmp = None
 
 
 def _same_intrinsics(a: Intrinsics, b: Intrinsics) -> bool:
