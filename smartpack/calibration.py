@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from smartpack.geometry import DepthFrame, invert_T, make_T
+from smartpack.geometry import DepthFrame, Intrinsics, invert_T, make_T
 from smartpack.measure import NO_OBJECT, ObjectMeasurement, measure_object
 from smartpack.station import EDGE_BIAS_RANGE_PX, StationConfig
 
@@ -221,46 +221,87 @@ def _line_intersection(l1: tuple[np.ndarray, float], l2: tuple[np.ndarray, float
     return np.linalg.solve(A, np.array([l1[1], l2[1]]))
 
 
-def calibrate_container(
-    frames: list[DepthFrame] | DepthFrame, config: StationConfig, limits: ContainerLimits | None = None,
-    rng: np.random.Generator | int | None = 0,
-) -> ContainerCalibration:
-    """The container frame and inner size from frames of the empty container (module docstring).
+@dataclass(frozen=True)
+class _Capture:
+    """The container as the camera saw it: the per-pixel median depth and its steady pixels as points."""
 
-    Args:
-        frames: one or more depth frames of the container camera (a per-pixel median is used).
-        config: the station; uses the container camera's noise model, the configured
-            ``T_container_camera`` (to choose the corner) and ``container.inner_size_m`` (as a check).
-        limits: acceptance limits (``ContainerLimits`` defaults).
-        rng: seeds RANSAC.
-    """
-    lim = limits or ContainerLimits()
-    rng = np.random.default_rng(rng)
-    frames = [frames] if isinstance(frames, DepthFrame) else list(frames)
+    z_m: np.ndarray
+    """(H, W) median depth, metres (0: none)."""
+    K: Intrinsics
+    rays: np.ndarray
+    """(H, W, 3) each pixel's ray (z = 1), camera frame."""
+    valid: np.ndarray
+    """(H, W) bool: the steady pixels, the only ones used."""
+    vv: np.ndarray
+    uu: np.ndarray
+    """(N,) row and column of each steady pixel."""
+    points: np.ndarray
+    """(N, 3) their points, camera frame, metres."""
+    sigma_m: np.ndarray
+    """(N,) the D435's RMS depth noise at each point, metres."""
+    tol_inv_m: float
+    """Inlier band of a plane fit in inverse depth, 1/m (the noise is constant in disparity)."""
+
+
+def _capture(frames: list[DepthFrame], camera, lim: ContainerLimits) -> _Capture:
     z, f0 = median_depth(frames)
-    K, cam = f0.intrinsics, config.container_camera
-    L_nom, W_nom, H_nom = (float(v) for v in config.container.inner_size_m)
-    sigma = _depth_sigma_m(z, K.fx, cam)
+    K = f0.intrinsics
+    sigma = _depth_sigma_m(z, K.fx, camera)
     valid = _steady(z, sigma, f0.depth_scale_m)
     rays = K.rays()
-    P_img = rays * z[..., None]  # (H, W, 3) camera frame, metres
     vv, uu = np.nonzero(valid)
-    if vv.size < 1000:
-        return ContainerCalibration.failure(f"the capture has only {vv.size} valid depth pixels")
-    P, sig = P_img[vv, uu], sigma[vv, uu]
-    UV, Z = np.column_stack([uu, vv]).astype(np.float64), z[vv, uu]
-    tol_inv = lim.inlier_sigma * cam.subpixel_rms_px / (K.fx * cam.baseline_m)  # inlier band in 1/z
-    area_px = (z[vv, uu] / K.fx) * (z[vv, uu] / K.fy)  # pixel footprint facing the camera, m^2
+    tol_inv = lim.inlier_sigma * camera.subpixel_rms_px / (K.fx * camera.baseline_m)
+    return _Capture(z, K, rays, valid, vv, uu, rays[vv, uu] * z[vv, uu][:, None], sigma[vv, uu], tol_inv)
 
-    # --- Floor: a connected plane facing the camera. Where the configured container's floor centre
-    # (else the image centre) lies on such a plane, that one; else the largest. A larger plane
-    # around the container (the ground, a table) is then not taken for its floor. ---
-    T_cam_nom = invert_T(cam.T)
+
+@dataclass(frozen=True)
+class _Floor:
+    """The container's floor, and the floor coordinates the rim and walls are found in."""
+
+    n: np.ndarray
+    """(3,) unit normal toward the camera, camera frame."""
+    d: float
+    """The plane is n.p + d = 0: d is the camera's height above the floor, metres."""
+    idx: np.ndarray
+    """(M,) the floor's points among the capture's."""
+    rms_m: float
+    """RMS distance of the floor's points from the plane, metres."""
+    expected_rms_m: float
+    """The sensor's RMS depth noise over them, metres."""
+    seen_share: float
+    """Floor area seen / configured L x W."""
+    e1: np.ndarray
+    e2: np.ndarray
+    """(3,) floor axes, camera frame: e1 along the configured container x, e2 = n x e1."""
+    height_m: np.ndarray
+    """(N,) each point's height above the floor, metres."""
+    uv_m: np.ndarray
+    """(N, 2) each point's coordinates along e1, e2, metres."""
+
+    def report(self) -> dict:
+        return dict(floor_points=int(self.idx.size), floor_rms_m=self.rms_m, expected_rms_m=self.expected_rms_m,
+                    floor_seen_share=self.seen_share)
+
+
+def _floor_priors(K, T_cam_nom: np.ndarray, size_m) -> list[tuple[float, float]]:
+    """Pixels (u, v) where the floor is expected, best first: the configured floor centre, the image centre."""
+    L_nom, W_nom, _ = size_m
     prior_c = T_cam_nom[:3, :3] @ np.array([L_nom / 2, W_nom / 2, 0.0]) + T_cam_nom[:3, 3]
     priors = [(K.width / 2, K.height / 2)]
     if prior_c[2] > 0:
         priors.insert(0, (prior_c[0] / prior_c[2] * K.fx + K.ppx, prior_c[1] / prior_c[2] * K.fy + K.ppy))
-    thr = max(lim.inlier_sigma * float(np.median(sig)), 0.004)
+    return priors
+
+
+def _floor_region(cap: _Capture, priors, lim: ContainerLimits, rng: np.random.Generator):
+    """The floor's first guess: (n, d, (H, W) region) of a connected plane facing the camera, or None.
+
+    Planes are taken out of the points by RANSAC one after the other; of their connected regions,
+    the one holding the first prior pixel wins, else the largest. A larger plane around the
+    container (the ground, a table) is then not taken for its floor.
+    """
+    P, z = cap.points, cap.z_m
+    thr = max(lim.inlier_sigma * float(np.median(cap.sigma_m)), 0.004)
     remaining = np.arange(P.shape[0])
     best = None
     for _ in range(4):
@@ -280,95 +321,148 @@ def calibrate_container(
         if facing < math.cos(math.radians(lim.max_floor_tilt_deg)):
             continue
         mask = np.zeros(z.shape, bool)
-        mask[vv[members], uu[members]] = True
+        mask[cap.vv[members], cap.uu[members]] = True
         for comp, tier in _components(mask, priors):
             count = int(comp.sum())
             if best is None or (tier, -count) < (best[4], -best[3]):
                 best = (n, d, comp, count, tier)
-    if best is None:
-        return ContainerCalibration.failure("no floor: no plane facing the camera in the capture")
-    n, d, comp, _, _ = best
-    in_comp = comp[vv, uu]
-    n, d, inl = _refine_plane(UV[in_comp], Z[in_comp], K, n, d, tol_inv)
+    return None if best is None else best[:3]
+
+
+def _find_floor(cap: _Capture, config: StationConfig, lim: ContainerLimits, rng: np.random.Generator) -> _Floor | None:
+    """The floor plane fitted on the region ``_floor_region`` found (None: no plane faces the camera)."""
+    T_cam_nom = invert_T(config.container_camera.T)
+    L_nom, W_nom, _ = (float(v) for v in config.container.inner_size_m)
+    region = _floor_region(cap, _floor_priors(cap.K, T_cam_nom, (L_nom, W_nom, 0.0)), lim, rng)
+    if region is None:
+        return None
+    n, d, comp = region
+    P, sig, z, K = cap.points, cap.sigma_m, cap.z_m, cap.K
+    in_comp = comp[cap.vv, cap.uu]
+    uv_px = np.column_stack([cap.uu, cap.vv]).astype(np.float64)
+    n, d, inl = _refine_plane(uv_px[in_comp], z[cap.vv, cap.uu][in_comp], K, n, d, cap.tol_inv_m)
     if d < 0:
         n, d = -n, -d
     floor_idx = np.flatnonzero(in_comp)[inl]
     res = P[floor_idx] @ n + d
-    floor_rms = float(np.sqrt(np.mean(res**2)))
-    expected = float(np.sqrt(np.mean(sig[floor_idx] ** 2)))
     ray_unit = P[floor_idx] / np.linalg.norm(P[floor_idx], axis=1, keepdims=True)
-    floor_area = float(np.sum(area_px[floor_idx] / np.maximum(np.abs(ray_unit @ n), 0.2)))
-    share = floor_area / (L_nom * W_nom)
-    info = dict(floor_points=int(floor_idx.size), floor_rms_m=floor_rms, expected_rms_m=expected,
-                floor_seen_share=share)
-    if share < lim.min_floor_share:
-        return ContainerCalibration.failure(
-            f"too few floor points: {share:.0%} of the configured floor seen (need {lim.min_floor_share:.0%}); "
-            "is the container empty, in view, and the right one?", **info)
-    if floor_rms > lim.max_fit_rms_ratio * expected + lim.fit_rms_floor_m:
-        return ContainerCalibration.failure(
-            f"the floor is not flat: RMS {floor_rms * 1000:.1f} mm against {expected * 1000:.1f} mm of sensor "
-            "noise; is the container empty?", **info)
-
-    # Floor frame: e1 along the configured container x, e2 = n x e1, heights along n.
+    z_floor = z[cap.vv, cap.uu][floor_idx]
+    area_px = (z_floor / K.fx) * (z_floor / K.fy)  # each pixel's footprint facing the camera, m^2
+    floor_area = float(np.sum(area_px / np.maximum(np.abs(ray_unit @ n), 0.2)))
+    # Floor coordinates: e1 along the configured container x, e2 = n x e1, heights along n.
     e1 = T_cam_nom[:3, 0] - n * (T_cam_nom[:3, 0] @ n)
     if np.linalg.norm(e1) < 0.3:
         e1 = np.array([1.0, 0, 0]) - n * n[0]
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
-    p0 = -d * n  # the foot of the camera's perpendicular on the floor
-    h_all = P @ n + d
-    uv_all = np.stack([P @ e1, P @ e2], axis=1)
+    return _Floor(
+        n, d, floor_idx, rms_m=float(np.sqrt(np.mean(res**2))),
+        expected_rms_m=float(np.sqrt(np.mean(sig[floor_idx] ** 2))), seen_share=floor_area / (L_nom * W_nom),
+        e1=e1, e2=e2, height_m=P @ n + d, uv_m=np.stack([P @ e1, P @ e2], axis=1),
+    )
 
-    # --- Rim: the densest height above the floor in the configured H's range. ---
+
+def _floor_refusal(floor: _Floor, lim: ContainerLimits) -> str:
+    """Why this floor is not an empty container's ("" when it is)."""
+    if floor.seen_share < lim.min_floor_share:
+        return (f"too few floor points: {floor.seen_share:.0%} of the configured floor seen (need "
+                f"{lim.min_floor_share:.0%}); is the container empty, in view, and the right one?")
+    if floor.rms_m > lim.max_fit_rms_ratio * floor.expected_rms_m + lim.fit_rms_floor_m:
+        return (f"the floor is not flat: RMS {floor.rms_m * 1000:.1f} mm against {floor.expected_rms_m * 1000:.1f} "
+                "mm of sensor noise; is the container empty?")
+    return ""
+
+
+@dataclass(frozen=True)
+class _Rim:
+    """The rim: the plane at height ``height_m`` above the floor, parallel to it."""
+
+    height_m: float
+    """The rim's height above the floor (the inner H), metres."""
+    sel: np.ndarray
+    """(N,) bool: the capture's points on the rim."""
+    tol_m: np.ndarray
+    """(N,) how far from the rim's height a point may be and count as on it, metres."""
+    rms_m: float
+    """RMS of the rim points' heights about ``height_m``, metres (NaN with no rim point)."""
+
+
+def _find_rim(cap: _Capture, floor: _Floor, H_nom: float, lim: ContainerLimits) -> _Rim | None:
+    """The densest height above the floor in the configured H's range; None when nothing is there."""
+    h_all = floor.height_m
     cand = (h_all > 0.4 * H_nom) & (h_all < 1.6 * H_nom)
     bins = np.arange(0.4 * H_nom, 1.6 * H_nom + 0.002, 0.002)
     hist, _ = np.histogram(h_all[cand], bins)
     hist3 = np.convolve(hist, np.ones(3), mode="same")
     if hist3.size == 0 or hist3.max() < lim.min_rim_points / 4:
-        return ContainerCalibration.failure("walls not found: no rim above the floor in the capture", **info)
+        return None
+    tol = np.maximum(lim.inlier_sigma * cap.sigma_m, 0.003)
     H = float(bins[int(np.argmax(hist3))] + 0.001)
     for _ in range(3):
-        near_rim = np.abs(h_all - H) < np.maximum(lim.inlier_sigma * sig, 0.003)
-        H = float(np.mean(h_all[near_rim]))
-    rim_sel = np.abs(h_all - H) < np.maximum(lim.inlier_sigma * sig, 0.003)
+        H = float(np.mean(h_all[np.abs(h_all - H) < tol]))
+    rim_sel = np.abs(h_all - H) < tol
     # The rim's height from its inner pixels: at its edges, flying pixels lean toward the floor.
-    rim_img = np.zeros(z.shape, np.uint8)
-    rim_img[vv[rim_sel], uu[rim_sel]] = 1
-    core = cv2.erode(rim_img, np.ones((3, 3), np.uint8))[vv, uu] > 0
+    rim_img = np.zeros(cap.z_m.shape, np.uint8)
+    rim_img[cap.vv[rim_sel], cap.uu[rim_sel]] = 1
+    core = cv2.erode(rim_img, np.ones((3, 3), np.uint8))[cap.vv, cap.uu] > 0
     if core.sum() >= lim.min_rim_points // 4:
         H = float(np.mean(h_all[core & rim_sel]))
-        rim_sel = np.abs(h_all - H) < np.maximum(lim.inlier_sigma * sig, 0.003)
-    if rim_sel.sum() < lim.min_rim_points:
-        return ContainerCalibration.failure(
-            f"walls not found: {int(rim_sel.sum())} rim points (need {lim.min_rim_points})", **info)
-    rim_rms = float(np.sqrt(np.mean((h_all[rim_sel] - H) ** 2)))
-    info["rim_rms_m"] = rim_rms
+        rim_sel = np.abs(h_all - H) < tol
+    rms = float(np.sqrt(np.mean((h_all[rim_sel] - H) ** 2))) if rim_sel.any() else math.nan
+    return _Rim(H, rim_sel, tol, rms)
 
-    # --- The visible floor's rectangle: where to look for each wall. ---
-    fl = uv_all[floor_idx]
-    rect = cv2.minAreaRect(fl[:: max(1, fl.shape[0] // 20000)].astype(np.float32))
-    (cx, cy), (sx, sy), ang = rect
+
+@dataclass(frozen=True)
+class _WallLine:
+    """One inner wall's foot on the floor: the line nu.p = c in floor coordinates, nu outward."""
+
+    m: np.ndarray
+    """(2,) the outward normal of the visible floor's side it was looked for at."""
+    nu: np.ndarray
+    """(2,) unit outward normal of the line."""
+    c: float
+    fit: WallFit
+
+
+def _below_rim_image(cap: _Capture, floor: _Floor, rim: _Rim) -> np.ndarray:
+    """(H, W) bool: pixels not on the rim and not as high as it (invalid, or lower)."""
+    vv, uu = cap.vv, cap.uu
+    h_img = np.full(cap.z_m.shape, np.nan)
+    h_img[vv, uu] = floor.height_m
+    rim_img = np.zeros(cap.z_m.shape, bool)
+    rim_img[vv[rim.sel], uu[rim.sel]] = True
+    rim_tol_img = np.zeros(cap.z_m.shape)
+    rim_tol_img[vv, uu] = rim.tol_m
+    return ~rim_img & ~(h_img >= rim.height_m - rim_tol_img)
+
+
+def _gently_sloped(cap: _Capture, lim: ContainerLimits) -> np.ndarray:
+    """(N,) bool: points whose depth changes by less than ``max_step_share * edge_jump_m`` per pixel.
+
+    Depth that changes faster is a surface seen at a grazing angle: stereo matching smears it
+    toward the nearer neighbour (the simulator fattens it as an edge)."""
+    zb = cv2.blur(np.where(cap.valid, cap.z_m, 0.0), (5, 5))
+    step_px = np.maximum(np.abs(np.gradient(zb, axis=0)), np.abs(np.gradient(zb, axis=1)))
+    return step_px[cap.vv, cap.uu] < lim.max_step_share * lim.edge_jump_m
+
+
+def _find_walls(cap: _Capture, floor: _Floor, rim: _Rim, lim: ContainerLimits) -> list[_WallLine] | None:
+    """The four inner walls, for the visible floor's sides +a1, -a1, +a2, -a2 (its minimum-area
+    rectangle's axes); None when a side has neither an inner face nor a rim edge to fit.
+
+    Each wall is looked for in a band beyond its side of the visible floor: as its inner face where
+    the camera sees it, else as the inner edge of its rim."""
+    uv_all, h_all = floor.uv_m, floor.height_m
+    fl = uv_all[floor.idx]
+    (cx, cy), (sx, sy), ang = cv2.minAreaRect(fl[:: max(1, fl.shape[0] // 20000)].astype(np.float32))
     a1 = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
     a2 = np.array([-a1[1], a1[0]])
     centre = np.array([cx, cy])
     halves = (sx / 2, sy / 2)
-    ring = (h_all > 0.015) & (h_all < H + 0.01)
-    H_img, W_img = z.shape
-    h_img = np.full(z.shape, np.nan)
-    h_img[vv, uu] = h_all
-    rim_img = np.zeros(z.shape, bool)
-    rim_img[vv[rim_sel], uu[rim_sel]] = True
-    rim_tol_img = np.zeros(z.shape)
-    rim_tol_img[vv, uu] = np.maximum(lim.inlier_sigma * sig, 0.003)
-    below_img = ~rim_img & ~(h_img >= H - rim_tol_img)  # invalid, or lower than the rim
-
-    # Depth that changes by more than this per pixel is a surface seen at a grazing angle: stereo
-    # matching smears it toward the nearer neighbour (the simulator fattens it as an edge).
-    zb = cv2.blur(np.where(valid, z, 0.0), (5, 5))
-    step_px = np.maximum(np.abs(np.gradient(zb, axis=0)), np.abs(np.gradient(zb, axis=1)))
-    gentle = step_px[vv, uu] < lim.max_step_share * lim.edge_jump_m
-    lines, fits = [], []
+    ring = (h_all > 0.015) & (h_all < rim.height_m + 0.01)
+    below_img = _below_rim_image(cap, floor, rim)
+    gentle = _gently_sloped(cap, lim)
+    lines = []
     for axis, other, half_a, half_o in ((a1, a2, halves[0], halves[1]), (a2, a1, halves[1], halves[0])):
         for sign in (+1.0, -1.0):
             m = sign * axis  # outward normal of this side (2-D)
@@ -376,46 +470,60 @@ def calibrate_container(
             off = uv_all @ m - s0
             along = (uv_all - centre) @ other
             side_band = (off > -0.015) & (off < lim.wall_band_m) & (np.abs(along) < 0.8 * half_o)
-            line = _wall_from_face(P, h_all, uv_all, d, m, ring & side_band & gentle, H, lim)
+            line = _wall_from_face(cap, floor, rim, m, ring & side_band & gentle, lim)
             if line is None:
-                line = _wall_from_rim(K, rays, z, below_img, vv, uu, rim_sel & side_band, n, d, e1, e2, H, m, lim)
+                line = _wall_from_rim(cap, floor, rim, below_img, m, rim.sel & side_band, lim)
             if line is None:
-                return ContainerCalibration.failure(
-                    "walls not found: no inner face or rim edge on one side of the floor", **info)
-            lines.append((m, line[0], line[1]))
-            fits.append(line[2])
+                return None
+            lines.append(_WallLine(m, *line))
+    return lines
 
-    # lines: [(m, nu, c)] for +a1, -a1, +a2, -a2; nu.p = c is the wall's foot on the floor, nu outward.
-    len_a1 = abs(lines[0][2] + lines[1][2])  # outward normals are opposite: offsets add up to the width
-    len_a2 = abs(lines[2][2] + lines[3][2])
+
+@dataclass(frozen=True)
+class _ContainerFrame:
+    """The container frame from the four walls' lines (docs/conventions.md)."""
+
+    T_camera_container: np.ndarray
+    """(4, 4) container frame -> camera frame, metres."""
+    length_m: float
+    width_m: float
+    """The inner rectangle's sides at the floor: along x (the long one) and y, metres."""
+    corner_error_rad: float
+    """Largest deviation of the inner rectangle's corners from 90 deg."""
+    walls: tuple[WallFit, ...]
+    """x=0, x=L, y=0, y=W."""
+    corner_note: str
+
+
+def _name_sides(lines: list[_WallLine]) -> tuple[int, int, int, int, np.ndarray]:
+    """Which of ``lines`` (sides +a1, -a1, +a2, -a2) are the walls x=0, x=L, y=0, y=W, and the x
+    direction (2-D, along the longer side) that makes x, y, z up a right-handed frame."""
+    len_a1 = abs(lines[0].c + lines[1].c)  # outward normals are opposite: offsets add up to the width
+    len_a2 = abs(lines[2].c + lines[3].c)
     if len_a1 >= len_a2:  # the container is longer along a1: x runs along a1
         x_sides, y_sides = (0, 1), (2, 3)
     else:
         x_sides, y_sides = (2, 3), (0, 1)
     # x-sides are the walls at x = 0 and x = L; their normals run along x.
-    nx = lines[x_sides[0]][1] - lines[x_sides[1]][1]
-    ny_dir = lines[y_sides[0]][1] - lines[y_sides[1]][1]
+    nx = lines[x_sides[0]].nu - lines[x_sides[1]].nu
+    ny_dir = lines[y_sides[0]].nu - lines[y_sides[1]].nu
     xh = nx / np.linalg.norm(nx)
     yh = np.array([-xh[1], xh[0]])
-    if yh @ ny_dir < 0:
-        y_first = (y_sides[1], y_sides[0])
-    else:
-        y_first = y_sides
+    y_first = (y_sides[1], y_sides[0]) if yh @ ny_dir < 0 else y_sides
     # With x = xh, y = yh (right-handed with z up): the x=0 wall's outward normal is -x.
-    x_lo, x_hi = x_sides[1], x_sides[0]  # lines[x_sides[0]] has outward normal ~ +xh
-    y_lo, y_hi = y_first[1], y_first[0]
+    return x_sides[1], x_sides[0], y_first[1], y_first[0], xh
 
-    def line_of(i):
-        return lines[i][1], lines[i][2]
 
-    corners = {
-        (0, 0): _line_intersection(line_of(x_lo), line_of(y_lo)),
-        (1, 0): _line_intersection(line_of(x_hi), line_of(y_lo)),
-        (1, 1): _line_intersection(line_of(x_hi), line_of(y_hi)),
-        (0, 1): _line_intersection(line_of(x_lo), line_of(y_hi)),
-    }
-    L = (np.linalg.norm(corners[(1, 0)] - corners[(0, 0)]) + np.linalg.norm(corners[(1, 1)] - corners[(0, 1)])) / 2
-    W = (np.linalg.norm(corners[(0, 1)] - corners[(0, 0)]) + np.linalg.norm(corners[(1, 1)] - corners[(1, 0)])) / 2
+def _corners(lines: list[_WallLine], x_lo: int, x_hi: int, y_lo: int, y_hi: int) -> dict[tuple[int, int], np.ndarray]:
+    """The inner rectangle's corners (2-D floor coordinates), keyed (0, 0) for x=0, y=0 to (1, 1)."""
+    def meet(i, j):
+        return _line_intersection((lines[i].nu, lines[i].c), (lines[j].nu, lines[j].c))
+
+    return {(0, 0): meet(x_lo, y_lo), (1, 0): meet(x_hi, y_lo), (1, 1): meet(x_hi, y_hi), (0, 1): meet(x_lo, y_hi)}
+
+
+def _largest_corner_error(corners: dict[tuple[int, int], np.ndarray]) -> float:
+    """Largest deviation of the rectangle's corner angles from 90 deg, radians."""
     order = [(0, 0), (1, 0), (1, 1), (0, 1)]
     corner_err = 0.0
     for i, k in enumerate(order):
@@ -423,85 +531,151 @@ def calibrate_container(
         b = corners[order[(i + 1) % 4]] - corners[k]
         angle = math.acos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1, 1))
         corner_err = max(corner_err, abs(angle - math.pi / 2))
-    # The x axis: the mean direction of the four walls (long walls' direction, short walls' normal).
+    return corner_err
+
+
+def _mean_x_axis(lines: list[_WallLine], xh: np.ndarray, x_walls: tuple[int, int], y_walls: tuple[int, int]):
+    """The x axis (2-D unit vector): the mean direction of the four walls (long walls' direction,
+    short walls' normal) and ``xh``."""
     dirs = [xh]
-    for i in (y_lo, y_hi):
-        nu = lines[i][1]
+    for i in y_walls:
+        nu = lines[i].nu
         t = np.array([nu[1], -nu[0]])
         dirs.append(t if t @ xh > 0 else -t)
-    for i in (x_lo, x_hi):
-        nu = lines[i][1]
+    for i in x_walls:
+        nu = lines[i].nu
         dirs.append(nu if nu @ xh > 0 else -nu)
-    xh = np.mean(dirs, axis=0)
-    xh /= np.linalg.norm(xh)
-    yh = np.array([-xh[1], xh[0]])
+    x = np.mean(dirs, axis=0)
+    return x / np.linalg.norm(x)
 
+
+def _container_frame(lines: list[_WallLine], floor: _Floor, T_cam_nom: np.ndarray) -> _ContainerFrame:
+    """The frame at the floor corner that gives x along the long side, z up, right-handed.
+
+    Two corners do: (0, 0) with (x, y) and (1, 1) with (-x, -y). The one nearest the configured
+    origin (``T_cam_nom``: container -> camera) is taken."""
+    x_lo, x_hi, y_lo, y_hi, xh = _name_sides(lines)
+    corners = _corners(lines, x_lo, x_hi, y_lo, y_hi)
+    L = (np.linalg.norm(corners[(1, 0)] - corners[(0, 0)]) + np.linalg.norm(corners[(1, 1)] - corners[(0, 1)])) / 2
+    W = (np.linalg.norm(corners[(0, 1)] - corners[(0, 0)]) + np.linalg.norm(corners[(1, 1)] - corners[(1, 0)])) / 2
+    xh = _mean_x_axis(lines, xh, (x_lo, x_hi), (y_lo, y_hi))
     side_names = {x_lo: "x=0", x_hi: "x=L", y_lo: "y=0", y_hi: "y=W"}
-    walls = tuple(dataclasses.replace(fits[i], side=side_names[i]) for i in (x_lo, x_hi, y_lo, y_hi))
-    info.update(walls=walls, corner_error_rad=corner_err)
-
-    # Two corners give x along the long side, z up, right-handed: (0, 0) with (xh, yh) and (1, 1) with
-    # (-xh, -yh). Take the one nearest the configured origin.
+    walls = tuple(dataclasses.replace(lines[i].fit, side=side_names[i]) for i in (x_lo, x_hi, y_lo, y_hi))
+    n, e1, e2 = floor.n, floor.e1, floor.e2
+    p0 = -floor.d * n  # the foot of the camera's perpendicular on the floor
     nominal_origin = T_cam_nom[:3, 3]
     candidates = []
     for key, sgn in (((0, 0), 1.0), ((1, 1), -1.0)):
         o2 = corners[key]
         origin = p0 + o2[0] * e1 + o2[1] * e2
         x3 = sgn * (xh[0] * e1 + xh[1] * e2)
-        y3 = np.cross(n, x3)
-        T_cam_cont = make_T(np.column_stack([x3, y3, n]), origin)
-        candidates.append((float(np.linalg.norm(origin - nominal_origin)), T_cam_cont))
+        T = make_T(np.column_stack([x3, np.cross(n, x3), n]), origin)
+        candidates.append((float(np.linalg.norm(origin - nominal_origin)), T))
     candidates.sort(key=lambda c: c[0])
     (dist, T_cam_cont), (dist_other, _) = candidates
     note = (f"origin at the floor corner {dist * 1000:.0f} mm from the configured origin "
             f"(the other valid corner is {dist_other * 1000:.0f} mm from it)")
-    size = (float(L), float(W), float(H))
-    info.update(T_container_camera=invert_T(T_cam_cont), inner_size_m=size, corner_note=note)
+    return _ContainerFrame(T_cam_cont, float(L), float(W), _largest_corner_error(corners), walls, note)
 
-    # --- Acceptance. ---
-    # An empty container: nothing inside the walls above the floor, nothing below it.
-    pc = P @ T_cam_cont[:3, :3] - T_cam_cont[:3, 3] @ T_cam_cont[:3, :3]  # container frame
-    inside = (pc[:, 0] > lim.empty_margin_m) & (pc[:, 0] < L - lim.empty_margin_m)
-    inside &= (pc[:, 1] > lim.empty_margin_m) & (pc[:, 1] < W - lim.empty_margin_m)
-    band = np.maximum(lim.inlier_sigma * sig, 0.010)
+
+def _stray_heights(cap: _Capture, frame: _ContainerFrame, lim: ContainerLimits) -> np.ndarray:
+    """(S,) heights above the floor (container frame z, metres) of the points inside the walls
+    that are neither floor nor wall: items, or noise."""
+    T = frame.T_camera_container
+    pc = cap.points @ T[:3, :3] - T[:3, 3] @ T[:3, :3]  # container frame
+    inside = (pc[:, 0] > lim.empty_margin_m) & (pc[:, 0] < frame.length_m - lim.empty_margin_m)
+    inside &= (pc[:, 1] > lim.empty_margin_m) & (pc[:, 1] < frame.width_m - lim.empty_margin_m)
+    band = np.maximum(lim.inlier_sigma * cap.sigma_m, 0.010)
     stray = inside & ((pc[:, 2] > band) | (pc[:, 2] < -band))
-    info["stray_points"] = int(stray.sum())
-    if stray.sum() > lim.max_stray_share * floor_idx.size:
-        what = "above" if np.sum(pc[stray, 2] > 0) >= np.sum(pc[stray, 2] < 0) else "below"
-        return ContainerCalibration.failure(
-            f"the container is not empty: {int(stray.sum())} points {what} the floor inside the walls "
-            f"({stray.sum() / floor_idx.size:.1%} of the floor's; limit {lim.max_stray_share:.0%})", **info)
+    return pc[stray, 2]
+
+
+def _acceptance_refusal(floor: _Floor, frame: _ContainerFrame, H: float, stray_h: np.ndarray, nominal_m,
+                        lim: ContainerLimits) -> str:
+    """Why the found container is not the configured one, empty ("" when it is): things inside,
+    a size far from the configured, corners off 90 deg, a wall that is no plane or leans."""
+    L, W = frame.length_m, frame.width_m
+    L_nom, W_nom, H_nom = nominal_m
+    if stray_h.size > lim.max_stray_share * floor.idx.size:
+        what = "above" if np.sum(stray_h > 0) >= np.sum(stray_h < 0) else "below"
+        return (f"the container is not empty: {stray_h.size} points {what} the floor inside the walls "
+                f"({stray_h.size / floor.idx.size:.1%} of the floor's; limit {lim.max_stray_share:.0%})")
     for name, got, want in (("L", L, L_nom), ("W", W, W_nom), ("H", H, H_nom)):
         if abs(got - want) > lim.size_tolerance_m:
-            return ContainerCalibration.failure(
-                f"inner size {L * 1000:.0f} x {W * 1000:.0f} x {H * 1000:.0f} mm is far from the configured "
-                f"{L_nom * 1000:.0f} x {W_nom * 1000:.0f} x {H_nom * 1000:.0f} mm ({name} off by "
-                f"{(got - want) * 1000:+.0f} mm, tolerance {lim.size_tolerance_m * 1000:.0f} mm): wrong container, "
-                "or container.inner_size_m needs editing", **info)
-    if corner_err > math.radians(lim.max_corner_error_deg):
-        return ContainerCalibration.failure(
-            f"the walls do not form a rectangle: a corner is {math.degrees(corner_err):.1f} deg off 90", **info)
-    wall_limit = lim.max_fit_rms_ratio * expected + lim.fit_rms_floor_m
-    for w in walls:
+            return (f"inner size {L * 1000:.0f} x {W * 1000:.0f} x {H * 1000:.0f} mm is far from the configured "
+                    f"{L_nom * 1000:.0f} x {W_nom * 1000:.0f} x {H_nom * 1000:.0f} mm ({name} off by "
+                    f"{(got - want) * 1000:+.0f} mm, tolerance {lim.size_tolerance_m * 1000:.0f} mm): wrong container, "
+                    "or container.inner_size_m needs editing")
+    if frame.corner_error_rad > math.radians(lim.max_corner_error_deg):
+        return f"the walls do not form a rectangle: a corner is {math.degrees(frame.corner_error_rad):.1f} deg off 90"
+    wall_limit = lim.max_fit_rms_ratio * floor.expected_rms_m + lim.fit_rms_floor_m
+    for w in frame.walls:
         if w.rms_m > wall_limit:
-            return ContainerCalibration.failure(
-                f"wall {w.side} does not fit a plane: RMS {w.rms_m * 1000:.1f} mm (limit {wall_limit * 1000:.1f})",
-                **info)
+            return f"wall {w.side} does not fit a plane: RMS {w.rms_m * 1000:.1f} mm (limit {wall_limit * 1000:.1f})"
         if w.tilt_rad > math.radians(lim.max_wall_tilt_deg):
-            return ContainerCalibration.failure(
-                f"wall {w.side} leans {math.degrees(w.tilt_rad):.1f} deg from the floor's normal "
-                f"(limit {lim.max_wall_tilt_deg:.0f})", **info)
-    return ContainerCalibration(ok=True, **info)
+            return (f"wall {w.side} leans {math.degrees(w.tilt_rad):.1f} deg from the floor's normal "
+                    f"(limit {lim.max_wall_tilt_deg:.0f})")
+    return ""
 
 
-def _wall_from_face(P, h_all, uv_all, cam_height_m, m, sel, H, lim: ContainerLimits):
-    """The wall's foot line on the floor from its inner face, or None when too little of it is seen well.
+def calibrate_container(
+    frames: list[DepthFrame] | DepthFrame, config: StationConfig, limits: ContainerLimits | None = None,
+    rng: np.random.Generator | int | None = 0,
+) -> ContainerCalibration:
+    """The container frame and inner size from frames of the empty container (module docstring).
+
+    Floor, rim, walls, the frame they give, then acceptance: each piece that finds nothing, or
+    finds what an empty configured container would not show, ends in a falsy result with the
+    reason and what was measured so far.
+
+    Args:
+        frames: one or more depth frames of the container camera (a per-pixel median is used).
+        config: the station; uses the container camera's noise model, the configured
+            ``T_container_camera`` (to choose the corner) and ``container.inner_size_m`` (as a check).
+        limits: acceptance limits (``ContainerLimits`` defaults).
+        rng: seeds RANSAC.
+    """
+    lim = limits or ContainerLimits()
+    failure = ContainerCalibration.failure
+    nominal = tuple(float(v) for v in config.container.inner_size_m)
+    cap = _capture([frames] if isinstance(frames, DepthFrame) else list(frames), config.container_camera, lim)
+    if cap.vv.size < 1000:
+        return failure(f"the capture has only {cap.vv.size} valid depth pixels")
+    floor = _find_floor(cap, config, lim, np.random.default_rng(rng))
+    if floor is None:
+        return failure("no floor: no plane facing the camera in the capture")
+    found = floor.report()
+    if reason := _floor_refusal(floor, lim):
+        return failure(reason, **found)
+    rim = _find_rim(cap, floor, nominal[2], lim)
+    if rim is None:
+        return failure("walls not found: no rim above the floor in the capture", **found)
+    if rim.sel.sum() < lim.min_rim_points:
+        return failure(f"walls not found: {int(rim.sel.sum())} rim points (need {lim.min_rim_points})", **found)
+    found["rim_rms_m"] = rim.rms_m
+    lines = _find_walls(cap, floor, rim, lim)
+    if lines is None:
+        return failure("walls not found: no inner face or rim edge on one side of the floor", **found)
+    frame = _container_frame(lines, floor, invert_T(config.container_camera.T))
+    stray_h = _stray_heights(cap, frame, lim)
+    found.update(walls=frame.walls, corner_error_rad=frame.corner_error_rad,
+                 T_container_camera=invert_T(frame.T_camera_container),
+                 inner_size_m=(frame.length_m, frame.width_m, rim.height_m), corner_note=frame.corner_note,
+                 stray_points=int(stray_h.size))
+    reason = _acceptance_refusal(floor, frame, rim.height_m, stray_h, nominal, lim)
+    return ContainerCalibration(ok=not reason, reason=reason, **found)
+
+
+def _wall_from_face(cap: _Capture, floor: _Floor, rim: _Rim, m: np.ndarray, sel: np.ndarray, lim: ContainerLimits):
+    """The wall's foot line on the floor from its inner face, (nu, c, WallFit); or None when too
+    little of it is seen well. ``m``: the side's outward normal; ``sel``: (N,) the points to look at.
 
     The face's points are fitted as ``off = a + b h + c t`` (``off`` the offset along the outward
     normal ``m``, ``t`` along the wall, ``h`` the height): a plane whose residuals are horizontal,
     which stays well conditioned when the face is seen obliquely, and whose foot (h = 0) is
     ``off = a + c t``. ``atan(b)`` is the wall's lean.
     """
+    P, h_all, uv_all, H = cap.points, floor.height_m, floor.uv_m, rim.height_m
     face = sel & (h_all > 0.15 * H) & (h_all < 0.85 * H)
     idx = np.flatnonzero(face)
     if idx.size < lim.min_face_points:
@@ -527,7 +701,7 @@ def _wall_from_face(P, h_all, uv_all, cam_height_m, m, sel, H, lim: ContainerLim
     if keep.sum() < lim.min_face_points or np.ptp(h[keep]) < 0.4 * H:
         return None
     a, b, c = coef
-    if a + b * cam_height_m <= 0:
+    if a + b * floor.d <= 0:
         return None  # the camera is beyond this surface: a wall's outer face, seen from outside
     nu = m - c * t_dir
     s = float(np.linalg.norm(nu))
@@ -544,13 +718,16 @@ def _lift(m, P, uv_all, idx):
     return v / np.linalg.norm(v)
 
 
-def _wall_from_rim(K, rays, z_img, below_img, vv, uu, sel, n, d, e1, e2, H, m, lim: ContainerLimits):
-    """The wall's foot line from the inner edge of its rim, assuming a vertical wall; or None."""
+def _wall_from_rim(cap: _Capture, floor: _Floor, rim: _Rim, below_img: np.ndarray, m: np.ndarray, sel: np.ndarray,
+                   lim: ContainerLimits):
+    """The wall's foot line from the inner edge of its rim, assuming a vertical wall: (nu, c, WallFit);
+    or None. ``below_img``: ``_below_rim_image``; ``m`` and ``sel`` as for ``_wall_from_face``."""
+    K, rays, z_img, n, e1, e2 = cap.K, cap.rays, cap.z_m, floor.n, floor.e1, floor.e2
     idx = np.flatnonzero(sel)
     if idx.size < 20:
         return None
-    v, u = vv[idx], uu[idx]
-    k_rim = H - d  # the rim plane: n.p + d = H
+    v, u = cap.vv[idx], cap.uu[idx]
+    k_rim = rim.height_m - floor.d  # the rim plane: n.p + d = H
 
     def on_rim(u_, v_):
         r = rays[v_, u_]
