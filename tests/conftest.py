@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import inspect
+import multiprocessing.process
 import subprocess
+import sys
 import types
 from collections.abc import Iterator
 
@@ -27,12 +29,13 @@ def picker_camera(config: StationConfig) -> SimulatedD435:
 
 # --- The fast lane (`make check`): markers given by rule, not by hand in each file ---------------
 # A test is marked `browser` when it uses the `browser` fixture, `subprocess` when its code, a
-# fixture it uses or a helper of tests/ they call refers to the subprocess module, and `rendering`
+# fixture it uses or a helper of tests/ they call refers to subprocess or multiprocessing, and `rendering`
 # when they refer to the D435 simulator's renderer (SimulatedD435, the simulated picker, SimSource
 # and its subclasses). `make check` deselects these three and `slow`; `make test` runs everything. A test that
 # renders or starts a process only inside the library's code is marked by hand; in a run that
 # deselects the marker, the tripwire below fails such a test when it is not.
 RENDERING_MODULES = ("smartpack.sim.d435", "smartpack.sim.picker", "smartpack.sources.sim")
+PROCESS_MODULES = ("subprocess", "multiprocessing", "concurrent.futures.process")
 
 
 def _referenced(func, seen: set[int]) -> Iterator[object]:
@@ -42,8 +45,8 @@ def _referenced(func, seen: set[int]) -> Iterator[object]:
     while codes:
         code = codes.pop()
         codes += [c for c in code.co_consts if isinstance(c, types.CodeType)]
-        for name in code.co_names:
-            value = func.__globals__.get(name)
+        for name in code.co_names:  # globals, and the modules a function imports (`import subprocess`)
+            value = func.__globals__.get(name, sys.modules.get(name))
             if value is None or id(value) in seen:
                 continue
             seen.add(id(value))
@@ -79,6 +82,7 @@ def _fast_lane_tripwire(request: pytest.FixtureRequest, monkeypatch: pytest.Monk
         monkeypatch.setattr(DepthRenderer, "ideal_depth", tripped("rendering"))
     if "not subprocess" in markexpr:
         monkeypatch.setattr(subprocess.Popen, "__init__", tripped("subprocess"))
+        monkeypatch.setattr(multiprocessing.process.BaseProcess, "start", tripped("subprocess"))
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -93,7 +97,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         refs = [r for f in funcs for r in _referenced(inspect.unwrap(f), seen)]
         if "browser" in item.fixturenames:
             item.add_marker(pytest.mark.browser)
-        if any(_from(r, ("subprocess",)) for r in refs):
+        if any(_from(r, PROCESS_MODULES) for r in refs):
             item.add_marker(pytest.mark.subprocess)
         if any(_from(r, RENDERING_MODULES) for r in refs):
             item.add_marker(pytest.mark.rendering)

@@ -20,6 +20,7 @@ def occupancies(results):
     return [(r["workload"], r["container"], {p: v["occupancy"] for p, v in r["planners"].items()}) for r in results]
 
 
+@pytest.mark.subprocess  # a process pool inside run_tasks
 def test_one_process_and_two_give_the_same_numbers():
     tasks = tiny_tasks()
     assert occupancies(run_tasks(tasks, jobs=1)) == occupancies(run_tasks(tasks, jobs=2))
@@ -80,6 +81,7 @@ def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert message in err and err.count("\n") == 1
 
 
+@pytest.mark.subprocess  # ray.init starts Ray's processes
 def test_the_same_tasks_on_a_local_ray_give_the_same_numbers():
     ray = pytest.importorskip("ray")  # the test extra installs it; `ray.init` takes 10-30 s here
     tasks = [Task(fixed_workloads()[2], c, ("dbl",), resolution_m=0.004) for c in range(2)]
