@@ -15,8 +15,9 @@ from smartpack.domain import Item
 from smartpack.heightmap import build_heightmap
 from smartpack.journal.fold import SessionState, walk
 from smartpack.recording import read_journal, resolve_session, session_end_text
-from smartpack.replay import SessionFrames, roles_warning
+from smartpack.replay import roles_warning
 from smartpack.session import StationState
+from smartpack.session_frames import SessionFrames
 from smartpack.station import StationConfig, load_config
 
 
