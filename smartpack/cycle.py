@@ -20,6 +20,7 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.journal import schema as ev
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement, measure_object
+from smartpack.placement_check import check_placement, imager_positions
 from smartpack.planning.knowledge import Knowledge
 from smartpack.recording import error_text
 from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
@@ -148,6 +149,17 @@ class PackingCycle:
         self.journal.write(ev.CONTAINER_CAPTURE, step=s.step, container=s.container, container_frame=index,
                            occupancy=s.occupancy)
         return True
+
+    def check_placement(self, planned: Placement, planned_on: HeightMap | None) -> None:
+        """After a confirm and the capture that followed it: where the item was seen, against the plan
+        made on ``planned_on`` (journalled as ``placement_checked``; nothing without that height map)."""
+        after = self.views.heightmap
+        if planned_on is None or after is None or planned_on.shape != after.shape:
+            return  # a reconfigured grid: the two maps do not compare
+        cc = self.config.container_camera
+        obs = check_placement(planned_on, after, Item(planned.w_m, planned.h_m, planned.d_m), planned,
+                              self.config.placement_check, imager_positions(cc.T, cc.baseline_m))
+        self.journal.write(ev.PLACEMENT_CHECKED, step=self.journal.state.step - 1, **ev.check_fields(obs))
 
     def carry_on(self) -> None:
         """After the container was captured: present the next item, or plan the held one again."""

@@ -198,9 +198,13 @@ class Station:
                 # Said to the caller only: on the screens the operator's instruction stays (a double-click).
                 return replace(self.state(), message=f"step {step} is not awaiting confirmation "
                                                      f"(current step {s.step}, {s.phase})")
-            self.hooks.place(s.placement)
+            planned, planned_on = s.placement, self._cycle.views.heightmap
+            self.hooks.place(planned)
             self._write(ev.CONFIRM, step=s.step, container=s.container, name=s.item_name)
-            return self._container_changed()
+            if self._cycle.capture_container():
+                self._cycle.check_placement(planned, planned_on)
+                self._cycle.carry_on()
+            return self._changed()
 
     def _stale(self, command: str, seen_version: int | None) -> bool:
         """A command pressed on a state that has changed since (a double-click, a second browser):

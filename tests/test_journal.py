@@ -162,8 +162,8 @@ def test_a_truncated_journal_folds_as_far_as_it_goes():
 def test_an_unknown_event_is_noted_and_changes_nothing_else():
     j = Journal().capture(0).item(0, "tea")
     before = j.state()
-    s = j.add("placement_checked", step=0, dx_m=0.003).state()
-    assert len(s.notes) == 1 and not s.notes[0].damage and "unknown event 'placement_checked'" in str(s.notes[0])
+    s = j.add("scale_weighed", step=0, mass_kg=0.25).state()
+    assert len(s.notes) == 1 and not s.notes[0].damage and "unknown event 'scale_weighed'" in str(s.notes[0])
     assert dataclasses.replace(s, notes=(), events=before.events, seq=before.seq, t_last=before.t_last) == before
 
 

@@ -178,3 +178,36 @@ def test_the_operator_makes_every_gross_error_on_request():
     assert again[0] == again[1]  # seeded
     with pytest.raises(ValueError, match="gross error share in"):
         SimulatedOperator(gross_error_share=1.5)
+
+
+@pytest.mark.parametrize(("share", "ok"), [(0.0, True), (1.0, False)])
+def test_the_station_checks_each_confirmed_placement_and_journals_it(share, ok):
+    """On the simulated station: every confirm is followed by a placement_checked event, folded beside the plan."""
+    from smartpack.journal import schema as ev
+    from smartpack.journal.fold import fold
+    from smartpack.session import PLANNED, Station
+    from smartpack.sources.sim import SimSource
+
+    config = StationConfig()
+    station = Station(config, SimSource(config, rng=4, operator=SimulatedOperator(gross_error_share=share)))
+    records = []
+    station.journal.observers.append(lambda record, state: records.append(record))
+    s = station.start()
+    for _ in range(2):
+        assert s.phase == PLANNED
+        s = station.confirm(s.step)
+    checked = [r for r in records if r["event"] == ev.PLACEMENT_CHECKED]
+    assert [r["step"] for r in checked] == [0, 1]
+    placed = [a for a in station.journal.state.attempts if a.outcome == "placed"]
+    assert [a.check.ok for a in placed] == [ok, ok]
+    if ok:
+        assert all(a.check.reason == "placed as proposed" and a.check.offset_m < 0.008 for a in placed)
+    # The journal folds to the same from its records alone (replay, review, export).
+    again = fold([station.journal.header, *records], config)
+    def seen(state):
+        return [ev.jsonable(ev.check_fields(a.check)) for a in state.attempts if a.check is not None]
+
+    assert seen(again) == seen(station.journal.state) and len(seen(again)) == 2
+    last = records[-1]["seq"]
+    damaged = fold([station.journal.header, *records, dict(checked[0], seq=last + 1, found="yes")], config)
+    assert damaged.notes[-1].damage and "placement_checked found must be true or false" in str(damaged.notes[-1])

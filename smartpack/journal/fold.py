@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 from smartpack.domain import Item, PlacedItem, Placement
 from smartpack.journal import schema as ev
 from smartpack.measure import ObjectMeasurement
+from smartpack.placement_check import PlacementObservation
 from smartpack.station import StationConfig, loads_config
 
 # Phases of the packing cycle.
@@ -62,6 +63,8 @@ class Attempt:
     """Unix time of its confirmation (None: not placed)."""
     occupancy_after: float | None = None
     """The container's occupancy at the first capture after it was placed."""
+    check: PlacementObservation | None = None
+    """Where it was seen after it was placed, against the plan (``placement_checked``); None: not checked."""
 
 
 @dataclass(frozen=True)
@@ -427,6 +430,19 @@ def _confirm(state: SessionState, rec: dict) -> SessionState:
     after = _last_attempt(after, outcome="placed", placed_t=rec.get("t"))
     return _after_command(after, f"step {placed.step} confirmed ({placed.name or 'item'})", history=history,
                           step=state.step + 1, need_item=True)
+
+
+@folds(ev.PLACEMENT_CHECKED)
+def _placement_checked(state: SessionState, rec: dict) -> SessionState:
+    """The placement check after a confirm: the observed pose goes beside the attempt's plan."""
+    for key in ("found", "ok"):
+        if not isinstance(rec.get(key), bool):
+            raise Damaged(f"{_where(rec)} {key} must be true or false, got {rec.get(key)!r}")
+    if not (state.attempt_open and state.attempts[-1].outcome == "placed"):
+        raise Damaged(f"{_where(rec)} with no placed item before it")
+    obs = PlacementObservation(rec["found"], rec["ok"], reason=_text(rec, "reason"),
+                               **{k: _number(rec, k) for k in ev.CHECK_KEYS})
+    return _last_attempt(state, check=obs)
 
 
 @folds(ev.SKIP)

@@ -27,6 +27,7 @@ ITEM_PRESENTED = "item_presented"  # step, name (the simulator's picker)
 MEASUREMENT = "measurement"  # step, picker_frame, code, reason, MEASUREMENT_KEYS, round, time_s
 PLAN = "plan"  # step, container_frame, seed, planner, ok, reason, PLACEMENT_KEYS, decision_s
 CONFIRM = "confirm"  # step, container, name
+PLACEMENT_CHECKED = "placement_checked"  # step, found, ok, CHECK_KEYS, reason: where it was seen after confirm
 CONFIRM_REFUSED = "confirm_refused"  # step, current_step, phase
 SKIP = "skip"  # step, name
 UNDO = "undo"  # step, name
@@ -44,6 +45,8 @@ MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "center_x_m"
 """A ``measurement`` event's ``ObjectMeasurement`` fields (metres, radians)."""
 PLACEMENT_KEYS = ("x_m", "y_m", "yaw_rad", "h_thres_m", "cost", "w_m", "h_m", "d_m")
 """A ``plan`` event's ``Placement`` fields (container frame, metres, radians)."""
+CHECK_KEYS = ("x_m", "y_m", "yaw_rad", "top_m", "offset_m", "yaw_error_rad", "top_error_m")
+"""A ``placement_checked`` event's ``PlacementObservation`` fields (container frame, metres, radians)."""
 # The fields replay re-computes and compares: an event that lacks one cannot be replayed (damage).
 DECISION_MEASUREMENT_KEYS = MEASUREMENT_KEYS[:6]
 DECISION_PLAN_KEYS = PLACEMENT_KEYS[:4]
@@ -64,6 +67,13 @@ def placement_fields(p) -> dict:
     out = {"planner": p.planner, "ok": bool(p), "reason": p.reason}
     out.update({k: float(getattr(p, k)) for k in PLACEMENT_KEYS})
     out["decision_s"] = float(p.decision_s)
+    return out
+
+
+def check_fields(obs) -> dict:
+    """The fields of a ``placement_checked`` event for a ``PlacementObservation`` (SI; null where not seen)."""
+    out = {"found": bool(obs.found), "ok": bool(obs.ok), "reason": obs.reason}
+    out.update({k: float(getattr(obs, k)) for k in CHECK_KEYS})
     return out
 
 
