@@ -86,7 +86,7 @@ class Station:
         self.source = source
         self.recorder = recorder
         self.planner_name = planner or config.planning.planner
-        # The assortment the planner keeps room for, fixed for the session (session_start records it,
+        # The assortment the planner looks ahead with, fixed for the session (session_start records it,
         # and replay plans with it): the source's when it knows it (the simulator's catalog, a
         # recorded session's), else the configured one (planning.goods_m).
         self.goods: tuple[Item, ...] = tuple(source.goods) or config.planning.goods()
