@@ -38,6 +38,7 @@ from smartpack.domain import Item
 from smartpack.heightmap import build_heightmap
 from smartpack.items import catalog_goods, catalog_stream
 from smartpack.placement_check import SQUARE_M, PlacementCheck, check_placement, imager_positions, wrap_angle
+from smartpack.planning.knowledge import Knowledge
 from smartpack.sim.d435 import SimulatedD435
 from smartpack.sim.packing import pack_container, station_for
 from smartpack.sim.world import OperatorAction, SimulatedOperator, World
@@ -79,7 +80,7 @@ def run(containers: int, seed: int, share: float, check: PlacementCheck, progres
     cv2.setNumThreads(1)
     config = station_for(StationConfig(), (0.6, 0.4, 0.3), margin_m=0.005)
     size = config.container.inner_size_m
-    goods = catalog_goods(size)
+    goods = Knowledge.assortment(catalog_goods(size))  # what smart looks ahead with, as in bench_plan
     imagers = imager_positions(config.container_camera.T, config.container_camera.baseline_m)
     rows = []
     rendered_after = 0
@@ -92,7 +93,7 @@ def run(containers: int, seed: int, share: float, check: PlacementCheck, progres
         maps: list = []
         result = pack_container(
             catalog_stream(np.random.default_rng(items_ss), size), config, "smart", operator=operator,
-            sensing="rendered", goods=goods, rng=np.random.default_rng(run_ss), seq=str(c),
+            sensing="rendered", knowledge=goods, rng=np.random.default_rng(run_ss), seq=str(c),
             on_heightmap=lambda hm, p, maps=maps: maps.append((hm, p)),
         )
         for k, action in enumerate(operator.actions):
