@@ -2,10 +2,11 @@
 
 The item that appeared is the set of cells that rose between the height map the plan was made on
 and the one captured after the operator placed it: every cell under a new box rises by at least the
-box's height ``d``. OpenCV's contours and ``minAreaRect`` on that rise mask give the footprint; the
-known footprint sides then place it, since the D435's artefacts only ever add cells on one side
-(below). Poses are in the container frame (origin at the front-left floor corner, x to the
-operator's right, y away from the operator, z up: docs/conventions.md).
+box's height ``d``. OpenCV's contours and ``minAreaRect`` on that rise mask give the region and
+candidate yaws; the item's known footprint is fitted to it, less the floor the item hides from the
+camera's imagers, which the height map fills with the item's top (``_place``). Poses are in the
+container frame (origin at the front-left floor corner, x to the operator's right, y away from the
+operator, z up: docs/conventions.md).
 """
 
 from __future__ import annotations
@@ -30,11 +31,13 @@ class PlacementCheck:
     smallest gross error the check must find (20 mm off, issue 18).
     """
 
-    offset_m: float = 0.012  # the operator's 3 mm * sqrt(2) + the check's worst 7 mm; below the 20 mm to find
-    yaw_rad: float = math.radians(10.0)  # the operator's 3 degrees + the check's worst 5; a turn is 90
-    top_m: float = 0.010  # the check's worst 5 mm (the measured d adds a few); lying on another face: more
-    auto_confirm: bool = False  # confirm by itself when the item is seen in place and the scene is still
-    still_s: float = 2.0  # auto_confirm: how long the scene must stay still, seconds
+    # On the tuning placements the +-3 mm / +-3 deg ones were seen at most 7 mm, 5 degrees and 5 mm (top)
+    # from their proposal (the operator's error plus the check's own, worst 5.3 mm and 3.6 degrees).
+    offset_m: float = 0.012  # above 7 mm seen; a 20 mm gross offset is still found with the check's 5 mm error
+    yaw_rad: float = math.radians(10.0)  # above 5 degrees seen; a turn is 90
+    top_m: float = 0.010  # above 5 mm seen (the measured d adds a few); lying on another face: more
+    auto_confirm: bool = False  # confirm when the item is seen in place and the scene stays still (not used yet)
+    still_s: float = 2.0  # auto_confirm: how long the scene must stay still, seconds (not used yet)
 
 
 @dataclass(frozen=True)
