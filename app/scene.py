@@ -186,17 +186,21 @@ def box_outline_segments(size_m) -> np.ndarray:
 
 
 def heightmap_surface(hm: HeightMap, cell_m: float = 0.01):
-    """Vertices (V, 3), faces (F, 3) and vertex colors (V, 3) of the height map as a surface."""
+    """Vertices (V, 3), faces (F, 3) and vertex colors (V, 3) of the height map as flat cells.
+
+    One level square per ``cell_m`` cell at its height (the cell's highest), none joined to its
+    neighbours: a joined surface drew a slope from a tall item's top down to the floor, which read
+    as a ramp of free floor; between steps one sees the cloud."""
     step = max(1, round(cell_m / hm.resolution_m))
-    h = hm.heights_m[::step, ::step]
-    rows, cols = h.shape
+    rows, cols = hm.shape[0] // step, hm.shape[1] // step
+    h = hm.heights_m[:rows * step, :cols * step].reshape(rows, step, cols, step).max(axis=(1, 3))
     r = hm.resolution_m * step
-    ys, xs = (np.arange(rows) + 0.5) * r, (np.arange(cols) + 0.5) * r
-    X, Y = np.meshgrid(xs, ys)
-    vertices = np.stack([X.ravel(), Y.ravel(), h.ravel() + 0.002], axis=1).astype(np.float32)
-    idx = np.arange(rows * cols).reshape(rows, cols)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
-    faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.int32)
+    i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    x0, y0, z = (j.ravel() * r), (i.ravel() * r), h.ravel() + 0.002
+    corners = [(x0, y0), (x0 + r, y0), (x0 + r, y0 + r), (x0, y0 + r)]
+    vertices = np.stack([np.stack([x, y, z], axis=1) for x, y in corners], axis=1).reshape(-1, 3).astype(np.float32)
+    k = np.arange(rows * cols)[:, None] * 4
+    faces = np.concatenate([k + [0, 1, 2], k + [0, 2, 3]]).astype(np.int32)
     return vertices, faces, colors_by_height(vertices[:, 2], 0.0, hm.H_max_m)
 
 

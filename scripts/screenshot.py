@@ -13,6 +13,8 @@ import shutil
 import tempfile
 import time
 
+import cv2
+import numpy as np
 from playwright.sync_api import sync_playwright
 
 from app.dashboard import Dashboard
@@ -23,6 +25,12 @@ from smartpack.station import StationConfig
 
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def coloured_pixels(png: bytes, canvas_width: int) -> int:
+    """Strongly coloured pixels in the 3D canvas (left of the panel) of a screenshot."""
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[:, :canvas_width]
+    return int((cv2.cvtColor(img, cv2.COLOR_BGR2HSV)[..., 1] > 120).sum())
 
 
 def main() -> None:
@@ -50,7 +58,11 @@ def main() -> None:
                 page.set_default_timeout(120_000)
                 page.goto(dash.url)
                 page.get_by_text(f"Step {st.step}").first.wait_for()
-                time.sleep(6)  # software WebGL: let the streamed clouds render
+                # Software WebGL on a busy machine: the page draws the scene pale until it has taken in
+                # the scene's backlog; wait until the canvas shows the clouds' colours.
+                t_end = time.monotonic() + 300
+                while coloured_pixels(page.screenshot(), width * 2 // 3) < 20_000 and time.monotonic() < t_end:
+                    time.sleep(3)
                 # Close viser's "software WebGL" notice so it does not cover the scene.
                 page.evaluate("document.querySelectorAll('.mantine-Notification-closeButton').forEach(b => b.click())")
                 time.sleep(1)

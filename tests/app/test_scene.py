@@ -47,6 +47,7 @@ def test_heightmap_surface_follows_the_heights():
     v, f, c = scene.heightmap_surface(hm, cell_m=0.01)
     assert f.max() < len(v) and c.shape == (len(v), 3)
     assert abs(v[:, 2].max() - 0.052) < 1e-6  # 50 mm box, drawn 2 mm above
+    assert np.allclose(np.ptp(v[f][:, :, 2], axis=1), 0)  # level cells: no slope joins an item to the floor
     img = scene.heightmap_image(hm)
     assert img.shape[2] == 3 and img.dtype == np.uint8
 
