@@ -1,0 +1,35 @@
+"""The soak run's CI size: a short shift with every fault, two browsers and two kills.
+
+The full run (2,000 steps, 20 kills) is a benchmark: ``benchmarks/soak.py`` (docs/reliability.md).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from smartpack.sources.faults import CAMERAS, FAULT_KINDS
+from tests.helpers import load_bench
+
+
+@pytest.mark.slow
+def test_a_short_soak_survives_every_fault_and_every_kill(tmp_path):
+    soak = load_bench("soak")
+    out = tmp_path / "soak"
+    result = soak.main(["--steps", "20", "--sample-every", "5", "--kills", "2", "--kill-after-s", "0", "5",
+                        "--max-minutes", "20", "--out", str(out)])
+    assert json.loads(out.with_suffix(".json").read_text())["targets"] == result["targets"]
+    assert out.with_suffix(".png").stat().st_size > 1000
+    t, run = result["targets"], result["long_run"]
+    assert run["done"]["stopped"] == "steps" and t["to_step"] == 20
+    injected = {(f["kind"], f["camera"]) for f in run["done"]["camera_faults"]}
+    assert injected == {(k, c) for k in FAULT_KINDS for c in CAMERAS}  # every fault, on both cameras
+    assert t["recorder_faults_injected"] >= 1 and t["recorder_faults_cleared"] == t["recorder_faults_injected"]
+    assert t["no_step_lost"], t["confirmed_vs_journalled"]
+    assert t["replay_check_ok"], run["replay_check"]
+    assert t["kills"] == t["kills_survived"] == 2, result["kills"]
+    assert t["fds_flat"] and t["threads_flat"], t
+    assert min(s["clients"] for s in run["samples"]) == 2  # both browsers connected throughout
+    assert run["tracebacks"] == 0
+    assert run["journal"]["errors"] >= len(injected)  # each camera fault journalled
