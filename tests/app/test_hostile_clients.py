@@ -28,7 +28,6 @@ from app.security import MAX_MESSAGE_BYTES
 from smartpack.recording import read_journal
 from smartpack.review_states import load_session
 from smartpack.session import PLANNED
-
 from tests.helpers import free_port, make_station, wait_for
 
 TOKEN = "hostile-test-token"
