@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from smartpack.depth_noise import depth_rms_m, inverse_depth_rms_per_m
 from smartpack.geometry import DepthFrame, Intrinsics, invert_T, make_T
 from smartpack.measure import NO_OBJECT, ObjectMeasurement, measure_object
 from smartpack.station import EDGE_BIAS_RANGE_PX, StationConfig
@@ -114,11 +115,6 @@ class ContainerCalibration:
         size = tuple(round(float(v), 6) for v in self.inner_size_m)
         return dataclasses.replace(config, container_camera=cam, container=dataclasses.replace(config.container,
                                                                                               inner_size_m=size))
-
-
-def _depth_sigma_m(z_m: np.ndarray, fx: float, camera) -> np.ndarray:
-    """D435 RMS depth error at depth ``z_m``: z^2 * subpixel / (f * B) (datasheet)."""
-    return z_m * z_m * camera.subpixel_rms_px / (fx * camera.baseline_m)
 
 
 def median_depth(frames: list[DepthFrame]) -> tuple[np.ndarray, DepthFrame]:
@@ -246,11 +242,11 @@ class _Capture:
 def _capture(frames: list[DepthFrame], camera, lim: ContainerLimits) -> _Capture:
     z, f0 = median_depth(frames)
     K = f0.intrinsics
-    sigma = _depth_sigma_m(z, K.fx, camera)
+    sigma = depth_rms_m(z, K.fx, camera.baseline_m, camera.subpixel_rms_px)
     valid = _steady(z, sigma, f0.depth_scale_m)
     rays = K.rays()
     vv, uu = np.nonzero(valid)
-    tol_inv = lim.inlier_sigma * camera.subpixel_rms_px / (K.fx * camera.baseline_m)
+    tol_inv = lim.inlier_sigma * inverse_depth_rms_per_m(K.fx, camera.baseline_m, camera.subpixel_rms_px)
     return _Capture(z, K, rays, valid, vv, uu, rays[vv, uu] * z[vv, uu][:, None], sigma[vv, uu], tol_inv)
 
 

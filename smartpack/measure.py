@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from smartpack.depth_noise import depth_rms_m, disparity_px
 from smartpack.geometry import DepthFrame
 from smartpack.station import CameraConfig, PickerConfig, StationConfig
 
@@ -131,7 +132,7 @@ def _extract(
     if band_aware:
         # The picker's own face sits at Z_picker: its noise (3 sigma) would spill into the band
         # around small objects. Objects thinner than that cannot be told from the picker anyway.
-        z_hi -= 3.0 * _depth_rms_m(z_hi, frame.intrinsics.fx, camera)
+        z_hi -= 3.0 * depth_rms_m(z_hi, frame.intrinsics.fx, camera.baseline_m, camera.subpixel_rms_px)
     lo = math.floor((picker.z_picker_m - picker.d_obj_m) / scale + 1e-9) + 1
     hi = math.ceil(z_hi / scale - 1e-9) - 1
     band = cv2.inRange(raw, lo, hi)
@@ -157,7 +158,7 @@ def _extract(
         if band_aware:
             # The D435's left-imager reference gives no depth in a band f*B/z wide on the left:
             # an object reaching into it is cut off just as at the border.
-            band_px = K.fx * camera.baseline_m / z_med
+            band_px = disparity_px(z_med, K.fx, camera.baseline_m)
             if x <= band_px + 1:
                 return ObjectMeasurement.failure(
                     OUT_OF_FRAME, "the object reaches the sensor's invalid band on the left edge"
@@ -188,11 +189,6 @@ def measure_object_paper(frame: DepthFrame | None, config: StationConfig) -> Obj
     return _result(np.linalg.norm(e1) * S, np.linalg.norm(e2) * S, phi, np.array([cx, cy, z_avg]), picker.z_picker_m)
 
 
-def _depth_rms_m(z_m: float, fx: float, camera: CameraConfig) -> float:
-    """D435 RMS depth error at ``z_m``: z^2 * subpixel / (f * B) (datasheet)."""
-    return z_m * z_m * camera.subpixel_rms_px / (fx * camera.baseline_m)
-
-
 def measure_object(frame: DepthFrame | None, config: StationConfig) -> ObjectMeasurement:
     """Algorithm 1 with a metric, sub-pixel fit of the bottom face (module docstring)."""
     picker = config.picker
@@ -211,7 +207,8 @@ def measure_object(frame: DepthFrame | None, config: StationConfig) -> ObjectMea
 
     scale = frame.depth_scale_m
     z_med = float(np.median(raw[obj])) * scale
-    sigma_m = _depth_rms_m(z_med, K.fx, config.picker_camera)
+    cam = config.picker_camera
+    sigma_m = depth_rms_m(z_med, K.fx, cam.baseline_m, cam.subpixel_rms_px)
     tol_m = max(4.0 * sigma_m, 2.0 * scale)
     # Flying pixels sit between two surfaces: far from the median of their neighbourhood.
     median = cv2.medianBlur(raw, 3)

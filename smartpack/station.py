@@ -26,6 +26,7 @@ import tomli_w
 import tomlkit
 import tomlkit.exceptions
 
+from smartpack.depth_noise import D435_BASELINE_M, D435_SUBPIXEL_RMS_PX
 from smartpack.domain import Item
 from smartpack.geometry import Intrinsics, check_transform, make_T
 from smartpack.planner_names import check_planner_name
@@ -62,8 +63,8 @@ class IntrinsicsConfig:
 class CameraConfig:
     serial: str = ""  # empty: any camera (simulator / single recording)
     depth_scale_m: float = 0.001  # D435 default depth unit, 1 mm per z16 count
-    baseline_m: float = 0.050  # D435 stereo baseline, 50 mm (datasheet)
-    subpixel_rms_px: float = 0.08  # D435 subpixel RMS of the disparity (datasheet, 0.08 px)
+    baseline_m: float = D435_BASELINE_M  # the noise model's (smartpack.depth_noise)
+    subpixel_rms_px: float = D435_SUBPIXEL_RMS_PX
     intrinsics: IntrinsicsConfig = field(default_factory=IntrinsicsConfig)
 
 

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from smartpack.depth_noise import D435_BASELINE_M, D435_SUBPIXEL_RMS_PX, depth_rms_m
 from smartpack.geometry import make_T
 from smartpack.sim.d435 import D435Model, SimulatedD435
 from smartpack.sim.scene import Box
@@ -23,7 +24,9 @@ def test_depth_noise_follows_the_datasheet_formula(z_m):
     hot = np.abs(z - z_m) > 0.05  # rare hot-noise pixels, a random depth each
     assert hot.sum() < 1e-3 * z.size
     z = z[(z > 0) & ~hot]
-    expected_rms = z_m**2 * 0.08 / (K.fx * 0.050)
+    expected_rms = z_m**2 * 0.08 / (K.fx * 0.050)  # the datasheet's formula with its 0.08 px and 50 mm
+    # ... is the one noise model calibration and measurement use
+    assert depth_rms_m(z_m, K.fx, D435_BASELINE_M, D435_SUBPIXEL_RMS_PX) == pytest.approx(expected_rms, rel=1e-12)
     assert abs(z.mean() - z_m) < 0.002
     assert z.std() == pytest.approx(expected_rms, rel=0.2)
 

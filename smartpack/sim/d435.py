@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from smartpack.depth_noise import D435_BASELINE_M, D435_SUBPIXEL_RMS_PX, depth_from_disparity_m, disparity_px
 from smartpack.geometry import DepthFrame, Intrinsics, invert_T
 from smartpack.sim.scene import Shape, shape_mesh
 
@@ -27,8 +28,8 @@ from smartpack.sim.scene import Shape, shape_mesh
 class D435Model:
     """Artefact parameters of the simulated D435; defaults say where they come from."""
 
-    baseline_m: float = 0.050  # D435 stereo baseline (datasheet)
-    subpixel_rms_px: float = 0.08  # disparity RMS the datasheet's depth-RMS formula assumes
+    baseline_m: float = D435_BASELINE_M
+    subpixel_rms_px: float = D435_SUBPIXEL_RMS_PX  # disparity noise (smartpack.depth_noise)
     subpixel_steps: int = 32  # D4 ASIC subpixel resolution, 1/32 px
     min_range_m: float = 0.28  # D435 minimum Z at 1280x720 (datasheet, 280 mm)
     max_range_m: float = 10.0  # beyond this the projector pattern is lost
@@ -116,14 +117,13 @@ def apply_d435_artefacts(
     if model.dropout_prob > 0:
         invalid |= beside_edge & (rng.random(z.shape) < model.dropout_prob)
 
-    fb = fx * model.baseline_m
-    disparity = fb / z
+    disparity = disparity_px(z, fx, model.baseline_m)
     if model.subpixel_rms_px > 0:
         disparity = disparity + rng.normal(0.0, model.subpixel_rms_px, z.shape).astype(np.float32)
     if model.subpixel_steps > 0:
         disparity = np.round(disparity * model.subpixel_steps) / model.subpixel_steps
     with np.errstate(divide="ignore"):
-        z = np.where(disparity > 0, fb / disparity, np.inf)
+        z = np.where(disparity > 0, depth_from_disparity_m(disparity, fx, model.baseline_m), np.inf)
 
     if model.hot_pixel_fraction > 0:
         hot = rng.random(z.shape) < model.hot_pixel_fraction
