@@ -22,6 +22,7 @@ COMMAND_GROUP = "smartpack.commands"  # entry points: ``register(subparsers)`` f
 # Modules that register subcommands, in the order ``smartpack --help`` lists them.
 COMMAND_MODULES = [
     "smartpack.commands.measure",
+    "smartpack.commands.check_placement",
     "smartpack.commands.bench",
     "smartpack.commands.demo",
     "smartpack.commands.simulate",

@@ -14,8 +14,7 @@ from websockets.exceptions import InvalidStatus
 
 from app.dashboard import PROPOSAL_RGB
 from smartpack.session import PLANNED, PLAYBACK_ENDED
-
-from .conftest import free_port, wait_for
+from tests.helpers import free_port, wait_for
 
 SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
 
@@ -50,11 +49,11 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
     page = open_page(browser, dash)
     page.get_by_text("Step 0").first.wait_for()
     # The simulated station knows its catalog: smart keeps room for its demanding goods, and says so.
-    page.get_by_text(f"keeping room for the most demanding of {len(dash.station.goods)} known goods").first.wait_for()
+    page.get_by_text(f"looking ahead with {len(dash.station.goods)} known goods").first.wait_for()
     # The scene holds both clouds, the height map, the fitted rectangle and the proposed box.
     for key in ("picker_cloud", "container_cloud", "heightmap", "rectangle", "proposal", "outline"):
         assert key in dash.nodes, key
-    assert len(dash.nodes["picker_cloud"].points) > 1000
+    assert len(dash.nodes["picker_cloud"].points) > 300  # clouds come from frames at half the width
     assert len(dash.nodes["container_cloud"].points) > 10_000
     # Look straight down into the container, where the proposal is, whatever the default view.
     L, W, _ = dash.station.config.container.inner_size_m

@@ -12,7 +12,7 @@ from app.view import StationView
 from smartpack.domain import Placement
 from smartpack.session import CAMERA_LOST, PLANNED, Station
 from smartpack.station import StationConfig
-from tests.test_session import FlakySource
+from tests.helpers import FlakySource
 
 
 @pytest.fixture
@@ -34,6 +34,8 @@ def test_no_proposal_is_shown_while_the_container_camera_is_lost(station_and_vie
     assert planned.phase == PLANNED
     view.draw(planned, None)
     assert {"proposal", "heightmap"} <= set(view.nodes) and view.plan_md.content.startswith("x ")
+    p = planned.placement
+    assert f"told the assortment · {p.rollouts} rollouts" in view.plan_md.content and p.rollouts > 0
     assert view.hm_img.image.any()
     station.source.unplugged = True
     lost = station.confirm(planned.step)
@@ -65,3 +67,37 @@ def test_a_failed_plan_shows_its_decision_time(station_and_view):
     view.draw(dataclasses.replace(station.start(), placement=failed), None)
     assert view.plan_md.content.startswith("no placement: no feasible placement")
     assert "decision 12.3 ms (smart)" in view.plan_md.content
+
+
+def test_the_live_view_updates_a_cloud_in_place(station_and_view):
+    """A stream update sends the new points and colours of the same node (no new node, no re-add)."""
+    station, view = station_and_view
+    state = station.start()
+    view.draw(state, None)
+    node = view.nodes["container_cloud"]
+    before = np.array(node.points)
+    view.stream_cloud("container", station.source.preview_frame("container"))
+    assert view.nodes["container_cloud"] is node
+    assert len(node.points) > 10_000 and not np.array_equal(np.asarray(node.points), before)
+    assert len(node.colors) == len(node.points)
+
+
+def test_a_press_says_planning_at_once_and_an_observed_footprint_shows_beside_the_proposal(station_and_view):
+    from app import scene
+
+    station, view = station_and_view
+    state = station.start()
+    view.draw(state, None)
+    assert "proposal" in view.nodes and "front" in view.nodes["proposal_front_label"].text
+    view.show_planning("capturing the container")
+    assert "planning…" in view.status_md.content and "planning…" in view.plan_md.content
+    assert "proposal" not in view.nodes
+    view.draw(state, state)  # the next state arrives: the proposal is back
+    plain = np.asarray(view.hm_img.image).copy()
+    p = state.placement
+    view.show_observed(scene.Footprint(p.x_m + 0.03, p.y_m, p.w_m, p.h_m, p.yaw_rad, p.h_thres_m + p.d_m))
+    assert "observed" in view.nodes and not np.array_equal(np.asarray(view.hm_img.image), plain)
+    view.draw(state, state)  # it stays until it is taken away
+    assert "observed" in view.nodes
+    view.show_observed(None)
+    assert "observed" not in view.nodes and np.array_equal(np.asarray(view.hm_img.image), plain)
