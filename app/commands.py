@@ -1,7 +1,9 @@
-"""The dashboard's subcommands of ``smartpack``: ``serve`` (live station) and ``review`` (recorded session).
+"""The dashboard's subcommands of ``smartpack``: ``serve`` (live station), ``review`` (recorded
+session) and ``export`` (a session's review page, in ``app.export_command``).
 
-They live in ``app/`` because they start viser; ``smartpack.cli`` lists this module by name and
-imports it only to register the commands, and viser only when one of them runs.
+They live in ``app/`` because they start viser or render the page; ``smartpack.cli`` finds
+``register`` through the ``smartpack.commands`` entry point (pyproject.toml) and imports viser only
+when one of them runs.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import sys
 import threading
 from pathlib import Path
 
+from app import export_command
 from smartpack.sources import SOURCES, open_source_from_args
 
 
@@ -24,6 +27,16 @@ def port_number(text: str) -> int:
     if port is None or not 0 <= port <= 65535:
         raise argparse.ArgumentTypeError(f"expected a port number 0-65535, got {text!r}")
     return port
+
+
+def live_view_rate(text: str) -> float:
+    try:
+        hz = float(text)
+    except ValueError:
+        hz = -1.0
+    if not 0 <= hz <= 30:
+        raise argparse.ArgumentTypeError(f"expected updates a second from 0 to 30 (the D435 rate), got {text!r}")
+    return hz
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,6 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--session", default=None, help="session name (default: the start time)")
     p.add_argument("--seed", type=int, default=None, help="--source sim: seed of the simulated station")
     p.add_argument("--no-record", action="store_true", help="do not record this session")
+    p.add_argument("--live-view-hz", type=live_view_rate, default=None, metavar="HZ",
+                   help="cloud updates a second while the station waits (default 12; 0: off, for a PC whose "
+                        "browser draws in software)")
     p.set_defaults(handler=run_serve)
 
     r = sub.add_parser("review", help="review a recorded session in the browser (read-only)")
@@ -52,6 +68,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--token", default=None, help="access token (generated when --host is not loopback)")
     r.add_argument("--allow-origin", action="append", default=[], metavar="URL")
     r.set_defaults(handler=run_review)
+
+    export_command.register(sub)
 
 
 def _open_recorder(args, config):
@@ -127,7 +145,8 @@ def run_serve(args: argparse.Namespace) -> int:
         recorder = _open_recorder(args, config)
         station = Station(config, source, recorder, planner=args.planner)
         dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
-                         allowed_origins=tuple(args.allow_origin), config_path=args.config)
+                         allowed_origins=tuple(args.allow_origin), config_path=args.config,
+                         live_view_hz=args.live_view_hz)  # None: the dashboard's default
         try:
             dash.start()
         except Exception as exc:  # noqa: BLE001 - whatever stopped it, nothing on the page could work

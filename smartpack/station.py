@@ -28,7 +28,8 @@ import tomlkit.exceptions
 
 from smartpack.domain import Item
 from smartpack.geometry import Intrinsics, check_transform, make_T
-from smartpack.planning import get_planner
+from smartpack.placement_check import PlacementCheck
+from smartpack.planner_names import check_planner_name
 
 # A D435 depth stream at 1280x720 reports a focal length near 640 px and a principal point a few
 # pixels off the image centre (values of this order are read from real units' factory calibration).
@@ -79,8 +80,8 @@ class ContainerCameraConfig(CameraConfig):
 
 @dataclass(frozen=True)
 class PickerConfig:
-    z_picker_m: float = 1.0  # Z_picker: lowest point of the picker from the lens (ARCHITECTURE.md)
-    d_obj_m: float = 0.3  # D_obj: the deepest object the station handles (ARCHITECTURE.md)
+    z_picker_m: float = 1.0  # Z_picker: lowest point of the picker from the lens (docs/architecture.md)
+    d_obj_m: float = 0.3  # D_obj: the deepest object the station handles (docs/architecture.md)
     a_min_m2: float = 0.0004  # A_min: 20 x 20 mm, the smallest cross-section worth a contour
     # Stereo matching grows a foreground edge by 0-1 px (mean 0.5 px) into the background; the
     # measurement removes this much from every side. `smartpack calibrate picker` refines it.
@@ -89,7 +90,7 @@ class PickerConfig:
 
 @dataclass(frozen=True)
 class ContainerConfig:
-    inner_size_m: tuple[float, float, float] = (0.600, 0.400, 0.300)  # crate L x W x H (ARCHITECTURE.md)
+    inner_size_m: tuple[float, float, float] = (0.600, 0.400, 0.300)  # crate L x W x H (docs/architecture.md)
 
 
 @dataclass(frozen=True)
@@ -142,6 +143,9 @@ class StationConfig:
     picker: PickerConfig = field(default_factory=PickerConfig)
     container: ContainerConfig = field(default_factory=ContainerConfig)
     planning: PlanningConfig = field(default_factory=PlanningConfig)
+    # The placement check's tolerances and auto-confirm (smartpack/placement_check.py). Added after
+    # the first release.
+    placement_check: PlacementCheck = field(default_factory=PlacementCheck)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -159,15 +163,17 @@ class StationConfig:
 
 
 # Keys added after the first release: files written before them (older recordings) may lack them,
-# and the default applies. For goods_m that is the old behaviour (no goods known); for
+# and the default applies. For goods_m that is the old behaviour (no goods known), for
+# placement_check the default tolerances and no auto-confirm; for
 # de_constraint it is not (files of its day meant "penalty"): de sessions recorded before it
 # replay with differences, as smart's do since the support tolerance changed (docs/recordings.md).
-_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint", "planning.order_m", "planning.rollouts"}
+_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint", "planning.order_m", "planning.rollouts", "placement_check"}
 
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {
     "depth_scale_m", "baseline_m", "fx", "fy", "width", "height", "z_picker_m", "d_obj_m",
     "a_min_m2", "inner_size_m", "resolution_m", "h_quantum_m", "de_runs",
+    "offset_m", "yaw_rad", "top_m", "still_s",
 }
 _NON_NEGATIVE = {"margin_m", "subpixel_rms_px", "k1", "k2"}
 _CHOICES = {"eq1_walls": ("corner", "none"), "yaws": ("axis", "zero"), "de_constraint": ("lampinen", "penalty")}
@@ -255,7 +261,7 @@ def _validate(cfg: StationConfig) -> None:
     if cfg.planning.de_runs > MAX_DE_RUNS:
         raise ValueError(f"station config: planning.de_runs must be at most {MAX_DE_RUNS}, got {cfg.planning.de_runs}")
     try:
-        get_planner(cfg.planning.planner)
+        check_planner_name(cfg.planning.planner)
     except ValueError as exc:
         raise ValueError(f"station config: planning.planner: {exc}") from None
 
@@ -278,6 +284,10 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
         if not isinstance(value, dict):
             raise ValueError(f"station config: {key} must be a table, got {type(value).__name__}")
         return _build(tp, value, key + ".")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"station config: {key} must be true or false, got {value!r}")
+        return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"station config: {key} must be a number, got {value!r}")

@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from smartpack.sim.assortments import fixed_workloads, tuning_set
+from smartpack.sim.assortments import Assortment, Good, Workload, fixed_workloads, tuning_set
 from smartpack.sim.sweep import PlannerSpec, Task, run_task, run_tasks, summarise
-from tests.test_bench_plan import load_bench
+from tests.helpers import load_bench
 
 
 def tiny_tasks(planners=("smart", "dbl")) -> list[Task]:
@@ -20,6 +20,7 @@ def occupancies(results):
     return [(r["workload"], r["container"], {p: v["occupancy"] for p, v in r["planners"].items()}) for r in results]
 
 
+@pytest.mark.subprocess  # a process pool inside run_tasks
 def test_one_process_and_two_give_the_same_numbers():
     tasks = tiny_tasks()
     assert occupancies(run_tasks(tasks, jobs=1)) == occupancies(run_tasks(tasks, jobs=2))
@@ -31,6 +32,17 @@ def test_a_planner_packs_the_same_container_alone_or_beside_others():
     both = run_task(t)
     assert alone["planners"]["dbl"] == {**both["planners"]["dbl"], "decision_ms_median":
                                         alone["planners"]["dbl"]["decision_ms_median"]}
+
+
+@pytest.mark.rendering
+def test_rendered_containers_are_paired_too():
+    """The camera's noise of the k-th frame is the same draw for every planner of a container."""
+    # One good of which about a dozen fit the crate: few frames to render.
+    w = Workload("boxes", Assortment("boxes", (Good("box", 0.19, 0.14, 0.14, 1.0),)))
+    alone = run_task(Task(w, 0, ("dbl",), sensing="rendered", resolution_m=0.004))
+    both = run_task(Task(w, 0, ("hm", "dbl"), sensing="rendered", resolution_m=0.004))
+    for key in ("occupancy", "items_placed", "closed"):
+        assert alone["planners"]["dbl"][key] == both["planners"]["dbl"][key]
 
 
 def test_summary_pairs_the_containers():
@@ -80,10 +92,13 @@ def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert message in err and err.count("\n") == 1
 
 
+@pytest.mark.subprocess  # ray.init starts Ray's processes
 def test_the_same_tasks_on_a_local_ray_give_the_same_numbers():
-    ray = pytest.importorskip("ray")  # the test extra installs it; `ray.init` takes 10-30 s here
+    import ray  # the test extra installs it (a missing ray fails this test); `ray.init` takes 10-30 s here
+
     tasks = [Task(fixed_workloads()[2], c, ("dbl",), resolution_m=0.004) for c in range(2)]
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    # A new local cluster, on loopback only (by default Ray's node takes the machine's LAN address).
+    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
     try:
         on_ray = run_tasks(tasks, ray_address="auto")  # the session initialised here is used as it is
     finally:
@@ -115,3 +130,13 @@ def test_an_unreachable_cluster_is_a_one_line_error_not_a_hang(capsys):
                        "--ray-address", "127.0.0.1:1", "--quiet"]) == 2  # port 1: nothing listens, refused at once
     err = capsys.readouterr().err
     assert "cannot reach the Ray cluster at '127.0.0.1:1'" in err and err.count("\n") == 1
+
+
+def test_workloads_without_error_are_packed_on_the_exact_height_map():
+    cut = fixed_workloads()[2]
+    assert cut.exact and cut.sensing("rendered") == "ideal"
+    assert not tuning_set()[0].exact and tuning_set()[0].sensing("rendered") == "rendered"
+    r = run_task(Task(cut, 0, ("dbl",), sensing="rendered", resolution_m=0.004))
+    assert r["sensing"] == "ideal"
+    ideal = run_task(Task(cut, 0, ("dbl",), resolution_m=0.004))
+    assert r["planners"]["dbl"]["occupancy"] == ideal["planners"]["dbl"]["occupancy"]

@@ -106,13 +106,14 @@ def run_task(task: Task) -> dict:
     for text in task.planners:
         spec = PlannerSpec.parse(text)
         knowledge = spec.knowledge(task.knowledge)
-        r = pack_container(items, spec.config(base), spec.planner, operator=operator, sensing=task.sensing,
+        r = pack_container(items, spec.config(base), spec.planner, operator=operator, sensing=w.sensing(task.sensing),
                            rng=np.random.default_rng([*task.entropy(), 1]), seq=f"{w.name}/{task.container}",
                            knowledge=told[knowledge])
         out[spec.spec] = {"occupancy": r.occupancy, "items_placed": r.items_placed, "unstable": r.unstable,
                           "decision_ms_median": float(np.median(r.decision_s) * 1e3) if r.decision_s else math.nan,
                           "closed": r.closed_reason, "knowledge": knowledge}
-    return {"workload": w.name, "container": task.container, "items": len(items), "planners": out}
+    return {"workload": w.name, "container": task.container, "items": len(items), "sensing": w.sensing(task.sensing),
+            "planners": out}
 
 
 def _quiet_worker() -> None:
@@ -173,9 +174,23 @@ def run_tasks(tasks: Sequence[Task], jobs: int | None = None, ray_address: str |
     return results  # type: ignore[return-value]
 
 
-def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+def _resolved(address: str) -> str:
+    """``auto`` as Ray resolves it (``RAY_ADDRESS``, else the last ``ray start`` on this machine), or ``address``."""
+    if address != "auto":
+        return address
+    try:
+        from ray._private.services import canonicalize_bootstrap_address
+    except ImportError:  # a private helper: where it moves, Ray alone decides
+        return address
+    try:
+        return canonicalize_bootstrap_address(address) or address
+    except Exception:  # whatever it raises, ray.init says it better
+        return address
+
+
+def _check_reachable(address: str, given: str, timeout_s: float = 5.0) -> None:
     """Raises RuntimeError when ``host:port`` (or ``ray://host:port``) takes no connection: ``ray.init``
-    would retry for minutes. ``auto`` and other forms are left to Ray."""
+    would retry for minutes (also for ``auto`` when the last ``ray start`` here has stopped)."""
     import socket
 
     host, sep, port = address.removeprefix("ray://").rpartition(":")
@@ -184,7 +199,8 @@ def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
     except OSError as exc:
-        raise RuntimeError(f"cannot reach the Ray cluster at {address!r}: {exc}") from None
+        where = repr(given) if given == address else f"{given!r} ({address})"
+        raise RuntimeError(f"cannot reach the Ray cluster at {where}: {exc}") from None
 
 
 def _run_on_ray(tasks: list[Task], address: str, on_result) -> list[dict]:
@@ -193,7 +209,7 @@ def _run_on_ray(tasks: list[Task], address: str, on_result) -> list[dict]:
     except ImportError:
         raise RuntimeError(RAY_HINT) from None
     if not ray.is_initialized():
-        _check_reachable(address)
+        _check_reachable(_resolved(address), address)
         try:
             ray.init(address=address, log_to_driver=False)
         except (ConnectionError, ValueError, RuntimeError) as exc:
@@ -236,5 +252,5 @@ def summarise(results: Sequence[dict], baseline: str) -> dict:
                       "unstable": int(sum(r["planners"][p]["unstable"] for r in rows)),
                       "knowledge": rows[0]["planners"][p]["knowledge"],
                       "occupancy_per_container": occ}
-        out[name] = {"containers": len(rows), "planners": per}
+        out[name] = {"containers": len(rows), "sensing": rows[0].get("sensing", ""), "planners": per}
     return out

@@ -7,17 +7,18 @@ through this code path, so the live path is tested with recordings.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
-from smartpack.realsense import rs
+from smartpack.realsense_sdk import rs, sdk_message
 from smartpack.sources.base import EndOfRecording, SourceError
+from smartpack.sources.player import POLL_MS, end_polls, recorded_frame_count, wait_until_stopped
 
 LIVE_FPS = 30  # the D435 depth stream at 1280x720 runs at 30 fps at most (datasheet)
 FRAME_TIMEOUT_S = 5.0  # a D435 delivers every 33 ms; nothing for 5 s means it is gone (unplugged)
-POLL_MS = 50  # playback gives no end-of-file event: poll, and check whether the player stopped
 
 
 class CameraUnavailable(SourceError, ValueError):
@@ -56,10 +57,6 @@ def list_devices(context=None) -> list[DeviceInfo]:
     return [device_info(d) for d in ctx.query_devices()]
 
 
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
 class RsCamera:
     """One camera's z16 depth stream, opened by serial among the devices of ``context``.
 
@@ -84,9 +81,10 @@ class RsCamera:
             profile = self._pipeline.start(cfg)
         except RuntimeError as exc:
             raise CameraUnavailable(
-                f"{role} camera {serial}: cannot start a {width}x{height} z16 depth stream ({_one_line(exc)})"
+                f"{role} camera {serial}: cannot start a {width}x{height} z16 depth stream ({sdk_message(exc)})"
             ) from None
         self._started = True
+        self._lock = threading.Lock()  # the station's reads and the live view's polls share the pipeline
         device = profile.get_device()
         self.playback = device.as_playback() if device.is_playback() else None
         if self.playback is not None:
@@ -101,8 +99,6 @@ class RsCamera:
         self.frames_delivered = 0
         self._expected = None
         if self.playback is not None:
-            from smartpack.sources.playback import recorded_frame_count
-
             self._expected = recorded_frame_count(self.playback.file_name())
 
     @property
@@ -113,10 +109,29 @@ class RsCamera:
 
     def frame(self) -> DepthFrame:
         """The next depth frame; EndOfRecording at the end of a recording, SourceError when the camera is lost."""
+        with self._lock:
+            return self._frame()
+
+    def poll(self) -> DepthFrame | None:
+        """The next depth frame if one is ready now, else None (none yet, the end of a recording, a
+        lost camera, or the station reading this camera at the moment): for the live view, never waits."""
+        if not self._lock.acquire(blocking=False):
+            return None
+        try:
+            if not self._started or (self._expected is not None and self.frames_delivered >= self._expected):
+                return None
+            try:
+                frames = self._pipeline.poll_for_frames()
+            except RuntimeError:
+                return None  # the station's next read says what happened
+            depth = frames.get_depth_frame() if frames else None
+            return self._depth_frame(depth) if depth else None
+        finally:
+            self._lock.release()
+
+    def _frame(self) -> DepthFrame:
         if not self._started:
             raise SourceError(f"{self.what}: closed")
-        from smartpack.sources.playback import end_polls
-
         lib = rs()
         waited_ms, stopped = 0.0, 0
         remaining = None if self._expected is None else self._expected - self.frames_delivered
@@ -126,7 +141,7 @@ class RsCamera:
             try:
                 ok, frames = self._pipeline.try_wait_for_frames(POLL_MS)
             except RuntimeError as exc:
-                raise SourceError(f"{self.what}: {_one_line(exc)}") from None
+                raise SourceError(f"{self.what}: {sdk_message(exc)}") from None
             if ok:
                 depth = frames.get_depth_frame()
                 if depth:
@@ -139,6 +154,9 @@ class RsCamera:
             waited_ms += POLL_MS
             if waited_ms >= self.timeout_s * 1000.0:
                 raise SourceError(f"{self.what}: no frame for {self.timeout_s:g} s (unplugged?)")
+        return self._depth_frame(depth)
+
+    def _depth_frame(self, depth) -> DepthFrame:
         self.frames_delivered += 1
         return DepthFrame(
             depth_raw=np.asanyarray(depth.get_data()).copy(),
@@ -154,11 +172,13 @@ class RsCamera:
                               self.frames_delivered)
 
     def close(self) -> None:
+        with self._lock:
+            self._close()
+
+    def _close(self) -> None:
         if self._started:
             self._started = False
             if self.playback is not None and self._expected is not None and self.frames_delivered >= self._expected:
-                from smartpack.sources.playback import wait_until_stopped
-
                 wait_until_stopped(self.playback)  # the same teardown crash as read_depth_frames' (SIGABRT here)
             try:
                 self._pipeline.stop()
@@ -189,6 +209,14 @@ class StationCameras:
 
     def container_frame(self) -> DepthFrame:
         return self._cameras["container"].frame()
+
+    def preview_frame(self, camera: str) -> DepthFrame | None:
+        """For the live view: ``camera``'s next frame if one is ready now, else None (``RsCamera.poll``).
+
+        It is taken from the same stream as the decision frames: the station decides on the frame
+        that arrives after the press, as it would without the view."""
+        cam = self._cameras.get(camera)
+        return cam.poll() if cam is not None else None
 
     def close(self) -> None:
         for cam in self._cameras.values():
