@@ -23,6 +23,7 @@ from smartpack.journal import schema as ev
 from smartpack.journal.fold import SessionState, fold, walk
 from smartpack.measure import ObjectMeasurement, measure_object
 from smartpack.planning import get_planner
+from smartpack.planning.knowledge import session_knowledge
 from smartpack.recording import TORN_LINE, read_journal
 from smartpack.session_frames import FrameUnavailable, SessionFrames
 from smartpack.station import StationConfig, load_config
@@ -296,7 +297,9 @@ def _replay_plan(report: ReplayReport, rec: dict, state: SessionState, hm: Heigh
         return
     item = Item.from_measurement(m, state.item_name)
     t0 = time.perf_counter()
-    p = get_planner(name)(hm, item, config.planning, rng=attempt.plan_seed, goods=state.goods or ())
+    # Told what the live plan was told: the session's knowledge less the items placed and this one.
+    told = session_knowledge(state.goods or (), config.planning).without([*state.placed, item])
+    p = get_planner(name)(hm, item, config.planning, rng=attempt.plan_seed, goods=told)
     decision_s = time.perf_counter() - t0
     keys = (*PLAN_KEYS, *NOTE_KEYS)
     report.decisions.append({

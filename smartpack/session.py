@@ -37,7 +37,7 @@ from smartpack.journal.fold import (  # noqa: F401  (the phases and StepRecord a
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement
 from smartpack.planning import get_planner
-from smartpack.planning.knowledge import Knowledge
+from smartpack.planning.knowledge import session_knowledge
 from smartpack.sources.base import FrameSource, SourceError
 from smartpack.station import StationConfig
 
@@ -91,7 +91,7 @@ class Station:
         # recorded session's), else the configured one (planning.goods_m).
         self.goods: tuple[Item, ...] = tuple(source.goods) or config.planning.goods()
         # What smart looks ahead with: the recorded goods, else the configured order or goods_m with frequencies.
-        self.knowledge = Knowledge.assortment(source.goods) if source.goods else config.planning.knowledge()
+        self.knowledge = session_knowledge(self.goods, config.planning)
         self.journal = JournalWriter(config, recorder)
         self.hooks = hooks if hooks is not None else station_hooks(source)
         self._cycle = PackingCycle(self.journal, source, self.hooks, get_planner(self.planner_name),

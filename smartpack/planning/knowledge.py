@@ -97,3 +97,18 @@ class Knowledge:
         p = np.asarray(self.weights or [1.0] * len(self.goods), dtype=np.float64)
         k = rng.choice(len(self.goods), size=n, p=p / p.sum())
         return [self.goods[i] for i in k]
+
+
+def session_knowledge(goods: Sequence[Item], planning) -> Knowledge:
+    """What a session's planner is told, from the session's goods (``session_start``'s) and its
+    ``PlanningConfig``: the configured order or assortment with its frequencies when the goods are the
+    configured ones, else the goods as an assortment (the simulator's catalog, a played-back session's).
+
+    The live Station and replay both call this, so a replayed plan is told what the live one was.
+    """
+    def shapes(items: Sequence[Item]) -> list[tuple[float, float, float]]:
+        return [(g.w_m, g.h_m, g.d_m) for g in items]  # a journal keeps the sizes, not the names
+
+    if shapes(goods) == shapes(planning.goods()):
+        return planning.knowledge()
+    return Knowledge.assortment(goods)
