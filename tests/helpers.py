@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib.util
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -59,3 +61,24 @@ def load_bench(name: str = "bench_plan"):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def open_page(browser, dash, width: int = 1400, height: int = 900):
+    """A new page of the dashboard ``dash`` in ``browser``, once its 3D view has drawn."""
+    page = browser.new_page(viewport={"width": width, "height": height})
+    page.set_default_timeout(120_000)  # software WebGL on a busy 2-core machine is slow
+    page.goto(dash.url)
+    # The 3D view's canvas (the page also holds hidden plot canvases).
+    page.wait_for_function("[...document.querySelectorAll('canvas')].some(c => c.width > 100 && c.height > 100)")
+    return page
+
+
+FRAME_KEYS = ["frame", "code", "w_mm", "h_mm", "d_mm", "phi_deg", "px_mm", "py_mm", "center_x_mm", "center_y_mm",
+              "time_ms"]  # `smartpack measure --json`: the keys of each frame (docs/architecture.md)
+
+
+def smartpack(*args: str, timeout_s: float = 120, **kw) -> subprocess.CompletedProcess:
+    """Run this venv's ``smartpack`` command (its script, else the module) and capture its output."""
+    exe = Path(sys.executable).with_name("smartpack")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "smartpack.cli"]
+    return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout_s, **kw)

@@ -66,3 +66,25 @@ def test_the_library_has_no_import_cycle():
             if back:
                 cycles.add(" -> ".join((module, *back)))
     assert not cycles, f"import cycles: {sorted(cycles)}"
+
+
+def test_no_test_file_imports_another():
+    """Shared test code lives in tests/helpers.py, tests/ros1_bag.py and the conftest fixtures."""
+    import ast
+    from pathlib import Path
+
+    tests = Path(__file__).resolve().parent
+    found = []
+    for path in sorted(tests.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            for name in names:
+                last = name.rsplit(".", 1)[-1]
+                if last.startswith("test_") or last == "conftest":
+                    found.append(f"{path.relative_to(tests)} imports {'.' * getattr(node, 'level', 0)}{name}")
+    assert not found, found

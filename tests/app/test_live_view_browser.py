@@ -8,9 +8,7 @@ import numpy as np
 import pytest
 
 from smartpack.session import PLANNED
-from tests.helpers import free_port, make_station, wait_for
-
-from .test_dashboard_browser import open_page
+from tests.helpers import free_port, make_station, open_page, wait_for
 
 # Headless Chromium draws in software on a shared 2-core machine: at the default rate its page
 # never idles enough to take a screenshot. The rate is benchmarked (bench_dashboard.py --stream).

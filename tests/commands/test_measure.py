@@ -1,8 +1,6 @@
 """`smartpack measure RECORDING --json`, run as a user would."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,15 +11,7 @@ from smartpack.recording import write_recording
 from smartpack.sim.picker import random_held_object
 from smartpack.sim.scene import Box
 from smartpack.station import StationConfig
-
-FRAME_KEYS = ["frame", "code", "w_mm", "h_mm", "d_mm", "phi_deg", "px_mm", "py_mm", "center_x_mm", "center_y_mm",
-              "time_ms"]
-
-
-def smartpack(*args: str) -> subprocess.CompletedProcess:
-    exe = Path(sys.executable).with_name("smartpack")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "smartpack.cli"]
-    return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=120)
+from tests.helpers import FRAME_KEYS, smartpack
 
 
 @pytest.fixture()
@@ -60,7 +50,7 @@ def test_measure_json_contract(recording):
 def test_fusing_frames_of_several_objects_is_a_warning():
     """A session's picker.db3 holds every item of the session; its fused measurement, a median over
     a milk carton and a cheese tray, came with no word that it means nothing."""
-    sample = Path(__file__).resolve().parents[1] / "recordings" / "sample" / "picker.db3"
+    sample = Path(__file__).resolve().parents[2] / "recordings" / "sample" / "picker.db3"
     out = smartpack("measure", str(sample), "--json")
     assert out.returncode == 0 and json.loads(out.stdout)["summary"]["fused"]["code"] == 0
     assert out.stderr.startswith("smartpack measure: warning: the frames' sizes differ by up to ")

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,11 +16,7 @@ from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
 from smartpack.sources.playback import PlaybackSource, RecordingError
 from smartpack.sources.realsense import CameraUnavailable, RealSenseSource, RsCamera, list_devices
 from smartpack.station import StationConfig
-
-
-def smartpack(*args: str) -> subprocess.CompletedProcess:
-    exe = Path(sys.executable).with_name("smartpack")
-    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=120)
+from tests.helpers import smartpack
 
 
 def frames(serial: str, n: int, base: int, config) -> list[DepthFrame]:

@@ -14,7 +14,7 @@ from websockets.exceptions import InvalidStatus
 
 from app.dashboard import PROPOSAL_RGB
 from smartpack.session import PLANNED, PLAYBACK_ENDED
-from tests.helpers import free_port, wait_for
+from tests.helpers import free_port, open_page, wait_for
 
 SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
 
@@ -22,15 +22,6 @@ SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
 def journal(dash) -> list[dict]:
     path = dash.station.recorder.path / "journal.jsonl"
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-def open_page(browser, dash, width: int = 1400, height: int = 900):
-    page = browser.new_page(viewport={"width": width, "height": height})
-    page.set_default_timeout(120_000)  # software WebGL on a busy 2-core machine is slow
-    page.goto(dash.url)
-    # The 3D view's canvas (the page also holds hidden plot canvases).
-    page.wait_for_function("[...document.querySelectorAll('canvas')].some(c => c.width > 100 && c.height > 100)")
-    return page
 
 
 def magenta_pixels(png: bytes, panel_x: int = 980) -> int:
@@ -48,7 +39,7 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
     wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
     page = open_page(browser, dash)
     page.get_by_text("Step 0").first.wait_for()
-    # The simulated station knows its catalog: smart keeps room for its demanding goods, and says so.
+    # The simulated station knows its catalog: smart looks ahead with it, and says so.
     page.get_by_text(f"looking ahead with {len(dash.station.goods)} known goods").first.wait_for()
     # The scene holds both clouds, the height map, the fitted rectangle and the proposed box.
     for key in ("picker_cloud", "container_cloud", "heightmap", "rectangle", "proposal", "outline"):

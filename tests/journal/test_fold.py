@@ -39,7 +39,7 @@ from smartpack.sources.base import SourceError
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig, load_config
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 RECORDINGS = sorted(p for p in (REPO / "recordings").iterdir() if (p / "journal.jsonl").exists())
 
 

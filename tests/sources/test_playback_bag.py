@@ -6,9 +6,8 @@ import numpy as np
 
 from smartpack.sim.picker import random_held_object
 from smartpack.sources.playback import read_depth_frames
-
-from .ros1_bag import write_ros1_bag
-from .test_cli_measure import FRAME_KEYS, smartpack
+from tests.helpers import FRAME_KEYS, smartpack
+from tests.ros1_bag import write_ros1_bag
 
 
 def test_bag_frames_read_back_identically(tmp_path, picker_camera, config):

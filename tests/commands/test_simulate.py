@@ -66,7 +66,8 @@ def test_operator_error_is_bounded_and_walls_push_back():
         assert c.x_m >= hx - 1e-12 and c.y_m >= hy - 1e-12
 
 
-@pytest.mark.parametrize("name", list(PLANNERS))
+# DE takes 15-20 s a container here: the whole suite runs it, the fast lane (make check) does not.
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "de" else n for n in PLANNERS])
 @pytest.mark.parametrize("error", [False, True], ids=["exact-placement", "3mm-3deg"])
 def test_packing_is_physical_for_every_planner(name, error):
     config = station_for(station_for_default(), margin_m=0.005 if error else 0.0)

@@ -23,11 +23,7 @@ from smartpack.sources import open_source
 from smartpack.sources.playback import PlaybackSource, RecordingError, read_depth_frames
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
-
-
-def smartpack(*args: str, **kw) -> subprocess.CompletedProcess:
-    exe = Path(sys.executable).with_name("smartpack")
-    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=120, **kw)
+from tests.helpers import smartpack
 
 
 def run_station(source, recorder, config, steps: int) -> None:

@@ -23,7 +23,7 @@ from smartpack.sources.faults import FAULT_KINDS, Fault, FaultySource, half_size
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 STEPS = 3
 
 

@@ -12,9 +12,7 @@ from smartpack.review_states import load_session
 from smartpack.session import Station
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
-from tests.helpers import free_port
-
-from .test_dashboard_browser import open_page
+from tests.helpers import free_port, open_page
 
 SAMPLE = Path(__file__).resolve().parents[2] / "recordings" / "sample"
 
