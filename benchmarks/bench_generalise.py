@@ -33,6 +33,7 @@ from smartpack.sim.packing import SENSING
 from smartpack.sim.sweep import KNOWLEDGE, PlannerSpec, Task, default_jobs, run_tasks, summarise
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling benchmark scripts
+from bench_orders import ORDERS_JSON  # noqa: E402
 from bench_plan import cpu_model  # noqa: E402
 
 
@@ -91,8 +92,8 @@ def main(argv=None) -> int:
     parser.add_argument("--workloads", default=None, help="comma-separated names: only these of the set")
     parser.add_argument("--jobs", type=int, default=None, help="processes (default: every core)")
     parser.add_argument("--ray-address", default=None, help="run on this Ray cluster (or auto) instead")
-    parser.add_argument("--bed-bpp", type=Path, default=None, help="the BED-BPP orders JSON (default: found beside "
-                        "the project, shared/data/bed-bpp/5_bed-bpp.json; skipped when absent)")
+    parser.add_argument("--bed-bpp", type=Path, default=ORDERS_JSON, help="the BED-BPP orders JSON (default: "
+                        "the copy in benchmarks/data/bed-bpp/)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)

@@ -291,17 +291,6 @@ def cut_items(container_size_m: Sequence[float], rng: np.random.Generator | int,
 
 # --- BED-BPP ---------------------------------------------------------------------------------------
 
-def bed_bpp_path() -> Path | None:
-    """The BED-BPP orders (``5_bed-bpp.json``): in the repository's ``data/bed-bpp/`` or a ``shared/data/bed-bpp/``
-    beside one of its parent folders (the project's shared folder); None when neither is there."""
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        for rel in ("data/bed-bpp/5_bed-bpp.json", "shared/data/bed-bpp/5_bed-bpp.json"):
-            if (parent / rel).is_file():
-                return parent / rel
-    return None
-
-
 def bed_bpp_assortment(path: str | Path, scale: float = BED_BPP_SCALE,
                        container_size_m: Sequence[float] = CRATE_M) -> Assortment:
     """The BED-BPP orders' cases scaled by ``scale``: each distinct case size a good, upright, with its share
@@ -409,7 +398,7 @@ def held_out_set() -> list[Workload]:
 
 
 def fixed_workloads(bed_bpp: str | Path | None = None) -> list[Workload]:
-    """The catalog, RS-like, cut sequences and (where the file is found) the BED-BPP cases.
+    """The catalog, RS-like, cut sequences and, given the orders file ``bed_bpp``, the BED-BPP cases.
 
     - catalog: ``smartpack/sim/catalog.csv``, every good equally often, upright; the crate, margin
       5 mm, error +-3 mm / +-3 deg (the paper's Table 2 setting).
@@ -427,9 +416,8 @@ def fixed_workloads(bed_bpp: str | Path | None = None) -> list[Workload]:
                  "rs"),
         Workload("cut", None, CRATE_M, 0.0, 0.0, 0.0, "cut"),  # each container its own pieces: no assortment
     ]
-    path = bed_bpp if bed_bpp is not None else bed_bpp_path()
-    if path is not None:
-        out.append(Workload("bed-bpp", bed_bpp_assortment(path)))
+    if bed_bpp is not None:
+        out.append(Workload("bed-bpp", bed_bpp_assortment(bed_bpp)))
     return out
 
 
