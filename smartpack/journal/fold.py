@@ -413,7 +413,8 @@ def _plan(state: SessionState, rec: dict) -> SessionState:
     seed = _integer(rec, "seed", ev.DEFAULT_SEED)
     values = {k: _number(rec, k) for k in ev.PLACEMENT_KEYS}
     reason = "" if rec["ok"] else (_text(rec, "reason") or "no placement")
-    p = Placement(reason=reason, decision_s=_number(rec, "decision_s"), planner=_text(rec, "planner"), **values)
+    p = Placement(reason=reason, decision_s=_number(rec, "decision_s"), planner=_text(rec, "planner"),
+                  knowledge=_text(rec, "knowledge") or "none", rollouts=_integer(rec, "rollouts", 0), **values)
     if not state.attempt_open:
         raise Damaged(f"{_where(rec)} with no measurement of the item before it")
     outcome = "proposed" if p else f"no placement: {rec.get('reason', '')}"

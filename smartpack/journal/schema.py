@@ -67,6 +67,7 @@ def placement_fields(p) -> dict:
     out = {"planner": p.planner, "ok": bool(p), "reason": p.reason}
     out.update({k: float(getattr(p, k)) for k in PLACEMENT_KEYS})
     out["decision_s"] = float(p.decision_s)
+    out["knowledge"], out["rollouts"] = p.knowledge, int(p.rollouts)  # what the planner was told, how far it looked
     return out
 
 
