@@ -90,7 +90,8 @@ class Station:
         # and replay plans with it): the source's when it knows it (the simulator's catalog, a
         # recorded session's), else the configured one (planning.goods_m).
         self.goods: tuple[Item, ...] = tuple(source.goods) or config.planning.goods()
-        # What smart looks ahead with: the recorded goods, else the configured order or goods_m with frequencies.
+        # What smart is told (session_knowledge, which replay calls too): the configured order or goods_m with
+        # its frequencies when the goods are the configured ones, else the source's goods as an assortment.
         self.knowledge = session_knowledge(self.goods, config.planning)
         self.journal = JournalWriter(config, recorder)
         self.hooks = hooks if hooks is not None else station_hooks(source)
