@@ -44,36 +44,50 @@ def read_items_csv(path: str | Path, container_size_m=None) -> list[tuple[str, l
     missing columns, a non-numeric or non-positive size, an empty ``seq``, or (with
     ``container_size_m``) an item that fits the container in no orientation.
     """
+    return read_grouped_csv(path, "seq", "items", container_size_m)
+
+
+def read_grouped_csv(
+    path: str | Path, group: str, what: str, container_size_m=None
+) -> list[tuple[str, list[Item]]]:
+    """(group, items) from a CSV with the header ``GROUP,name,w_mm,h_mm,d_mm``, in order of first appearance.
+
+    The items CSV (``group="seq"``) and the orders CSV (``group="order"``, ``smartpack.orders``)
+    share these rules; ``what`` names the file's kind in the messages ("items", "orders"). A group
+    that is an integer is normalised ("01" and "1" are one group). Raises ValueError naming the
+    file, the row and the field (see ``read_items_csv``).
+    """
+    columns = (group, *ITEMS_COLUMNS[1:])
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
-        raise ValueError(f"{path}: no such items file") from None
+        raise ValueError(f"{path}: no such {what} file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: cannot read ({exc})") from None
     if not text.strip():
-        raise ValueError(f"{path}: empty items file (expected a header {','.join(ITEMS_COLUMNS)})")
+        raise ValueError(f"{path}: empty {what} file (expected a header {','.join(columns)})")
     reader = csv.DictReader(text.splitlines())
     header = [c.strip() for c in (reader.fieldnames or [])]
-    twice = [c for c in ITEMS_COLUMNS if header.count(c) > 1]
+    twice = [c for c in columns if header.count(c) > 1]
     if twice:
         raise ValueError(f"{path}: column {twice[0]} appears twice in the header")
-    missing = [c for c in ITEMS_COLUMNS if c not in header]
+    missing = [c for c in columns if c not in header]
     if missing:
         raise ValueError(
-            f"{path}: missing column {missing[0]} (expected header {','.join(ITEMS_COLUMNS)}, got {','.join(header)})"
+            f"{path}: missing column {missing[0]} (expected header {','.join(columns)}, got {','.join(header)})"
         )
     reader.fieldnames = header
-    containers: dict[str, list[Item]] = {}
+    groups: dict[str, list[Item]] = {}
     for n, row in enumerate(reader, start=2):
         where = f"{path}: row {n}"
         if None in row:
             raise ValueError(f"{where}: more fields than the header has")
-        seq = (row["seq"] or "").strip()
-        if not seq:
-            raise ValueError(f"{where}: seq is empty")
-        if seq.lstrip("+-").isdigit():
-            seq = str(int(seq))  # "01" and "1" are one container
+        key = (row[group] or "").strip()
+        if not key:
+            raise ValueError(f"{where}: {group} is empty")
+        if key.lstrip("+-").isdigit():
+            key = str(int(key))  # "01" and "1" are one group
         w, h, d = (_size(row, k, where) / 1000.0 for k in ("w_mm", "h_mm", "d_mm"))
         name = (row["name"] or "").strip()
         if container_size_m is not None and not fits_container(w, h, d, container_size_m):
@@ -82,10 +96,10 @@ def read_items_csv(path: str | Path, container_size_m=None) -> list[tuple[str, l
                 f"{where}: item {name!r} ({w * 1e3:g} x {h * 1e3:g} x {d * 1e3:g} mm) is larger than the "
                 f"container ({L:g} x {W:g} x {H:g} mm)"
             )
-        containers.setdefault(seq, []).append(Item(max(w, h), min(w, h), d, 0.0, name))
-    if not containers:
+        groups.setdefault(key, []).append(Item(max(w, h), min(w, h), d, 0.0, name))
+    if not groups:
         raise ValueError(f"{path}: no items (only a header)")
-    return list(containers.items())
+    return list(groups.items())
 
 
 def load_catalog(container_size_m=None) -> list[tuple[str, float, float, float]]:

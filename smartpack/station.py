@@ -29,6 +29,7 @@ import tomlkit.exceptions
 from smartpack.depth_noise import D435_BASELINE_M, D435_SUBPIXEL_RMS_PX
 from smartpack.domain import Item
 from smartpack.geometry import Intrinsics, check_transform, make_T
+from smartpack.orders import ShelfConfig
 from smartpack.placement_check import PlacementCheck
 from smartpack.planner_names import check_planner_name
 
@@ -147,6 +148,9 @@ class StationConfig:
     # The placement check's tolerances and auto-confirm (smartpack/placement_check.py). Added after
     # the first release.
     placement_check: PlacementCheck = field(default_factory=PlacementCheck)
+    # The staging shelf beside the crate (smartpack/orders.py, ShelfConfig): its slots (0: none, an item
+    # that does not fit opens the next crate) and a slot's footprint. Added after the first release.
+    shelf: ShelfConfig = field(default_factory=ShelfConfig)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -165,10 +169,11 @@ class StationConfig:
 
 # Keys added after the first release: files written before them (older recordings) may lack them,
 # and the default applies. For goods_m that is the old behaviour (no goods known), for
-# placement_check the default tolerances and no auto-confirm; for
+# placement_check the default tolerances and no auto-confirm, for shelf no shelf (0 slots); for
 # de_constraint it is not (files of its day meant "penalty"): de sessions recorded before it
 # replay with differences, as smart's do since the support tolerance changed (docs/recordings.md).
-_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint", "planning.order_m", "planning.rollouts", "placement_check"}
+_ADDED_KEYS = {"planning.goods_m", "planning.de_constraint", "planning.order_m", "planning.rollouts", "placement_check",
+               "shelf"}
 
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {

@@ -179,3 +179,20 @@ def test_write_config_keeps_the_files_comments(tmp_path):
     path.write_text("not toml [")
     write_config(path, base)
     assert path.read_text() == DEFAULT_TOML and load_config(path) == base
+
+
+def test_shelf_table_is_validated_and_may_be_missing():
+    text = StationConfig().to_toml()
+    assert "[shelf]" in text
+    cfg = loads_config(text.replace("slots = 0", "slots = 3"))
+    assert cfg.shelf.slots == 3 and cfg.shelf.slot_m == (0.4, 0.3)
+    old = text[: text.index("[shelf]")]  # a file written before the shelf: no shelf
+    assert loads_config(old).shelf.slots == 0
+    shelf = text[text.index("[shelf]"):]
+    for bad, match in (("slots = -1", "shelf: slots must be an integer 0-20, got -1"),
+                       ("slots = 1.5", "shelf.slots must be an integer"),
+                       ("slot_m = [0.4, 0.0]", "shelf: slot_m must be two sides")):
+        with pytest.raises(ValueError, match=match):
+            good = {"slots": "slots = 0", "slot_m": "slot_m = [0.4, 0.3]"}
+            good[bad.split(" =")[0]] = bad
+            loads_config(text.replace(shelf, "[shelf]\n" + "\n".join(good.values()) + "\n"))

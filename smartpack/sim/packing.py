@@ -110,6 +110,45 @@ class Analysis:
             raise ValueError("faces='any' and top_rule='paper' cannot be combined")  # height: costs differ in scale
 
 
+NOT_PUT_IN = "was not put in"  # operator_put: a gross error on request (SimulatedOperator.gross_error_share)
+
+
+def container_camera(
+    config: StationConfig, sensing: str, rng: np.random.Generator, camera_model: D435Model | None = None
+):
+    """The simulated container camera for ``sensing="rendered"`` (a ``SimulatedD435``), None for ``"ideal"``."""
+    if sensing not in SENSING:
+        raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
+    if sensing != "rendered":
+        return None
+    from smartpack.sim.d435 import SimulatedD435
+
+    cc: ContainerCameraConfig = config.container_camera
+    return SimulatedD435(cc.intrinsics.to_intrinsics(), cc.T, model=camera_model, serial="SIMCONTAINER", rng=rng)
+
+
+def sense(world: World, camera, config: StationConfig) -> HeightMap:
+    """The height map the planner sees: built from the camera's frame, or exact without a camera."""
+    if camera is None:
+        return world.heightmap(config.planning.resolution_m)
+    return build_heightmap(camera.render(world.shapes()), config)
+
+
+def operator_put(
+    world: World, operator: SimulatedOperator, p: Placement, rng: np.random.Generator, name: str = "",
+    check_top: bool = True,
+) -> tuple[PlacedBox | None, str]:
+    """(box, "") where the operator puts the item planned at ``p``, not yet added to ``world``; (None, why)
+    when it was not put in (``NOT_PUT_IN``) or (``check_top``) came to rest above H_max."""
+    box = operator.place(world, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.yaw_rad, rng, name)
+    if box is None:
+        return None, NOT_PUT_IN
+    H = world.container_size_m[2]
+    if check_top and box.z_top_m > H + 1e-6:
+        return None, f"came to rest {1e3 * (box.z_top_m - H):.1f} mm above H_max"
+    return box, ""
+
+
 def pack_container(
     items: Iterable[Item],
     config: StationConfig,
@@ -147,8 +186,6 @@ def pack_container(
             (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the view's).
         analysis: settings for analysis only (``Analysis``).
     """
-    if sensing not in SENSING:
-        raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
     order_known = knowledge == "order"
     if not order_known and not isinstance(knowledge, Knowledge):
         raise ValueError(f"knowledge must be a Knowledge or 'order', got {knowledge!r}")
@@ -159,15 +196,7 @@ def pack_container(
     size = tuple(config.container.inner_size_m)
     H = size[2]
     world = World(size)
-    camera = None
-    if sensing == "rendered":
-        from smartpack.sim.d435 import SimulatedD435
-
-        cc: ContainerCameraConfig = config.container_camera
-        camera = SimulatedD435(
-            cc.intrinsics.to_intrinsics(), cc.T, model=camera_model, serial="SIMCONTAINER", rng=cam_rng
-        )
-    res = config.planning.resolution_m
+    camera = container_camera(config, sensing, cam_rng, camera_model)
     decisions: list[float] = []
     decisions_cpu: list[float] = []
     hm_times: list[float] = []
@@ -180,10 +209,7 @@ def pack_container(
             reason = f"stopped after {max_items} items"
             break
         t0 = time.perf_counter()
-        if camera is None:
-            hm = world.heightmap(res)
-        else:
-            hm = build_heightmap(camera.render(world.shapes()), config)
+        hm = sense(world, camera, config)
         t1, c1 = time.perf_counter(), time.thread_time()
         told = Knowledge.order(items[n + 1 :]) if order_known else knowledge
         plan_hm = hm
@@ -206,14 +232,11 @@ def pack_container(
             reason = f"item {n + 1} ({item.name or 'unnamed'}): {p.reason}"
             break
         in_a_row = 0
-        box = operator.place(world, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.yaw_rad, op_rng, item.name)
-        if box is None:  # a gross error on request (SimulatedOperator.gross_error_share): not put in
+        box, why = operator_put(world, operator, p, op_rng, item.name, check_top=top_rule == "item")
+        if box is None and why == NOT_PUT_IN:  # a gross error on request (SimulatedOperator.gross_error_share)
             continue
-        if box.z_top_m > H + 1e-6 and top_rule == "item":
-            reason = (
-                f"item {n + 1} ({item.name or 'unnamed'}) came to rest {1e3 * (box.z_top_m - H):.1f} mm "
-                "above H_max"
-            )
+        if box is None:
+            reason = f"item {n + 1} ({item.name or 'unnamed'}) {why}"
             break
         unstable += not world.is_stable(box)
         world.add(box)

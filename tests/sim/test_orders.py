@@ -1,0 +1,104 @@
+"""Whole orders with the staging shelf in simulation (``smartpack.sim.orders``)."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from smartpack.domain import Item
+from smartpack.orders import Order, ShelfConfig
+from smartpack.planning.knowledge import Knowledge
+from smartpack.sim.assortments import tuning_set
+from smartpack.sim.orders import (
+    assortment_orders,
+    catalog_orders,
+    pack_crate_at_a_time,
+    pack_order,
+    summarise_orders,
+)
+from smartpack.sim.packing import station_for
+from smartpack.sim.world import SimulatedOperator
+from smartpack.station import StationConfig
+
+CRATE = (0.6, 0.4, 0.3)
+CONFIG = station_for(StationConfig(), margin_m=0.005)
+OPERATOR = SimulatedOperator(0.003, math.radians(3))
+
+
+def sizes(items) -> Counter:
+    return Counter(tuple(sorted(round(v, 6) for v in (it.w_m, it.h_m, it.d_m))) for it in items)
+
+
+def box_sizes(result) -> Counter:
+    return Counter(tuple(sorted(round(v, 6) for v in (b.sx_m, b.sy_m, b.sz_m))) for c in result.boxes for b in c)
+
+
+def check_every_good_packed_once(order: Order, r) -> None:
+    assert r.items_placed == r.items == len(order.items)
+    assert box_sizes(r) == sizes(order.items)  # each good in exactly one crate, none twice
+    assert r.progress.is_closed and r.progress.may_close_order()
+    assert sum(r.crate_items) == len(order.items) and all(n > 0 for n in r.crate_items)
+    assert r.crates >= r.lower_bound_crates
+
+
+goods = st.tuples(st.integers(40, 300), st.integers(40, 200), st.integers(20, 280)).map(
+    lambda s: Item(max(s[0], s[1]) / 1e3, min(s[0], s[1]) / 1e3, s[2] / 1e3, 0.0, f"{s[0]}x{s[1]}x{s[2]}"))
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(items=st.lists(goods, min_size=1, max_size=24), slots=st.integers(0, 5), told=st.booleans(),
+       waste=st.sampled_from([0.0, 0.25, 1.0, math.inf]), seed=st.integers(0, 2**16))
+def test_no_good_lost_or_packed_twice(items, slots, told, waste, seed):
+    """Random orders, shelf sizes and rules (which give different decision sequences): every good ends in
+    exactly one crate and the shelf is empty when the order closes."""
+    from smartpack.planning.shelf import ShelfRule
+
+    order = Order("o", tuple(items))
+    r = pack_order(order, CONFIG, "smart", shelf=ShelfConfig(slots, (0.3, 0.2)), operator=OPERATOR,
+                   sensing="ideal", rng=seed, knowledge="order" if told else Knowledge(), rule=ShelfRule(waste))
+    check_every_good_packed_once(order, r)
+    if slots == 0:
+        assert r.shelf_moves == 0
+
+
+def test_zero_slots_is_crate_at_a_time():
+    """With no shelf, an order takes exactly the crates that pack_container crate after crate takes."""
+    for order in catalog_orders(3, 5, CRATE, crates=(1, 3)):
+        r = pack_order(order, CONFIG, "smart", sensing="ideal", rng=1, knowledge=Knowledge())
+        ref = pack_crate_at_a_time(order, CONFIG, "smart", sensing="ideal", rng=1, knowledge=Knowledge())
+        check_every_good_packed_once(order, r)
+        assert r.crate_items == tuple(c.items_placed for c in ref)
+        assert r.crate_occupancy == pytest.approx([c.occupancy for c in ref])
+
+
+def test_simulated_orders_are_seeded_and_sized_in_crates():
+    a, b = catalog_orders(4, 3, CRATE), catalog_orders(4, 3, CRATE)
+    assert a == b and len(a) == 4
+    crate = CRATE[0] * CRATE[1] * CRATE[2]
+    for o in a:
+        v = o.volume_m3 / crate
+        assert 1 <= v <= 6 + 0.2 and v - o.items[-1].w_m * o.items[-1].h_m * o.items[-1].d_m / crate < 6
+    w = tuning_set()[0]
+    orders = assortment_orders(w.assortment, 3, 0, CRATE)
+    assert all(1 <= o.volume_m3 / crate for o in orders) and orders[0].name.startswith(w.assortment.name)
+
+
+def test_an_item_too_large_for_an_empty_crate_with_its_margin_is_bad_input():
+    order = Order("o", (Item(0.598, 0.3, 0.1, 0.0, "tray"),))
+    with pytest.raises(ValueError, match="tray.*does not fit an empty 600 x 400 x 300 mm crate with a 5 mm margin"):
+        pack_order(order, CONFIG, sensing="ideal")
+
+
+def test_summary_keys():
+    order = Order("o", (Item(0.2, 0.2, 0.2), Item(0.2, 0.2, 0.2)))
+    r = pack_order(order, CONFIG, "dbl", shelf=ShelfConfig(2), sensing="ideal", rng=0)
+    s = summarise_orders([r])
+    assert set(s) == {"orders", "items", "items_placed", "crates_mean", "lower_bound_mean",
+                      "occupancy_closed_mean", "decision_ms_median"}
+    assert s["items_placed"] == 2 and s["crates_mean"] == 1 and math.isnan(s["occupancy_closed_mean"])
+    assert len(r.decision_s) == 2 and np.isfinite(s["decision_ms_median"])
