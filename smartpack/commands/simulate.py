@@ -11,8 +11,10 @@ import numpy as np
 
 from smartpack.cli import CliError
 from smartpack.items import catalog_goods, catalog_stream, fits_container, load_catalog, read_items_csv
+from smartpack.orders import MAX_SHELF_SLOTS, read_orders_csv
 from smartpack.planning import PLANNERS
 from smartpack.planning.knowledge import KNOWLEDGE, Knowledge
+from smartpack.sim.orders import check_fits_empty_crate, pack_order, summarise_orders
 from smartpack.sim.packing import (
     CATALOG_ORDER_ITEMS,
     SENSING,
@@ -38,6 +40,12 @@ def register(subparsers) -> None:
     )
     add = p.add_argument
     add("--items", metavar="FILE.csv", help="items CSV (seq,name,w_mm,h_mm,d_mm); default: random catalog items")
+    add("--orders", metavar="FILE.csv",
+        help="orders CSV (order,name,w_mm,h_mm,d_mm, one row per good in arrival order): pack each order crate "
+             "after crate with the staging shelf and report crates per order")
+    add("--shelf-slots", metavar="K", default=None,
+        help="with --orders: staging shelf slots (default: the config's shelf.slots; 0: an item that does not "
+             "fit opens the next crate)")
     add("--containers", metavar="N", default=None, help="containers to pack (default 10; with --items: all)")
     add("--seed", metavar="S", default="0", help="seed of items, placement errors and sensor noise (default 0)")
     add("--planner", metavar="NAME", default=None, help=f"one of {', '.join(PLANNERS)} (default: the config's)")
@@ -52,7 +60,8 @@ def register(subparsers) -> None:
         help="rendered: D435-simulated container frames (default); ideal: the exact height map")
     add("--resolution-mm", metavar="R", default=None, help="height-map cell in mm, 1-5 (default: the config's, 2)")
     add("--knowledge", metavar="order|assortment|none", default=None,
-        help="what the planner is told of the goods to come: order (the container's items still to come, not "
+        help="what the planner is told of the goods to come: order (the container's or order's items still to "
+             "come, not "
              f"their order; for catalog runs an order of the first {CATALOG_ORDER_ITEMS} items of each container's "
              "stream), assortment (the goods with their counts in --items, or the catalog), none "
              "(default: order with --items, assortment for catalog runs)")
@@ -109,7 +118,7 @@ def run(args) -> int:
     error_m = _number(args.error_mm, "--error-mm") / 1000.0
     error_rad = math.radians(_number(args.error_deg, "--error-deg"))
     seed = _integer(args.seed, "--seed", 0)
-    knowledge = args.knowledge or ("order" if args.items else "assortment")
+    knowledge = args.knowledge or ("order" if args.items or args.orders else "assortment")
     if knowledge not in KNOWLEDGE:
         raise CliError(f"--knowledge expects one of {', '.join(KNOWLEDGE)}, got {args.knowledge!r}")
     if args.top_rule not in TOP_RULES:
@@ -130,6 +139,10 @@ def run(args) -> int:
             raise CliError(f"--resolution-mm expects 1-5, got {args.resolution_mm!r}")
         config = dataclasses.replace(config, planning=dataclasses.replace(config.planning, resolution_m=res))
 
+    if args.orders:
+        return _run_orders(args, config, planner, knowledge, seed, error_m, error_rad)
+    if args.shelf_slots is not None:
+        raise CliError("--shelf-slots needs --orders")
     root = np.random.SeedSequence(seed)
     if args.items:
         rows = read_items_csv(args.items, size)
@@ -201,3 +214,64 @@ def run(args) -> int:
         )
     return 0
 
+
+
+def _run_orders(args, config, planner: str, knowledge: str, seed: int, error_m: float, error_rad: float) -> int:
+    """``simulate --orders``: every order of the file packed crate after crate with the shelf."""
+    import dataclasses
+
+    for flag, value in (("--items", args.items), ("--containers", args.containers),
+                        ("--top-rule", None if args.top_rule == "item" else args.top_rule)):
+        if value is not None:
+            raise CliError(f"{flag} does not apply to --orders")
+    if knowledge not in ("order", "none"):
+        raise CliError(f"--knowledge with --orders expects order or none, got {knowledge!r}")
+    slots = config.shelf.slots if args.shelf_slots is None else _integer(args.shelf_slots, "--shelf-slots", 0)
+    if slots > MAX_SHELF_SLOTS:
+        raise CliError(f"--shelf-slots expects at most {MAX_SHELF_SLOTS}, got {args.shelf_slots!r}")
+    shelf = dataclasses.replace(config.shelf, slots=slots)
+    size = tuple(config.container.inner_size_m)
+    orders = read_orders_csv(args.orders, size)
+    for order in orders:  # before any packing: a bad file fails at once
+        try:
+            check_fits_empty_crate(order.items, config)
+        except ValueError as exc:
+            raise CliError(f"{args.orders}: order {order.name}: {exc}") from None
+    share = _number(args.gross_error_share, "--gross-error-share")
+    if share > 1:
+        raise CliError(f"--gross-error-share expects a share from 0 to 1, got {args.gross_error_share!r}")
+    operator = SimulatedOperator(error_m, error_rad, gross_error_share=share)
+    told = "order" if knowledge == "order" else Knowledge()
+    results = []
+    for k, (order, ss) in enumerate(zip(orders, np.random.SeedSequence(seed).spawn(len(orders)))):
+        r = pack_order(order, config, planner, shelf=shelf, operator=operator, sensing=args.sensing,
+                       rng=np.random.default_rng(ss), knowledge=told)
+        results.append(r)
+        if not args.quiet:
+            print(f"simulate: order {k + 1}/{len(orders)} ({order.name}): {r.items_placed}/{r.items} items in "
+                  f"{r.crates} crates (lower bound {r.lower_bound_crates}), {r.shelf_moves} shelf moves",
+                  file=sys.stderr, flush=True)
+    summary = summarise_orders(results)
+    out = {
+        "planner": planner,
+        "shelf_slots": slots,
+        "orders": [
+            {"order": r.order, "items": r.items, "items_placed": r.items_placed, "crates": r.crates,
+             "lower_bound_crates": r.lower_bound_crates, "crate_occupancy": list(r.crate_occupancy)}
+            for r in results
+        ],
+        "summary": {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in summary.items()},
+    }  # null, not NaN: no crate closed before the last of its order, so no closed crate to average
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for r in results:
+            occ = ", ".join(f"{100 * o:.1f}%" for o in r.crate_occupancy)
+            print(f"order {r.order}: {r.items_placed}/{r.items} items, {r.crates} crates (lower bound "
+                  f"{r.lower_bound_crates}): {occ}")
+        s = summary
+        closed = ("no crate closed before its order's last" if math.isnan(s["occupancy_closed_mean"])
+                  else f"closed crates {100 * s['occupancy_closed_mean']:.1f}% full")
+        print(f"{planner}, {slots} shelf slots: {s['crates_mean']:.2f} crates per order (lower bound "
+              f"{s['lower_bound_mean']:.2f}), {closed}; decision {s['decision_ms_median']:.1f} ms median per item")
+    return 0
