@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,13 +49,16 @@ class OrderResult:
     shelf_moves: int
     """Items put on the shelf plus items taken from it."""
     decision_s: tuple[float, ...]
-    """Planning time for each arriving item: its own decision and the shelf decisions after it."""
+    """Planning time for each arriving item: its own decision and the shelf decisions after it (sensing
+    and the operator's placing not included)."""
     boxes: tuple[tuple[PlacedBox, ...], ...]
     """Each crate's boxes as they ended up."""
     unstable: int = 0
     """Placed boxes whose centre is not over what they rest on."""
     progress: OrderProgress | None = None
     """The order's final state (closed, its shelf empty)."""
+    decision_cpu_s: tuple[float, ...] = ()
+    """``decision_s`` as CPU time of the calling thread (unaffected by other processes' load)."""
 
     @property
     def crates(self) -> int:
@@ -99,8 +102,9 @@ def pack_order(
         config: the station; ``container.inner_size_m``, ``planning`` and the container camera.
         planner: a name from ``smartpack.planning.PLANNERS``; default ``config.planning.planner``.
         shelf: the staging shelf (default none); 0 slots: an item that fits nowhere opens the next crate.
-        operator, sensing, rng, camera_model: as ``pack_container`` (``rng`` seeds the operator, the
-            camera's noise and the planner, in that order).
+        operator, sensing, rng, camera_model: as ``pack_container``. ``rng`` seeds one stream per crate,
+            each seeding the operator, the camera's noise and the planner of its crate in that order, as
+            ``pack_crate_at_a_time`` seeds its ``pack_container`` calls: with 0 slots both make the same draws.
         knowledge: ``"order"``: the planner is told the order's goods not yet arrived (and the shelf's
             items); a ``Knowledge``: that, at every decision (nothing, or an assortment).
         rule: when a placement is poor enough to wait on the shelf (default ``ShelfRule()``).
@@ -116,13 +120,22 @@ def pack_order(
     rule = rule or ShelfRule()
     plan = get_planner(planner or config.planning.planner)
     operator = operator or SimulatedOperator(0.0, 0.0)
-    op_rng, cam_rng, plan_rng = np.random.default_rng(rng).spawn(3)
-    camera = container_camera(config, sensing, cam_rng, camera_model)
     size = tuple(config.container.inner_size_m)
     planning = config.planning
     state = _Packing(OrderProgress.start(order.name, shelf.slots, order.items if told_order else None),
-                     World(size), [], 0)
+                     World(size), [], 0, np.random.default_rng(rng).spawn(max(len(order.items), 1)),
+                     lambda r: container_camera(config, sensing, r, camera_model))
+    state.open_crate()
     decisions: list[float] = []
+    decisions_cpu: list[float] = []
+    sensing_s = [0.0, 0.0]  # wall and CPU time spent sensing during the current item's decisions
+
+    def sensed():
+        t, c = time.perf_counter(), time.thread_time()
+        hm = sense(state.world, state.camera, config)
+        sensing_s[0] += time.perf_counter() - t
+        sensing_s[1] += time.thread_time() - c
+        return hm
 
     def told(held: Item | None = None) -> Knowledge:
         if not told_order:
@@ -132,7 +145,7 @@ def pack_order(
 
     def put(item: Item, p) -> PlacedBox | None:
         """The box added to the open crate; None: not put in (retry) or above H_max (next crate)."""
-        box, why = operator_put(state.world, operator, p, op_rng, item.name)
+        box, why = operator_put(state.world, operator, p, state.op_rng, item.name)
         if box is None and why != NOT_PUT_IN:
             state.close_crate(f"{item.name or 'item'} {why}")
             return None
@@ -144,8 +157,8 @@ def pack_order(
     def empty_shelf_moves(ending: bool) -> None:
         tries = 0
         while True:
-            hm = sense(state.world, camera, config)
-            d = decide_take(hm, state.progress.shelf, plan, planning, told(), ending, plan_rng, rule,
+            hm = sensed()
+            d = decide_take(hm, state.progress.shelf, plan, planning, told(), ending, state.plan_rng, rule,
                             told_order=told_order)
             if d is None:
                 return
@@ -160,12 +173,13 @@ def pack_order(
                 raise RuntimeError(f"order {order.name!r}: shelf item {item.name!r} not put in {tries} times")
 
     for n, item in enumerate(order.items):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
+        sensing_s[:] = [0.0, 0.0]
         tries = 0
         placed = False
         while True:
-            hm = sense(state.world, camera, config)
-            d = decide_held(hm, item, state.progress.shelf, plan, planning, shelf, told(item), plan_rng, rule,
+            hm = sensed()
+            d = decide_held(hm, item, state.progress.shelf, plan, planning, shelf, told(item), state.plan_rng, rule,
                             told_order=told_order)
             if d.action == "shelve":
                 state.progress = state.progress.shelved(item, d.slot)
@@ -188,14 +202,15 @@ def pack_order(
         ending = n == len(order.items) - 1
         if placed or ending:
             empty_shelf_moves(ending)
-        decisions.append(time.perf_counter() - t0)
+        decisions.append(time.perf_counter() - t0 - sensing_s[0])  # planning only, as pack_container's
+        decisions_cpu.append(time.thread_time() - c0 - sensing_s[1])
     state.progress = state.progress.closed()
     crates = [*state.closed, state.world] if state.world.boxes or not state.closed else state.closed
     return OrderResult(
         order.name, len(order.items), state.progress.items_placed,
         tuple(w.occupancy() for w in crates), tuple(len(w.boxes) for w in crates),
         lower_bound_crates(order.items, size), state.progress.shelf_moves, tuple(decisions),
-        tuple(tuple(w.boxes) for w in crates), state.unstable, state.progress,
+        tuple(tuple(w.boxes) for w in crates), state.unstable, state.progress, tuple(decisions_cpu),
     )
 
 
@@ -207,6 +222,17 @@ class _Packing:
     world: World
     closed: list[World]
     unstable: int
+    streams: list[np.random.Generator]
+    """One per crate (the order's items are enough: a crate holds at least one)."""
+    make_camera: Callable
+    op_rng: np.random.Generator | None = None
+    plan_rng: np.random.Generator | None = None
+    camera: object = None
+
+    def open_crate(self) -> None:
+        """The open crate's operator, camera and planner draws, from its own stream."""
+        op, cam, plan = np.random.default_rng(self.streams[len(self.closed)]).spawn(3)
+        self.op_rng, self.plan_rng, self.camera = op, plan, self.make_camera(cam)
 
     def close_crate(self, reason: str) -> None:
         if not self.world.boxes:  # check_fits_empty_crate makes this unreachable; never loop on it
@@ -214,6 +240,7 @@ class _Packing:
         self.progress = self.progress.crate_closed()
         self.closed.append(self.world)
         self.world = World(self.world.container_size_m)
+        self.open_crate()
 
 
 def pack_crate_at_a_time(

@@ -66,11 +66,16 @@ def test_no_good_lost_or_packed_twice(items, slots, told, waste, seed):
         assert r.shelf_moves == 0
 
 
-def test_zero_slots_is_crate_at_a_time():
-    """With no shelf, an order takes exactly the crates that pack_container crate after crate takes."""
-    for order in catalog_orders(3, 5, CRATE, crates=(1, 3)):
-        r = pack_order(order, CONFIG, "smart", sensing="ideal", rng=1, knowledge=Knowledge())
-        ref = pack_crate_at_a_time(order, CONFIG, "smart", sensing="ideal", rng=1, knowledge=Knowledge())
+@pytest.mark.parametrize("told", ["none", "order"])
+def test_zero_slots_is_crate_at_a_time(told):
+    """With no shelf, an order takes exactly the crates that pack_container crate after crate takes, with
+    the same placement-error draws (and, told the order, the same lookahead)."""
+    orders = catalog_orders(3, 5, CRATE, crates=(1, 3)) if told == "none" else catalog_orders(1, 6, CRATE, (1, 1.5))
+    knowledge = Knowledge() if told == "none" else "order"
+    for order in orders:
+        r = pack_order(order, CONFIG, "smart", operator=OPERATOR, sensing="ideal", rng=1, knowledge=knowledge)
+        ref = pack_crate_at_a_time(order, CONFIG, "smart", operator=OPERATOR, sensing="ideal", rng=1,
+                                   knowledge=knowledge)
         check_every_good_packed_once(order, r)
         assert r.crate_items == tuple(c.items_placed for c in ref)
         assert r.crate_occupancy == pytest.approx([c.occupancy for c in ref])

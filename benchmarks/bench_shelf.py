@@ -1,0 +1,252 @@
+"""Orders and the staging shelf: crates per order for 0-5 shelf slots, told the order and not.
+
+Every order is packed whole, crate after crate (``smartpack.sim.orders.pack_order``), once per
+variant, from the same arrival sequence with the same placement-error draws (paired):
+
+- ``K:none`` / ``K:order``: ``K`` shelf slots (``ShelfConfig(K)``, slots of 400 x 300 mm), the
+  planner told nothing or the order's goods still to come (and the shelf's items).
+- ``K:none@W``: the same with the shelf rule's waste share ``W`` (``ShelfRule``; tuning only).
+- ``crate-at-a-time``: as before the shelf, ``pack_container`` crate after crate, told nothing
+  (``pack_crate_at_a_time``): ``0:none`` must take no more crates.
+- ``offline``: the whole order known and sorted by volume, largest first, packed with 0 slots and
+  told the order: what knowing everything in advance buys.
+
+Workloads (``--workload``): ``catalog`` (catalog goods, every good equally often, the crate,
+margin 5 mm, +-3 mm / +-3 deg: the issue's setting), ``tuning`` / ``test`` (the generated
+assortments of ``smartpack.sim.assortments``: choose rules on ``tuning`` only, report ``test``)
+and ``bed-bpp`` (the five real BED-BPP orders on their roll container or pallet, exact height map).
+Simulated orders hold 1-6 crates' worth of goods (``catalog_orders``, ``assortment_orders``).
+
+    nice -n 10 .venv/bin/python benchmarks/bench_shelf.py --workload catalog --orders 8 \\
+        --variants 0:none,1:none,2:none,3:none,5:none,0:order,3:order,crate-at-a-time,offline --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from smartpack.orders import Order, ShelfConfig
+from smartpack.planning.knowledge import Knowledge
+from smartpack.planning.shelf import ShelfRule
+from smartpack.sim.assortments import CRATE_M, held_out_set, tuning_set
+from smartpack.sim.compare import paired_difference
+from smartpack.sim.orders import assortment_orders, catalog_orders, pack_crate_at_a_time, pack_order
+from smartpack.sim.packing import SENSING, station_for
+from smartpack.sim.world import SimulatedOperator
+from smartpack.station import StationConfig
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling benchmark scripts
+from bench_orders import load_orders  # noqa: E402
+from bench_plan import cpu_model  # noqa: E402
+
+WORKLOADS = ("catalog", "tuning", "test", "bed-bpp")
+DEFAULT_VARIANTS = "0:none,1:none,2:none,3:none,5:none,0:order,1:order,2:order,3:order,5:order,crate-at-a-time,offline"
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """One way of packing an order (module docstring)."""
+
+    name: str
+    slots: int = 0
+    told: str = "none"
+    waste_share: float | None = None
+    kind: str = "shelf"  # "shelf", "crate-at-a-time" or "offline"
+
+    @classmethod
+    def parse(cls, text: str) -> Variant:
+        if text in ("crate-at-a-time", "offline"):
+            return cls(text, 0, "order" if text == "offline" else "none", None, text)
+        spec, _, waste = text.partition("@")
+        slots, _, told = spec.partition(":")
+        try:
+            k = int(slots)
+            w = float(waste) if waste else None
+        except ValueError:
+            raise ValueError(f"variant {text!r}: expected K:none|order[@W], crate-at-a-time or offline") from None
+        if told not in ("none", "order") or k < 0 or (w is not None and not w >= 0):
+            raise ValueError(f"variant {text!r}: expected K:none|order[@W], crate-at-a-time or offline")
+        return cls(text, k, told, w)
+
+
+
+def cases(workload: str, n: int, seed: int) -> list[dict]:
+    """The orders of ``workload``: each {"set", "order", "config", "operator", "sensing_exact"}."""
+    if workload == "bed-bpp":
+        out = []
+        for o in load_orders(rng=seed):
+            config = station_for(StationConfig(), o["size_m"], margin_m=0.005)
+            out.append({"set": f"bed-bpp {o['target']}", "order": Order(o["order"], tuple(o["items"])),
+                        "config": config, "operator": SimulatedOperator(0.003, math.radians(3.0)), "exact": True})
+        return out[:n] if n else out
+    if workload == "catalog":
+        config = station_for(StationConfig(), CRATE_M, margin_m=0.005)
+        op = SimulatedOperator(0.003, math.radians(3.0))
+        return [{"set": "catalog", "order": o, "config": config, "operator": op, "exact": False}
+                for o in catalog_orders(n, seed, CRATE_M)]
+    out = []
+    for i, w in enumerate(tuning_set() if workload == "tuning" else held_out_set()):
+        config = station_for(StationConfig(), w.container_size_m, margin_m=w.margin_m)
+        op = SimulatedOperator(w.error_m, w.error_rad)
+        for o in assortment_orders(w.assortment, n, np.random.default_rng([seed, i]), w.container_size_m):
+            out.append({"set": w.name, "order": o, "config": config, "operator": op, "exact": False})
+    return out
+
+
+def run_case(case: dict, variants: list[Variant], planner: str, sensing: str, seed: int, k: int) -> dict:
+    order, config = case["order"], case["config"]
+    sense = "ideal" if case["exact"] else sensing
+    row = {"set": case["set"], "order": order.name, "items": len(order.items), "variants": {}}
+    for v in variants:
+        rng = np.random.default_rng([seed, k])  # the same error draws for every variant (paired)
+        t0 = time.perf_counter()
+        if v.kind == "crate-at-a-time":
+            crates = pack_crate_at_a_time(order, config, planner, operator=case["operator"], sensing=sense, rng=rng,
+                                          knowledge=Knowledge())
+            occ = [c.occupancy for c in crates]
+            dec = [d for c in crates for d in c.decision_s]
+            cpu = [d for c in crates for d in c.decision_cpu_s]
+            r = {"crates": len(crates), "crate_occupancy": occ, "items_placed": sum(c.items_placed for c in crates),
+                 "shelf_moves": 0}
+        else:
+            o = order
+            if v.kind == "offline":
+                o = Order(order.name, tuple(sorted(order.items, key=lambda it: -(it.w_m * it.h_m * it.d_m))))
+            res = pack_order(o, config, planner, shelf=ShelfConfig(v.slots), operator=case["operator"], sensing=sense,
+                             rng=rng, knowledge="order" if v.told == "order" else Knowledge(),
+                             rule=ShelfRule() if v.waste_share is None else ShelfRule(v.waste_share))
+            dec, cpu = list(res.decision_s), list(res.decision_cpu_s)
+            r = {"crates": res.crates, "crate_occupancy": list(res.crate_occupancy), "items_placed": res.items_placed,
+                 "shelf_moves": res.shelf_moves, "lower_bound_crates": res.lower_bound_crates,
+                 "unstable": res.unstable}
+        r["decision_ms_median"] = float(np.median(dec) * 1e3) if dec else math.nan
+        r["decision_cpu_ms_median"] = float(np.median(cpu) * 1e3) if cpu else math.nan
+        r["wall_s"] = time.perf_counter() - t0
+        row["variants"][v.name] = r
+    L, W, H = config.container.inner_size_m
+    row["lower_bound_crates"] = math.ceil(order.volume_m3 / (L * W * H) - 1e-9)
+    return row
+
+
+def closed_mean(occ: list[float]) -> float:
+    return float(np.mean(occ[:-1])) if len(occ) > 1 else math.nan
+
+
+def summarise(rows: list[dict], variants: list[str], base: str = "0:none") -> dict:
+    """Per variant: crates, crates over the lower bound and over offline, closed occupancy, moves per item,
+    decision time; paired differences (95% t-intervals) against ``base`` and ``offline``."""
+    out = {}
+    for v in variants:
+        rs = [r["variants"][v] for r in rows]
+        crates = [x["crates"] for x in rs]
+        closed = [o for x in rs for o in x["crate_occupancy"][:-1]]
+        s = {
+            "orders": len(rs), "crates_mean": float(np.mean(crates)),
+            "lower_bound_mean": float(np.mean([r["lower_bound_crates"] for r in rows])),
+            "crates_over_lower_bound": float(np.sum(crates) / np.sum([r["lower_bound_crates"] for r in rows])),
+            "occupancy_closed_mean": float(np.mean(closed)) if closed else math.nan,
+            "closed_crates": len(closed),
+            "shelf_moves_per_item": float(np.sum([x["shelf_moves"] for x in rs]) / np.sum([r["items"] for r in rows])),
+            "items_lost": int(sum(r["items"] - x["items_placed"] for r, x in zip(rows, rs))),
+            "decision_ms_median": float(np.median([x["decision_ms_median"] for x in rs])),
+            "decision_cpu_ms_median": float(np.median([x["decision_cpu_ms_median"] for x in rs])),
+        }
+        if "offline" in variants:
+            off = [r["variants"]["offline"]["crates"] for r in rows]
+            s["crates_over_offline"] = float(np.sum(crates) / np.sum(off))
+            d = paired_difference(crates, off)
+            s["crates_minus_offline"] = [d.mean, d.low, d.high]
+        if base in variants and v != base:
+            b = [r["variants"][base] for r in rows]
+            d = paired_difference(crates, [x["crates"] for x in b])
+            s["crates_minus_base"] = [d.mean, d.low, d.high]
+            pairs = [(closed_mean(x["crate_occupancy"]), closed_mean(y["crate_occupancy"])) for x, y in zip(rs, b)]
+            pairs = [(a, c) for a, c in pairs if not (math.isnan(a) or math.isnan(c))]
+            d = paired_difference([a for a, _ in pairs], [c for _, c in pairs])
+            s["closed_minus_base"] = [d.mean, d.low, d.high, d.n]
+        out[v] = s
+    return out
+
+
+def fmt_ci(d, scale: float = 1.0, digits: int = 1) -> str:
+    if d is None or math.isnan(d[0]):
+        return "n/a"
+    mean, low, high = (scale * x for x in d[:3])
+    if math.isnan(low):
+        return f"{mean:+.{digits}f}"
+    return f"{mean:+.{digits}f} [{low:+.{digits}f}, {high:+.{digits}f}]"
+
+
+def markdown(summary: dict, base: str = "0:none") -> str:
+    lines = [f"| variant | crates per order | / lower bound | / offline | - offline, crates [95% CI] | "
+             f"- {base}, crates [95% CI] | closed crates full | - {base}, points [95% CI] (orders) | "
+             "shelf moves per item | decision ms median, wall / CPU |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for v, s in summary.items():
+        closed = s.get("closed_minus_base")
+        lines.append(
+            f"| {v} | {s['crates_mean']:.2f} | {s['crates_over_lower_bound']:.2f} | "
+            f"{s.get('crates_over_offline', math.nan):.2f} | {fmt_ci(s.get('crates_minus_offline'), 1, 2)} | "
+            f"{fmt_ci(s.get('crates_minus_base'), 1, 2)} | {100 * s['occupancy_closed_mean']:.1f}% | "
+            f"{fmt_ci(closed, 100)}{f' ({closed[3]})' if closed else ''} | {s['shelf_moves_per_item']:.2f} | "
+            f"{s['decision_ms_median']:.1f} / {s['decision_cpu_ms_median']:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workload", choices=WORKLOADS, default="catalog")
+    parser.add_argument("--orders", type=int, default=8,
+                        help="orders per assortment (catalog: in all; bed-bpp: at most, 0 = all five)")
+    parser.add_argument("--variants", default=DEFAULT_VARIANTS, help="comma-separated (module docstring)")
+    parser.add_argument("--planner", default="smart")
+    parser.add_argument("--sensing", choices=SENSING, default="ideal",
+                        help="ideal: the exact height map (default); rendered: D435-simulated frames (bed-bpp: ideal)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=None, help="write the results here")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        variants = [Variant.parse(v.strip()) for v in args.variants.split(",") if v.strip()]
+        if args.orders < 0:
+            raise ValueError(f"--orders expects a non-negative integer, got {args.orders}")
+    except ValueError as exc:
+        print(f"bench_shelf: {exc}", file=sys.stderr)
+        return 2
+    cv2.setNumThreads(1)
+    t0 = time.time()
+    rows = []
+    all_cases = cases(args.workload, args.orders, args.seed)
+    for k, case in enumerate(all_cases):
+        rows.append(run_case(case, variants, args.planner, args.sensing, args.seed, k))
+        if not args.quiet:
+            r = rows[-1]
+            print(f"bench_shelf: {k + 1}/{len(all_cases)} {r['set']} {r['order']} ({r['items']} items, lower bound "
+                  f"{r['lower_bound_crates']}): " + ", ".join(f"{v} {x['crates']}" for v, x in r["variants"].items()),
+                  file=sys.stderr, flush=True)
+    names = [v.name for v in variants]
+    summary = summarise(rows, names)
+    out = {"command": " ".join(sys.argv), "machine": {"cpu": cpu_model(), "cores": os.cpu_count(),
+                                                      "python": platform.python_version(),
+                                                      "load_average_end": os.getloadavg()},
+           "workload": args.workload, "planner": args.planner, "sensing": args.sensing, "seed": args.seed,
+           "wall_s": time.time() - t0, "summary": summary, "orders": rows}
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    print(markdown(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
