@@ -68,7 +68,7 @@ def main(argv=None) -> int:
         station = Station(config, SimSource(config, rng=args.seed), rec, rng=args.seed)
         t0 = time.perf_counter()
         state = station.start()
-        while state.step < args.steps:
+        while state.step <= args.steps:  # step N done: the item of step N + 1 is presented
             state = station.confirm(state.step) if state.phase == PLANNED else (
                 station.new_container() if state.phase == NO_PLACEMENT else station.skip())
         session_s = time.perf_counter() - t0

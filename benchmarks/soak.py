@@ -209,7 +209,7 @@ def child_main(args) -> int:
         if result is None:  # the command raised (a recording fault): the dashboard said so
             rec_faults.failed()
         fails = fails + 1 if name == "retry" and state.phase != "planned" else 0
-        confirmed += state.step - before
+        confirmed += state.step - before if name == "confirm" else 0  # a skip is a new step too
     rec_faults.clear()
     dash.stop()
     recorder.close()

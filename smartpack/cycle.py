@@ -159,7 +159,7 @@ class PackingCycle:
         cc = self.config.container_camera
         obs = check_placement(planned_on, after, Item(planned.w_m, planned.h_m, planned.d_m), planned,
                               self.config.placement_check, imager_positions(cc.T, cc.baseline_m))
-        self.journal.write(ev.PLACEMENT_CHECKED, step=self.journal.state.step - 1, **ev.check_fields(obs))
+        self.journal.write(ev.PLACEMENT_CHECKED, step=self.journal.state.step, **ev.check_fields(obs))
 
     def carry_on(self) -> None:
         """After the container was captured: present the next item, or plan the held one again."""
@@ -171,7 +171,7 @@ class PackingCycle:
     def next_item(self) -> None:
         name = self.hooks.present_item()
         self.views.measurement = None
-        self.journal.write(ev.ITEM_PRESENTED, step=self.journal.state.step, name=name)
+        self.journal.write(ev.ITEM_PRESENTED, step=self.journal.state.step + 1, name=name)  # the step it starts
         self.measure_and_plan()
 
     def playback_ended(self, camera: str, exc: EndOfRecording) -> None:

@@ -257,7 +257,7 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
                 m = measure_object(cams["picker"].get(state.picker_frame), state.config)
                 report.measurements += 1
                 replayed[seq] = m
-                _compare_measurement(report, rec, state.measurement, m)
+                _compare_measurement(report, rec, state.step, state.measurement, m)
             elif state.planned is not None:
                 if state.config is not heightmaps_config:  # a calibration applied: built with the one before
                     heightmaps, heightmaps_config = {}, state.config
@@ -271,9 +271,9 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
             return
 
 
-def _compare_measurement(report: ReplayReport, rec: dict, recorded: ObjectMeasurement, m) -> None:
-    """``m``, re-measured, against ``recorded`` (the fold's reading of ``rec``)."""
-    seq, event, step = rec["seq"], rec["event"], rec.get("step")
+def _compare_measurement(report: ReplayReport, rec: dict, step: int, recorded: ObjectMeasurement, m) -> None:
+    """``m``, re-measured, against ``recorded`` (the fold's reading of ``rec``, at ``step``)."""
+    seq, event = rec["seq"], rec["event"]
     if recorded.code != m.code:
         report.differences.append(Difference(seq, event, step, "code", recorded.code, m.code))
         return
@@ -287,7 +287,7 @@ def _compare_measurement(report: ReplayReport, rec: dict, recorded: ObjectMeasur
 
 def _replay_plan(report: ReplayReport, rec: dict, state: SessionState, hm: HeightMap, m, planner: str | None) -> None:
     """Plan again for ``m`` (the item re-measured) on ``hm`` and compare with the plan the fold read from ``rec``."""
-    seq, event, step = rec["seq"], rec["event"], rec.get("step")
+    seq, event, step = rec["seq"], rec["event"], state.step  # the fold's numbering, old journals' too
     attempt = state.planned
     recorded, config = attempt.plan, state.config
     name = planner if planner is not None else recorded.planner or config.planning.planner

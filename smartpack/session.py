@@ -49,7 +49,7 @@ class StationState:
     version: int
     """Increments on every change."""
     step: int
-    """The step being worked on: the number of confirmed placements so far in this session."""
+    """The step being worked on: each item presented is a new step, from 1 (``SessionState.step``)."""
     container: int
     """1-based count of containers in this session."""
     phase: str

@@ -197,7 +197,7 @@ def test_the_station_checks_each_confirmed_placement_and_journals_it(share, ok):
         assert s.phase == PLANNED
         s = station.confirm(s.step)
     checked = [r for r in records if r["event"] == ev.PLACEMENT_CHECKED]
-    assert [r["step"] for r in checked] == [0, 1]
+    assert [r["step"] for r in checked] == [1, 2]
     placed = [a for a in station.journal.state.attempts if a.outcome == "placed"]
     assert [a.check.ok for a in placed] == [ok, ok]
     if ok:

@@ -30,7 +30,7 @@ def run_station(source, recorder, config, steps: int) -> None:
     """The automatic operator of ``smartpack record``: confirm every proposal."""
     station = Station(config, source, recorder)
     state = station.start()
-    while state.step < steps:
+    while state.step <= steps:  # steps 1..steps done
         if state.phase == PLANNED:
             state = station.confirm(state.step)
         elif state.phase == NO_PLACEMENT:

@@ -19,15 +19,15 @@ def station():
 
 def test_cycle_confirm_skip_undo_new_container(station):
     st = station.start()
-    assert st.phase == PLANNED and st.step == 0 and st.placement and st.heightmap is not None
+    assert st.phase == PLANNED and st.step == 1 and st.placement and st.heightmap is not None
     first = st.placement
-    st = station.confirm(0)
-    assert st.step == 1 and len(st.placed) == 1 and st.occupancy > 0
+    st = station.confirm(1)
+    assert st.step == 2 and len(st.placed) == 1 and st.occupancy > 0
     assert len(station.source.world.boxes) == 1  # the simulated operator placed it
     assert st.placed[0].x_m == pytest.approx(first.x_m)
     item_before = st.item_name
     st = station.skip()
-    assert st.step == 1 and st.phase == PLANNED and "skipped" in st.message and item_before in st.message
+    assert st.step == 3 and st.phase == PLANNED and "skipped" in st.message and item_before in st.message
     st = station.undo()
     assert st.placed == () and station.source.world.boxes == [] and st.history == ()
     assert station.undo().message == "nothing to undo in this container"
@@ -44,7 +44,7 @@ def test_a_step_is_confirmed_once(station):
         t.start()
     for t in threads:
         t.join()
-    assert station.state().step == 1
+    assert station.state().step == 2
     assert len(station.state().placed) == 1
     assert sum("not awaiting confirmation" in r.message for r in results) == 3
 
@@ -52,7 +52,7 @@ def test_a_step_is_confirmed_once(station):
 def test_lost_camera_then_retry(station):
     station.start()
     station.source.unplugged = True
-    st = station.confirm(0)
+    st = station.confirm(1)
     assert st.phase == CAMERA_LOST and "container camera" in st.message
     assert station.confirm(st.step).message.startswith("step 1 is not awaiting")
     station.source.unplugged = False
@@ -65,7 +65,7 @@ def test_nothing_is_planned_on_the_view_from_before_the_container_camera_was_los
     the last placement: on the very spot of the item just placed, and Confirm accepted it."""
     station.start()
     station.source.unplugged = True
-    st = station.confirm(0)
+    st = station.confirm(1)
     assert st.phase == CAMERA_LOST and st.heightmap is None and st.placement is None
     for act in (station.skip, station.skip, station.new_container, station.undo, station.retry):
         st = act()
@@ -80,8 +80,8 @@ def test_nothing_is_planned_on_the_view_from_before_the_container_camera_was_los
 def test_skip_undo_new_container_pressed_on_an_older_state_change_nothing(station):
     """A double-click on Undo took two items out; two browsers pressing Skip skipped an item nobody saw."""
     station.start()
-    station.confirm(0)
-    seen = station.confirm(1)
+    station.confirm(1)
+    seen = station.confirm(2)
     assert len(seen.placed) == 2
     first = station.undo(seen.version)
     assert len(first.placed) == 1
@@ -100,7 +100,7 @@ def test_item_that_fits_nowhere(station):
     assert st.phase == PLANNED
     station2 = Station(cfg, SimSource(cfg, rng=1, items=[big]))
     station2.start()
-    st = station2.confirm(0)  # a second one does not fit next to or on the first
+    st = station2.confirm(1)  # a second one does not fit next to or on the first
     assert st.phase == NO_PLACEMENT and "no feasible placement" in st.message
     assert station2.new_container().phase == PLANNED
 
@@ -143,7 +143,7 @@ def test_the_configured_assortment_is_planned_with_when_the_source_knows_none(tm
     cfg = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, goods_m=told))
     station = Station(cfg, UntoldSource(cfg, rng=5), SessionRecorder(tmp_path, "s", cfg), planner="noting")
     station.start()
-    station.confirm(0)
+    station.confirm(1)
     # Reconfiguring keeps the session's assortment: session_start recorded it, and replay plans with it.
     station.reconfigure(dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, goods_m=())))
     station.close()

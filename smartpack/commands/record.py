@@ -21,7 +21,8 @@ MAX_SKIPS = 10  # items skipped in a row: nothing can be measured (a wrong confi
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("record", help="run the station headless with an automatic operator and record the session")
     p.add_argument("--source", choices=SOURCES, default="sim")
-    p.add_argument("--steps", type=int, default=5, help="confirmed placements to record (default 5)")
+    p.add_argument("--steps", type=int, default=5,
+                   help="steps to record, one per item presented, placed or skipped (default 5)")
     p.add_argument("--config", type=Path, default=None, help="station.toml (default: the built-in station)")
     p.add_argument("--planner", default=None, help="planner name (default: the configuration's)")
     p.add_argument("--seed", type=int, default=0, help="--source sim: seed of the simulated station")
@@ -58,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
         station = Station(config, source, recorder, planner=args.planner, rng=args.seed)
         state = station.start()
         failures = skips = 0
-        while state.step < args.steps:
+        # Step N is done when the item of step N + 1 is presented (docs/architecture.md, "Steps").
+        while state.step <= args.steps:
             if not args.quiet:
                 print(f"step {state.step}: {state.phase}: {state.message}", flush=True)
             if state.phase == PLANNED:
@@ -67,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
                 state, skips = station.new_container(), 0
             elif state.phase == PLAYBACK_ENDED:
                 # The end of a playback ends the session; one that recorded nothing is an error (swapped files?).
-                if state.step == 0:
+                if not state.history:
                     print(f"smartpack record: stopped: {state.message}", file=sys.stderr)
                     code, error = 1, state.message
                 break
@@ -87,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
                 else:
                     state = station.retry()
         if not args.quiet:
-            print(f"recorded {state.step} steps in {recorder.path}", flush=True)
+            done = min(state.step, args.steps)
+            print(f"recorded {done} steps ({len(state.history)} placed) in {recorder.path}", flush=True)
     except Exception as exc:  # a full disk, a driver bug: the journal says the session ended on it
         error = exc
         raise

@@ -36,7 +36,7 @@ PLAYBACK_ENDED = "playback_ended"  # a played-back recording has no more frames:
 
 @dataclass(frozen=True)
 class StepRecord:
-    """One confirmed step, for the occupancy and decision-time plot."""
+    """One confirmed step (its item placed), for the occupancy and decision-time plot."""
 
     step: int
     container: int
@@ -134,7 +134,10 @@ class SessionState:
     goods: tuple[Item, ...] | None = None
     """The assortment the planner was told (``session_start``); None when not recorded."""
     step: int = 0
-    """The step being worked on: the number of confirmed placements so far."""
+    """The step being worked on: each item presented is a new step, numbered from 1 (0 before the
+    first); a skip, a new container or an undo keeps or moves on from it as the held item does
+    (docs/architecture.md, "Steps"). Recorded events' own ``step`` fields are not read: journals
+    written before this numbering counted confirmed placements."""
     container: int = 1
     """1-based count of containers."""
     phase: str = AWAIT_ITEM
@@ -379,7 +382,7 @@ def _session_start(state: SessionState, rec: dict) -> SessionState:
 @folds(ev.ITEM_PRESENTED)
 def _item_presented(state: SessionState, rec: dict) -> SessionState:
     return replace(_cycle_step(state), item_name=_text(rec, "name"), need_item=False, measurement=None,
-                   attempt_open=False)
+                   attempt_open=False, step=state.step + 1)
 
 
 @folds(ev.MEASUREMENT)
@@ -394,7 +397,7 @@ def _measurement(state: SessionState, rec: dict) -> SessionState:
     m = ObjectMeasurement(code=code, reason=_text(rec, "reason"), round=bool(rec.get("round", False)), **values)
     state = _cycle_step(state)
     if state.need_item:  # a source that names no item (journals before item_presented was always written)
-        state = replace(state, item_name="", need_item=False, attempt_open=False)
+        state = replace(state, item_name="", need_item=False, attempt_open=False, step=state.step + 1)
     time_s = rec.get("time_s")
     attempt = Attempt(rec["seq"], state.step, state.container, state.item_name, m,
                       None if time_s is None else float(time_s), outcome="" if m else "measurement failed")
@@ -431,7 +434,7 @@ def _container_capture(state: SessionState, rec: dict) -> SessionState:
     index = _frame_index(rec, "container_frame")
     occupancy = rec.get("occupancy")
     occupancy = None if occupancy is None else float(occupancy)
-    capture = Capture(rec["seq"], float(rec.get("t") or 0.0), _integer(rec, "step", state.step),
+    capture = Capture(rec["seq"], float(rec.get("t") or 0.0), state.step,
                       _integer(rec, "container", state.container), occupancy)
     state = replace(_cycle_step(state), container_frame=index, captures=(*state.captures, capture))
     if state.attempt_open and state.attempts[-1].outcome == "placed" and state.attempts[-1].occupancy_after is None:
@@ -449,7 +452,7 @@ def _confirm(state: SessionState, rec: dict) -> SessionState:
     history = (*state.history, StepRecord(state.step, state.container, after.occupancy, p.decision_s))
     after = _last_attempt(after, outcome="placed", placed_t=rec.get("t"))
     return _after_command(after, f"step {placed.step} confirmed ({placed.name or 'item'})", history=history,
-                          step=state.step + 1, need_item=True)
+                          need_item=True)
 
 
 @folds(ev.PLACEMENT_CHECKED)

@@ -38,7 +38,7 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
     dash = dashboard
     wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
     page = open_page(browser, dash)
-    page.get_by_text("Step 0").first.wait_for()
+    page.get_by_text("Step 1").first.wait_for()
     # The simulated station knows its catalog: smart looks ahead with it, and says so.
     page.get_by_text(f"looking ahead with {len(dash.station.goods)} known goods").first.wait_for()
     # The scene holds both clouds, the height map, the fitted rectangle and the proposed box.
@@ -55,9 +55,9 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
     wait_for(lambda: magenta_pixels(page.screenshot(path=str(artifacts / "dashboard-top.png"))) > 200,
              timeout_s=90, what="the magenta proposal box on the canvas")
     page.get_by_role("button", name="Confirm placed").click()
-    page.get_by_text("Step 1", exact=False).first.wait_for()
+    page.get_by_text("Step 2", exact=False).first.wait_for()
     confirms = [e for e in journal(dash) if e["event"] == "confirm"]
-    assert [e["step"] for e in confirms] == [0]
+    assert [e["step"] for e in confirms] == [1]
     page.screenshot(path=str(artifacts / "dashboard-after-confirm.png"))
     page.close()
 
@@ -67,24 +67,24 @@ def test_two_clients_confirming_at_once_confirm_one_step(browser, dashboard):
     wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
     pages = [open_page(browser, dash, 900, 700) for _ in range(2)]
     for page in pages:
-        page.get_by_text("Step 0").first.wait_for()
-    # Both operators press while their page shows step 0, before either hears back.
-    click = """() => {
-        const sawStep0 = document.body.innerText.includes('Step 0');
-        [...document.querySelectorAll('button')].find(b => b.textContent.includes('Confirm placed')).click();
-        return sawStep0;
-    }"""
-    saw_step_0 = [page.evaluate(click) for page in pages]
-    assert saw_step_0 == [True, True]
-    for page in pages:
         page.get_by_text("Step 1").first.wait_for()
+    # Both operators press while their page shows step 1, before either hears back.
+    click = """() => {
+        const sawStep1 = document.body.innerText.includes('Step 1');
+        [...document.querySelectorAll('button')].find(b => b.textContent.includes('Confirm placed')).click();
+        return sawStep1;
+    }"""
+    saw_step_1 = [page.evaluate(click) for page in pages]
+    assert saw_step_1 == [True, True]
+    for page in pages:
+        page.get_by_text("Step 2").first.wait_for()
     time.sleep(3)  # any second confirmation would have been processed by now
-    assert dash.station.state().step == 1
+    assert dash.station.state().step == 2
     events = journal(dash)
-    assert [e["step"] for e in events if e["event"] == "confirm"] == [0]
-    # The second press either reached the server and was refused for step 0, or hit a button that
-    # had already been replaced by step 1's (viser drops those): never a confirmation of step 1.
-    assert all(e["step"] == 0 for e in events if e["event"] == "confirm_refused")
+    assert [e["step"] for e in events if e["event"] == "confirm"] == [1]
+    # The second press either reached the server and was refused for step 1, or hit a button that
+    # had already been replaced by step 2's (viser drops those): never a confirmation of step 2.
+    assert all(e["step"] == 1 for e in events if e["event"] == "confirm_refused")
     for page in pages:
         page.close()
 
@@ -130,21 +130,21 @@ def press(ws, uuid: str) -> None:
 
 
 def test_a_stale_press_cannot_confirm_the_next_step(dashboard):
-    """A client that still shows step 0's button (its updates are late) presses it after another
-    client's confirmation moved the station to step 1: step 1 stays unconfirmed. The same message
+    """A client that still shows step 1's button (its updates are late) presses it after another
+    client's confirmation moved the station to step 2: step 2 stays unconfirmed. The same message
     for the current button does confirm, so the press itself gets through."""
     dash = dashboard
     wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
     stale_uuid = dash.confirm_btn._impl.uuid
     with raw_client(dash) as ws:
-        dash._run(dash.station.confirm, 0).result()  # the other client's confirmation
-        wait_for(lambda: dash._shown.step == 1 and dash._shown.phase == PLANNED, what="step 1 planned")
+        dash._run(dash.station.confirm, 1).result()  # the other client's confirmation
+        wait_for(lambda: dash._shown.step == 2 and dash._shown.phase == PLANNED, what="step 2 planned")
         press(ws, stale_uuid)
         time.sleep(3)
-        assert dash.station.state().step == 1
-        assert [e["step"] for e in journal(dash) if e["event"] == "confirm"] == [0]
+        assert dash.station.state().step == 2
+        assert [e["step"] for e in journal(dash) if e["event"] == "confirm"] == [1]
         press(ws, dash.confirm_btn._impl.uuid)
-        wait_for(lambda: dash.station.state().step == 2, what="the current button's confirmation")
+        wait_for(lambda: dash.station.state().step == 3, what="the current button's confirmation")
 
 
 def test_a_double_press_on_undo_takes_one_item_out(dashboard):
@@ -152,9 +152,9 @@ def test_a_double_press_on_undo_takes_one_item_out(dashboard):
     saw: Skip, New container and Undo act on the state they were pressed on, once."""
     dash = dashboard
     wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
-    for step in (0, 1):
+    for step in (1, 2):
         dash._run(dash.station.confirm, step).result()
-    wait_for(lambda: dash._shown.step == 2 and len(dash._shown.placed) == 2, what="two items placed")
+    wait_for(lambda: dash._shown.step == 3 and len(dash._shown.placed) == 2, what="two items placed")
     with raw_client(dash) as ws:
         undo, skip = dash.undo_btn._impl.uuid, dash.skip_btn._impl.uuid
         press(ws, undo)
@@ -186,7 +186,7 @@ def test_the_end_of_a_playback_shows_as_the_end_not_as_a_lost_camera(browser, tm
     try:
         dash.start()
         page = open_page(browser, dash, 900, 700)
-        page.get_by_text("Step 0").first.wait_for()
+        page.get_by_text("Step 1").first.wait_for()
         while dash._shown.phase == PLANNED:  # the operator confirms each proposal
             dash._run(dash.station.confirm, dash._shown.step).result()
         state = dash._shown

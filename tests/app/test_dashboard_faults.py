@@ -31,8 +31,8 @@ def faulty(tmp_path, request):
 def test_a_lost_camera_is_shown_in_red_and_retry_resumes(faulty):
     dash = faulty
     assert dash.start().phase == PLANNED
-    state = dash._run(dash.station.confirm, 0).result()  # the container camera drops on the capture after it
-    assert state.phase == CAMERA_LOST and state.step == 1
+    state = dash._run(dash.station.confirm, 1).result()  # the container camera drops on the capture after it
+    assert state.phase == CAMERA_LOST and state.step == 1  # the next item is not presented yet
     title, body, color = dash.last_notice
     assert (title, color) == ("Camera lost", "red") and "container camera: device disconnected" in body
     assert "camera lost" in dash.view.status_md.content and "container camera" in dash.view.status_md.content
@@ -46,7 +46,7 @@ def test_a_frame_that_cannot_be_recorded_is_shown_and_retry_resumes(faulty):
     if subprocess.run(["chattr", "+i", str(folder)], capture_output=True).returncode != 0:
         pytest.skip("chattr +i (a folder no file can be created in) needs root")
     try:
-        state = dash._run(dash.station.confirm, 0).result()  # None: the command raised, and said so
+        state = dash._run(dash.station.confirm, 1).result()  # None: the command raised, and said so
         assert state is None
         title, body, color = dash.last_notice  # after "Station error", the state it left
         assert title == "Camera lost" and color == "red" and "could not be recorded: Operation not permitted" in body
@@ -56,4 +56,4 @@ def test_a_frame_that_cannot_be_recorded_is_shown_and_retry_resumes(faulty):
     finally:
         subprocess.run(["chattr", "-i", str(folder)], check=True)
     assert dash._run(dash.station.retry).result().phase == PLANNED
-    assert dash.station.state().step == 1
+    assert dash.station.state().step == 2

@@ -44,7 +44,7 @@ def test_export_writes_summary_and_a_page_that_opens_without_a_server(session, t
     summary = json.loads((tmp_path / "exp.json").read_text())
     outcomes = [it["outcome"] for it in summary["items"]]
     assert outcomes[:2] == ["placed", "undone"] and "skipped" in outcomes
-    assert [b["step"] for b in summary["containers"][0]["boxes"]] == [0]
+    assert [b["step"] for b in summary["containers"][0]["boxes"]] == [1]
     assert summary["ended_cleanly"] and summary["source"] == "sim"
     assert summary["timings"]["decision"]["n"] == sum(it["ok"] is not None for it in summary["items"])
     occ = [p["occupancy"] for p in summary["occupancy"]]

@@ -45,7 +45,7 @@ def test_the_clouds_stream_and_the_top_view_and_buttons_are_above_the_fold(brows
     dash = live_dashboard
     wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
     page = open_page(browser, dash, *SIZES[0])
-    page.get_by_text("Step 0").first.wait_for()
+    page.get_by_text("Step 1").first.wait_for()
     # Idle (a proposal shown, nobody pressing): the clouds still change, on the wire and on screen.
     wait_for(lambda: all(len(u) >= 3 for u in dash.stream_updates.values()), what="live-view updates")
     first = np.array(dash.nodes["container_cloud"].points)
@@ -67,6 +67,6 @@ def test_the_clouds_stream_and_the_top_view_and_buttons_are_above_the_fold(brows
     # The stream does not hold a press up: Confirm is acted on, and the next step's proposal comes
     # ("planning…" in between is tested on the view: a software-WebGL page may draw both at once).
     page.get_by_role("button", name="Confirm placed").click()
-    page.get_by_text("Step 1").first.wait_for()
+    page.get_by_text("Step 2").first.wait_for()
     assert "planning…" not in dash.view.status_md.content
     page.close()

@@ -32,7 +32,7 @@ def recorded(tmp_path_factory) -> Path:
 
 def test_session_reads_back_as_recorded(recorded):
     session = load_session(recorded)
-    assert [s.step for s in session.states] == [0, 1, 2, 2]
+    assert [s.step for s in session.states] == [1, 2, 3, 4]  # the skipped item was step 3
     assert [len(s.placed) for s in session.states] == [0, 1, 2, 2]
     assert "skipped" in session.states[-1].message
     assert all(s.picker_frame is not None and s.container_frame is not None for s in session.states)
@@ -74,7 +74,7 @@ def test_review_steps_through_a_session(browser, recorded, artifacts):
         page.get_by_text(f"decision 1 of {n}").first.wait_for()
         page.get_by_role("button", name="Next").click()
         page.get_by_text(f"decision 2 of {n}").first.wait_for()
-        page.get_by_text("step 0 confirmed").first.wait_for()
+        page.get_by_text("step 1 confirmed").first.wait_for()
         page.get_by_text("looking ahead with", exact=False).first.wait_for()
         assert "proposal" in review.view.nodes and "container_cloud" in review.view.nodes
         # Read-only: none of the operator's buttons exist in review mode.
@@ -150,8 +150,8 @@ def test_review_shows_the_last_action_and_how_the_session_ended(recorded, tmp_pa
     session = load_session(killed)
     assert session.ended == "no session_end (still running, or killed)"
     last = session.states[-1]
-    assert last.message.startswith("step 1 confirmed") and len(last.placed) == 2 and last.placement is None
-    assert [s.step for s in session.states] == [0, 1, 2]
+    assert last.message.startswith("step 2 confirmed") and len(last.placed) == 2 and last.placement is None
+    assert [s.step for s in session.states] == [1, 2, 2]
 
     failed = tmp_path / "failed"
     shutil.copytree(recorded, failed)

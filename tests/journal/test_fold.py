@@ -58,9 +58,11 @@ class Journal:
         self.records.append({"seq": len(self.records), "t": 100.0 + len(self.records), "event": event, **fields})
         return self
 
-    def item(self, step: int, name: str, w_m: float = 0.2, ok: bool = True, x_m: float = 0.1) -> Journal:
-        """An item presented, measured (w x 0.1 x 0.05 m) and planned at (x, 0.1)."""
-        self.add(ev.ITEM_PRESENTED, step=step, name=name)
+    def item(self, step: int, name: str, w_m: float = 0.2, ok: bool = True, x_m: float = 0.1,
+             presented: bool = True) -> Journal:
+        """An item presented (``presented``; else the held one), measured (w x 0.1 x 0.05 m) and planned at (x, 0.1)."""
+        if presented:
+            self.add(ev.ITEM_PRESENTED, step=step, name=name)
         self.add(ev.MEASUREMENT, step=step, picker_frame=len(self.records), code=0, reason="", w_m=w_m, h_m=0.1,
                  d_m=0.05, phi_rad=0.0, px_m=0.0, py_m=0.0, center_x_m=0.0, center_y_m=0.0, z_bottom_m=0.95,
                  round=False, time_s=0.01)
@@ -79,11 +81,11 @@ def test_a_confirmed_item_is_placed_at_its_plan():
     j = Journal().capture(0).item(0, "tea").add(ev.CONFIRM, step=0, container=1, name="tea")
     s = j.state()
     assert s.step == 1 and [p.name for p in s.placed] == ["tea"] and s.placed[0].x_m == 0.1
-    assert s.placement is None and s.phase == AWAIT_ITEM and s.message == "step 0 confirmed (tea)"
+    assert s.placement is None and s.phase == AWAIT_ITEM and s.message == "step 1 confirmed (tea)"
     volume = 0.2 * 0.1 * 0.05 / math.prod(StationConfig().container.inner_size_m)
     assert s.occupancy == pytest.approx(volume) and s.history[0].occupancy == pytest.approx(volume)
     s = j.capture(1, occupancy=volume).item(1, "rice").state()
-    assert s.phase == PLANNED and s.message == "step 0 confirmed (tea). place rice as shown, then confirm"
+    assert s.phase == PLANNED and s.message == "step 1 confirmed (tea). place rice as shown, then confirm"
     assert [a.outcome for a in s.attempts] == ["placed", "proposed"] and s.attempts[0].occupancy_after == volume
 
 
@@ -92,17 +94,18 @@ def test_undo_after_skip_takes_out_the_last_placed_item_and_says_its_name():
     j.item(1, "rice").add(ev.SKIP, step=1, name="rice").item(1, "kimbap")
     skipped = j.state()
     assert skipped.message == "skipped rice. place kimbap as shown, then confirm" and skipped.item_name == "kimbap"
-    s = j.add(ev.UNDO, step=0, name="tea").capture(1).item(1, "kimbap").state()
-    assert s.placed == () and s.history == () and s.step == 1  # the step count is not taken back
-    assert s.message == "undid step 0 (tea). place kimbap as shown, then confirm"
+    s = j.add(ev.UNDO, step=0, name="tea").capture(1).item(1, "kimbap", presented=False).state()
+    assert s.placed == () and s.history == () and s.step == 3  # kimbap keeps its step; tea's is not taken back
+    assert s.message == "undid step 1 (tea). place kimbap as shown, then confirm"
     assert [a.outcome for a in s.attempts] == ["undone", "skipped", "proposed", "proposed"]
 
 
 def test_undo_across_a_new_container_finds_nothing_to_take_out():
     j = Journal().capture(0).item(0, "tea").add(ev.CONFIRM, step=0, container=1, name="tea").capture(1)
     j.item(1, "rice", ok=False).add(ev.NEW_CONTAINER, closed=1, occupancy=0.01, items=1).capture(1, container=2)
-    j.item(1, "rice")
+    j.item(1, "rice", presented=False)
     s = j.state()
+    assert s.step == 2 and [a.step for a in s.attempts] == [1, 2, 2]  # rice keeps its step in the new container
     assert s.container == 2 and s.placed == () and len(s.history) == 1
     assert [(c.container, c.items, [p.name for p in c.placed]) for c in s.closed] == [(1, 1, ["tea"])]
     assert s.message == "container 2 started. place rice as shown, then confirm"
@@ -131,7 +134,7 @@ def test_a_lost_camera_then_retry():
     j = Journal().capture(0).item(0, "tea").add(ev.CONFIRM, step=0, container=1, name="tea")
     s = j.add(ev.ERROR, camera="container", message="no frame for 5 s (unplugged?)").state()
     assert s.phase == CAMERA_LOST and s.placement is None
-    assert s.message == "step 0 confirmed (tea). container camera: no frame for 5 s (unplugged?)"
+    assert s.message == "step 1 confirmed (tea). container camera: no frame for 5 s (unplugged?)"
     s = j.add(ev.RETRY, step=1, phase=CAMERA_LOST).capture(1).item(1, "rice").state()
     assert s.phase == PLANNED and s.message == "place rice as shown, then confirm"
     assert [(f.camera, f.message) for f in s.faults] == [("container", "no frame for 5 s (unplugged?)")]
@@ -141,7 +144,7 @@ def test_the_end_of_a_playback_ends_the_session():
     j = Journal().capture(0).item(0, "tea").add(ev.CONFIRM, step=0, container=1, name="tea")
     s = j.add(ev.END_OF_RECORDING, camera="container", frames=1, message="end of recording after 1 frames").state()
     assert s.phase == PLAYBACK_ENDED and s.placement is None and not s.ended_cleanly
-    assert s.message == ("step 0 confirmed (tea). playback ended: 1 item placed; the container recording has no "
+    assert s.message == ("step 1 confirmed (tea). playback ended: 1 item placed; the container recording has no "
                          "more frames (1 played)")
     s = j.add(ev.SESSION_END, frames={"picker": 1, "container": 1}).state()
     assert s.ended_cleanly and s.end.frames == (("picker", 1), ("container", 1))
@@ -183,7 +186,7 @@ def test_a_journal_without_item_names_forgets_the_last_name():
     j = Journal().capture(0).item(0, "tea").add(ev.CONFIRM, step=0, container=1, name="tea").capture(1)
     measured, planned = ({k: v for k, v in r.items() if k not in ("seq", "t", "event")} for r in j.records[4:6])
     s = j.add(ev.MEASUREMENT, **measured).add(ev.PLAN, **planned).state()
-    assert s.item_name == "" and s.message == "step 0 confirmed (tea). place the item as shown, then confirm"
+    assert s.item_name == "" and s.message == "step 1 confirmed (tea). place the item as shown, then confirm"
     assert [a.name for a in s.attempts] == ["tea", ""]
 
 
@@ -349,13 +352,18 @@ def test_review_shows_what_the_live_station_said(live):
 def check_fold_against_recorded_fields(records: list[dict], config: StationConfig) -> int:
     """The fold before each event agrees with the state the recording Station wrote into it (step,
     container, occupancy, names); returns the number of facts checked."""
-    checked = 0
+    checked = confirms = 0
+    # Journals before one step numbering (docs/architecture.md, "Steps") wrote the number of
+    # confirmations so far as the step; the first item is step 1 in those since.
+    numbered = next((r["step"] == 1 for r in records if r["event"] == ev.ITEM_PRESENTED), True)
     state = fold(records[:0], config)
     for rec in records:
         event = rec["event"]
         if event in (ev.ITEM_PRESENTED, ev.MEASUREMENT, ev.PLAN, ev.SKIP, ev.CONTAINER_CAPTURE, ev.CONFIRM):
-            assert rec["step"] == state.step, rec
+            step = fold_event(state, rec).step if numbered else confirms
+            assert rec["step"] == step, rec
             checked += 1
+        confirms += event == ev.CONFIRM
         if event in (ev.CONFIRM, ev.CONTAINER_CAPTURE):
             assert rec["container"] == state.container, rec
             checked += 1
@@ -365,7 +373,7 @@ def check_fold_against_recorded_fields(records: list[dict], config: StationConfi
         if event in (ev.CONFIRM, ev.SKIP):
             assert (rec["name"] or "") == state.item_name, rec
             checked += 1
-        if event == ev.UNDO:
+        if event == ev.UNDO and numbered:
             assert (rec["step"], rec["name"] or "") == (state.placed[-1].step, state.placed[-1].name), rec
             checked += 1
         if event == ev.NEW_CONTAINER:
@@ -401,7 +409,7 @@ def test_a_station_with_no_recorder_folds_its_events_too():
     seen = []
     station.journal.observers.append(lambda rec, state: seen.append(json.loads(json.dumps(rec))))
     state = station.confirm(station.start().step)
-    assert state.step == 1 and len(state.placed) == 1 and state.phase in (PLANNED, NO_PLACEMENT)
+    assert state.step == 2 and len(state.placed) == 1 and state.phase in (PLANNED, NO_PLACEMENT)
     assert repr(fold([station.journal.header, *seen], cfg)) == repr(station.journal.state)
 
 

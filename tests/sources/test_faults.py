@@ -39,7 +39,7 @@ def operate(station: Station, steps: int, on_state=None, max_commands: int = 60)
         seen.append(state)
         if on_state is not None:
             on_state(state)
-        if state.step >= steps:
+        if state.step > steps:  # steps 1..steps done: the next item is presented
             return seen
         if state.phase == PLANNED:
             state = station.confirm(state.step)
@@ -113,8 +113,8 @@ def test_a_camera_fault_is_shown_journalled_and_survived(tmp_path, kind, camera)
         assert said[0].startswith(CAMERA_LOST) and f"{camera} camera: " in said[0], said
         errors = events(tmp_path / "s", "error")
         assert len(errors) == 2 and {e["camera"] for e in errors} == {camera}, errors
-    assert final.step == STEPS and final.phase == PLANNED
-    assert [e["step"] for e in events(tmp_path / "s", "confirm")] == list(range(STEPS))  # none lost, none twice
+    assert final.step == STEPS + 1 and final.phase == PLANNED
+    assert [e["step"] for e in events(tmp_path / "s", "confirm")] == list(range(1, STEPS + 1))  # none lost, none twice
     assert len(final.history) == STEPS and len(src.source.world.boxes) == STEPS
     report = replay_session(tmp_path / "s")
     assert report.intact and not report.differences, report.to_dict()
@@ -150,9 +150,9 @@ def clear():
     else:
         subprocess.run(["chattr", "-i", str(recorder.path)], check=True)
 
-while state.step < steps and commands < 60:
+while state.step <= steps and commands < 60:
     commands += 1
-    if state.step == 1 and not armed:
+    if state.step == 2 and not armed:  # after the first confirmation
         arm()
         armed = True
     try:
@@ -200,9 +200,9 @@ def test_a_recording_that_cannot_be_written_is_shown_journalled_and_survived(tmp
     assert all(why in f for f in out["failed"]), out
     phase, message = out["shown"][0]
     assert phase == CAMERA_LOST and "could not be recorded" in message and why in message, out
-    assert out["step"] == STEPS and out["phase"] == PLANNED, out
+    assert out["step"] == STEPS + 1 and out["phase"] == PLANNED, out
     session = tmp_path / "s"
-    assert [e["step"] for e in events(session, "confirm")] == list(range(STEPS))
+    assert [e["step"] for e in events(session, "confirm")] == list(range(1, STEPS + 1))
     errors = events(session, "error")
     assert len(errors) == 2 and all("could not be recorded" in e["message"] for e in errors), errors
     records, warnings = read_journal(session / "journal.jsonl")
