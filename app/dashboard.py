@@ -24,6 +24,7 @@ from app import view
 from app.calibration_panel import add_calibration_panel
 from app.security import AccessPolicy, MessageGuard, access_token, guarded_viser, url_hosts
 from app.view import PROPOSAL_RGB, StationView, planner_text
+from smartpack.journal.fold import MISPLACED
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station, StationState
 from smartpack.sources.base import preview_frame
 from smartpack.station import write_config
@@ -234,6 +235,8 @@ class Dashboard:
         self._actions_version: int | None = None
         with self.view.controls:
             self.retry_btn = gui.add_button("Retry", icon=viser.Icon.REFRESH, hint="Measure and plan again", order=5)
+        self._check_key: int | None = None
+        self._check_buttons: list = []
         self._arm_confirm(0, False)
         self._arm_actions(-1, True)
         self.retry_btn.on_click(lambda _: self._press("measuring again", self.station.retry))
@@ -243,7 +246,8 @@ class Dashboard:
         placed" is to its step): a double-click, or a second browser pressing at the same moment, acts
         once; the press on the state that is gone is ignored (by viser, or refused by the Station).
 
-        ``enabled``: False once the playback ended (with Retry): each needs a frame the recording lacks."""
+        ``enabled``: False once the playback ended (with Retry): each needs a frame the recording lacks; and
+        while a misplaced item awaits "Accept as placed" or "Re-check" (the next item waits too)."""
         self.retry_btn.disabled = not enabled
         if self._actions_version == version:
             return
@@ -304,6 +308,28 @@ class Dashboard:
             )
         self.confirm_btn.on_click(lambda _: self._press("capturing the container", self.station.confirm, step))
 
+    def _arm_check(self, step: int | None) -> None:
+        """"Accept as placed" and "Re-check" while the item of ``step`` was not seen as proposed (None: no
+        such item, no buttons); bound to that step, as "Confirm placed" is."""
+        if self._check_key == step:
+            return
+        self._check_key = step
+        for button in self._check_buttons:
+            button.remove()
+        self._check_buttons = []
+        if step is None:
+            return
+        gui = self.server.gui
+        with self.view.controls:
+            accept = gui.add_button("Accept as placed", color="orange", icon=viser.Icon.CHECKS, order=0.1,
+                                    hint="Leave it where it is: the journal records the pose seen as its placement")
+            recheck = gui.add_button("Re-check", color="green", icon=viser.Icon.REFRESH, order=0.2,
+                                     hint="I put it where the magenta box shows: capture and check again")
+        accept.on_click(lambda _: self._press("accepting as placed", self.station.accept_placement, step))
+        recheck.on_click(lambda _: self._press("checking again", self.station.recheck_placement, step))
+        self.accept_btn, self.recheck_btn = accept, recheck
+        self._check_buttons = [accept, recheck]
+
     def _notify(self, title: str, body: str, color: str) -> None:
         self.last_notice = (title, body, color)
         for client in self.server.get_clients().values():
@@ -315,9 +341,12 @@ class Dashboard:
             with self.server.atomic():
                 self.view.draw(state, previous)
                 self._arm_confirm(state.step, state.phase == PLANNED)
-                self._arm_actions(state.version, state.phase != PLAYBACK_ENDED)
+                self._arm_actions(state.version, state.phase not in (PLAYBACK_ENDED, MISPLACED))
+                self._arm_check(state.step if state.phase == MISPLACED else None)
         fresh_error = previous is None or previous.phase != state.phase or previous.message != state.message
-        if fresh_error and state.phase == PLAYBACK_ENDED:
+        if fresh_error and state.phase == MISPLACED:
+            self._notify("Not placed as proposed", state.message, "orange")
+        elif fresh_error and state.phase == PLAYBACK_ENDED:
             self._notify("Playback ended", state.message, "blue")  # the end of a recording is no fault
         elif fresh_error and state.phase in (NO_PLACEMENT, CAMERA_LOST, AWAIT_ITEM) and state.message:
             if state.phase != AWAIT_ITEM or (state.measurement is not None and state.measurement.code != 0):

@@ -58,11 +58,13 @@ def _panel(summary: dict) -> str:
     rows = []
     for it in summary["items"]:
         cells = [it.get("step"), it.get("name"), it.get("code"), it.get("w_mm"), it.get("h_mm"), it.get("d_mm"),
-                 it.get("x_mm"), it.get("y_mm"), it.get("yaw_deg"), it.get("decision_ms"), it.get("outcome")]
+                 it.get("x_mm"), it.get("y_mm"), it.get("yaw_deg"), it.get("decision_ms"), it.get("outcome"),
+                 it.get("check"), it.get("seen_x_mm"), it.get("seen_y_mm"), it.get("seen_yaw_deg")]
         rows.append("<tr>" + "".join(f"<td>{html.escape('' if c is None else str(c))}</td>" for c in cells) + "</tr>")
     t = summary["timings"]
     warn = "".join(f"<p class='w'>{html.escape(w)}</p>" for w in summary["warnings"])
-    head = ["step", "item", "code", "w mm", "h mm", "d mm", "x mm", "y mm", "yaw °", "plan ms", "outcome"]
+    head = ["step", "item", "code", "w mm", "h mm", "d mm", "x mm", "y mm", "yaw °", "plan ms", "outcome", "check",
+            "seen x mm", "seen y mm", "seen yaw °"]
     return f"""
 <div id="smartpack-review">
 <style>

@@ -13,6 +13,7 @@ import trimesh
 import viser
 
 from app import scene
+from smartpack.journal.fold import MISPLACED
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, StationState
 from smartpack.station import StationConfig
 
@@ -29,6 +30,7 @@ PHASE_TEXT = {
     NO_PLACEMENT: "no feasible placement",
     CAMERA_LOST: "camera lost",
     PLAYBACK_ENDED: "playback ended",
+    MISPLACED: "⚠ not placed as proposed",
 }
 
 
@@ -48,6 +50,26 @@ def planner_text(planner: str, goods: int | None, live: bool = True) -> str:
     if live:
         text += " (`smartpack assortment ITEMS.csv --config station.toml --write` sets one; then restart)"
     return text
+
+
+def observed_footprint(st: StationState) -> scene.Footprint | None:
+    """The footprint the placement check saw, while a misplaced item waits (None: none to show)."""
+    obs, p = st.observed, st.placement
+    if obs is None or not obs.found or p is None:
+        return None
+    return scene.Footprint(obs.x_m, obs.y_m, p.w_m, p.h_m, obs.yaw_rad, obs.top_m)
+
+
+def observed_text(st: StationState) -> str:
+    """The Plan panel's lines on a misplaced item: what the check saw, beside the proposal above them."""
+    obs = st.observed
+    if obs is None:
+        return ""
+    if not obs.found:
+        return "\n\n**⚠ not found in the container**: put it in as the magenta box shows, then Re-check"
+    return (f"\n\n**⚠ seen** at x {obs.x_m * 1e3:.0f} mm · y {obs.y_m * 1e3:.0f} mm · yaw "
+            f"{math.degrees(obs.yaw_rad):.0f}° (yellow): {obs.offset_m * 1e3:.0f} mm and "
+            f"{abs(math.degrees(obs.yaw_error_rad)):.0f}° from the proposal")
 
 
 def configure(server: viser.ViserServer) -> None:
@@ -185,6 +207,8 @@ class StationView:
                     "/container/heightmap", trimesh.Trimesh(v, f, vertex_colors=rgba, process=False)
                 )
         self._heightmap, self._placement = st.heightmap, st.placement
+        self._observed = observed_footprint(st)
+        self._draw_observed()
         if st.heightmap is not None:
             self.hm_img.image = scene.heightmap_image(st.heightmap, st.placement, observed=self._observed)
         elif prev is not None and prev.heightmap is not None:  # the container camera was lost: its view is stale
@@ -201,7 +225,7 @@ class StationView:
                 f"· decision {p.decision_s * 1e3:.1f} ms "
                 f"({p.planner})\n\noccupancy so far {100 * st.occupancy:.1f}%"
                 f"\n\ntold {'nothing' if p.knowledge == 'none' else 'the ' + p.knowledge} · {p.rollouts} rollouts"
-            )
+            ) + observed_text(st)
         else:
             self._remove(*PROPOSAL_NODES)
             timed = p is not None and p.planner and math.isfinite(p.decision_s)  # the planner ran and found nothing
@@ -242,13 +266,19 @@ class StationView:
         """An observed footprint (``scene.Footprint``, e.g. the placement check's) beside the proposal:
         a yellow outline at its top height in the scene and on the height map; None removes it."""
         self._observed = footprint
-        if footprint is None:
-            self._remove("observed")
-        else:
-            self.nodes["observed"] = self.server.scene.add_line_segments(
-                "/container/observed", scene.footprint_segments(footprint), scene.OBSERVED_RGB, thickness=0.006)
+        self._draw_observed()
         if self._heightmap is not None:
             self.hm_img.image = scene.heightmap_image(self._heightmap, self._placement, observed=footprint)
+
+    def _draw_observed(self) -> None:
+        footprint = self._observed
+        if footprint is None:
+            self._remove("observed", "observed_label")
+            return
+        self.nodes["observed"] = self.server.scene.add_line_segments(
+            "/container/observed", scene.footprint_segments(footprint), scene.OBSERVED_RGB, thickness=0.008)
+        self.nodes["observed_label"] = self.server.scene.add_label(
+            "/container/observed_label", "seen here", position=(footprint.x_m, footprint.y_m, footprint.top_m + 0.02))
 
     def show_planning(self, what: str) -> None:
         """Between a press and the next proposal: say so at once, and take the old proposal away."""

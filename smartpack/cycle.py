@@ -44,6 +44,10 @@ class SimulatedStation(Protocol):
         """The operator takes the last placed item out again (undo)."""
         ...
 
+    def fix_last(self, placement: Placement) -> Any:
+        """The operator puts the last placed item where ``placement`` says (after the check saw it elsewhere)."""
+        ...
+
     def new_container(self) -> None:
         """A fresh, empty container."""
         ...
@@ -59,6 +63,9 @@ class RealStation:
         pass
 
     def remove_last(self) -> None:
+        pass
+
+    def fix_last(self, placement: Placement) -> None:
         pass
 
     def new_container(self) -> None:
@@ -107,6 +114,7 @@ class PackingCycle:
         self._knowledge = knowledge
         self._frames = {"picker": 0, "container": 0}  # frames taken, when none is recorded
         self._checks = FrameChecks()  # a frame of another size, or a stale one, is a camera fault
+        self._checking: tuple[Placement, HeightMap | None] | None = None  # the last confirmed plan, and its map
 
     @property
     def config(self):
@@ -150,16 +158,25 @@ class PackingCycle:
                            occupancy=s.occupancy)
         return True
 
-    def check_placement(self, planned: Placement, planned_on: HeightMap | None) -> None:
+    def check_placement(self, planned: Placement, planned_on: HeightMap | None) -> bool:
         """After a confirm and the capture that followed it: where the item was seen, against the plan
-        made on ``planned_on`` (journalled as ``placement_checked``; nothing without that height map)."""
+        made on ``planned_on`` (journalled as ``placement_checked``; nothing without that height map).
+
+        False when it was not seen where proposed: the fold's phase is ``MISPLACED``, and the next item
+        waits for Accept or Re-check (``recheck_placement``)."""
+        self._checking = (planned, planned_on)
         after = self.views.heightmap
         if planned_on is None or after is None or planned_on.shape != after.shape:
-            return  # a reconfigured grid: the two maps do not compare
+            return True  # a reconfigured grid: the two maps do not compare
         cc = self.config.container_camera
         obs = check_placement(planned_on, after, Item(planned.w_m, planned.h_m, planned.d_m), planned,
                               self.config.placement_check, imager_positions(cc.T, cc.baseline_m))
         self.journal.write(ev.PLACEMENT_CHECKED, step=self.journal.state.step, **ev.check_fields(obs))
+        return bool(obs)
+
+    def recheck_placement(self) -> bool:
+        """After a Re-check and its capture: the last confirmed item checked again (``check_placement``)."""
+        return self.check_placement(*self._checking)
 
     def carry_on(self) -> None:
         """After the container was captured: present the next item, or plan the held one again."""

@@ -79,6 +79,8 @@ class ReplayReport:
     frame_read_s: float = 0.0
     decisions: list[dict] = field(default_factory=list)
     """Per plan event: the recorded and replayed placement, for review."""
+    checks: list[dict] = field(default_factory=list)
+    """Per ``placement_checked`` event: the proposal and the pose seen (container frame, SI), as recorded."""
 
     @property
     def intact(self) -> bool:
@@ -97,6 +99,7 @@ class ReplayReport:
             "stopped_at_seq": self.stopped_at_seq, "ended_cleanly": self.ended_cleanly,
             "end_error": self.end_error,
             "replay_s": round(self.replay_s, 4), "frame_read_s": round(self.frame_read_s, 4),
+            "checks": self.checks,
         }
 
 
@@ -253,6 +256,8 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
         try:
             if damage is not None:  # what it should have set, every decision after it would be re-run without
                 raise DamagedEvent(str(damage))
+            if state.checked is not None:
+                report.checks.append(_check_row(rec["seq"], state))
             if state.measured is not None:
                 m = measure_object(cams["picker"].get(state.picker_frame), state.config)
                 report.measurements += 1
@@ -269,6 +274,15 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
             report.warnings.append(f"{exc}; replayed up to seq {seq - 1}")
             report.stopped_at_seq = seq
             return
+
+
+def _check_row(seq: int, state: SessionState) -> dict:
+    """A placement check as recorded: the plan's pose and the one seen, side by side (SI, null: not seen)."""
+    a = state.checked
+    pose = ("x_m", "y_m", "yaw_rad")
+    return {"seq": seq, "step": state.step, "ok": bool(a.check), "found": a.check.found, "reason": a.check.reason,
+            "planned": {k: _num(getattr(a.plan, k)) for k in pose},
+            "observed": {k: _num(getattr(a.check, k)) for k in (*pose, "top_m")}}
 
 
 def _compare_measurement(report: ReplayReport, rec: dict, step: int, recorded: ObjectMeasurement, m) -> None:

@@ -28,7 +28,8 @@ class RecordedSession:
     path: Path
     config: StationConfig
     states: list[StationState] = field(default_factory=list)
-    """One snapshot per decision (each plan, and each measurement that failed)."""
+    """One snapshot per decision (each plan, each measurement that failed, each placement check that did not
+    find the item as proposed)."""
     seqs: list[int] = field(default_factory=list)
     """The journal ``seq`` of the event each snapshot shows."""
     warnings: list[str] = field(default_factory=list)
@@ -73,7 +74,7 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
             version=len(session.states), step=s.step, container=s.container, phase=s.phase, message=message,
             item_name=s.item_name, picker_frame=picker.find(s.picker_frame), container_frame=container.find(index),
             measurement=s.measurement, heightmap=heightmaps.get(index), placement=s.placement, placed=s.placed,
-            history=s.history, occupancy=s.occupancy, session_path=str(path),
+            history=s.history, occupancy=s.occupancy, session_path=str(path), observed=s.observed,
         ))
         session.seqs.append(seq)
 
@@ -85,7 +86,8 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
             session.warnings += [f"{n}; ignored" if n.damage else str(n) for n in kept_out]
             if kept_out:
                 continue
-            if state.planned is not None or (state.measured is not None and not state.measurement):
+            misplaced = state.checked is not None and not state.checked.check  # the observed pose beside the plan
+            if state.planned is not None or (state.measured is not None and not state.measurement) or misplaced:
                 snapshot(rec["seq"], state, state.message)
         if state is not None and session.states:  # what the operator did after the last decision (a confirm)
             last = session.states[-1]

@@ -28,6 +28,7 @@ from smartpack.journal import schema as ev
 from smartpack.journal.fold import (  # noqa: F401  (the phases and StepRecord are the Station's API too)
     AWAIT_ITEM,
     CAMERA_LOST,
+    MISPLACED,
     NO_PLACEMENT,
     PLANNED,
     PLAYBACK_ENDED,
@@ -36,6 +37,7 @@ from smartpack.journal.fold import (  # noqa: F401  (the phases and StepRecord a
 )
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement
+from smartpack.placement_check import PlacementObservation
 from smartpack.planning import get_planner
 from smartpack.planning.knowledge import session_knowledge
 from smartpack.sources.base import FrameSource, SourceError
@@ -66,6 +68,8 @@ class StationState:
     occupancy: float = 0.0
     """Placed item volume (as measured) / container L x W x H_max."""
     session_path: str = ""
+    observed: PlacementObservation | None = None
+    """The placement check of the item just confirmed while it waits for Accept or Re-check (``MISPLACED``)."""
 
 
 class Station:
@@ -119,6 +123,7 @@ class Station:
                 item_name=s.item_name, picker_frame=v.picker_frame, container_frame=v.container_frame,
                 measurement=v.measurement, heightmap=v.heightmap, placement=s.placement, placed=s.placed,
                 history=s.history, occupancy=s.occupancy, session_path=str(getattr(self.recorder, "path", "")),
+                observed=s.observed,
             )
 
     def _changed(self) -> StationState:
@@ -151,6 +156,11 @@ class Station:
         changes anything (no undo that could never be followed by a capture)."""
         return self.journal.state.phase == PLAYBACK_ENDED
 
+    def _held_back(self) -> bool:
+        """A misplaced item awaits Accept or Re-check: Skip, New container and Retry, which act on the held
+        item, change nothing (there is none yet: the next one waits); Undo takes the misplaced one out."""
+        return self.journal.state.phase == MISPLACED
+
     def reconfigure(self, config: StationConfig) -> StationState:
         """Adopt a new configuration (e.g. a calibrated container camera), then capture and plan again."""
         with self._lock:
@@ -160,7 +170,7 @@ class Station:
     def retry(self) -> StationState:
         """Measure the held item again (and re-capture the container if the camera was lost)."""
         with self._lock:
-            if self._ended():
+            if self._ended() or self._held_back():
                 return self.state()
             lost = self.journal.state.phase == CAMERA_LOST
             self._write(ev.RETRY, step=self.journal.state.step, phase=self.journal.state.phase)
@@ -202,8 +212,38 @@ class Station:
             planned, planned_on = s.placement, self._cycle.views.heightmap
             self.hooks.place(planned)
             self._write(ev.CONFIRM, step=s.step, container=s.container, name=s.item_name)
-            if self._cycle.capture_container():
-                self._cycle.check_placement(planned, planned_on)
+            if self._cycle.capture_container() and self._cycle.check_placement(planned, planned_on):
+                self._cycle.carry_on()
+            return self._changed()
+
+    def _misplaced(self, step: int, refused: str) -> bool:
+        """``step``'s item is the misplaced one awaiting Accept or Re-check; else the press is journalled
+        as ``refused`` (a stale or repeated press) and changes nothing."""
+        s = self.journal.state
+        if step == s.step and s.phase == MISPLACED:
+            return True
+        self._write(refused, step=step, current_step=s.step, phase=s.phase)
+        return False
+
+    def accept_placement(self, step: int) -> StationState:
+        """The operator leaves the misplaced item of ``step`` where the check saw it: that pose is journalled as
+        its placement, and the next item comes (its plan is made on the container as captured)."""
+        with self._lock:
+            if not self._misplaced(step, ev.CHECK_REFUSED[0]):
+                return self.state()
+            self._write(ev.PLACEMENT_ACCEPTED, step=step, name=self.journal.state.item_name)
+            self._cycle.carry_on()
+            return self._changed()
+
+    def recheck_placement(self, step: int) -> StationState:
+        """The operator fixed the misplaced item of ``step``: capture the container and check it again; the next
+        item comes once it is where proposed."""
+        with self._lock:
+            if not self._misplaced(step, ev.CHECK_REFUSED[1]):
+                return self.state()
+            self._write(ev.PLACEMENT_RECHECK, step=step, name=self.journal.state.item_name)
+            self.hooks.fix_last(self.journal.state.placement)
+            if self._cycle.capture_container() and self._cycle.recheck_placement():
                 self._cycle.carry_on()
             return self._changed()
 
@@ -220,7 +260,7 @@ class Station:
         """Set the held item aside and present the next one. ``seen_version``: the ``StationState.version``
         the operator acted on; a press on an older state changes nothing (as for ``confirm``)."""
         with self._lock:
-            if self._stale(ev.SKIP, seen_version) or self._ended():
+            if self._stale(ev.SKIP, seen_version) or self._ended() or self._held_back():
                 return self.state()
             s = self.journal.state
             self._write(ev.SKIP, step=s.step, name=s.item_name)
@@ -232,7 +272,7 @@ class Station:
 
         ``seen_version``: as for ``skip``."""
         with self._lock:
-            if self._stale(ev.NEW_CONTAINER, seen_version) or self._ended():
+            if self._stale(ev.NEW_CONTAINER, seen_version) or self._ended() or self._held_back():
                 return self.state()
             s = self.journal.state
             self._write(ev.NEW_CONTAINER, closed=s.container, occupancy=s.occupancy, items=len(s.placed))

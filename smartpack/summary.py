@@ -21,7 +21,12 @@ from smartpack.recording import read_journal
 CSV_COLUMNS = (
     "step", "container", "name", "code", "w_mm", "h_mm", "d_mm", "phi_deg", "planner", "ok", "x_mm", "y_mm",
     "yaw_deg", "h_thres_mm", "cost", "measure_ms", "decision_ms", "outcome", "occupancy_after",
+    "check", "seen_x_mm", "seen_y_mm", "seen_yaw_deg", "seen_top_mm", "offset_mm", "yaw_error_deg", "accepted",
 )
+CHECK_COLUMNS = CSV_COLUMNS[CSV_COLUMNS.index("check"):]
+"""The placement check beside the plan: its sentence ("placed as proposed", "placed 34 mm to the left, ..."),
+the pose seen (container frame, mm, degrees; empty when not found or not checked), and whether the operator
+accepted it as placed (that pose is then the item's placement)."""
 
 
 def _mm(v) -> float | None:
@@ -54,12 +59,20 @@ def _row(a: Attempt) -> dict:
         "phi_deg": _deg(_num(m.phi_rad)), "measure_ms": _mm(a.measure_s),
         "planner": None, "ok": None, "x_mm": None, "y_mm": None, "yaw_deg": None, "h_thres_mm": None,
         "cost": None, "decision_ms": None, "outcome": a.outcome, "occupancy_after": a.occupancy_after, "seq": a.seq,
+        **dict.fromkeys(CHECK_COLUMNS),
     }
     if p is not None:
         row.update({
             "planner": p.planner or None, "ok": bool(p), "x_mm": _mm(_num(p.x_m)), "y_mm": _mm(_num(p.y_m)),
             "yaw_deg": _deg(_num(p.yaw_rad)), "h_thres_mm": _mm(_num(p.h_thres_m)), "cost": _num(p.cost),
             "decision_ms": _mm(_num(p.decision_s)),
+        })
+    c = a.check
+    if c is not None:
+        row.update({
+            "check": c.reason or ("placed as proposed" if c else "not as proposed"), "seen_x_mm": _mm(_num(c.x_m)),
+            "seen_y_mm": _mm(_num(c.y_m)), "seen_yaw_deg": _deg(_num(c.yaw_rad)), "seen_top_mm": _mm(_num(c.top_m)),
+            "offset_mm": _mm(_num(c.offset_m)), "yaw_error_deg": _deg(_num(c.yaw_error_rad)), "accepted": a.accepted,
         })
     return row
 

@@ -185,7 +185,7 @@ def test_the_station_checks_each_confirmed_placement_and_journals_it(share, ok):
     """On the simulated station: every confirm is followed by a placement_checked event, folded beside the plan."""
     from smartpack.journal import schema as ev
     from smartpack.journal.fold import fold
-    from smartpack.session import PLANNED, Station
+    from smartpack.session import MISPLACED, PLANNED, Station
     from smartpack.sources.sim import SimSource
 
     config = StationConfig()
@@ -196,6 +196,9 @@ def test_the_station_checks_each_confirmed_placement_and_journals_it(share, ok):
     for _ in range(2):
         assert s.phase == PLANNED
         s = station.confirm(s.step)
+        if not ok:  # the next item waits for the operator's word on this one
+            assert s.phase == MISPLACED and s.observed is not None and not s.observed
+            s = station.accept_placement(s.step)
     checked = [r for r in records if r["event"] == ev.PLACEMENT_CHECKED]
     assert [r["step"] for r in checked] == [1, 2]
     placed = [a for a in station.journal.state.attempts if a.outcome == "placed"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -36,6 +37,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"difference: {d}")
         for d in report.notes:
             print(f"note: {d} (the placement is as recorded)")
+        for c in report.checks:
+            if not c["ok"]:
+                print(f"check: seq {c['seq']} (step {c['step']}): {c['reason']}; {_poses(c)}")
         state = session_end_text(report.ended_cleanly, report.end_error)
         verdict = f"{len(report.differences)} difference(s)" if report.differences else "no difference"
         if not report.complete:
@@ -52,6 +56,16 @@ def run(args: argparse.Namespace) -> int:
               "warning), so not every decision was checked", file=sys.stderr)
         return 1
     return 1 if (args.check and report.differences) else 0
+
+
+def _poses(check: dict) -> str:
+    """"proposed x 120 y 80 mm yaw 0 deg, seen x 154 y 80 mm yaw 90 deg" (seen: "not seen" when not found)."""
+    def pose(p: dict) -> str:
+        if p["x_m"] is None:
+            return "not seen"
+        return f"x {1e3 * p['x_m']:.0f} y {1e3 * p['y_m']:.0f} mm yaw {math.degrees(p['yaw_rad']):.0f} deg"
+
+    return f"proposed {pose(check['planned'])}, seen {pose(check['observed'])}"
 
 
 def _count(n: int, noun: str) -> str:

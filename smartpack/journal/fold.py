@@ -32,6 +32,7 @@ PLANNED = "planned"  # a placement is proposed: waiting for the operator to plac
 NO_PLACEMENT = "no_placement"  # the item fits nowhere: skip it or start a new container
 CAMERA_LOST = "camera_lost"  # a camera stopped delivering (a fault: reconnect it, then retry)
 PLAYBACK_ENDED = "playback_ended"  # a played-back recording has no more frames: the session is over
+MISPLACED = "misplaced"  # the check saw the confirmed item elsewhere, or not at all: Accept as placed, or fix, Re-check
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,10 @@ class Attempt:
     occupancy_after: float | None = None
     """The container's occupancy at the first capture after it was placed."""
     check: PlacementObservation | None = None
-    """Where it was seen after it was placed, against the plan (``placement_checked``); None: not checked."""
+    """Where it was seen after it was placed, against the plan (the last ``placement_checked``); None: not checked."""
+    check_seq: int | None = None
+    accepted: bool = False
+    """The operator accepted it where the check saw it (``placement_accepted``): that pose is its placement."""
 
 
 @dataclass(frozen=True)
@@ -154,7 +158,10 @@ class SessionState:
     measurement: ObjectMeasurement | None = None
     """The last measurement of the held item."""
     placement: Placement | None = None
-    """The proposal awaiting confirmation (or the failed plan); None when there is none."""
+    """The proposal awaiting confirmation (or the failed plan, or the one a misplaced item missed); None
+    when there is none."""
+    observed: PlacementObservation | None = None
+    """The placement check of the item just confirmed, while it waits for Accept or Re-check (``MISPLACED``)."""
     picker_frame: int | None = None
     """Index of the last measured picker frame in picker.db3."""
     container_frame: int | None = None
@@ -197,6 +204,12 @@ class SessionState:
         """The attempt whose measurement the last event folded is (None: it was no measurement)."""
         a = self.attempts[-1] if self.attempt_open else None
         return a if a is not None and a.seq == self.seq else None
+
+    @property
+    def checked(self) -> Attempt | None:
+        """The attempt whose placement check the last event folded is (None: it was no check)."""
+        a = self.attempts[-1] if self.attempt_open else None
+        return a if a is not None and a.check_seq == self.seq else None
 
     @property
     def planned(self) -> Attempt | None:
@@ -337,7 +350,8 @@ def parse_goods(value, rec: dict) -> tuple[Item, ...]:
 def _after_command(state: SessionState, done: str, **changes) -> SessionState:
     """An operator's command: what it did is said before whatever the cycle says next; the held
     item's proposal is gone (placed, set aside, or made on a container that changed since)."""
-    return replace(state, done=done, status="", phase=AWAIT_ITEM, placement=None, settled=False, **changes)
+    return replace(state, done=done, status="", phase=AWAIT_ITEM, placement=None, observed=None, settled=False,
+                   **changes)
 
 
 def _cycle_step(state: SessionState) -> SessionState:
@@ -362,7 +376,7 @@ def _last_attempt(state: SessionState, **changes) -> SessionState:
 # --- the transitions -----------------------------------------------------------------------------
 
 
-@folds(ev.JOURNAL, ev.CONFIRM_REFUSED, *ev.STALE_REFUSED)
+@folds(ev.JOURNAL, ev.CONFIRM_REFUSED, *ev.STALE_REFUSED, *ev.CHECK_REFUSED)
 def _nothing_changes(state: SessionState, rec: dict) -> SessionState:
     """The header, and presses on a state that was gone (journalled, and refused)."""
     return state
@@ -382,7 +396,7 @@ def _session_start(state: SessionState, rec: dict) -> SessionState:
 @folds(ev.ITEM_PRESENTED)
 def _item_presented(state: SessionState, rec: dict) -> SessionState:
     return replace(_cycle_step(state), item_name=_text(rec, "name"), need_item=False, measurement=None,
-                   attempt_open=False, step=state.step + 1)
+                   attempt_open=False, step=state.step + 1, observed=None)
 
 
 @folds(ev.MEASUREMENT)
@@ -465,7 +479,42 @@ def _placement_checked(state: SessionState, rec: dict) -> SessionState:
         raise Damaged(f"{_where(rec)} with no placed item before it")
     obs = PlacementObservation(rec["found"], rec["ok"], reason=_text(rec, "reason"),
                                **{k: _number(rec, k) for k in ev.CHECK_KEYS})
-    return _last_attempt(state, check=obs)
+    state = _last_attempt(state, check=obs, check_seq=rec["seq"])
+    if obs:
+        return replace(state, done=f"{state.done}, placed as proposed" if state.done else "placed as proposed")
+    # The next item waits: the operator fixes this one (Re-check) or leaves it as seen (Accept as placed).
+    what = "not found in the container" if not obs.found else obs.reason
+    return _settle(state, phase=MISPLACED, placement=state.attempts[-1].plan, observed=obs,
+                   status=f"{what}: fix it and press Re-check, or Accept as placed")
+
+
+def _misplaced(state: SessionState, rec: dict) -> Attempt:
+    """The attempt of the misplaced item an Accept or Re-check is about (Damaged when there is none)."""
+    if state.phase != MISPLACED or state.observed is None or not state.placed:
+        raise Damaged(f"{_where(rec)} with no misplaced item before it")
+    return state.attempts[-1]
+
+
+@folds(ev.PLACEMENT_ACCEPTED)
+def _placement_accepted(state: SessionState, rec: dict) -> SessionState:
+    """The misplaced item stays where it was seen: that pose, not the proposal, is its placement (not
+    found: the proposal's, for want of another)."""
+    _misplaced(state, rec)
+    obs, last = state.observed, state.placed[-1]
+    if obs.found:
+        last = replace(last, x_m=obs.x_m, y_m=obs.y_m, yaw_rad=obs.yaw_rad, z_bottom_m=max(obs.top_m - last.d_m, 0.0))
+    state = _last_attempt(state, accepted=True)
+    return _after_command(state, f"step {last.step} accepted as placed ({last.name or 'item'})",
+                          placed=(*state.placed[:-1], last))
+
+
+@folds(ev.PLACEMENT_RECHECK)
+def _placement_recheck(state: SessionState, rec: dict) -> SessionState:
+    """The operator fixed the misplaced item: the container is captured and the item checked again."""
+    last = state.placed[-1] if state.placed else None
+    _misplaced(state, rec)
+    return replace(state, done=f"step {last.step} re-checked ({last.name or 'item'})", status="", observed=None,
+                   settled=False)
 
 
 @folds(ev.SKIP)

@@ -12,7 +12,7 @@ import math
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -83,6 +83,7 @@ class SimSource:
         self._max_offset_m = max_offset_m
         self.held: HeldObject | None = None
         self._held_item: CatalogItem | None = None
+        self._last_placed: tuple[CatalogItem, PlacedBox | None] | None = None  # for fix_last
         self._sequence: Iterator[CatalogItem] | None = None
         self._preview: dict[str, tuple] = {}  # camera -> (renderer, T_world_camera, scene key, ideal depth, hidden)
         self._preview_rng = np.random.default_rng(cam_rng.integers(2**63))  # never the decision frames' noise
@@ -125,6 +126,22 @@ class SimSource:
         if box is not None:
             self.world.add(box)
         self.held, self._held_item = None, None
+        self._last_placed = (it, box)
+        return box
+
+    def fix_last(self, placement: Placement) -> PlacedBox:
+        """The operator puts the last placed item right (after the placement check saw it elsewhere, or
+        not at all): where ``placement`` says, with the small error only, never a gross one."""
+        if self._last_placed is None:
+            raise ValueError("simulated operator: no item was placed")
+        it, box = self._last_placed
+        if box is not None and box in self.world.boxes:
+            self.world.boxes.remove(box)
+        careful = replace(self.operator, gross_error_share=0.0)
+        box = careful.place(self.world, max(it.w_m, it.h_m), min(it.w_m, it.h_m), it.d_m, placement.x_m,
+                            placement.y_m, placement.yaw_rad, self._op_rng, it.name)
+        self.world.add(box)
+        self._last_placed = (it, box)
         return box
 
     def remove_last(self) -> PlacedBox | None:

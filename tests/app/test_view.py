@@ -10,7 +10,8 @@ import pytest
 from app.dashboard import start_guarded_server
 from app.view import StationView
 from smartpack.domain import Placement
-from smartpack.session import CAMERA_LOST, PLANNED, Station
+from smartpack.placement_check import PlacementObservation
+from smartpack.session import CAMERA_LOST, MISPLACED, PLANNED, Station
 from smartpack.station import StationConfig
 from tests.helpers import FlakySource
 
@@ -97,7 +98,13 @@ def test_a_press_says_planning_at_once_and_an_observed_footprint_shows_beside_th
     p = state.placement
     view.show_observed(scene.Footprint(p.x_m + 0.03, p.y_m, p.w_m, p.h_m, p.yaw_rad, p.h_thres_m + p.d_m))
     assert "observed" in view.nodes and not np.array_equal(np.asarray(view.hm_img.image), plain)
-    view.draw(state, state)  # it stays until it is taken away
-    assert "observed" in view.nodes
     view.show_observed(None)
+    assert "observed" not in view.nodes and np.array_equal(np.asarray(view.hm_img.image), plain)
+    # A state's own check: drawn while it is misplaced, gone with the next state that has none.
+    obs = PlacementObservation(True, False, p.x_m + 0.034, p.y_m, p.yaw_rad, p.h_thres_m + p.d_m, 0.034, 0.0, 0.0,
+                               "placed 34 mm to the right")
+    view.draw(dataclasses.replace(state, phase=MISPLACED, observed=obs), state)
+    assert "observed" in view.nodes and "not placed as proposed" in view.status_md.content
+    assert "**⚠ seen** at x" in view.plan_md.content and "34 mm and 0° from the proposal" in view.plan_md.content
+    view.draw(state, state)
     assert "observed" not in view.nodes and np.array_equal(np.asarray(view.hm_img.image), plain)

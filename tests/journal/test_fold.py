@@ -413,7 +413,8 @@ def test_a_station_with_no_recorder_folds_its_events_too():
     assert repr(fold([station.journal.header, *seen], cfg)) == repr(station.journal.state)
 
 
-EVENTS = {v for k, v in vars(ev).items() if k.isupper() and isinstance(v, str)} | set(ev.STALE_REFUSED)
+EVENTS = {v for k, v in vars(ev).items() if k.isupper() and isinstance(v, str)} | {*ev.STALE_REFUSED,
+                                                                                   *ev.CHECK_REFUSED}
 WRITERS = {"smartpack/session.py", "smartpack/cycle.py", "smartpack/recording.py"}
 # Replay labels each difference with the name of the event it re-ran (rec["event"]), and reads nothing else of it.
 LABELS = {("smartpack/replay.py", "event")}
