@@ -6,6 +6,7 @@ the container frame (metres, z up); the picker station stands beside the contain
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -107,14 +108,31 @@ def container_cloud(frame: DepthFrame, config: StationConfig, max_points: int | 
     L, W, H = config.container.inner_size_m
     roi = container_roi(frame, config)
     T = config.container_camera.T
-    pts = transform_points(T, depth_to_points(frame, roi=roi))
     u0, v0, u1, v1 = roi
-    shade = surface_shade(frame, roi, T[:3, :3].T @ np.array([0.0, 0.0, 1.0]))[frame.depth_raw[v0:v1, u0:u1] > 0]
-    keep = (pts[:, 0] > -0.05) & (pts[:, 0] < L + 0.05) & (pts[:, 1] > -0.05) & (pts[:, 1] < W + 0.05)
-    keep &= (pts[:, 2] > -0.03) & (pts[:, 2] < H + 0.15)
-    pts, shade = _thin(pts[keep], max_points or MAX_POINTS), _thin(shade[keep], max_points or MAX_POINTS)
+    raw = frame.depth_raw[v0:v1, u0:u1]
+    # Every pixel's container-frame point, float32 on the whole window (the live view does this ten
+    # times a second): the ray of each pixel, rotated into the container frame once per window
+    # (``_container_rays``), times its depth, plus the camera's position.
+    z = raw.astype(np.float32) * np.float32(frame.depth_scale_m)
+    x, y, h = (ray * z + np.float32(t) for ray, t in zip(_container_rays(frame.intrinsics, roi, T.tobytes()), T[:3, 3]))
+    keep = (raw > 0) & (x > -0.05) & (x < L + 0.05) & (y > -0.05) & (y < W + 0.05) & (h > -0.03) & (h < H + 0.15)
+    shade = surface_shade(frame, roi, T[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
+    pts = np.column_stack([x[keep], y[keep], h[keep]])
+    pts, shade = _thin(pts, max_points or MAX_POINTS), _thin(shade[keep], max_points or MAX_POINTS)
     rgb = colors_by_height(pts[:, 2], 0.0, H).astype(np.float32) * shade[:, None]
-    return pts.astype(np.float32), rgb.astype(np.uint8)
+    return pts, rgb.astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=8)
+def _container_rays(K: Intrinsics, roi: tuple[int, int, int, int], T_bytes: bytes) -> np.ndarray:
+    """(3, v1 - v0, u1 - u0) float32: for each pixel of ``roi``, the container-frame offset (x, y, z) from
+    the camera of its point per metre of depth (``R @ ((u - ppx) / fx, (v - ppy) / fy, 1)``)."""
+    u0, v0, u1, v1 = roi
+    R = np.frombuffer(T_bytes).reshape(4, 4)[:3, :3]
+    x, y = np.meshgrid((np.arange(u0, u1) - K.ppx) / K.fx, (np.arange(v0, v1) - K.ppy) / K.fy)
+    rays = np.ascontiguousarray(np.moveaxis(np.stack([x, y, np.ones_like(x)], axis=-1) @ R.T, -1, 0), np.float32)
+    rays.setflags(write=False)  # shared by every call with this window
+    return rays
 
 
 SHADE_AMBIENT = 0.35  # the light a vertical surface still gets: dark, yet its height colour shows
