@@ -49,6 +49,23 @@ class D435Model:
         )
 
 
+RAYS_PER_CALL = 1 << 15
+"""Rays per open3d call. Its ``cast_rays`` and ``test_occlusions`` hold the GIL for the whole call
+(0.1-0.5 s for a 1280 x 720 frame here): every other thread of the process, a dashboard's event loop
+with its websocket keepalive among them, stood still for that long (far longer on a loaded machine).
+In slices of this many rays the GIL is free between slices; each ray's result is the same."""
+
+
+def _sliced(call, rays: np.ndarray) -> np.ndarray:
+    """``call(open3d Tensor of rays)`` (a numpy result per ray) on ``rays`` (N, 6) float32, ``RAYS_PER_CALL``
+    rays at a time; the results concatenated along N."""
+    import open3d as o3d
+
+    parts = [call(o3d.core.Tensor(np.ascontiguousarray(rays[k:k + RAYS_PER_CALL])))
+             for k in range(0, len(rays), RAYS_PER_CALL)]
+    return np.concatenate(parts) if parts else np.zeros(0, np.float32)
+
+
 class DepthRenderer:
     """Ray-casts one camera's ideal depth; build once per camera, reuse for every frame."""
 
@@ -68,14 +85,12 @@ class DepthRenderer:
             mesh = shape_mesh(shape).transform(T_camera_world)
             scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
         h, w = self.intrinsics.height, self.intrinsics.width
-        rays = np.concatenate([np.zeros((h, w, 3), np.float32), self._dirs], axis=2)
-        t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        rays = np.concatenate([np.zeros((h, w, 3), np.float32), self._dirs], axis=2).reshape(-1, 6)
+        t_hit = _sliced(lambda r: scene.cast_rays(r)["t_hit"].numpy(), rays).reshape(h, w)
         return t_hit * self._z_per_t, scene
 
     def right_imager_hidden(self, scene, z_m: np.ndarray, baseline_m: float) -> np.ndarray:
         """(H, W) bool: surface points the right imager (at +baseline along x) cannot see."""
-        import open3d as o3d
-
         finite = np.isfinite(z_m)
         points = np.where(finite[..., None], self._dirs / self._z_per_t[..., None] * z_m[..., None], 0.0)
         # Outside the right imager's field of view: the invalid band on the left edge.
@@ -87,8 +102,8 @@ class DepthRenderer:
         p = points[v, u].astype(np.float32)
         to_right = np.array([baseline_m, 0.0, 0.0], np.float32) - p
         origin = p + 1e-4 * to_right / np.linalg.norm(to_right, axis=1, keepdims=True)
-        rays = o3d.core.Tensor(np.concatenate([origin, to_right], axis=1))
-        blocked = scene.test_occlusions(rays, tnear=0.0, tfar=1.0).numpy().astype(bool)
+        rays = np.concatenate([origin, to_right], axis=1)
+        blocked = _sliced(lambda r: scene.test_occlusions(r, tnear=0.0, tfar=1.0).numpy(), rays).astype(bool)
         hidden[v[blocked], u[blocked]] = True
         return hidden
 

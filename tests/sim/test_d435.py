@@ -91,3 +91,16 @@ def test_rendering_is_reproducible_with_a_seed():
     b = SimulatedD435(K, np.eye(4), rng=7).render([wall(1.0)]).depth_raw
     c = SimulatedD435(K, np.eye(4), rng=8).render([wall(1.0)]).depth_raw
     assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_a_frame_cast_in_slices_is_the_frame_cast_at_once(monkeypatch):
+    """The rays go to open3d in slices (so the GIL is free between them); every ray's result is the same."""
+    import smartpack.sim.d435 as d435
+
+    scene = [wall(1.2), Box((0.2, 0.2, 0.3), make_T(FLAT, [0.05, 0.0, 0.9]))]  # a box in front: occlusion shadows
+    assert 4 * d435.RAYS_PER_CALL < K.width * K.height  # many slices a frame
+    sliced = SimulatedD435(K, np.eye(4), rng=0).render(scene)
+    monkeypatch.setattr(d435, "RAYS_PER_CALL", K.width * K.height)
+    whole = SimulatedD435(K, np.eye(4), rng=0).render(scene)
+    assert np.array_equal(sliced.depth_raw, whole.depth_raw)
+    assert (sliced.depth_raw == 0).sum() > 1000  # the shadows and the invalid band: test_occlusions had work
