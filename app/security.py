@@ -13,12 +13,12 @@ that viser hands to ``websockets.serve`` while the server starts:
 - with a token, every request needs it: ``?token=...`` once (which sets an HttpOnly cookie)
   or the cookie; without it, 401;
 - ``/static/...`` is served from the project's ``static/`` folder;
-- a request path that tries to leave the served folders (``..``, also percent-encoded or with
-  backslashes) gets 404;
+- a request path that tries to leave the served folders (``..``, an absolute path such as
+  ``//etc/passwd``, also percent-encoded or with backslashes) gets 404;
 - websocket messages are checked before viser reads them (``MessageGuard``): a text frame, bytes
-  that are no viser message, a GUI update of anything but a control's value, for a control that is
-  gone or disabled, or of the wrong type is dropped; a message over ``MAX_MESSAGE_BYTES`` closes
-  the connection (1009).
+  that are no viser message, a GUI update before the browser's first camera pose, of anything but
+  a control's value, for a control that is gone or disabled, or of the wrong type is dropped; a
+  message over ``MAX_MESSAGE_BYTES`` closes the connection (1009).
 
 Each refusal is one warning line on the ``smartpack.access`` logger (stderr by default), and the
 connection, or the other connections, go on.
@@ -233,10 +233,11 @@ def _decoded_path(path: str) -> str:
 
 
 def leaves_folder(path: str) -> bool:
-    """Whether a request path tries to leave the folder it is served from (a ``..`` segment, also
-    encoded, or a NUL byte)."""
+    """Whether a request path tries to leave the folder it is served from: a ``..`` segment, an
+    absolute path inside it (``//etc/passwd``: ``Path(root) / "/etc"`` is ``/etc``), also encoded or
+    with backslashes, or a NUL byte."""
     decoded = _decoded_path(path)
-    return "\x00" in decoded or any(seg == ".." for seg in decoded.split("/"))
+    return "\x00" in decoded or "//" in decoded or any(seg == ".." for seg in decoded.split("/"))
 
 
 def _static(path: str) -> Response | None:
@@ -272,8 +273,10 @@ def make_guard(policy: AccessPolicy, inner):
         headers = request.headers
         local = getattr(connection, "local_address", None)
         local_address = local[0] if isinstance(local, tuple) and local else None
-        url = urlsplit(request.path)
-        what = f"request {url.path[:120]!r}"
+        # The request target as sent: urlsplit would read "//etc/passwd" as the host "etc" and path "/passwd".
+        path, _, query = request.path.partition("?")
+        path = path.partition("#")[0]
+        what = f"request {path[:120]!r}"
 
         def refused(status: http.HTTPStatus, text: str) -> Response:
             refuse(connection, what, f"{status.value} {text}")
@@ -286,16 +289,16 @@ def make_guard(policy: AccessPolicy, inner):
             return refused(http.HTTPStatus.FORBIDDEN, "forbidden: cross-origin websocket")
         set_cookie = None
         if policy.token:
-            query_token = parse_qs(url.query).get("token", [""])[0]
+            query_token = parse_qs(query).get("token", [""])[0]
             supplied = query_token or _cookie_token(headers.get("Cookie", ""))
             if not hmac.compare_digest(supplied.encode(), policy.token.encode()):
                 return refused(http.HTTPStatus.UNAUTHORIZED, "unauthorized: open the dashboard's URL with ?token=...")
             if query_token:
                 set_cookie = f"{COOKIE}={policy.token}; HttpOnly; SameSite=Strict; Path=/"
-        if leaves_folder(url.path):
+        if leaves_folder(path):
             return refused(http.HTTPStatus.NOT_FOUND, "not found: the path leaves the served folder")
-        if not is_websocket and url.path.startswith("/static/"):
-            response = _static(url.path) or _reply(http.HTTPStatus.NOT_FOUND, "not found")
+        if not is_websocket and path.startswith("/static/"):
+            response = _static(path) or _reply(http.HTTPStatus.NOT_FOUND, "not found")
         else:
             response = inner(connection, request) if inner is not None else None
         if response is not None and set_cookie:
@@ -321,19 +324,25 @@ class MessageGuard:
         """Check GUI updates against ``gui``'s current controls (viser's ``server.gui``)."""
         self._gui = gui
 
-    def problem(self, raw) -> str | None:
-        """Why the message ``raw`` (a websocket frame's payload) is dropped, or None to pass it on."""
+    def problem(self, raw, greeted: bool = True) -> tuple[str | None, object]:
+        """Why the message ``raw`` (a websocket frame's payload) is dropped (None to pass it on), and the
+        viser message it is (None when it is none).
+
+        ``greeted``: whether this connection sent its first camera pose (viser's client sends it on
+        connecting; viser ignores a client's presses until then, silently)."""
         from viser import _messages  # viser's own decoder: what passes here is what viser reads
 
         if not isinstance(raw, bytes):
-            return "a text frame (viser speaks msgpack)"
+            return "a text frame (viser speaks msgpack)", None
         try:
             message = _messages.Message.deserialize(raw)
         except Exception as exc:  # noqa: BLE001 - whatever the bytes were, they are no viser message
-            return f"not a viser message ({type(exc).__name__})"
+            return f"not a viser message ({type(exc).__name__})", None
         if isinstance(message, _messages.GuiUpdateMessage):
-            return self._gui_update_problem(message)
-        return None
+            if not greeted:
+                return "a GUI update before the browser's first camera pose (out of order)", message
+            return self._gui_update_problem(message), message
+        return None, message
 
     def _gui_update_problem(self, message) -> str | None:
         updates = message.updates
@@ -350,21 +359,25 @@ class MessageGuard:
             return f"a GUI update for a disabled control ({getattr(handle, 'label', '')!r})"
         return _value_problem(handle.value, updates["value"])
 
-    async def checked_recv(self, connection, recv, decode=None):
-        """``connection.recv`` that drops (one log line each) what ``problem`` finds."""
-        while True:
-            raw = await recv(decode)
-            why = self.problem(raw)
-            if why is None:
-                return raw
-            refuse(connection, "websocket message", why)
-
     def wrap(self, handler):
         """viser's connection handler with every message checked, and its failures one log line."""
+        from viser import _messages
 
         async def guarded(connection):
-            recv = connection.recv
-            connection.recv = lambda decode=None: self.checked_recv(connection, recv, decode)
+            recv, greeted = connection.recv, False
+
+            async def checked_recv(decode=None):
+                """``connection.recv`` that drops (one log line each) what ``problem`` finds."""
+                nonlocal greeted
+                while True:
+                    raw = await recv(decode)
+                    why, message = self.problem(raw, greeted)
+                    if why is None:
+                        greeted = greeted or isinstance(message, _messages.ViewerCameraMessage)
+                        return raw
+                    refuse(connection, "websocket message", why)
+
+            connection.recv = checked_recv
             try:
                 await handler(connection)
             except Exception as exc:  # noqa: BLE001 - one connection's failure must not reach the log as a traceback

@@ -181,6 +181,22 @@ def test_malformed_and_out_of_order_messages_are_dropped_with_one_line_each(dash
         assert [r["step"] for r in journal_events(dash, "confirm")] == [step - 1, step]
 
 
+def test_a_press_before_the_browsers_first_camera_pose_is_dropped(dash, caplog):
+    """Out of order on the protocol: viser's client sends its camera pose on connecting, and viser
+    ignores a client's presses until then (silently); the guard drops them with a line."""
+    state = wait_for(lambda: (s := dash.station.state()).phase == PLANNED and s, what="a planned step")
+    wait_for(lambda: dash._confirm_key == (state.step, True), what="the confirm button of the step")
+    with raw_connect(dash.port) as ws:
+        caplog.clear()
+        press(ws, dash.confirm_btn)
+        wait_for(lambda: access_lines(caplog), what="the log line")
+        ws.send(CAMERA)  # now in order: the same connection confirms
+        assert confirm_through(ws, dash) == state.step + 1
+    lines = access_lines(caplog)
+    assert len(lines) == 1 and "before the browser's first camera pose" in lines[0], lines
+    assert [r["step"] for r in journal_events(dash, "confirm")] == [state.step]
+
+
 def test_a_press_on_a_disabled_button_is_dropped(dash, caplog):
     apply = dash.calibration.apply_button
     assert apply.disabled  # until a calibration was made
@@ -252,6 +268,12 @@ LEAVING_PATHS = [
     "/static/review/..\\..\\secret.txt",
     "/static/review/%2e%2e%5c%2e%2e%5csecret.txt",
     "/static/review/page.html%00.txt",
+    "//etc/passwd",  # absolute paths inside the path: Path(root) / "/etc/passwd" is /etc/passwd
+    "/%2fetc%2fpasswd",
+    "/static//etc/passwd",
+    "/static/%2fetc%2fpasswd",
+    "/static/review/%2f%2fetc%2fpasswd",
+    "/static/review/%5c%5cetc%5cpasswd",
 ]
 
 
@@ -298,7 +320,7 @@ def test_paths_that_leave_the_served_folders_are_refused(kind, tmp_path, exporte
         for path in LEAVING_PATHS:
             status, body = raw_get(server.port, path, TOKEN)
             assert status == 404, path
-            assert b"SECRET" not in body and b"[project]" not in body, path
+            assert b"SECRET" not in body and b"[project]" not in body and b"root:" not in body, path
         lines = access_lines(caplog)
         assert len(lines) == len(LEAVING_PATHS), "\n".join(lines)
         status, body = raw_get(server.port, "/static/review/link.txt", TOKEN)
