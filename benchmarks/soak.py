@@ -13,13 +13,18 @@ Two parts, each bounded in steps and time (``--max-minutes``), both stopping by 
    recording fails twice (a file size limit just above the recordings' size, and, as root, a
    session folder made immutable), each cleared after a Retry failed on it. Every
    ``--sample-every`` steps the server samples its resident memory, open descriptors and threads,
-   the median decision time of the plans since the last sample, and the journal's and
-   recordings' size.
+   the median decision time of the plans since the last sample (the journal's wall-clock
+   ``decision_s``), the decision probe (the same plan on a fixed height map, CPU time, against a
+   fresh process beside it: ``decision_probe``), the longest its event loop was held since the
+   last sample (``LoopLag``), and the journal's and recordings' size. The clients count the
+   connections they lost while the server ran, and say why each closed.
 2. **The kills.** ``--kills`` more servers, each with its clients, are killed with SIGKILL at a
    random moment; each session left behind is checked with ``smartpack replay --check``.
 
 Writes ``<out>.json`` (every sample, fault and kill, and the targets met) and ``<out>.png`` (memory,
-descriptors and threads against steps, drawn with OpenCV).
+descriptors, threads, decision time and the probe against steps, drawn with OpenCV). The decision
+time target (step 2,000 within 10 % of step 200) is judged on the probe's ratio; the journal's
+median, which moves with the container's fill and the machine's load, is shown beside it.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import platform
 import random
@@ -57,6 +63,118 @@ def proc_sample(pid: int | str = "self") -> dict:
     fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
     return {"rss_mb": int(fields["VmRSS"].split()[0]) / 1024.0, "threads": int(fields["Threads"]),
             "fds": len(os.listdir(f"/proc/{pid}/fd"))}
+
+
+class LoopLag:
+    """How late the dashboard's event loop runs a 0.1 s timer: the longest wait since the last ``take``.
+
+    Everything a browser gets (updates, keepalive pongs) goes through that loop, so a loop held for
+    longer than websockets' keepalive (20 s) drops every browser."""
+
+    def __init__(self, loop):
+        import asyncio
+
+        self.worst_s = 0.0
+
+        async def watch() -> None:
+            while True:
+                t = loop.time()
+                await asyncio.sleep(0.1)
+                self.worst_s = max(self.worst_s, loop.time() - t - 0.1)
+
+        self.future = asyncio.run_coroutine_threadsafe(watch(), loop)
+
+    def take(self) -> float:
+        worst, self.worst_s = self.worst_s, 0.0
+        return worst
+
+
+PROBE_ITEM_M = (0.16, 0.12, 0.08)
+"""The probe's item (w, h, d), metres: a mid-sized box of the simulated goods."""
+PROBE_REPEATS = 9
+
+
+def probe_heightmap(config):
+    """The probe's fixed height map: the station's container a third full in three steps (0.12, 0.06 and
+    0 m high, along x), the same at every sample of every run."""
+    import numpy as np
+
+    from smartpack.heightmap import HeightMap, grid_shape
+
+    size = config.container.inner_size_m
+    heights = np.zeros(grid_shape(size, config.planning.resolution_m), np.float32)
+    third = heights.shape[1] // 3
+    heights[:, :third], heights[:, third:2 * third] = 0.12, 0.06
+    return HeightMap(heights, config.planning.resolution_m, size)
+
+
+def probe_plan_s(station) -> float:
+    """CPU seconds of this thread (``time.thread_time``) for one plan of the station's planner on the probe's
+    height map and item (``probe_heightmap``, ``PROBE_ITEM_M``)."""
+    from smartpack.domain import Item
+    from smartpack.planning import get_planner
+
+    hm, item, plan = probe_heightmap(station.config), Item(*PROBE_ITEM_M), get_planner(station.planner_name)
+    t0 = time.thread_time()
+    placement = plan(hm, item, station.config.planning, rng=0, goods=station.knowledge)
+    cpu_s = time.thread_time() - t0
+    if not placement:
+        raise RuntimeError(f"the decision probe found no placement: {placement.reason}")
+    return cpu_s
+
+
+class ProbeControl:
+    """The decision probe's control: a fresh process beside the server with the same station (config,
+    planner, goods) that runs the same plan when asked, and nothing else.
+
+    On this machine the CPU time of one and the same plan moves with the load too (the other processes
+    share the cores' caches: 90-190 ms at a load of 6), so the server's figure alone cannot say whether
+    the server got slower. Timed in turn with the server's, under the same load, the control's figure
+    can: the ratio of the two moves only with what a shift did to the server (its heap, caches, GC)."""
+
+    def __init__(self, seed: int):
+        self.proc = subprocess.Popen([sys.executable, __file__, "--probe-control", "--seed", str(seed)], cwd=REPO,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    def plan_s(self) -> float:
+        self.proc.stdin.write("plan\n")
+        self.proc.stdin.flush()
+        return float(self.proc.stdout.readline())
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait(timeout=30)
+
+
+def probe_control_main(args) -> int:
+    """The control process: one plan's CPU seconds on stdout per line on stdin, until stdin closes."""
+    from smartpack.session import Station
+    from smartpack.sources.sim import SimSource
+    from smartpack.station import StationConfig
+
+    config = StationConfig()
+    station = Station(config, SimSource(config, rng=args.seed), None, rng=args.seed)
+    for _ in sys.stdin:
+        print(repr(probe_plan_s(station)), flush=True)
+    return 0
+
+
+def decision_probe(station, control: ProbeControl) -> dict:
+    """The same plan ``PROBE_REPEATS`` times here and in ``control``, in turn: the median CPU ms of each,
+    and the median of the paired ratios (server / control, each pair timed back to back under the same
+    load; 1.0: the server plans as fast as a fresh process).
+
+    The journal's ``decision_s`` is wall time on the container as it is: it moves with the fill and with
+    the machine's load. The ratio moves only if the server itself got slower at the same work. Run it on
+    the station's worker (``Dashboard._run``), where plans run and while the live view pauses.
+    """
+    own, fresh = [], []
+    for _ in range(PROBE_REPEATS):
+        own.append(probe_plan_s(station))
+        fresh.append(control.plan_s())
+    ratios = sorted(a / b for a, b in zip(own, fresh))
+    own_ms, fresh_ms = (1000 * sorted(v)[len(v) // 2] for v in (own, fresh))
+    return {"probe_cpu_ms": own_ms, "control_cpu_ms": fresh_ms, "probe_ratio": ratios[len(ratios) // 2]}
 
 
 def fault_schedule(steps: int, seed: int):
@@ -162,13 +280,15 @@ def child_main(args) -> int:
     station = Station(config, source, recorder, rng=args.seed)
     dash = Dashboard(station, port=0)
     emit(port=dash.port, session=str(recorder.path), pid=os.getpid())
+    lag = LoopLag(dash.server.get_event_loop())
+    control = ProbeControl(args.seed) if args.faults else None  # the long run's decision probe (not the kills')
     t_end = time.monotonic() + 60
     while len(dash.server.get_clients()) < args.clients and time.monotonic() < t_end:
         time.sleep(0.1)
     rec_faults = RecorderFaults(recorder, {"disk_full": args.steps // 3, "read_only": (2 * args.steps) // 3}
                                 if args.faults else {})
     rng = random.Random(args.seed)
-    t0 = time.monotonic()
+    t0, cpu0 = time.monotonic(), time.process_time()  # cpu: every thread of the server, on either core
     deadline = t0 + 60 * args.max_minutes
     state = dash.start()
     emit(started=True)
@@ -176,6 +296,12 @@ def child_main(args) -> int:
     confirmed = fails = 0
     next_sample, plans_seen, sampled = 0, [0], -1
     stopped = "steps"
+
+    def probe(control: ProbeControl) -> dict:
+        figures = dash._run(decision_probe, station, control).result()  # None: it raised, and said so
+        if figures is None:
+            raise RuntimeError("the decision probe failed (the server's log says why)")
+        return figures
 
     def sample(step: int) -> None:
         records, _ = read_journal(recorder.path / "journal.jsonl")
@@ -186,7 +312,8 @@ def child_main(args) -> int:
                      "decision_ms_median": 1000 * window[len(window) // 2], "plans": len(window),
                      "journal_kb": (recorder.path / "journal.jsonl").stat().st_size / 1024,
                      "recordings_mb": sum(p.stat().st_size for p in recorder.path.glob("*.db3")) / 2**20,
-                     "clients": len(dash.server.get_clients())})
+                     "clients": len(dash.server.get_clients()), "loop_lag_ms_max": 1000 * lag.take(),
+                     **(probe(control) if control else {})})
 
     while True:
         if state.step >= next_sample:
@@ -211,12 +338,15 @@ def child_main(args) -> int:
         fails = fails + 1 if name == "retry" and state.phase != "planned" else 0
         confirmed += state.step - before
     rec_faults.clear()
+    if control:
+        control.close()
+    emit(stopping=True)  # the browsers' connections end here
     dash.stop()
     recorder.close()
     source_faults = [{"kind": i.fault.kind, "camera": i.fault.camera, "request": i.request} for i in source.injected]
     emit(done={"steps": state.step, "confirmed": confirmed, "commands": commands, "stopped": stopped,
-               "elapsed_s": time.monotonic() - t0, "camera_faults": source_faults, "recorder_faults": rec_faults.done,
-               "notice": dash.last_notice})
+               "elapsed_s": time.monotonic() - t0, "cpu_s": time.process_time() - cpu0,
+               "camera_faults": source_faults, "recorder_faults": rec_faults.done, "notice": dash.last_notice})
     return 0
 
 
@@ -228,8 +358,14 @@ class Browsers:
     def __init__(self, port: int, n: int):
         self.port, self.stop = port, threading.Event()
         self.received = [0] * n
+        self.ending = threading.Event()
+        """Set once the server said it is stopping: connections lost from then on are its end, not a drop."""
         self.drops = [0] * n
-        """Connections each client lost (its server stopping or killed included)."""
+        """Connections each client lost while the server ran (not at its end)."""
+        self.closes: list[list[str]] = [[] for _ in range(n)]
+        """Every lost connection: when (s since the clients started), why (the close frames received and
+        sent, or the error), and whether the server was stopping."""
+        self.t0 = time.monotonic()
         self.threads = [threading.Thread(target=self._run, args=(k,), daemon=True) for k in range(n)]
         for t in self.threads:
             t.start()
@@ -251,14 +387,29 @@ class Browsers:
                     while not self.stop.is_set():
                         with contextlib.suppress(TimeoutError):
                             self.received[k] += len(ws.recv(timeout=0.2))
-            except (OSError, ConnectionClosed, TimeoutError):
-                self.drops[k] += connected  # a connection lost (not a server that is gone: refused)
+            except (OSError, ConnectionClosed, TimeoutError) as exc:
+                if connected:  # a connection lost (not refused: a server that is gone)
+                    ending = self.ending.is_set()
+                    self.drops[k] += not ending
+                    self.closes[k].append(f"{time.monotonic() - self.t0:.1f} s: {close_reason(exc)}"
+                                          + (" (server stopping)" if ending else ""))
                 self.stop.wait(0.5)
 
     def close(self) -> None:
         self.stop.set()
         for t in self.threads:
             t.join(timeout=10)
+
+
+def close_reason(exc: Exception) -> str:
+    """What ended a connection: the close frames of a ConnectionClosed, else the error."""
+    from websockets.exceptions import ConnectionClosed
+
+    if isinstance(exc, ConnectionClosed):
+        rcvd = f"{exc.rcvd.code} {exc.rcvd.reason!r}" if exc.rcvd else "none"
+        sent = f"{exc.sent.code} {exc.sent.reason!r}" if exc.sent else "none"
+        return f"received {rcvd}, sent {sent}"
+    return f"{type(exc).__name__}: {exc}"
 
 
 def start_child(args, session: str, steps: int, seed: int, faults: bool) -> tuple[subprocess.Popen, dict]:
@@ -311,8 +462,12 @@ def long_run(args) -> dict:
             samples.append(record["sample"])
             s = record["sample"]
             print(f"step {s['step']:5d}: {s['rss_mb']:.0f} MB, {s['fds']} fds, {s['threads']} threads, "
-                  f"decision {s['decision_ms_median']:.1f} ms, journal {s['journal_kb']:.0f} kB, "
-                  f"recordings {s['recordings_mb']:.0f} MB, {s['clients']} clients", flush=True)
+                  f"decision {s['decision_ms_median']:.1f} ms (probe {s['probe_cpu_ms']:.1f} / control "
+                  f"{s['control_cpu_ms']:.1f} ms CPU = {s['probe_ratio']:.2f}), journal {s['journal_kb']:.0f} kB, "
+                  f"recordings {s['recordings_mb']:.0f} MB, {s['clients']} clients, "
+                  f"loop lag {s['loop_lag_ms_max']:.0f} ms", flush=True)
+        elif "stopping" in record:
+            browsers.ending.set()
         elif "done" in record:
             done = record["done"]
     code = proc.wait(timeout=120)
@@ -327,7 +482,8 @@ def long_run(args) -> dict:
     refusals = [line.strip() for line in stderr_tail if "smartpack: refused" in line]
     return {"session": session, "samples": samples, "done": done, "journal": journal_counts(session),
             "replay_check": check,
-            "browser_bytes": browsers.received, "browser_reconnects": browsers.drops, "refusals": refusals,
+            "browser_bytes": browsers.received, "browser_reconnects": browsers.drops,
+            "browser_closes": browsers.closes, "refusals": refusals,
             "tracebacks": sum("Traceback" in line for line in stderr_tail)}
 
 
@@ -377,9 +533,15 @@ def targets(run: dict, kill_runs: list[dict]) -> dict:
         "rss_growth_ok": last["rss_mb"] - base["rss_mb"] <= 50,
         "fds": [base["fds"], last["fds"]], "fds_flat": last["fds"] <= base["fds"] + 2,
         "threads": [base["threads"], last["threads"]], "threads_flat": last["threads"] <= base["threads"] + 1,
+        # judged on the probe: the same plan, server / fresh process (``decision_probe``); the journal's
+        # median (wall time, this container's fill, this moment's load) is shown beside it
         "decision_ms": [base["decision_ms_median"], last["decision_ms_median"]],
-        "decision_within_10pct": abs(last["decision_ms_median"] - base["decision_ms_median"])
+        "probe_cpu_ms": [base["probe_cpu_ms"], last["probe_cpu_ms"]],
+        "probe_ratio": [base["probe_ratio"], last["probe_ratio"]],
+        "decision_within_10pct": abs(last["probe_ratio"] - base["probe_ratio"]) <= 0.10 * base["probe_ratio"],
+        "journal_decision_within_10pct": abs(last["decision_ms_median"] - base["decision_ms_median"])
         <= 0.10 * base["decision_ms_median"],
+        "browser_reconnects": run["browser_reconnects"],
         "camera_faults_injected": len(faults),
         "recorder_faults_injected": len(recorder),
         "recorder_faults_cleared": sum(f.get("cleared", False) for f in recorder),
@@ -391,19 +553,21 @@ def targets(run: dict, kill_runs: list[dict]) -> dict:
 
 
 def plot(samples: list[dict], path: Path) -> None:
-    """Memory, descriptors and threads against steps, three panels, with OpenCV (no matplotlib here)."""
+    """Memory, descriptors, threads, the journal's decision time and the decision probe against steps, one
+    panel each, with OpenCV (no matplotlib here)."""
     import cv2
     import numpy as np
 
     panels = [("resident memory (MB)", "rss_mb"), ("open descriptors", "fds"), ("threads", "threads"),
-              ("decision median (ms)", "decision_ms_median")]
+              ("decision median (ms), journal", "decision_ms_median"),
+              ("decision probe, server / fresh process", "probe_ratio")]
     w, h, pad = 640, 150, 46
     img = np.full((h * len(panels), w, 3), 255, np.uint8)
     steps = [s["step"] for s in samples]
     x_max = max(max(steps), 1)
     for k, (title, key) in enumerate(panels):
         y0 = k * h
-        values = [s[key] for s in samples]
+        values = [s.get(key, math.nan) for s in samples]  # a run before the probe has none
         finite = [v for v in values if v == v]
         lo, hi = (min(finite), max(finite)) if finite else (0.0, 1.0)
         lo, hi = (0.0, hi * 1.1 + 1) if key != "rss_mb" else (lo * 0.95, hi * 1.05 + 1)
@@ -416,8 +580,9 @@ def plot(samples: list[dict], path: Path) -> None:
             cv2.circle(img, p, 2, (40, 120, 200), -1, cv2.LINE_AA)
         font = cv2.FONT_HERSHEY_SIMPLEX
         cv2.putText(img, title, (pad, y0 + 15), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-        cv2.putText(img, f"{hi:.0f}", (2, y0 + 30), font, 0.38, (80, 80, 80), 1, cv2.LINE_AA)
-        cv2.putText(img, f"{lo:.0f}", (2, y0 + h - 26), font, 0.38, (80, 80, 80), 1, cv2.LINE_AA)
+        digits = 1 if hi < 10 else 0
+        cv2.putText(img, f"{hi:.{digits}f}", (2, y0 + 30), font, 0.38, (80, 80, 80), 1, cv2.LINE_AA)
+        cv2.putText(img, f"{lo:.{digits}f}", (2, y0 + h - 26), font, 0.38, (80, 80, 80), 1, cv2.LINE_AA)
         cv2.putText(img, f"step {x_max}", (w - 90, y0 + h - 8), font, 0.38, (80, 80, 80), 1, cv2.LINE_AA)
         cv2.putText(img, "0", (pad, y0 + h - 8), font, 0.38, (80, 80, 80), 1, cv2.LINE_AA)
     cv2.imwrite(str(path), img)
@@ -437,6 +602,7 @@ def parse(argv=None):
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "soak",
                     help="writes <out>.json and <out>.png")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--probe-control", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--faults", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--session", default="soak", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -450,6 +616,8 @@ def parse(argv=None):
 
 def main(argv=None) -> dict | int:
     args = parse(argv)
+    if args.probe_control:
+        return probe_control_main(args)
     if args.child:
         return child_main(args)
     args.out.parent.mkdir(parents=True, exist_ok=True)

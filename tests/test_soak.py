@@ -31,5 +31,8 @@ def test_a_short_soak_survives_every_fault_and_every_kill(tmp_path):
     assert t["kills"] == t["kills_survived"] == 2, result["kills"]
     assert t["fds_flat"] and t["threads_flat"], t
     assert min(s["clients"] for s in run["samples"]) == 2  # both browsers connected throughout
+    assert all(s["probe_cpu_ms"] > 0 and s["control_cpu_ms"] > 0 and s["probe_ratio"] > 0 for s in run["samples"])
+    assert t["probe_ratio"] == [t_s["probe_ratio"] for t_s in (run["samples"][1], run["samples"][-1])]
+    assert len(run["browser_closes"]) == 2 and all(run["browser_closes"])  # each lost its connection at the end
     assert run["tracebacks"] == 0
     assert run["journal"]["errors"] >= len(injected)  # each camera fault journalled
