@@ -262,7 +262,7 @@ def test_the_rollouts_base_planner_places_only_where_a_good_fits_and_is_supporte
     f = int(round(P.cell_m / R))
     assert cm.heights.shape == (hm.shape[0] // f, hm.shape[1] // f)
     assert cm.heights[1, 2] == hm.heights_m[f : 2 * f, 2 * f : 3 * f].max()  # conservative: the highest fine cell
-    base = _BasePlanner(cm, 0.005, "axis", P)
+    base = _BasePlanner(cm, 0.005, "axis", P, SmartParams())
     rng = np.random.default_rng(seed)
     h = cm.heights.copy()
     placed = 0

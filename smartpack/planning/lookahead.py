@@ -11,9 +11,11 @@ one with the most volume packed on average wins, if its paired gain over the gre
 standard errors; else the greedy's choice is kept. The candidates are the greedy
 planner's stable positions, so the lookahead never proposes a position the greedy would reject.
 
-The base planner places each good at the lowest score of ``w_top * top / H + w_waste * gap / H +
-w_corner * (x + y) / (L + W)`` (``smart``'s cheap terms) among the windows where it fits under
-H_max and every quadrant of its footprint has support within ``support_tol_m`` of its rest height.
+The base planner scores as ``smart`` does, with its weights and terms (``terms.py``), so a rollout
+packs the future as the planner itself would: among the windows where the good fits under H_max and
+every quadrant of its footprint has support within ``support_tol_m`` of its rest height, those
+blocked on an x side and a y side, the ``scored`` best by the cheap terms (top, trapped gap,
+corner) get the side terms (contact with walls and neighbours, level tops), and the best is taken.
 """
 
 from __future__ import annotations
@@ -25,8 +27,10 @@ import numpy as np
 
 from smartpack.domain import Item
 from smartpack.heightmap import HeightMap
-from smartpack.planning.cost import footprints, integral, window_max
+from smartpack.planning.cost import footprints, integral, rect_sum, window_max
 from smartpack.planning.knowledge import Knowledge
+from smartpack.planning.support import padded_heights
+from smartpack.planning.terms import cheap_score, justified, side_terms
 
 
 @dataclass(frozen=True)
@@ -41,9 +45,7 @@ class LookaheadParams:
     # ... and by this many standard errors of its paired mean gain: rollouts that miss a rare good must not
     # move the item off the greedy's choice by chance (docs/planning.md, "Lookahead").
     confidence: float = 2.0
-    w_top: float = 0.3  # base planner's weights: smart's cheap terms (smart.SmartParams)
-    w_waste: float = 1.0
-    w_corner: float = 0.3
+    scored: int = 16  # windows per footprint the base planner scores in full, best cheap terms first
     support_tol_m: float = 0.005  # a quadrant supports when its highest cell is this close below the rest height
 
 
@@ -71,12 +73,12 @@ class CoarseMap:
 
 
 class _BasePlanner:
-    """The rollouts' fast planner on a ``CoarseMap`` (module docstring)."""
+    """The rollouts' fast planner on a ``CoarseMap`` (module docstring); ``W``: ``smart``'s weights."""
 
-    def __init__(self, cm: CoarseMap, margin_m: float, yaws: str, P: LookaheadParams):
-        self.cm, self.margin_m, self.yaws, self.P = cm, margin_m, yaws, P
+    def __init__(self, cm: CoarseMap, margin_m: float, yaws: str, P: LookaheadParams, W):
+        self.cm, self.margin_m, self.yaws, self.P, self.W = cm, margin_m, yaws, P, W
         self._fp: dict[tuple[float, float, float], list] = {}
-        self._corner: dict[tuple[int, int], tuple] = {}
+        self._centres: dict[tuple[int, int], tuple] = {}
 
     def footprints(self, good: Item) -> list:
         key = (good.w_m, good.h_m, good.d_m)
@@ -84,24 +86,21 @@ class _BasePlanner:
             self._fp[key] = footprints(good, self.margin_m, self.cm.cell_m, self.yaws)
         return self._fp[key]
 
-    def _terms(self, kx: int, ky: int) -> tuple[np.ndarray, np.ndarray]:
-        """(rows - ky + 1, cols - kx + 1) corner term of each window, and the window centres (x, y), metres."""
+    def _xy(self, kx: int, ky: int) -> tuple[np.ndarray, np.ndarray]:
+        """Window centres (x per column, y per row), metres, of a ``kx x ky`` footprint."""
         key = (kx, ky)
-        if key not in self._corner:
-            cm, c = self.cm, self.cm.cell_m
-            rows, cols = cm.heights.shape
-            x = np.arange(cols - kx + 1) * c + kx * c / 2
-            y = np.arange(rows - ky + 1) * c + ky * c / 2
-            corner = (self.P.w_corner * (x[None, :] + y[:, None]) / (cm.L + cm.W)).astype(np.float32)
-            self._corner[key] = (corner, x, y)
-        return self._corner[key]
+        if key not in self._centres:
+            c = self.cm.cell_m
+            rows, cols = self.cm.heights.shape
+            self._centres[key] = (np.arange(cols - kx + 1) * c + kx * c / 2, np.arange(rows - ky + 1) * c + ky * c / 2)
+        return self._centres[key]
 
     def place(self, heights: np.ndarray, good: Item) -> bool:
         """Put ``good`` at its best position on ``heights`` (changed in place); False when it fits nowhere."""
-        cm, P = self.cm, self.P
+        cm, P, W = self.cm, self.P, self.W
         d = good.d_m
         rows, cols = heights.shape
-        S = None
+        S = padded = None
         best = None
         for _, sx, sy, kx, ky in self.footprints(good):
             if kx > cols or ky > rows:
@@ -120,21 +119,24 @@ class _BasePlanner:
             if not ok.any():
                 continue
             if S is None:
-                S = integral(heights)
-            total = S[ky:, kx:] - S[:-ky, kx:] - S[ky:, :-kx] + S[:-ky, :-kx]
-            corner, x, y = self._terms(kx, ky)
-            # (w_top * (M + d) + w_waste * (M - mean)) / H + corner, lower is better
-            score = ((P.w_top + P.w_waste) * M - (P.w_waste / (kx * ky)) * total) * (1.0 / cm.H) + corner
-            score[~ok] = np.inf
+                S, padded = integral(heights), padded_heights(heights)
+            cand = justified(M, ok, W.justify_tol_m)
+            ii, jj = np.nonzero(cand)
+            x, y = self._xy(kx, ky)
+            rest = M[ii, jj].astype(np.float64)
+            gap = rest - rect_sum(S, ii, jj, kx, ky) / (kx * ky)
+            cheap = cheap_score(W, rest, gap, x[jj], y[ii], d, (cm.L, cm.W, cm.H))
+            top = np.argsort(cheap, kind="stable")[: P.scored]
+            contact, level = side_terms(padded, ii[top] + 1, jj[top] + 1, kx, ky, rest[top], d, W.level_tol_m)
+            score = cheap[top] - W.w_contact * contact - W.w_level * level
             k = int(np.argmin(score))
-            s = score.flat[k] + P.w_top * d / cm.H
-            if best is None or s < best[0]:
-                i, j = divmod(k, nc)
-                best = (s, float(x[j]), float(y[i]), sx, sy, float(M[i, j]) + d)
+            if best is None or score[k] < best[0]:
+                n = top[k]
+                best = (float(score[k]), float(x[jj[n]]), float(y[ii[n]]), sx, sy, float(rest[n]) + d)
         if best is None:
             return False
-        _, x, y, sx, sy, top = best
-        cm.cover(heights, x, y, sx, sy, top)
+        _, x, y, sx, sy, top_m = best
+        cm.cover(heights, x, y, sx, sy, top_m)
         return True
 
     def rollout(self, heights: np.ndarray, future: list[Item]) -> float:
@@ -160,12 +162,15 @@ def distinct_candidates(ranked: list, n: int, distinct_m: float) -> list:
 
 
 def rollout_values(
-    hm: HeightMap, item: Item, candidates: list, knowledge: Knowledge, config, P: LookaheadParams, rollouts: int,
+    hm: HeightMap, item: Item, candidates: list, knowledge: Knowledge, config, W, rollouts: int,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """(candidates, rollouts) m^3 packed after each candidate in each sampled future (the same futures for all)."""
+    """(candidates, rollouts) m^3 packed after each candidate in each sampled future (the same futures for all).
+
+    ``W``: ``smart.SmartParams`` (its weights, and the lookahead's ``W.lookahead``)."""
+    P = W.lookahead
     cm = CoarseMap(hm, P.cell_m)
-    base = _BasePlanner(cm, config.margin_m, config.yaws, P)
+    base = _BasePlanner(cm, config.margin_m, config.yaws, P, W)
     futures = [knowledge.sample(rng, P.horizon) for _ in range(rollouts)]
     values = np.zeros((len(candidates), rollouts))
     for a, p in enumerate(candidates):
@@ -177,18 +182,20 @@ def rollout_values(
 
 
 def choose_by_rollouts(
-    hm: HeightMap, item: Item, ranked: list, knowledge: Knowledge, config, P: LookaheadParams, rollouts: int,
+    hm: HeightMap, item: Item, ranked: list, knowledge: Knowledge, config, W, rollouts: int,
     rng: np.random.Generator,
 ):
     """(position, rollouts run): the candidate of ``ranked`` with the most expected volume packed after it.
 
     ``ranked``: the greedy planner's positions, best first (each with ``x_m, y_m, yaw_rad, rest_m,
-    sx_m, sy_m``). With a single distinct candidate no rollout runs and the greedy's choice is kept.
+    sx_m, sy_m``); ``W``: ``smart.SmartParams``. With a single distinct candidate no rollout runs and the
+    greedy's choice is kept.
     """
+    P = W.lookahead
     candidates = distinct_candidates(ranked, P.candidates, P.distinct_m)
     if len(candidates) < 2:
         return ranked[0], 0
-    values = rollout_values(hm, item, candidates, knowledge, config, P, rollouts, rng)
+    values = rollout_values(hm, item, candidates, knowledge, config, W, rollouts, rng)
     k = better_than_greedy(values, P.min_gain * container_volume_m3(hm), P.confidence)
     return candidates[k], len(candidates) * rollouts
 

@@ -32,12 +32,12 @@ from smartpack.planning.cost import integral, orientations, rect_sum
 from smartpack.planning.knowledge import Knowledge
 from smartpack.planning.lookahead import LookaheadParams, choose_by_rollouts
 from smartpack.planning.support import (
-    WALL_M,
     SupportRule,
     inner_offsets,
     padded_heights,
     rests_stably,
 )
+from smartpack.planning.terms import cheap_score, justified, side_terms
 
 
 @dataclass(frozen=True)
@@ -90,13 +90,7 @@ def ranked_positions(hm: HeightMap, item: Item, config, P: SmartParams) -> list[
         feasible = M + item.d_m <= H + 1e-9
         if not feasible.any():
             continue
-        Mp = np.pad(M, 1, constant_values=WALL_M)
-        top = M + P.justify_tol_m
-        jx = (Mp[1:-1, :-2] > top) | (Mp[1:-1, 2:] > top)
-        jy = (Mp[:-2, 1:-1] > top) | (Mp[2:, 1:-1] > top)
-        cand = feasible & jx & jy
-        if not cand.any():
-            cand = feasible
+        cand = justified(M, feasible, P.justify_tol_m)
         ii, jj = np.nonzero(cand)
         xs, ys = o.centres(hm, config.margin_m)
         x, y, ell = xs[jj], ys[ii], M[ii, jj].astype(np.float64)
@@ -104,8 +98,7 @@ def ranked_positions(hm: HeightMap, item: Item, config, P: SmartParams) -> list[
         mx, my = inner_offsets(o, config.margin_m, r)
         ax, ay = o.kx - 2 * mx, o.ky - 2 * my
         gap = ell - rect_sum(S, ii + my, jj + mx, ax, ay) / (ax * ay)
-        corner = (x + y) / (L + W)
-        cheap = P.w_top * (ell + item.d_m) / H + P.w_waste * gap / H + P.w_corner * corner
+        cheap = cheap_score(P, ell, gap, x, y, item.d_m, (L, W, H))
         order = np.argsort(cheap, kind="stable")
         for start in range(0, len(order), P.batch):
             sel = order[start : start + P.batch]
@@ -139,10 +132,10 @@ def plan_smart(
             w_m=item.w_m, h_m=item.h_m, d_m=item.d_m, decision_s=time.perf_counter() - t0, planner="smart",
         )
     knowledge = Knowledge.of(goods)
-    rollouts = getattr(config, "rollouts", 0)
+    rollouts = config.rollouts
     best, used = ranked[0], 0
     if knowledge and rollouts > 0:
-        best, used = choose_by_rollouts(hm, item, ranked, knowledge, config, P.lookahead, rollouts,
+        best, used = choose_by_rollouts(hm, item, ranked, knowledge, config, P, rollouts,
                                         np.random.default_rng(0 if rng is None else rng))
     return Placement(best.x_m, best.y_m, best.yaw_rad, best.rest_m, best.score, item.w_m, item.h_m, item.d_m, "",
                      time.perf_counter() - t0, "smart", knowledge.kind, used)
@@ -152,19 +145,7 @@ def _score_batch(padded, o, item, P: SmartParams, ii, jj, ell, cheap, mx, my, re
     """Full scores of a batch of positions; inf where the item would not rest stably."""
     kx, ky = o.kx, o.ky
     d = item.d_m
-    # Padded coordinates: window (i, j) starts at padded (i + 1, j + 1).
-    I0, J0 = ii + 1, jj + 1
-    e = ell[:, None]
-    ar_y, ar_x = np.arange(ky), np.arange(kx)
-    # Border cells one cell outside the window: left and right columns, bottom and top rows.
-    border = np.concatenate([
-        padded[I0[:, None] + ar_y, (J0 - 1)[:, None]],
-        padded[I0[:, None] + ar_y, (J0 + kx)[:, None]],
-        padded[(I0 - 1)[:, None], J0[:, None] + ar_x],
-        padded[(I0 + ky)[:, None], J0[:, None] + ar_x],
-    ], axis=1)
-    contact = np.clip((border - e) / d, 0.0, 1.0).mean(axis=1)
-    level = (np.abs(border - (e + d)) <= P.level_tol_m).mean(axis=1)
+    contact, level = side_terms(padded, ii + 1, jj + 1, kx, ky, ell, d, P.level_tol_m)
     score = cheap - P.w_contact * contact - P.w_level * level
     # Stable positions, best score first, until enough are found; the exact hull test runs only
     # where the quadrant tests do not settle it, at most ``hull_tests`` times.
