@@ -104,6 +104,10 @@ class Assortment:
                 return g.upright
         raise ValueError(f"assortment {self.name!r}: no good named {name!r}")
 
+    def lays_down(self, item: Item) -> bool:
+        """May ``item`` (an arrival of one of these goods) rest on any face? ``Analysis.lays_down``."""
+        return not self.is_upright(item.name)
+
     def stream(self, rng: np.random.Generator | int | None, chunk: int = 64) -> Iterator[Item]:
         """An endless arrival stream: goods drawn by frequency, each with a random measured phi.
 

@@ -100,6 +100,9 @@ class Analysis:
     faces: str = "held"
     """``"held"``: the item goes down as it was held. ``"any"`` (``bench_plan.py --faces any``): the
     operator may lay it on any face; the planner plans each and the placement with its lowest cost is kept."""
+    lays_down: Callable[[Item], bool] | None = None
+    """With ``faces="any"``: the items that may rest on any face; the others (a good that must stay this
+    side up, ``Assortment.is_upright``) go down as held. None: every item."""
 
     def __post_init__(self) -> None:
         if self.top_rule not in TOP_RULES:
@@ -153,6 +156,7 @@ def pack_container(
     if not order_known and not isinstance(knowledge, Knowledge):
         raise ValueError(f"knowledge must be a Knowledge or 'order', got {knowledge!r}")
     set_aside, top_rule, faces = analysis.set_aside, analysis.top_rule, analysis.faces
+    lays_down = analysis.lays_down or (lambda item: True)
     plan = get_planner(planner or config.planning.planner)
     operator = operator or SimulatedOperator(0.0, 0.0)
     op_rng, cam_rng, plan_rng = np.random.default_rng(rng).spawn(3)
@@ -190,7 +194,7 @@ def pack_container(
         if top_rule == "paper":  # the planners test the item's top against H_max: raise it by the item's height
             plan_hm = dataclasses.replace(hm, container_size_m=(size[0], size[1], H + item.d_m))
         plans = [plan(plan_hm, it, config.planning, rng=plan_rng, goods=told)
-                 for it in (on_each_face(item) if faces == "any" else [item])]
+                 for it in (on_each_face(item) if faces == "any" and lays_down(item) else [item])]
         # The lowest cost of the feasible ones, the held face first on a tie; none: the held face's reason.
         p = min((q for q in plans if q), key=lambda q: q.cost, default=plans[0])
         t2, c2 = time.perf_counter(), time.thread_time()

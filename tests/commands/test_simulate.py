@@ -15,6 +15,7 @@ from smartpack.items import catalog_goods, catalog_stream, load_catalog, random_
 from smartpack.planning import PLANNERS
 from smartpack.planning.knowledge import Knowledge
 from smartpack.planning.support import SupportRule
+from smartpack.sim.assortments import Assortment, Good
 from smartpack.sim.d435 import D435Model
 from smartpack.sim.packing import SET_ASIDE_IN_A_ROW, Analysis, on_each_face, pack_container, station_for
 from smartpack.sim.world import PlacedBox, SimulatedOperator, World, footprints_overlap
@@ -180,6 +181,14 @@ def test_on_any_face_a_bottle_too_tall_to_stand_is_laid_down_for_analysis_only(n
     assert laid.items_placed == 1
     box = laid.boxes[0]
     assert box.sz_m == pytest.approx(0.08) and sorted((box.sx_m, box.sy_m)) == pytest.approx([0.08, 0.25])
+    # A good that must stay this side up is not laid down, though the analysis lays others on any face.
+    upright = Assortment("one", (Good("bottle", 0.08, 0.08, 0.25, 1.0, upright=True),))
+    kept = pack_container(items, cfg, name, sensing="ideal", rng=0,
+                          analysis=Analysis(faces="any", lays_down=upright.lays_down))
+    assert kept.items_placed == 0 and "bottle" in kept.closed_reason
+    loose = Assortment("one", (Good("bottle", 0.08, 0.08, 0.25, 1.0, upright=False),))
+    assert pack_container(items, cfg, name, sensing="ideal", rng=0,
+                          analysis=Analysis(faces="any", lays_down=loose.lays_down)).items_placed == 1
     with pytest.raises(ValueError, match="faces"):
         Analysis(faces="upside down")
     with pytest.raises(ValueError, match="cannot be combined"):
