@@ -43,6 +43,7 @@ CLEARANCE_M = 0.010  # every generated good fits the crate with this much to spa
 FAMILIES = ("grocery", "parcel", "few-large", "near-cube")
 TUNING_SEEDS = range(1000, 1008)  # TUNING: choose weights, thresholds and rules on these only
 TEST_SEEDS = range(2000, 2008)  # TEST: run once, at the end, and report
+FRESH_SEEDS = range(3000, 3008)  # FRESH: a second test set, drawn after the first had been reported
 BED_BPP_SCALE = 0.5  # BED-BPP cases scaled by the euro pallet's footprint (1200 x 800 mm) to the crate's
 
 
@@ -401,6 +402,11 @@ def held_out_set() -> list[Workload]:
     return generated_set("test", TEST_SEEDS)
 
 
+def fresh_set() -> list[Workload]:
+    """A second held-out set (seeds ``FRESH_SEEDS``): never tuned on, first run for the final report."""
+    return generated_set("fresh", FRESH_SEEDS)
+
+
 def fixed_workloads(bed_bpp: str | Path | None = None) -> list[Workload]:
     """The catalog, RS-like, cut sequences and, given the orders file ``bed_bpp``, the BED-BPP cases.
 
@@ -425,17 +431,19 @@ def fixed_workloads(bed_bpp: str | Path | None = None) -> list[Workload]:
     return out
 
 
-SETS = ("tuning", "test", "fixed", "all")
+SETS = ("tuning", "test", "fresh", "fixed", "all")
 
 
 def workload_set(name: str, bed_bpp: str | Path | None = None) -> list[Workload]:
-    """``tuning``, ``test``, ``fixed`` or ``all`` (fixed, then tuning, then test)."""
+    """``tuning``, ``test``, ``fresh``, ``fixed`` or ``all`` (fixed, then tuning, test and fresh)."""
     if name == "tuning":
         return tuning_set()
     if name == "test":
         return held_out_set()
+    if name == "fresh":
+        return fresh_set()
     if name == "fixed":
         return fixed_workloads(bed_bpp)
     if name == "all":
-        return fixed_workloads(bed_bpp) + tuning_set() + held_out_set()
+        return fixed_workloads(bed_bpp) + tuning_set() + held_out_set() + fresh_set()
     raise ValueError(f"set must be one of {', '.join(SETS)}, got {name!r}")

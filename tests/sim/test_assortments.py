@@ -13,10 +13,12 @@ from smartpack.sim.assortments import (
     CLEARANCE_M,
     CRATE_M,
     FAMILIES,
+    FRESH_SEEDS,
     TEST_SEEDS,
     TUNING_SEEDS,
     cut_items,
     fixed_workloads,
+    fresh_set,
     generate_assortment,
     held_out_set,
     tuning_set,
@@ -91,7 +93,8 @@ def test_cut_pieces_fill_the_container_exactly():
 def test_the_sets_are_fixed_named_and_disjoint():
     tune, test = tuning_set(), held_out_set()
     assert [w.name for w in tune] == [f"tune-{s}-{FAMILIES[i % 4]}" for i, s in enumerate(TUNING_SEEDS)]
-    assert not set(TUNING_SEEDS) & set(TEST_SEEDS)
+    assert not set(TUNING_SEEDS) & set(TEST_SEEDS) and not (set(TUNING_SEEDS) | set(TEST_SEEDS)) & set(FRESH_SEEDS)
+    assert [w.name for w in fresh_set()] == [f"fresh-{s}-{FAMILIES[i % 4]}" for i, s in enumerate(FRESH_SEEDS)]
     assert tuning_set() == tune  # fixed in code: every run the same
     assert [w.assortment for w in test] != [w.assortment for w in tune]
     names = [w.name for w in fixed_workloads()]
