@@ -19,6 +19,8 @@ Simulated orders hold 1-6 crates' worth of goods (``catalog_orders``, ``assortme
 
     nice -n 10 .venv/bin/python benchmarks/bench_shelf.py --workload catalog --orders 8 \\
         --variants 0:none,1:none,2:none,3:none,5:none,0:order,3:order,crate-at-a-time,offline --json out.json
+
+``--write-orders FILE.csv`` writes the workload's orders as an orders CSV for ``smartpack simulate --orders``.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from smartpack.orders import Order, ShelfConfig
+from smartpack.orders import Order, ShelfConfig, write_orders_csv
 from smartpack.planning.knowledge import Knowledge
 from smartpack.planning.shelf import ShelfRule
 from smartpack.sim.assortments import CRATE_M, held_out_set, tuning_set
@@ -215,6 +217,8 @@ def main(argv=None) -> int:
                         help="ideal: the exact height map (default); rendered: D435-simulated frames (bed-bpp: ideal)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the results here")
+    parser.add_argument("--write-orders", metavar="FILE.csv", default=None,
+                        help="write the workload's orders as an orders CSV (smartpack simulate --orders) and stop")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -228,6 +232,10 @@ def main(argv=None) -> int:
     t0 = time.time()
     rows = []
     all_cases = cases(args.workload, args.orders, args.seed)
+    if args.write_orders:
+        write_orders_csv(args.write_orders, [c["order"] for c in all_cases])
+        print(f"bench_shelf: {len(all_cases)} orders written to {args.write_orders}", file=sys.stderr)
+        return 0
     for k, case in enumerate(all_cases):
         rows.append(run_case(case, variants, args.planner, args.sensing, args.seed, k))
         if not args.quiet:

@@ -60,6 +60,16 @@ def read_orders_csv(path: str | Path, container_size_m=None) -> list[Order]:
     return [Order(name, tuple(items)) for name, items in read_grouped_csv(path, "order", "orders", container_size_m)]
 
 
+def write_orders_csv(path: str | Path, orders: Sequence[Order]) -> None:
+    """``orders`` as an orders CSV (``read_orders_csv`` reads them back; sizes rounded to 0.1 mm)."""
+    lines = [",".join(ORDERS_COLUMNS)]
+    for o in orders:
+        if "," in o.name or any("," in it.name for it in o.items):
+            raise ValueError(f"order {o.name!r}: a name with a comma cannot be written to the orders CSV")
+        lines += [f"{o.name},{it.name},{it.w_m * 1e3:.1f},{it.h_m * 1e3:.1f},{it.d_m * 1e3:.1f}" for it in o.items]
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
 def lower_bound_crates(items: Sequence[Item], container_size_m) -> int:
     """The fewest crates that could hold ``items``: their volume over the crate's, rounded up (0 for none)."""
     L, W, H = container_size_m

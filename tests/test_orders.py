@@ -7,7 +7,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from smartpack.domain import Item
-from smartpack.orders import Order, OrderProgress, ShelfConfig, fits_shelf, lower_bound_crates, read_orders_csv
+from smartpack.orders import (
+    Order,
+    OrderProgress,
+    ShelfConfig,
+    fits_shelf,
+    lower_bound_crates,
+    read_orders_csv,
+    write_orders_csv,
+)
 
 CRATE = (0.6, 0.4, 0.3)
 HEADER = "order,name,w_mm,h_mm,d_mm\n"
@@ -133,3 +141,10 @@ def test_progress_never_loses_or_duplicates_a_good(slots, ops):
 def test_order_needs_a_name():
     with pytest.raises(ValueError, match="name"):
         Order("", ())
+
+
+def test_written_orders_read_back(tmp_path):
+    orders = [Order("7", (Item(0.1, 0.08, 0.2, 0.0, "milk"), Item(0.25, 0.18, 0.05, 0.0, "tray"))),
+              Order("B", (Item(0.3, 0.2, 0.15, 0.0, "box"),))]
+    write_orders_csv(tmp_path / "o.csv", orders)
+    assert read_orders_csv(tmp_path / "o.csv", CRATE) == orders

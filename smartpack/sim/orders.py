@@ -156,7 +156,7 @@ def pack_order(
 
     def empty_shelf_moves(ending: bool) -> None:
         tries = 0
-        while True:
+        while state.progress.on_shelf():  # an empty shelf needs no frame (and draws no camera noise)
             hm = sensed()
             d = decide_take(hm, state.progress.shelf, plan, planning, told(), ending, state.plan_rng, rule,
                             told_order=told_order)
