@@ -9,7 +9,8 @@ variant, from the same arrival sequence with the same placement-error draws (pai
 - ``crate-at-a-time``: as before the shelf, ``pack_container`` crate after crate, told nothing
   (``pack_crate_at_a_time``): ``0:none`` must take no more crates.
 - ``offline``: the whole order known and sorted by volume, largest first, packed with 0 slots and
-  told the order: what knowing everything in advance buys.
+  told the order: what knowing everything in advance buys. ``offline:none``: the same sorted order
+  packed told nothing (first-fit decreasing with the greedy planner, a fraction of the time).
 
 Workloads (``--workload``): ``catalog`` (catalog goods, every good equally often, the crate,
 margin 5 mm, +-3 mm / +-3 deg: the issue's setting), ``tuning`` / ``test`` (the generated
@@ -26,7 +27,6 @@ Simulated orders hold 1-6 crates' worth of goods (``catalog_orders``, ``assortme
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import os
@@ -34,6 +34,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -56,8 +57,7 @@ WORKLOADS = ("catalog", "tuning", "test", "bed-bpp")
 DEFAULT_VARIANTS = "0:none,1:none,2:none,3:none,5:none,0:order,1:order,2:order,3:order,5:order,crate-at-a-time,offline"
 
 
-@dataclasses.dataclass(frozen=True)
-class Variant:
+class Variant(NamedTuple):
     """One way of packing an order (module docstring)."""
 
     name: str
@@ -68,8 +68,8 @@ class Variant:
 
     @classmethod
     def parse(cls, text: str) -> Variant:
-        if text in ("crate-at-a-time", "offline"):
-            return cls(text, 0, "order" if text == "offline" else "none", None, text)
+        if text in ("crate-at-a-time", "offline", "offline:none"):
+            return cls(text, 0, "order" if text == "offline" else "none", None, text.partition(":")[0])
         spec, _, waste = text.partition("@")
         slots, _, told = spec.partition(":")
         try:
@@ -164,8 +164,10 @@ def summarise(rows: list[dict], variants: list[str], base: str = "0:none") -> di
             "decision_ms_median": float(np.median([x["decision_ms_median"] for x in rs])),
             "decision_cpu_ms_median": float(np.median([x["decision_cpu_ms_median"] for x in rs])),
         }
-        if "offline" in variants:
-            off = [r["variants"]["offline"]["crates"] for r in rows]
+        ref = "offline" if "offline" in variants else "offline:none" if "offline:none" in variants else None
+        if ref is not None:
+            off = [r["variants"][ref]["crates"] for r in rows]
+            s["offline_reference"] = ref
             s["crates_over_offline"] = float(np.sum(crates) / np.sum(off))
             d = paired_difference(crates, off)
             s["crates_minus_offline"] = [d.mean, d.low, d.high]

@@ -1,0 +1,44 @@
+"""benchmarks/bench_shelf.py: its variants, its paired summary and its bad input."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from tests.helpers import load_bench
+
+bench = load_bench("bench_shelf")
+
+
+def test_variants_parse():
+    V = bench.Variant.parse
+    assert V("3:order") == bench.Variant("3:order", 3, "order")
+    assert V("1:none@0.5").waste_share == 0.5 and V("1:none@inf").waste_share == math.inf
+    assert V("offline").told == "order" and V("offline:none").kind == "offline"
+    for bad in ("x", "3:all", "-1:none", "2:none@-1"):
+        with pytest.raises(ValueError, match="expected K:none"):
+            V(bad)
+
+
+def row(crates: dict, items=10, lb=2):
+    return {"items": items, "lower_bound_crates": lb, "variants": {
+        v: {"crates": len(occ), "crate_occupancy": occ, "items_placed": items, "shelf_moves": moves,
+            "decision_ms_median": 1.0, "decision_cpu_ms_median": 0.5} for v, (occ, moves) in crates.items()}}
+
+
+def test_summary_pairs_orders():
+    rows = [row({"0:none": ([0.4, 0.4, 0.1], 0), "3:none": ([0.5, 0.2], 4), "offline": ([0.6, 0.1], 0)}),
+            row({"0:none": ([0.3, 0.2], 0), "3:none": ([0.45, 0.1], 2), "offline": ([0.5, 0.05], 0)})]
+    s = bench.summarise(rows, ["0:none", "3:none", "offline"])
+    assert s["0:none"]["crates_mean"] == 2.5 and s["3:none"]["crates_mean"] == 2
+    assert s["3:none"]["crates_over_offline"] == 1 and s["0:none"]["crates_over_lower_bound"] == 1.25
+    assert s["3:none"]["closed_minus_base"][0] == pytest.approx(((0.5 - 0.4) + (0.45 - 0.3)) / 2)
+    assert s["3:none"]["shelf_moves_per_item"] == pytest.approx(6 / 20)
+    assert s["0:none"]["occupancy_closed_mean"] == pytest.approx((0.4 + 0.4 + 0.3) / 3)
+    assert "|" in bench.markdown(s)
+
+
+def test_bad_variant_exits_2(capsys):
+    assert bench.main(["--variants", "3:maybe"]) == 2
+    assert "bench_shelf: variant '3:maybe'" in capsys.readouterr().err
