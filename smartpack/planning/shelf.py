@@ -14,7 +14,9 @@ The rule (``ShelfRule``): a placement is *poor* when the empty volume it traps u
 ``ShelfRule.waste_share`` of the item's own volume. A held item whose best placement is poor waits
 on a free slot, if its footprint fits one; one with no placement waits too, or closes the crate
 when no slot is free. A shelf item is taken as soon as its placement is not poor (the largest such
-first); at the order's end every shelf item is taken wherever it fits, the largest first.
+first); at the order's end every shelf item is taken wherever it fits, the largest first. The
+default share is infinite: an item waits only when it fits nowhere, and goes in as soon as it fits
+(on the tuning assortments, finite shares took as many crates with more shelf moves).
 
 What the planner is told: ``knowledge`` is what is known of the order's goods that have not yet
 arrived; told the order, the planner is also told the other shelf items (they are still to come
@@ -42,9 +44,10 @@ NOTHING = Knowledge()  # the default knowledge: nothing known of the goods to co
 class ShelfRule:
     """When a placement is poor enough to wait (module docstring)."""
 
-    # Chosen on the tuning assortments only (benchmarks/bench_shelf.py --set tuning; docs/benchmarks.md,
-    # "Orders and the staging shelf").
-    waste_share: float = 0.25
+    # inf: an item waits only when it fits nowhere, and a shelf item goes in as soon as it fits. Chosen on
+    # the tuning assortments only (docs/benchmarks.md, "Orders and the staging shelf"): 0.1, 0.25 and 0.5
+    # took as many crates as inf, within the noise, with 1.3-2.1 times its shelf moves.
+    waste_share: float = math.inf
 
 
 @dataclass(frozen=True)
