@@ -199,9 +199,10 @@ def markdown(summary: dict, base: str = "0:none") -> str:
              "|---|---|---|---|---|---|---|---|---|---|"]
     for v, s in summary.items():
         closed = s.get("closed_minus_base")
+        over = f"{s['crates_over_offline']:.2f}" if "crates_over_offline" in s else "n/a"
         lines.append(
             f"| {v} | {s['crates_mean']:.2f} | {s['crates_over_lower_bound']:.2f} | "
-            f"{s.get('crates_over_offline', math.nan):.2f} | {fmt_ci(s.get('crates_minus_offline'), 1, 2)} | "
+            f"{over} | {fmt_ci(s.get('crates_minus_offline'), 1, 2)} | "
             f"{fmt_ci(s.get('crates_minus_base'), 1, 2)} | {100 * s['occupancy_closed_mean']:.1f}% | "
             f"{fmt_ci(closed, 100)}{f' ({closed[3]})' if closed else ''} | {s['shelf_moves_per_item']:.2f} | "
             f"{s['decision_ms_median']:.1f} / {s['decision_cpu_ms_median']:.1f} |")
