@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import errno
+import math
 import os
 import socket
 import sys
@@ -34,6 +35,7 @@ __all__ = ["Dashboard", "PROPOSAL_RGB", "check_listen", "start_guarded_server"]
 POLL_S = 0.5  # how often to look for an item while waiting for one
 STREAM_HZ = 12.0  # the live view asks each camera for a frame at most this often (the D435s deliver 30)
 STREAM_PHASES = (AWAIT_ITEM, PLANNED, NO_PLACEMENT)  # the station waits for the operator: the view streams
+AUTO_CONFIRM_PERIOD_S = 0.25  # auto-confirm looks at a streamed container frame at most this often
 
 
 def check_listen(host: str, port: int) -> int:
@@ -120,6 +122,7 @@ class Dashboard:
         self.live_view_hz = STREAM_HZ if live_view_hz is None else live_view_hz
         """The live view's cloud updates a second at most (0: off)."""
         self._streamer = threading.Thread(target=self._stream_loop, daemon=True, name="live-view")
+        self._auto_confirm_t = -math.inf
 
     @property
     def nodes(self) -> dict:
@@ -225,6 +228,17 @@ class Dashboard:
                 with self._draw_lock:
                     self.view.stream_cloud(camera, frame)
                 self.stream_updates[camera].append((time.monotonic(), time.perf_counter() - t0))
+                if camera == "container":
+                    self._auto_confirm(shown, frame)
+
+    def _auto_confirm(self, shown: StationState, frame) -> None:
+        """Hand a streamed container frame to the station's auto-confirm (station.toml), on its worker."""
+        now = time.monotonic()
+        if (not self.station.config.placement_check.auto_confirm or shown.phase != PLANNED or self._pending
+                or now - self._auto_confirm_t < AUTO_CONFIRM_PERIOD_S):
+            return
+        self._auto_confirm_t = now
+        self._run(self.station.watch_placement, frame, now)
 
     # -- controls ------------------------------------------------------------------------------
     def _build_controls(self) -> None:

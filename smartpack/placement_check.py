@@ -36,8 +36,10 @@ class PlacementCheck:
     offset_m: float = 0.012  # above 7 mm seen; a 20 mm gross offset is still found with the check's 5 mm error
     yaw_rad: float = math.radians(10.0)  # above 5 degrees seen; a turn is 90
     top_m: float = 0.010  # above 5 mm seen (the measured d adds a few); lying on another face: more
-    auto_confirm: bool = False  # confirm when the item is seen in place and the scene stays still (not used yet)
-    still_s: float = 2.0  # auto_confirm: how long the scene must stay still, seconds (not used yet)
+    # Confirm by itself when the item is seen in place, nothing else is over the crate and the scene stays
+    # still for still_s (smartpack/auto_confirm.py; the dashboard's streamed container frames).
+    auto_confirm: bool = False
+    still_s: float = 2.0  # auto_confirm: how long the scene must stay still, seconds
 
 
 @dataclass(frozen=True)

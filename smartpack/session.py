@@ -20,10 +20,11 @@ import threading
 from dataclasses import dataclass, replace
 from typing import Any
 
+from smartpack.auto_confirm import StillWatch
 from smartpack.cycle import PackingCycle, SimulatedStation, station_hooks
 from smartpack.domain import Item, PlacedItem, Placement
 from smartpack.geometry import DepthFrame
-from smartpack.heightmap import HeightMap
+from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.journal import schema as ev
 from smartpack.journal.fold import (  # noqa: F401  (the phases and StepRecord are the Station's API too)
     AWAIT_ITEM,
@@ -37,7 +38,7 @@ from smartpack.journal.fold import (  # noqa: F401  (the phases and StepRecord a
 )
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement
-from smartpack.placement_check import PlacementObservation
+from smartpack.placement_check import PlacementObservation, imager_positions
 from smartpack.planning import get_planner
 from smartpack.planning.knowledge import session_knowledge
 from smartpack.sources.base import FrameSource, SourceError
@@ -104,6 +105,7 @@ class Station:
         self._lock = threading.RLock()
         self._version = 0
         self._listeners: list = []
+        self._watch: tuple[int, StillWatch] | None = None  # auto-confirm: (the version it watches, the watch)
 
     @property
     def config(self) -> StationConfig:
@@ -200,8 +202,9 @@ class Station:
             self._cycle.measure_and_plan(looked)
             return self._changed()
 
-    def confirm(self, step: int) -> StationState:
-        """The operator placed the item of ``step``; a stale or repeated confirmation changes nothing."""
+    def confirm(self, step: int, auto: bool = False) -> StationState:
+        """The operator placed the item of ``step``; a stale or repeated confirmation changes nothing.
+        ``auto``: the station confirmed by itself (``watch_placement``), journalled so."""
         with self._lock:
             s = self.journal.state
             if step != s.step or s.phase != PLANNED or not s.placement:
@@ -211,10 +214,34 @@ class Station:
                                                      f"(current step {s.step}, {s.phase})")
             planned, planned_on = s.placement, self._cycle.views.heightmap
             self.hooks.place(planned)
-            self._write(ev.CONFIRM, step=s.step, container=s.container, name=s.item_name)
+            extra = {"auto": True} if auto else {}
+            self._write(ev.CONFIRM, step=s.step, container=s.container, name=s.item_name, **extra)
             if self._cycle.capture_container() and self._cycle.check_placement(planned, planned_on):
                 self._cycle.carry_on()
             return self._changed()
+
+    def watch_placement(self, frame: DepthFrame, t_s: float) -> StationState | None:
+        """Auto-confirm (station.toml ``placement_check.auto_confirm``): a streamed container ``frame``, seen
+        at ``t_s`` (monotonic seconds), while a proposal waits; confirms, and returns the new state, once the
+        item has been seen in place with nothing else over the container for ``still_s``. None otherwise."""
+        with self._lock:
+            s, check = self.journal.state, self.config.placement_check
+            planned_on = self._cycle.views.heightmap
+            if not check.auto_confirm or s.phase != PLANNED or not s.placement or planned_on is None:
+                self._watch = None
+                return None
+            if self._watch is None or self._watch[0] != self._version:
+                cc = self.config.container_camera
+                self._watch = (self._version, StillWatch(s.placement, planned_on, check,
+                                                         imager_positions(cc.T, cc.baseline_m)))
+            try:
+                hm = build_heightmap(frame, self.config)
+            except ValueError:  # a frame with no valid pixel: nothing seen
+                return None
+            if hm.shape != planned_on.shape or not self._watch[1].sample(t_s, hm):
+                return None
+            self._watch = None
+            return self.confirm(s.step, auto=True)
 
     def _misplaced(self, step: int, refused: str) -> bool:
         """``step``'s item is the misplaced one awaiting Accept or Re-check; else the press is journalled

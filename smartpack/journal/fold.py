@@ -465,7 +465,8 @@ def _confirm(state: SessionState, rec: dict) -> SessionState:
     after = replace(state, placed=(*state.placed, placed))
     history = (*state.history, StepRecord(state.step, state.container, after.occupancy, p.decision_s))
     after = _last_attempt(after, outcome="placed", placed_t=rec.get("t"))
-    return _after_command(after, f"step {placed.step} confirmed ({placed.name or 'item'})", history=history,
+    how = " by the station (auto-confirm)" if rec.get("auto") is True else ""
+    return _after_command(after, f"step {placed.step} confirmed{how} ({placed.name or 'item'})", history=history,
                           need_item=True)
 
 

@@ -84,6 +84,7 @@ class SimSource:
         self.held: HeldObject | None = None
         self._held_item: CatalogItem | None = None
         self._last_placed: tuple[CatalogItem, PlacedBox | None] | None = None  # for fix_last
+        self._put_down = False  # the held item was put in before its Confirm (put_down)
         self._sequence: Iterator[CatalogItem] | None = None
         self._preview: dict[str, tuple] = {}  # camera -> (renderer, T_world_camera, scene key, ideal depth, hidden)
         self._preview_rng = np.random.default_rng(cam_rng.integers(2**63))  # never the decision frames' noise
@@ -114,7 +115,11 @@ class SimSource:
 
     def place(self, placement: Placement) -> PlacedBox | None:
         """The operator puts the held item's true box where ``placement`` says (with error); None when
-        they did not put it in (a gross error on request: ``SimulatedOperator.gross_error_share``)."""
+        they did not put it in (a gross error on request: ``SimulatedOperator.gross_error_share``).
+        After ``put_down`` (the item is in already): the box put down."""
+        if self._held_item is None and self._put_down:
+            self._put_down = False
+            return self._last_placed[1]
         if self._held_item is None:
             raise ValueError("simulated operator: no item is held")
         it = self._held_item
@@ -127,6 +132,13 @@ class SimSource:
             self.world.add(box)
         self.held, self._held_item = None, None
         self._last_placed = (it, box)
+        return box
+
+    def put_down(self, placement: Placement) -> PlacedBox | None:
+        """The operator puts the held item in without pressing Confirm (an auto-confirming station sees it):
+        as ``place``; the Confirm that follows places nothing more."""
+        box = self.place(placement)
+        self._put_down = True
         return box
 
     def fix_last(self, placement: Placement) -> PlacedBox:

@@ -1,0 +1,62 @@
+"""Auto-confirm on the simulated station: the station confirms by itself once the item is seen in
+place, nothing else is over the crate and the scene has been still for ``still_s``; never when off,
+when nothing was put in, or while a hand is over the crate."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from smartpack.recording import SessionRecorder, read_journal
+from smartpack.session import PLANNED, Station
+from smartpack.sim.world import PlacedBox
+from smartpack.sources.sim import SimSource
+from smartpack.station import StationConfig
+
+
+def station_with(auto: bool, tmp_path, name: str = "auto"):
+    cfg = StationConfig()
+    cfg = dataclasses.replace(cfg, placement_check=dataclasses.replace(cfg.placement_check, auto_confirm=auto,
+                                                                       still_s=1.0))
+    source = SimSource(cfg, rng=4)
+    station = Station(cfg, source, SessionRecorder(tmp_path, name, cfg))
+    state = station.start()
+    assert state.phase == PLANNED
+    return station, source, state
+
+
+def watch(station, source, t0: float, t1: float, dt: float = 0.25):
+    """Streamed container frames from ``t0`` to ``t1`` seconds; the state the first auto-confirm made, or None."""
+    t = t0
+    while t <= t1 + 1e-9:
+        confirmed = station.watch_placement(source.preview_frame("container"), t)
+        if confirmed is not None:
+            return t, confirmed
+        t += dt
+    return None
+
+
+def test_it_confirms_once_the_item_is_in_place_and_still(tmp_path):
+    station, source, state = station_with(True, tmp_path)
+    assert watch(station, source, 0.0, 1.5) is None  # nothing put in yet
+    source.put_down(state.placement)  # the operator puts it in, and presses nothing
+    hand = PlacedBox(0.08, 0.08, 0.25, 0.52, 0.33, 0.0)  # a hand (a tall block) reaching into a corner
+    source.world.add(hand)
+    assert watch(station, source, 2.0, 4.0) is None
+    source.world.boxes.remove(hand)
+    t, confirmed = watch(station, source, 5.0, 8.0)
+    assert 6.0 - 1e-9 <= t <= 6.75 and confirmed.step == state.step + 1 and len(confirmed.placed) == 1
+    assert len(source.world.boxes) == 1  # the Confirm placed nothing more
+    station.close()
+    records = read_journal(tmp_path / "auto" / "journal.jsonl")[0]
+    confirms = [r for r in records if r["event"] == "confirm"]
+    assert [r.get("auto") for r in confirms] == [True]
+    checked = [r for r in records if r["event"] == "placement_checked"]
+    assert [r["ok"] for r in checked] == [True]  # and the Confirm's own capture checked it as usual
+
+
+def test_it_never_confirms_when_off(tmp_path):
+    station, source, state = station_with(False, tmp_path, "off")
+    source.put_down(state.placement)
+    assert watch(station, source, 0.0, 3.0, dt=0.5) is None
+    assert station.state().phase == PLANNED and station.confirm(state.step).step == state.step + 1
+    station.close()
