@@ -100,6 +100,9 @@ class Analysis:
     faces: str = "held"
     """``"held"``: the item goes down as it was held. ``"any"`` (``bench_plan.py --faces any``): the
     operator may lay it on any face; the planner plans each and the placement with its lowest cost is kept."""
+    lays_down: Callable[[Item], bool] | None = None
+    """With ``faces="any"``: the items that may rest on any face; the others (a good that must stay this
+    side up, ``Assortment.is_upright``) go down as held. None: every item."""
 
     def __post_init__(self) -> None:
         if self.top_rule not in TOP_RULES:
@@ -108,6 +111,45 @@ class Analysis:
             raise ValueError(f"faces must be one of {', '.join(FACES)}, got {self.faces!r}")
         if self.faces == "any" and self.top_rule == "paper":  # each face would be planned in a crate of another
             raise ValueError("faces='any' and top_rule='paper' cannot be combined")  # height: costs differ in scale
+
+
+NOT_PUT_IN = "was not put in"  # operator_put: a gross error on request (SimulatedOperator.gross_error_share)
+
+
+def container_camera(
+    config: StationConfig, sensing: str, rng: np.random.Generator, camera_model: D435Model | None = None
+):
+    """The simulated container camera for ``sensing="rendered"`` (a ``SimulatedD435``), None for ``"ideal"``."""
+    if sensing not in SENSING:
+        raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
+    if sensing != "rendered":
+        return None
+    from smartpack.sim.d435 import SimulatedD435
+
+    cc: ContainerCameraConfig = config.container_camera
+    return SimulatedD435(cc.intrinsics.to_intrinsics(), cc.T, model=camera_model, serial="SIMCONTAINER", rng=rng)
+
+
+def sense(world: World, camera, config: StationConfig) -> HeightMap:
+    """The height map the planner sees: built from the camera's frame, or exact without a camera."""
+    if camera is None:
+        return world.heightmap(config.planning.resolution_m)
+    return build_heightmap(camera.render(world.shapes()), config)
+
+
+def operator_put(
+    world: World, operator: SimulatedOperator, p: Placement, rng: np.random.Generator, name: str = "",
+    check_top: bool = True,
+) -> tuple[PlacedBox | None, str]:
+    """(box, "") where the operator puts the item planned at ``p``, not yet added to ``world``; (None, why)
+    when it was not put in (``NOT_PUT_IN``) or (``check_top``) came to rest above H_max."""
+    box = operator.place(world, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.yaw_rad, rng, name)
+    if box is None:
+        return None, NOT_PUT_IN
+    H = world.container_size_m[2]
+    if check_top and box.z_top_m > H + 1e-6:
+        return None, f"came to rest {1e3 * (box.z_top_m - H):.1f} mm above H_max"
+    return box, ""
 
 
 def pack_container(
@@ -147,27 +189,18 @@ def pack_container(
             (``D435Model().ideal``: visibility only, to tell the artefacts' cost from the view's).
         analysis: settings for analysis only (``Analysis``).
     """
-    if sensing not in SENSING:
-        raise ValueError(f"sensing must be one of {', '.join(SENSING)}, got {sensing!r}")
     order_known = knowledge == "order"
     if not order_known and not isinstance(knowledge, Knowledge):
         raise ValueError(f"knowledge must be a Knowledge or 'order', got {knowledge!r}")
     set_aside, top_rule, faces = analysis.set_aside, analysis.top_rule, analysis.faces
+    lays_down = analysis.lays_down or (lambda item: True)
     plan = get_planner(planner or config.planning.planner)
     operator = operator or SimulatedOperator(0.0, 0.0)
     op_rng, cam_rng, plan_rng = np.random.default_rng(rng).spawn(3)
     size = tuple(config.container.inner_size_m)
     H = size[2]
     world = World(size)
-    camera = None
-    if sensing == "rendered":
-        from smartpack.sim.d435 import SimulatedD435
-
-        cc: ContainerCameraConfig = config.container_camera
-        camera = SimulatedD435(
-            cc.intrinsics.to_intrinsics(), cc.T, model=camera_model, serial="SIMCONTAINER", rng=cam_rng
-        )
-    res = config.planning.resolution_m
+    camera = container_camera(config, sensing, cam_rng, camera_model)
     decisions: list[float] = []
     decisions_cpu: list[float] = []
     hm_times: list[float] = []
@@ -180,17 +213,14 @@ def pack_container(
             reason = f"stopped after {max_items} items"
             break
         t0 = time.perf_counter()
-        if camera is None:
-            hm = world.heightmap(res)
-        else:
-            hm = build_heightmap(camera.render(world.shapes()), config)
+        hm = sense(world, camera, config)
         t1, c1 = time.perf_counter(), time.thread_time()
         told = Knowledge.order(items[n + 1 :]) if order_known else knowledge
         plan_hm = hm
         if top_rule == "paper":  # the planners test the item's top against H_max: raise it by the item's height
             plan_hm = dataclasses.replace(hm, container_size_m=(size[0], size[1], H + item.d_m))
         plans = [plan(plan_hm, it, config.planning, rng=plan_rng, goods=told)
-                 for it in (on_each_face(item) if faces == "any" else [item])]
+                 for it in (on_each_face(item) if faces == "any" and lays_down(item) else [item])]
         # The lowest cost of the feasible ones, the held face first on a tie; none: the held face's reason.
         p = min((q for q in plans if q), key=lambda q: q.cost, default=plans[0])
         t2, c2 = time.perf_counter(), time.thread_time()
@@ -206,14 +236,11 @@ def pack_container(
             reason = f"item {n + 1} ({item.name or 'unnamed'}): {p.reason}"
             break
         in_a_row = 0
-        box = operator.place(world, p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.yaw_rad, op_rng, item.name)
-        if box is None:  # a gross error on request (SimulatedOperator.gross_error_share): not put in
+        box, why = operator_put(world, operator, p, op_rng, item.name, check_top=top_rule == "item")
+        if box is None and why == NOT_PUT_IN:  # a gross error on request (SimulatedOperator.gross_error_share)
             continue
-        if box.z_top_m > H + 1e-6 and top_rule == "item":
-            reason = (
-                f"item {n + 1} ({item.name or 'unnamed'}) came to rest {1e3 * (box.z_top_m - H):.1f} mm "
-                "above H_max"
-            )
+        if box is None:
+            reason = f"item {n + 1} ({item.name or 'unnamed'}) {why}"
             break
         unstable += not world.is_stable(box)
         world.add(box)
