@@ -19,6 +19,7 @@ from smartpack.sources.player import POLL_MS, end_polls, recorded_frame_count, w
 
 LIVE_FPS = 30  # the D435 depth stream at 1280x720 runs at 30 fps at most (datasheet)
 FRAME_TIMEOUT_S = 5.0  # a D435 delivers every 33 ms; nothing for 5 s means it is gone (unplugged)
+PREVIEW_WAIT_MS = 20  # the live view waits this long for a recording's next frame (the station's read waits on it)
 
 
 class CameraUnavailable(SourceError, ValueError):
@@ -122,6 +123,11 @@ class RsCamera:
                 return None
             try:
                 frames = self._pipeline.poll_for_frames()
+                if not frames and self.playback is not None:
+                    # A recording has its next frame; the SDK's reader thread, starved on a loaded
+                    # machine, may just not have decoded it yet: a short wait, not a skipped update.
+                    ok, frames = self._pipeline.try_wait_for_frames(PREVIEW_WAIT_MS)
+                    frames = frames if ok else None
             except RuntimeError:
                 return None  # the station's next read says what happened
             depth = frames.get_depth_frame() if frames else None
