@@ -68,7 +68,7 @@ def observed_text(st: StationState) -> str:
     if not obs.found:
         return "\n\n**⚠ not found in the container**: put it in as the magenta box shows, then Re-check"
     return (f"\n\n**⚠ seen** at x {obs.x_m * 1e3:.0f} mm · y {obs.y_m * 1e3:.0f} mm · yaw "
-            f"{math.degrees(obs.yaw_rad):.0f}° (yellow): {obs.offset_m * 1e3:.0f} mm and "
+            f"{round(math.degrees(obs.yaw_rad)) + 0}° (yellow): {obs.offset_m * 1e3:.0f} mm and "  # + 0: no "-0"
             f"{abs(math.degrees(obs.yaw_error_rad)):.0f}° from the proposal")
 
 
