@@ -2,7 +2,8 @@
 
 Sets (``smartpack/sim/assortments.py``, docs/benchmarks.md "Planning on unseen goods"): ``tuning``
 (8 generated assortments, seeds 1000-1007: choose weights and rules here), ``test`` (8, seeds
-2000-2007: report, never tune), ``fresh`` (8, seeds 3000-3007: a second test set), ``fixed`` (catalog, RS-like, cut sequences, BED-BPP cases) and
+2000-2007: report, never tune), ``fresh`` (8, seeds 3000-3007: a second test set), ``fixed``
+(catalog, RS-like, cut sequences, BED-BPP cases) and
 ``all``. Every planner packs the same containers (same items, same error draws, same noise); the
 table gives each planner's occupancy mean and the 95% t-interval of its paired difference to the
 first planner listed (the baseline, default ``smart``).

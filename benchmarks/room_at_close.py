@@ -1,0 +1,137 @@
+"""Where the room goes when a container closes: per workload and planner, paired, exact height map.
+
+For each container of a set (``bench_generalise.py``'s workloads and containers: the same items
+and error draws), every planner packs it and, at the close, the crate's volume is split into the
+goods placed (occupancy), the empty volume trapped under placed goods, and the open volume above
+the top surface; ``bare floor`` is the share of the floor no good covers. With ``--verbose`` the
+good that closed each container is listed.
+
+``--params k=v,...`` adds ``smart+params``: ``smart`` with those ``SmartParams`` fields changed
+(weights tried on the tuning set), told what ``--knowledge`` says, beside the planners listed.
+
+    nice -n 10 .venv/bin/python benchmarks/room_at_close.py --set tuning --planners smart:none,hm \
+        --containers 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import sys
+import time
+
+import numpy as np
+
+from smartpack.planning import PLANNERS
+from smartpack.planning.smart import SmartParams, plan_smart
+from smartpack.sim.assortments import SETS, workload_set
+from smartpack.sim.compare import paired_difference
+from smartpack.sim.packing import NOTHING, pack_container, station_for
+from smartpack.sim.sweep import KNOWLEDGE, PlannerSpec, Task
+from smartpack.sim.world import SimulatedOperator, World
+from smartpack.station import StationConfig
+
+CELL_M = 0.002  # the exact height map's cells for the split of the volume
+
+
+def room(result, size_m) -> tuple[float, float, float]:
+    """(trapped under goods, open above the surface, bare floor) as shares of the crate's volume / floor."""
+    world = World(size_m)
+    for b in result.boxes:
+        world.add(b)
+    h = world.heightmap(CELL_M).heights_m
+    L, W, H = size_m
+    below_surface = float(h.sum()) * CELL_M ** 2
+    placed = sum(b.sx_m * b.sy_m * b.sz_m for b in result.boxes)
+    return (below_surface - placed) / (L * W * H), 1.0 - below_surface / (L * W * H), float((h < 0.005).mean())
+
+
+def parse_params(text: str) -> SmartParams:
+    """``k=v,...`` as ``SmartParams`` fields (numbers); raises ValueError naming a bad one."""
+    fields = {f.name for f in dataclasses.fields(SmartParams)}
+    out = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        key, sep, value = part.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"--params: expected k=v with k a SmartParams field, got {part!r}")
+        try:
+            out[key] = float(ast.literal_eval(value))
+        except (ValueError, SyntaxError):
+            raise ValueError(f"--params: {key}: expected a number, got {value!r}") from None
+    return SmartParams(**out)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--set", choices=SETS, default="tuning")
+    parser.add_argument("--workloads", default=None, help="comma-separated names: only these of the set")
+    parser.add_argument("--planners", default="smart:none,hm", help="the first is the baseline of the differences")
+    parser.add_argument("--knowledge", choices=KNOWLEDGE, default="none")
+    parser.add_argument("--containers", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--params", default=None, help="k=v,...: add smart+params, smart with these SmartParams")
+    parser.add_argument("--verbose", action="store_true", help="list the good that closed each container")
+    args = parser.parse_args(argv)
+
+    def fail(msg: str) -> int:
+        print(f"room_at_close: {msg}", file=sys.stderr)
+        return 2
+
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    try:
+        for p in planners:
+            PlannerSpec.parse(p)
+        if args.params is not None:
+            params = parse_params(args.params)
+            PLANNERS["smart+params"] = lambda hm, item, config, rng=None, goods=(): plan_smart(
+                hm, item, config, rng, goods, params)
+            planners.append("smart+params")
+        workloads = workload_set(args.set)
+    except ValueError as exc:
+        return fail(str(exc))
+    if args.containers < 1:
+        return fail(f"--containers: expected at least 1, got {args.containers}")
+    if args.workloads:
+        wanted = {w.strip() for w in args.workloads.split(",") if w.strip()}
+        workloads = [w for w in workloads if w.name in wanted]
+        if not workloads:
+            return fail(f"--workloads: none of {sorted(wanted)} in set {args.set}")
+    t0 = time.process_time()
+    print("| workload | planner | occupancy | - first (points) [95% CI] | trapped under | open above | bare floor |")
+    print("|---|---|---|---|---|---|---|")
+    for w in workloads:
+        config = station_for(StationConfig(), w.container_size_m, margin_m=w.margin_m)
+        operator = SimulatedOperator(w.error_m, w.error_rad)
+        told = {"none": NOTHING, "assortment": w.knowledge(), "order": "order"}
+        occ: dict[str, list[float]] = {p: [] for p in planners}
+        split: dict[str, list[tuple]] = {p: [] for p in planners}
+        closed: dict[str, list[str]] = {p: [] for p in planners}
+        for c in range(args.containers):
+            task = Task(w, c, ("smart",), args.knowledge, "ideal", args.seed)  # the sweep's seeds
+            items = w.container_items(np.random.default_rng([*task.entropy(), 0]))
+            for p in planners:
+                spec = PlannerSpec.parse(p) if p != "smart+params" else PlannerSpec(p, p)
+                r = pack_container(items, spec.config(config), spec.planner, operator=operator, sensing="ideal",
+                                   rng=np.random.default_rng([*task.entropy(), 1]),
+                                   knowledge=told[spec.knowledge(args.knowledge)])
+                occ[p].append(r.occupancy)
+                split[p].append(room(r, w.container_size_m))
+                closed[p].append(f"{100 * r.occupancy:.1f}%: {r.closed_reason}")
+        for p in planners:
+            d = paired_difference(occ[p], occ[planners[0]])
+            diff = "" if p == planners[0] or np.isnan(d.low) else f"{100 * d.mean:+.1f} [{100 * d.low:+.1f}, " \
+                                                                  f"{100 * d.high:+.1f}]"
+            a = 100 * np.mean(split[p], axis=0)
+            print(f"| {w.name} | {p} | {100 * np.mean(occ[p]):.1f}% | {diff} | {a[0]:.1f}% | {a[1]:.1f}% | "
+                  f"{a[2]:.1f}% |", flush=True)
+            if args.verbose:
+                for line in closed[p]:
+                    print(f"    {p}: {line}", file=sys.stderr)
+    print(f"\n{args.set} set, {args.containers} containers, seed {args.seed}, told {args.knowledge}; "
+          f"{time.process_time() - t0:.0f} s CPU")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
