@@ -588,6 +588,54 @@ def plot(samples: list[dict], path: Path) -> None:
     cv2.imwrite(str(path), img)
 
 
+def _cell(sample: dict, key: str, fmt: str) -> str:
+    value = sample.get(key)
+    return "-" if value is None or value != value else format(value, fmt)
+
+
+def report(result: dict) -> str:
+    """A soak's JSON (``main``'s result, this version's or an earlier one's) as the Markdown of
+    docs/reliability.md: the samples' table and the run's figures. Missing figures are "-"."""
+    run, t = result["long_run"], result["targets"]
+    done, journal = run["done"], run["journal"]
+    cols = [("step", "step", "d"), ("resident MB", "rss_mb", ".0f"), ("fds", "fds", "d"),
+            ("threads", "threads", "d"), ("decision ms (journal median)", "decision_ms_median", ".0f"),
+            ("plans", "plans", "d"), ("probe ms CPU", "probe_cpu_ms", ".0f"),
+            ("control ms CPU", "control_cpu_ms", ".0f"), ("probe ratio", "probe_ratio", ".2f"),
+            ("loop held ms (max)", "loop_lag_ms_max", ".0f"),
+            ("journal kB", "journal_kb", ".0f"), ("recordings MB", "recordings_mb", ".0f"), ("clients", "clients", "d")]
+    lines = ["| " + " | ".join(c[0] for c in cols) + " |", "|" + "---:|" * len(cols)]
+    lines += ["| " + " | ".join(_cell(s, key, fmt) for _, key, fmt in cols) + " |" for s in run["samples"]]
+    cpu = done.get("cpu_s")
+    closes = run.get("browser_closes")
+    lines += [
+        "",
+        f"- stopped by: {done['stopped']} after {done['steps']} confirmed steps, {done['elapsed_s'] / 60:.1f} min"
+        + (f" ({cpu / 60:.1f} CPU min of the server)" if cpu else "") + f"; wall time with the checks and kills "
+        f"{result['wall_s'] / 60:.1f} min; operator's commands {done['commands']}",
+        f"- camera faults injected and survived: {t['camera_faults_injected']} failed requests; recorder faults "
+        f"{t['recorder_faults_injected']} injected, {t['recorder_faults_cleared']} cleared; "
+        f"{journal['errors']} `error` events journalled",
+        f"- confirmed steps counted / `confirm` events journalled: {done['confirmed']} / {journal['confirms']} "
+        f"({'none lost, none twice' if t['no_step_lost'] else 'NOT EQUAL'})",
+        f"- `replay --check`: exit {run['replay_check']['exit']}: {run['replay_check']['last_line']}",
+        f"- SIGKILLs: {t['kills_survived']} of {t['kills']} sessions passed `replay --check`",
+        f"- browsers: connections lost while the server ran {run['browser_reconnects']}"
+        + (f" (each close: {closes})" if closes else " (this version counted the server's own stop too)")
+        + f"; bytes read {run['browser_bytes']}",
+        f"- tracebacks in the server's log: {run['tracebacks']}; refusals logged: {len(run['refusals'])}",
+        f"- targets from step {t['from_step']} to {t['to_step']}: memory {t['rss_growth_mb']:+.1f} MB "
+        f"({'met' if t['rss_growth_ok'] else 'NOT met'}: at most +50); descriptors {t['fds']}, threads {t['threads']} "
+        f"({'flat' if t['fds_flat'] and t['threads_flat'] else 'NOT flat'}); decision time, journal median "
+        f"{t['decision_ms'][0]:.0f} -> {t['decision_ms'][1]:.0f} ms"
+        + (f", probe ratio {t['probe_ratio'][0]:.2f} -> {t['probe_ratio'][1]:.2f} "
+           f"({'within' if t['decision_within_10pct'] else 'NOT within'} 10 %)" if "probe_ratio" in t else
+           f" ({'within' if t['decision_within_10pct'] else 'NOT within'} 10 %, no probe in this version)"),
+        f"- load average at the end (1, 5, 15 min): {', '.join(f'{v:.1f}' for v in result['machine']['load_avg'])}",
+    ]
+    return "\n".join(lines)
+
+
 def parse(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=2000, help="confirmed steps of the long run (default 2000)")
@@ -601,6 +649,8 @@ def parse(argv=None):
     ap.add_argument("--recordings", type=Path, default=None, help="where the sessions go (default: <out>-sessions)")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "soak",
                     help="writes <out>.json and <out>.png")
+    ap.add_argument("--report", type=Path, default=None, metavar="JSON",
+                    help="print a soak's JSON as docs/reliability.md's Markdown, and run nothing")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--probe-control", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--faults", action="store_true", help=argparse.SUPPRESS)
@@ -618,6 +668,13 @@ def main(argv=None) -> dict | int:
     args = parse(argv)
     if args.probe_control:
         return probe_control_main(args)
+    if args.report is not None:
+        try:
+            print(report(json.loads(args.report.read_text())))
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"soak.py: --report {args.report}: not a soak's JSON ({type(exc).__name__}: {exc})", file=sys.stderr)
+            return 2
+        return 0
     if args.child:
         return child_main(args)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -6,6 +6,7 @@ The full run (2,000 steps, 20 kills) is a benchmark: ``benchmarks/soak.py`` (doc
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -36,3 +37,20 @@ def test_a_short_soak_survives_every_fault_and_every_kill(tmp_path):
     assert len(run["browser_closes"]) == 2 and all(run["browser_closes"])  # each lost its connection at the end
     assert run["tracebacks"] == 0
     assert run["journal"]["errors"] >= len(injected)  # each camera fault journalled
+    assert "| 20 |" in soak.report(result)  # the last sample's row of the docs' table
+
+
+def test_the_report_prints_an_earlier_runs_json_and_refuses_what_is_none(tmp_path, capsys):
+    """``--report`` turns a soak's JSON into docs/reliability.md's Markdown; figures an earlier
+    version did not take (the probe) are "-"; a file that is no soak's JSON exits 2 with one line."""
+    soak = load_bench("soak")
+    saved = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "soak-100-steps.json"
+    assert soak.main(["--report", str(saved)]) == 0
+    text = capsys.readouterr().out
+    assert "| 81 | 508 | 16 | 12 |" in text and "81 / 81 (none lost, none twice)" in text
+    assert "no probe in this version" in text
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    assert soak.main(["--report", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "not a soak's JSON" in err
