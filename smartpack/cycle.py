@@ -20,6 +20,7 @@ from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.journal import schema as ev
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement, measure_object
+from smartpack.order_planning import plan_held, plan_take
 from smartpack.placement_check import check_placement, imager_positions
 from smartpack.planning.knowledge import Knowledge
 from smartpack.recording import error_text
@@ -65,6 +66,69 @@ class RealStation:
         pass
 
 
+@runtime_checkable
+class ShelfHooks(Protocol):
+    """A simulated station's picker and operator for orders and the staging shelf (slots from 0)."""
+
+    def feed(self, goods) -> None:
+        """The goods of an order (``Item``s with names) come next, in this order."""
+        ...
+
+    def shelve(self, slot: int) -> None:
+        """The operator puts the held item on ``slot``."""
+        ...
+
+    def take(self, slot: int) -> None:
+        """The operator takes the item of ``slot`` in hand, to place it."""
+        ...
+
+    def untake(self, slot: int) -> None:
+        """The item taken from ``slot`` goes back onto it (the take was not done)."""
+        ...
+
+    def unshelve(self, slot: int) -> None:
+        """Undo of a shelving: the item of ``slot`` goes back among the goods to come (it comes next)."""
+        ...
+
+    def unplace(self, slot: int | None) -> None:
+        """After ``remove_last``: the item taken out goes back onto ``slot``, or among the goods to come (None)."""
+        ...
+
+    def give_back(self) -> None:
+        """The held item goes back among the goods to come (it waits for the next order)."""
+        ...
+
+
+class NoShelf:
+    """The shelf hooks of a station with a person at it: the operator moves the goods, nothing is simulated."""
+
+    def feed(self, goods) -> None:
+        pass
+
+    def shelve(self, slot: int) -> None:
+        pass
+
+    def take(self, slot: int) -> None:
+        pass
+
+    def untake(self, slot: int) -> None:
+        pass
+
+    def unshelve(self, slot: int) -> None:
+        pass
+
+    def unplace(self, slot: int | None) -> None:
+        pass
+
+    def give_back(self) -> None:
+        pass
+
+
+def shelf_hooks(source: FrameSource) -> ShelfHooks:
+    """The simulator's shelf hooks when ``source`` simulates them, else a real station's (no-ops)."""
+    return source if isinstance(source, ShelfHooks) else NoShelf()
+
+
 def station_hooks(source: FrameSource) -> SimulatedStation:
     """The simulator's hooks when ``source`` is a simulated station, else a real station's (no-ops)."""
     return source if isinstance(source, SimulatedStation) else RealStation()
@@ -92,14 +156,18 @@ class PackingCycle:
         plan: the planner, ``(heightmap, item, planning, rng=, goods=) -> Placement``.
         planner_name: its name, journalled with each plan.
         rng_seed: the planner's seed, journalled with each plan.
-        knowledge: what the planner is told of the goods to come (an order: less what is placed).
+        knowledge: what the planner is told of the goods to come where no order is known.
+        orders: the orders given to the station, packed in turn (``start_order``).
+        shelf: the simulated shelf's hooks (``shelf_hooks``).
     """
 
     def __init__(self, journal: JournalWriter, source: FrameSource, hooks: SimulatedStation, plan, planner_name: str,
-                 rng_seed: int | None, knowledge: Knowledge):
+                 rng_seed: int | None, knowledge: Knowledge, orders=(), shelf: ShelfHooks | None = None):
         self.journal = journal
         self.source = source
         self.hooks = hooks
+        self.shelf = shelf if shelf is not None else NoShelf()
+        self._orders = list(orders)
         self.views = CameraViews()
         self._plan = plan
         self._planner_name = planner_name
@@ -162,9 +230,10 @@ class PackingCycle:
         self.journal.write(ev.PLACEMENT_CHECKED, step=self.journal.state.step - 1, **ev.check_fields(obs))
 
     def carry_on(self) -> None:
-        """After the container was captured: present the next item, or plan the held one again."""
+        """After the container was captured: the next good (``next_good``), or plan the held one again."""
+        self.cancel_take()  # a take is decided again on the crate as it is now
         if self.journal.state.need_item:
-            self.next_item()
+            self.next_good()
         else:
             self.measure_and_plan()
 
@@ -214,8 +283,69 @@ class PackingCycle:
         s = self.journal.state
         item = Item.from_measurement(m, s.item_name)
         t0 = time.perf_counter()
-        told = self._knowledge.without([*s.placed, item])  # an order: the items not yet placed
-        p = self._plan(self.views.heightmap, item, self.config.planning, rng=self._rng_seed, goods=told)
-        p = replace(p, decision_s=time.perf_counter() - t0, planner=p.planner or self._planner_name)
-        self.journal.write(ev.PLAN, step=s.step, container_frame=s.container_frame, seed=self._rng_seed,
-                           **ev.placement_fields(p))
+        # Told the order's goods still to come (or the session's knowledge); with a shelf, its decision.
+        p, decision = plan_held(s, self.views.heightmap, item, self._plan, self._knowledge, self._rng_seed)
+        self._write_plan(p, decision, time.perf_counter() - t0)
+
+    def _write_plan(self, p: Placement, decision, decision_s: float) -> None:
+        """Journal a plan (and the shelf's decision it came with, if any)."""
+        s = self.journal.state
+        if p is not None:
+            p = replace(p, decision_s=decision_s, planner=p.planner or self._planner_name)
+            self.journal.write(ev.PLAN, step=s.step, container_frame=s.container_frame, seed=self._rng_seed,
+                               **ev.placement_fields(p))
+        if decision is not None:
+            self.journal.write(ev.SHELF_DECISION, step=s.step, action=decision.action, slot=decision.slot,
+                               reason=decision.reason)
+
+    # -- orders and the staging shelf -------------------------------------------------------------
+    def start_order(self) -> None:
+        """The next order given to the station (``order_started``), its goods fed to a simulated picker;
+        none left: the order is not known (it ends with the operator's "Order complete")."""
+        if self._orders:
+            order = self._orders.pop(0)
+            self.journal.write(ev.ORDER_STARTED, order=order.name,
+                               goods=[[g.w_m, g.h_m, g.d_m, g.name] for g in order.items])
+            self.shelf.feed(order.items)
+
+    def next_good(self) -> None:
+        """What comes after a good was placed, shelved or skipped: a shelf item (``decide_take``), the
+        end of the order when no more goods come and the shelf is empty, else the next item."""
+        s = self.journal.state
+        if s.order.progress.on_shelf():
+            if self.views.heightmap is None and not self.capture_container():
+                return  # a lost camera: Retry decides again
+            s = self.journal.state
+            t0 = time.perf_counter()
+            d = plan_take(s, self.views.heightmap, self._plan, self._knowledge, self._rng_seed)
+            if d is not None and d.action == "take":
+                name = s.order.progress.shelf[d.slot].name
+                self.journal.write(ev.TAKE_FROM_SHELF, step=s.step, slot=d.slot, name=name)
+                self.shelf.take(d.slot)
+                self._write_plan(d.placement, d, time.perf_counter() - t0)
+                return
+            if d is not None:  # the order ends and no shelf item fits this crate
+                self._write_plan(None, d, 0.0)
+                return
+        if self.journal.state.order.closing and not self.journal.state.order.progress.on_shelf():
+            self.complete_order()
+            return
+        self.next_item()
+
+    def complete_order(self) -> None:
+        """Close the order's last crate and start the next order in an empty crate."""
+        s = self.journal.state
+        self.journal.write(ev.ORDER_COMPLETE, order=s.order.number, crates=s.order.progress.crates_used,
+                           occupancy=s.occupancy, items=len(s.placed))
+        if s.placed:
+            self.hooks.new_container()
+        self.start_order()
+        if self.capture_container():
+            self.carry_on()
+
+    def cancel_take(self) -> None:
+        """A command while a take is proposed: the item stays on its slot (``take_cancelled``)."""
+        s = self.journal.state
+        if s.order.taking is not None:
+            self.shelf.untake(s.order.taking)
+            self.journal.write(ev.TAKE_CANCELLED, step=s.step, slot=s.order.taking)

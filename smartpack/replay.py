@@ -16,12 +16,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from smartpack.domain import Item
+from smartpack.domain import Item, Placement
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.journal import schema as ev
 from smartpack.journal.fold import SessionState, fold, walk
+from smartpack.journal.order_folds import shelf_decided
 from smartpack.measure import ObjectMeasurement, measure_object
+from smartpack.order_planning import plan_held, plan_take
 from smartpack.planning import get_planner
 from smartpack.planning.knowledge import session_knowledge
 from smartpack.recording import TORN_LINE, read_journal
@@ -241,6 +243,7 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
     heightmaps: dict[int, HeightMap] = {}
     heightmaps_config = config
     replayed: dict[int, Any] = {}  # measurement seq -> the measurement re-run on its frame
+    decision = None  # the shelf's decision re-made with the last plan, compared with the shelf_decision after it
     notes = 0
     for rec, state in walk(records, config):
         seq = rec["seq"]
@@ -264,7 +267,11 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
                 index = state.container_frame
                 if index not in heightmaps:
                     heightmaps = {index: build_heightmap(cams["container"].get(index), state.config)}
-                _replay_plan(report, rec, state, heightmaps[index], replayed[state.planned.seq], planner)
+                decision = _replay_plan(report, rec, state, heightmaps[index], replayed[state.planned.seq], planner)
+            elif (decided := shelf_decided(state)) is not None:
+                if decision is not None:
+                    _compare_decision(report, rec, decided, decision)
+                decision = None
         except (FrameUnavailable, DamagedEvent) as exc:
             report.warnings.append(f"{exc}; replayed up to seq {seq - 1}")
             report.stopped_at_seq = seq
@@ -285,8 +292,17 @@ def _compare_measurement(report: ReplayReport, rec: dict, recorded: ObjectMeasur
             report.differences.append(Difference(seq, event, step, key, was, float(getattr(m, key))))
 
 
-def _replay_plan(report: ReplayReport, rec: dict, state: SessionState, hm: HeightMap, m, planner: str | None) -> None:
-    """Plan again for ``m`` (the item re-measured) on ``hm`` and compare with the plan the fold read from ``rec``."""
+def _compare_decision(report: ReplayReport, rec: dict, recorded: tuple[str, int | None], d) -> None:
+    """The shelf's decision re-made (``ShelfDecision``) against the recorded (action, slot)."""
+    seq, event, step = rec["seq"], rec["event"], rec.get("step")
+    for key, was, now in (("action", recorded[0], d.action), ("slot", recorded[1], d.slot)):
+        if was != now:
+            report.differences.append(Difference(seq, event, step, key, was, now))
+
+
+def _replay_plan(report: ReplayReport, rec: dict, state: SessionState, hm: HeightMap, m, planner: str | None):
+    """Plan again for ``m`` (the item re-measured; a shelf item: as it was measured) on ``hm`` and compare with
+    the plan the fold read from ``rec``; returns the shelf's decision re-made (None: no shelf)."""
     seq, event, step = rec["seq"], rec["event"], rec.get("step")
     attempt = state.planned
     recorded, config = attempt.plan, state.config
@@ -294,12 +310,17 @@ def _replay_plan(report: ReplayReport, rec: dict, state: SessionState, hm: Heigh
     report.plans += 1
     if not m:
         report.differences.append(Difference(seq, event, step, "measurement", "ok", f"code {m.code}"))
-        return
+        return None
     item = Item.from_measurement(m, state.item_name)
     t0 = time.perf_counter()
-    # Told what the live plan was told: the session's knowledge less the items placed and this one.
-    told = session_knowledge(state.goods or (), config.planning).without([*state.placed, item])
-    p = get_planner(name)(hm, item, config.planning, rng=attempt.plan_seed, goods=told)
+    # Told what the live plan was told (the order's goods to come, or the session's knowledge less the
+    # items placed and this one), with the shelf as it was.
+    knowledge, plan = session_knowledge(state.goods or (), config.planning), get_planner(name)
+    if state.order.taking is not None:
+        d = plan_take(state, hm, plan, knowledge, attempt.plan_seed)
+        p = d.placement if d is not None and d.placement is not None else Placement.none("no take", item)
+    else:
+        p, d = plan_held(state, hm, item, plan, knowledge, attempt.plan_seed)
     decision_s = time.perf_counter() - t0
     keys = (*PLAN_KEYS, *NOTE_KEYS)
     report.decisions.append({
@@ -310,14 +331,15 @@ def _replay_plan(report: ReplayReport, rec: dict, state: SessionState, hm: Heigh
     })
     if bool(recorded) != bool(p):
         report.differences.append(Difference(seq, event, step, "ok", bool(recorded), bool(p)))
-        return
+        return d
     if not p:
-        return
+        return d
     found = [
         Difference(seq, event, step, key, _num(getattr(recorded, key)), float(getattr(p, key)))
         for key in keys if not _same(_num(getattr(recorded, key)), float(getattr(p, key)))
     ]
     moved = any(d.key in PLAN_KEYS for d in found)
     # The cost alone is a note; beside a moved placement it is part of the difference.
-    report.differences.extend(d for d in found if moved or d.key in PLAN_KEYS)
-    report.notes.extend(d for d in found if not moved and d.key in NOTE_KEYS)
+    report.differences.extend(f for f in found if moved or f.key in PLAN_KEYS)
+    report.notes.extend(f for f in found if not moved and f.key in NOTE_KEYS)
+    return d

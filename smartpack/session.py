@@ -20,7 +20,7 @@ import threading
 from dataclasses import dataclass, replace
 from typing import Any
 
-from smartpack.cycle import PackingCycle, SimulatedStation, station_hooks
+from smartpack.cycle import PackingCycle, SimulatedStation, shelf_hooks, station_hooks
 from smartpack.domain import Item, PlacedItem, Placement
 from smartpack.geometry import DepthFrame
 from smartpack.heightmap import HeightMap
@@ -34,8 +34,11 @@ from smartpack.journal.fold import (  # noqa: F401  (the phases and StepRecord a
     SessionState,
     StepRecord,
 )
+from smartpack.journal.order_folds import SHELVE  # noqa: F401  (a phase of the Station's API too)
+from smartpack.journal.order_state import OrderState
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement
+from smartpack.orders import Order
 from smartpack.planning import get_planner
 from smartpack.planning.knowledge import session_knowledge
 from smartpack.sources.base import FrameSource, SourceError
@@ -66,6 +69,14 @@ class StationState:
     occupancy: float = 0.0
     """Placed item volume (as measured) / container L x W x H_max."""
     session_path: str = ""
+    order: OrderState = OrderState()
+    """The open order: its number, progress and shelf (``smartpack.journal.order_state``)."""
+
+
+def configured_orders(config: StationConfig) -> tuple[Order, ...]:
+    """The order ``planning.order_m`` gives the station (none when empty); sizes as held, ``w`` the longer side."""
+    items = tuple(Item(max(w, h), min(w, h), d) for w, h, d in config.planning.order_m)
+    return (Order("1", items),) if items else ()
 
 
 class Station:
@@ -79,10 +90,12 @@ class Station:
         rng: the planner's seed.
         hooks: what the simulator does when the operator acts; default the source's own when it is a
             simulated station (``smartpack.cycle.station_hooks``).
+        orders: the orders the warehouse gives, packed in turn (default: ``planning.order_m``'s, if any);
+            after them each order is not known and ends with the operator's "Order complete".
     """
 
     def __init__(self, config: StationConfig, source: FrameSource, recorder: Any = None, planner: str | None = None,
-                 rng: int | None = 0, hooks: SimulatedStation | None = None):
+                 rng: int | None = 0, hooks: SimulatedStation | None = None, orders: tuple[Order, ...] | None = None):
         self.source = source
         self.recorder = recorder
         self.planner_name = planner or config.planning.planner
@@ -96,7 +109,8 @@ class Station:
         self.journal = JournalWriter(config, recorder)
         self.hooks = hooks if hooks is not None else station_hooks(source)
         self._cycle = PackingCycle(self.journal, source, self.hooks, get_planner(self.planner_name),
-                                   self.planner_name, rng, self.knowledge)
+                                   self.planner_name, rng, self.knowledge,
+                                   configured_orders(config) if orders is None else orders, shelf_hooks(source))
         self._lock = threading.RLock()
         self._version = 0
         self._listeners: list = []
@@ -119,6 +133,7 @@ class Station:
                 item_name=s.item_name, picker_frame=v.picker_frame, container_frame=v.container_frame,
                 measurement=v.measurement, heightmap=v.heightmap, placement=s.placement, placed=s.placed,
                 history=s.history, occupancy=s.occupancy, session_path=str(getattr(self.recorder, "path", "")),
+                order=s.order,
             )
 
     def _changed(self) -> StationState:
@@ -142,6 +157,7 @@ class Station:
         with self._lock:
             self._write(ev.SESSION_START, source=self.source.name, planner=self.planner_name,
                         goods=[[g.w_m, g.h_m, g.d_m] for g in self.goods])
+            self._cycle.start_order()
             if self._cycle.capture_container():
                 self._cycle.next_item()
             return self._changed()
@@ -164,7 +180,9 @@ class Station:
                 return self.state()
             lost = self.journal.state.phase == CAMERA_LOST
             self._write(ev.RETRY, step=self.journal.state.step, phase=self.journal.state.phase)
-            if not lost:
+            if not lost and self.journal.state.order.taking is not None:
+                self._cycle.carry_on()  # the take is decided again (the shelf item is not on the picker)
+            elif not lost:
                 self._cycle.measure_and_plan()
             elif self._cycle.capture_container():
                 self._cycle.carry_on()
@@ -222,9 +240,13 @@ class Station:
         with self._lock:
             if self._stale(ev.SKIP, seen_version) or self._ended():
                 return self.state()
+            if self.journal.state.order.taking is not None:  # the shelf item stays on its slot for now
+                self._cycle.cancel_take()
+                self._cycle.next_item()
+                return self._changed()
             s = self.journal.state
             self._write(ev.SKIP, step=s.step, name=s.item_name)
-            self._cycle.next_item()
+            self._cycle.next_good()
             return self._changed()
 
     def new_container(self, seen_version: int | None = None) -> StationState:
@@ -234,6 +256,7 @@ class Station:
         with self._lock:
             if self._stale(ev.NEW_CONTAINER, seen_version) or self._ended():
                 return self.state()
+            self._cycle.cancel_take()
             s = self.journal.state
             self._write(ev.NEW_CONTAINER, closed=s.container, occupancy=s.occupancy, items=len(s.placed))
             self.hooks.new_container()
@@ -246,14 +269,56 @@ class Station:
         with self._lock:
             if self._stale(ev.UNDO, seen_version) or self._ended():
                 return self.state()
+            self._cycle.cancel_take()
             s = self.journal.state
+            moves = s.order.moves
+            if moves and moves[-1].kind == "shelved":  # the item comes off the shelf, to come again
+                self._cycle.shelf.unshelve(moves[-1].slot)
+                self._write(ev.UNSHELVE, step=moves[-1].step, slot=moves[-1].slot, name=moves[-1].item.name)
+                return self._container_changed()
             if not s.placed:
                 self._write(ev.NOTHING_TO_UNDO, step=s.step, container=s.container)
                 return self._changed()
             last = s.placed[-1]
             self.hooks.remove_last()
+            if s.order.known or s.order.slots:  # back onto its slot, or among the order's goods to come
+                self._cycle.shelf.unplace(moves[-1].slot if moves else None)
             self._write(ev.UNDO, step=last.step, name=last.name)
             return self._container_changed()
+
+    def shelve(self, seen_version: int | None = None) -> StationState:
+        """The operator put the held item on the shelf slot proposed ("Confirm on shelf").
+
+        ``seen_version``: as for ``skip``; a press when no shelving is proposed changes nothing."""
+        with self._lock:
+            if self._stale("shelve", seen_version) or self._ended():
+                return self.state()
+            s = self.journal.state
+            if s.phase != SHELVE:
+                self._write(ev.CONFIRM_REFUSED, step=s.step, current_step=s.step, phase=s.phase)
+                return replace(self.state(), message=f"no shelving is proposed ({s.phase})")
+            slot, m = s.order.decision_slot, s.measurement
+            self._cycle.shelf.shelve(slot)
+            self._write(ev.SHELVED, step=s.step, slot=slot, name=s.item_name, w_m=m.w_m, h_m=m.h_m, d_m=m.d_m)
+            self._cycle.next_good()
+            return self._changed()
+
+    def order_complete(self, seen_version: int | None = None) -> StationState:
+        """The operator says no more goods of this order come: the shelf's items are packed (the station
+        proposes each), then the order's last crate closes and the next order starts in an empty crate.
+        A held item waits for the next order. ``seen_version``: as for ``skip``."""
+        with self._lock:
+            if self._stale("order_complete", seen_version) or self._ended():
+                return self.state()
+            self._cycle.cancel_take()
+            s = self.journal.state
+            returned = not s.need_item
+            if returned:
+                self._cycle.shelf.give_back()
+            self._write(ev.ORDER_ENDING, order=s.order.number, by="operator",
+                        returned=s.item_name if returned else None)
+            self._cycle.next_good()
+            return self._changed()
 
     def _container_changed(self) -> StationState:
         """Capture the container again and carry on with the item (the command's event says what was done)."""

@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 
 from smartpack.domain import Item, PlacedItem, Placement
 from smartpack.journal import schema as ev
+from smartpack.journal.order_state import OrderState
 from smartpack.measure import ObjectMeasurement
 from smartpack.placement_check import PlacementObservation
 from smartpack.station import StationConfig, loads_config
@@ -67,6 +68,8 @@ class Attempt:
     """The container's occupancy at the first capture after it was placed."""
     check: PlacementObservation | None = None
     """Where it was seen after it was placed, against the plan (``placement_checked``); None: not checked."""
+    shelf_slot: int | None = None
+    """The shelf slot (from 0) the item was taken from (``take_from_shelf``); None: from the picker."""
 
 
 @dataclass(frozen=True)
@@ -83,13 +86,15 @@ class Capture:
 
 @dataclass(frozen=True)
 class ClosedContainer:
-    """A container the operator closed (``new_container``)."""
+    """A container the operator closed (``new_container``, ``order_complete``)."""
 
     container: int
     occupancy: float | None
     """As recorded when it was closed."""
     items: int | None
     placed: tuple[PlacedItem, ...]
+    order: int = 1
+    """The order (1-based count in the session) the container was packed for."""
 
 
 @dataclass(frozen=True)
@@ -169,6 +174,8 @@ class SessionState:
     notes: tuple[Note, ...] = ()
     end: SessionEnd | None = None
     """Set when the last event folded is ``session_end``."""
+    order: OrderState = OrderState()
+    """The open order: its progress, its shelf, the open crate's moves (``journal.order_folds``)."""
     events: int = 0
     seq: int = -1
     """The ``seq`` of the last event folded."""
@@ -218,6 +225,10 @@ class Damaged(ValueError):
 Fold = Callable[[SessionState, dict], SessionState]
 FOLDS: dict[str, Fold] = {}
 """Event name -> its transition."""
+AfterFold = Callable[[SessionState, SessionState, dict], SessionState]
+AFTER: dict[str, AfterFold] = {}
+"""Event name -> what it does to the order too: ``(state before, state after its transition, record)``
+(``journal.order_folds``: a confirm, skip, undo or new container also steps the order)."""
 
 
 def folds(*events: str) -> Callable[[Fold], Fold]:
@@ -228,6 +239,20 @@ def folds(*events: str) -> Callable[[Fold], Fold]:
             if name in FOLDS:
                 raise ValueError(f"journal fold: event {name!r} has a transition already ({FOLDS[name].__name__})")
             FOLDS[name] = fn
+        return fn
+
+    return register
+
+
+def also_folds(*events: str) -> Callable[[AfterFold], AfterFold]:
+    """Register the decorated function as what ``events`` do to the order after their transition."""
+
+    def register(fn: AfterFold) -> AfterFold:
+        for name in events:
+            if name in AFTER:
+                raise ValueError(f"journal fold: event {name!r} has an order transition already "
+                                 f"({AFTER[name].__name__})")
+            AFTER[name] = fn
         return fn
 
     return register
@@ -246,7 +271,8 @@ def fold_event(state: SessionState, record: dict) -> SessionState:
     if fn is None:
         return _noted(base, record, f"journal seq {seq}: unknown event {event!r}, ignored")
     try:
-        return fn(base, record)
+        after = fn(base, record)
+        return AFTER[event](base, after, record) if event in AFTER else after
     except Damaged as exc:
         return _noted(base, record, str(exc), damage=True)
     except (TypeError, ValueError, KeyError) as exc:
@@ -255,7 +281,8 @@ def fold_event(state: SessionState, record: dict) -> SessionState:
 
 def initial_state(config: StationConfig | None) -> SessionState:
     """The state before the first event, with ``config`` (the session's station.toml) in force."""
-    return SessionState(config=config)
+    slots = config.shelf.slots if config is not None else 0
+    return SessionState(config=config, order=OrderState.start(1, slots, 1))
 
 
 def fold(records: Iterable[dict], config: StationConfig | None = None) -> SessionState:
@@ -537,3 +564,6 @@ def _session_end(state: SessionState, rec: dict) -> SessionState:
     frames = rec.get("frames") or {}
     pairs = tuple((str(k), int(v)) for k, v in frames.items()) if isinstance(frames, dict) else ()
     return replace(state, end=SessionEnd(None if error in (None, "") else str(error), pairs))
+
+
+from smartpack.journal import order_folds  # noqa: E402, F401  (registers the order and shelf events)

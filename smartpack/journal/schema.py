@@ -36,10 +36,20 @@ NEW_CONTAINER = "new_container"  # closed, occupancy, items
 RECONFIGURE = "reconfigure"  # station_toml
 RETRY = "retry"  # step, phase
 POLL = "poll"  # step: a look while waiting for an item whose outcome changed
-STALE_REFUSED = ("skip_refused", "undo_refused", "new_container_refused")  # seen_version, version, step
+STALE_REFUSED = ("skip_refused", "undo_refused", "new_container_refused",  # seen_version, version, step
+                 "shelve_refused", "order_complete_refused")
 ERROR = "error"  # camera, message
 END_OF_RECORDING = "end_of_recording"  # camera, frames, message
 SESSION_END = "session_end"  # the recorder, on close: frames, error
+# Orders and the staging shelf (docs/recordings.md; folded in ``smartpack.journal.order_folds``).
+ORDER_STARTED = "order_started"  # order, goods ([w_m, h_m, d_m, name] each; null: not known)
+SHELF_DECISION = "shelf_decision"  # step, action (place, shelve, new_crate, take), slot, reason
+SHELVED = "shelved"  # step, slot, name, w_m, h_m, d_m: the operator put the held item on the shelf
+UNSHELVE = "unshelve"  # step, slot, name: Undo of a shelving (the item is back among the goods to come)
+TAKE_FROM_SHELF = "take_from_shelf"  # step, slot, name: the station proposes the item of that slot next
+TAKE_CANCELLED = "take_cancelled"  # step, slot: the proposed take was not done (the item stays on its slot)
+ORDER_ENDING = "order_ending"  # order, by (operator, station), returned (the held item's name, or null)
+ORDER_COMPLETE = "order_complete"  # order, crates, occupancy, items: the order's last crate closed
 
 MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "center_x_m", "center_y_m", "z_bottom_m")
 """A ``measurement`` event's ``ObjectMeasurement`` fields (metres, radians)."""

@@ -84,6 +84,9 @@ class SimSource:
         self.held: HeldObject | None = None
         self._held_item: CatalogItem | None = None
         self._sequence: Iterator[CatalogItem] | None = None
+        self._queue: list[CatalogItem] = []  # goods to present before drawing from the catalog (an order's)
+        self.shelf: dict[int, CatalogItem] = {}  # the staging shelf: slot (from 0) -> the item on it
+        self._placed: list[CatalogItem] = []  # the open crate's items, as the operator put them in
         self._preview: dict[str, tuple] = {}  # camera -> (renderer, T_world_camera, scene key, ideal depth, hidden)
         self._preview_rng = np.random.default_rng(cam_rng.integers(2**63))  # never the decision frames' noise
         self._preview_lock = threading.Lock()
@@ -93,7 +96,7 @@ class SimSource:
     def present_item(self) -> str:
         """The picker takes the next item and holds it over the camera; returns its name."""
         rng = self._item_rng
-        item = self._catalog[int(rng.integers(len(self._catalog)))]
+        item = self._queue.pop(0) if self._queue else self._catalog[int(rng.integers(len(self._catalog)))]
         r = self._max_offset_m * math.sqrt(rng.uniform())
         a = rng.uniform(-math.pi, math.pi)
         self._held_item = item
@@ -124,6 +127,7 @@ class SimSource:
         )
         if box is not None:
             self.world.add(box)
+        self._placed.append(it)
         self.held, self._held_item = None, None
         return box
 
@@ -134,6 +138,55 @@ class SimSource:
     def new_container(self) -> None:
         """A fresh, empty crate."""
         self.world = World(tuple(self.config.container.inner_size_m))
+        self._placed = []
+
+    # -- orders and the staging shelf (smartpack.cycle.ShelfHooks) --------------------------------
+    @property
+    def queued(self) -> tuple[str, ...]:
+        """Names of the goods to come before the catalog's (an order's, and goods given back)."""
+        return tuple(c.name for c in self._queue)
+
+    def feed(self, goods) -> None:
+        """The goods of an order (``Item``s; a catalog name keeps the catalog's shape) come next, in order."""
+        by_name = {c.name: c for c in self._catalog}
+        for g in goods:
+            known = by_name.get(g.name)
+            self._queue.append(CatalogItem(g.name or "good", max(g.w_m, g.h_m), min(g.w_m, g.h_m), g.d_m,
+                                           known.round if known is not None else False))
+
+    def _let_go(self) -> CatalogItem:
+        if self._held_item is None:
+            raise ValueError("simulated operator: no item is held")
+        item, self.held, self._held_item = self._held_item, None, None
+        return item
+
+    def shelve(self, slot: int) -> None:
+        if slot in self.shelf:
+            raise ValueError(f"simulated operator: shelf slot {slot + 1} is taken")
+        self.shelf[slot] = self._let_go()
+
+    def take(self, slot: int) -> None:
+        """The operator takes the item of ``slot`` in hand (the picker holds nothing meanwhile)."""
+        self.held, self._held_item = None, self.shelf.pop(slot)
+
+    def untake(self, slot: int) -> None:
+        self.shelf[slot] = self._let_go()
+
+    def unshelve(self, slot: int) -> None:
+        self._queue.insert(0, self.shelf.pop(slot))
+
+    def unplace(self, slot: int | None) -> None:
+        if not self._placed:
+            return
+        item = self._placed.pop()
+        if slot is None:
+            self._queue.insert(0, item)
+        else:
+            self.shelf[slot] = item
+
+    def give_back(self) -> None:
+        if self._held_item is not None:
+            self._queue.insert(0, self._let_go())
 
     # -- the live view ----------------------------------------------------------------------
     def preview_frame(self, camera: str) -> DepthFrame | None:

@@ -1,0 +1,185 @@
+"""The Station packing orders with a staging shelf, on the simulated station: shelf moves, Undo of
+them, "Order complete", the journal folding to what the Station held, and replay of such a session."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import random
+from collections import Counter
+
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from smartpack.domain import Item
+from smartpack.journal import schema as ev
+from smartpack.journal.fold import fold, fold_event
+from smartpack.orders import Order, ShelfConfig
+from smartpack.recording import SessionRecorder, read_journal
+from smartpack.replay import replay_session
+from smartpack.session import NO_PLACEMENT, PLANNED, SHELVE, Station
+from smartpack.sources.sim import SimSource, catalog_items
+from smartpack.station import StationConfig
+
+
+class CrateLog(SimSource):
+    """The simulated station, keeping the names of the items in every crate it closed."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.crates: list[list[str]] = []
+
+    def new_container(self) -> None:
+        self.crates.append([c.name for c in self._placed])
+        super().new_container()
+
+
+def shelf_config(slots: int = 2) -> StationConfig:
+    cfg = StationConfig()
+    return dataclasses.replace(cfg, shelf=ShelfConfig(slots=slots), planning=dataclasses.replace(cfg.planning,
+                                                                                                  rollouts=0))
+
+
+def an_order(cfg: StationConfig, n: int, seed: int, name: str = "A") -> Order:
+    rng = random.Random(seed)
+    return Order(name, tuple(Item(c.w_m, c.h_m, c.d_m, name=c.name) for c in rng.choices(catalog_items(cfg), k=n)))
+
+
+def step(station: Station):
+    """The operator does what the station says (a shelf move, a placement, a new crate)."""
+    s = station.state()
+    if s.phase == PLANNED:
+        return station.confirm(s.step)
+    if s.phase == SHELVE:
+        return station.shelve()
+    if s.phase == NO_PLACEMENT:
+        return station.new_container()
+    return station.skip()
+
+
+def check_against_the_simulator(station: Station, source: CrateLog) -> None:
+    """What the journal's fold holds is what the simulated operator did: the shelf, the open crate, the
+    closed crates."""
+    s = station.journal.state
+    o = s.order
+    on_shelf = {k: it.name for k, it in enumerate(o.progress.shelf) if it is not None and k != o.taking}
+    assert on_shelf == {k: c.name for k, c in source.shelf.items()}
+    assert [p.name for p in s.placed] == [c.name for c in source._placed]
+    assert [[p.name for p in c.placed] for c in s.closed] == source.crates
+
+
+def test_a_shelf_move_its_take_undo_and_order_complete(tmp_path):
+    cfg = shelf_config(2)
+    source = CrateLog(cfg, rng=3)
+    recorder = SessionRecorder(tmp_path, "shelf", cfg)
+    order = an_order(cfg, 30, seed=1)
+    station = Station(cfg, source, recorder, orders=(order,))
+    s = station.start()
+    assert s.order.known and s.order.progress.known == order.items
+    seen = Counter()
+    undone_shelving = undone_take = False
+    for _ in range(80):
+        before = station.state()
+        s = step(station)
+        check_against_the_simulator(station, source)
+        seen[before.phase] += 1
+        if before.phase == SHELVE and not undone_shelving:  # Undo takes the item off the shelf again
+            slot = before.order.decision_slot
+            assert s.order.progress.shelf[slot] is not None and f"on shelf slot {slot + 1}" in s.message
+            s = station.undo()
+            assert s.order.progress.shelf[slot] is None and "off shelf slot" in s.message
+            assert source.queued[0] == before.item_name  # it comes again, after the held item
+            check_against_the_simulator(station, source)
+            undone_shelving = True
+        if before.phase == PLANNED and before.order.taking is not None and not undone_take:
+            slot = before.order.taking
+            assert "from shelf slot" in before.message and s.order.progress.shelf[slot] is None
+            s = station.undo()  # the taken item goes back onto its slot
+            assert s.order.progress.shelf[slot] is not None
+            check_against_the_simulator(station, source)
+            undone_take = True
+        if s.order.number > 1:
+            break
+    assert undone_shelving and undone_take, seen
+    done = s.order.done[0]
+    assert s.order.number == 2 and not done.on_shelf() and done.items_placed + done.skipped == len(order.items)
+    # The next order is not known: the operator ends it; its shelf is emptied first.
+    for _ in range(40):
+        if station.state().order.progress.on_shelf():
+            break
+        step(station)
+    assert station.state().order.progress.on_shelf(), "no shelving in the second order"
+    s = station.order_complete()
+    assert "no more goods" in s.message
+    for _ in range(20):
+        if station.state().order.number == 3:
+            break
+        assert station.state().phase in (PLANNED, NO_PLACEMENT)  # the shelf's items, proposed in turn
+        step(station)
+    s = station.state()
+    assert s.order.number == 3 and not s.order.done[1].on_shelf() and s.placed == ()
+    check_against_the_simulator(station, source)
+    station.close()
+    records, _ = read_journal(recorder.path / "journal.jsonl")
+    events = Counter(r["event"] for r in records)
+    assert events[ev.SHELVED] and events[ev.TAKE_FROM_SHELF] and events[ev.UNSHELVE] and events[ev.ORDER_COMPLETE] == 2
+    assert repr(fold(records, cfg).order) == repr(station.journal.state.order)
+    report = replay_session(recorder.path)
+    assert report.complete and report.plans > 0
+    assert report.differences == [], [str(d) for d in report.differences]
+
+
+def test_with_no_shelf_an_order_is_packed_crate_after_crate():
+    cfg = shelf_config(0)
+    source = CrateLog(cfg, rng=4)
+    order = an_order(cfg, 40, seed=2)
+    station = Station(cfg, source, orders=(order,))
+    station.start()
+    for _ in range(120):
+        s = step(station)
+        check_against_the_simulator(station, source)
+        if s.order.number > 1:
+            break
+    done = s.order.done[0]
+    assert done.crates_used >= 2 and done.items_placed + done.skipped == len(order.items)
+    assert sum(done.crate_items) == done.items_placed
+
+
+COMMANDS = ("confirm", "shelve", "undo", "skip", "new_container", "order_complete", "retry")
+
+
+@pytest.mark.slow
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          phases=(Phase.explicit, Phase.generate))  # shrinking re-runs whole rendered sessions: minutes
+@given(commands=st.lists(st.sampled_from(COMMANDS), min_size=4, max_size=14), slots=st.integers(0, 3),
+       seed=st.integers(0, 2**16), known=st.booleans())
+def test_no_good_is_lost_or_packed_twice_and_the_journal_folds_to_the_station(commands, slots, seed, known):
+    cfg = shelf_config(slots)
+    source = CrateLog(cfg, rng=seed)
+    order = an_order(cfg, 6, seed) if known else None
+    station = Station(cfg, source, orders=(order,) if known else ())
+    folded = [station.journal.state]
+
+    def refold(rec, state):  # the record as the journal holds it (JSON), folded, against the Station's state
+        folded.append(fold_event(folded[-1], json.loads(json.dumps(rec))))
+        assert repr(folded[-1]) == repr(state)
+
+    station.journal.observers.append(refold)
+    station.start()
+    for command in commands:
+        s = station.state()
+        if command == "confirm":
+            station.confirm(s.step)
+        elif command == "retry":
+            station.retry()
+        else:  # shelve, undo, skip, new_container, order_complete: pressed on the state shown
+            getattr(station, command)(s.version)
+        check_against_the_simulator(station, source)
+        s = station.journal.state
+        for done in s.order.done:
+            assert not done.on_shelf()  # the shelf is empty when an order closes
+        if known and s.order.number == 1:  # every good of the order is packed, on the shelf, skipped or to come
+            held = source._held_item is not None and s.order.taking is None
+            p = s.order.progress
+            assert p.items_placed + len(p.on_shelf()) + p.skipped + len(source.queued) + held == len(order.items)
