@@ -24,7 +24,16 @@ from app import view
 from app.calibration_panel import add_calibration_panel
 from app.security import AccessPolicy, MessageGuard, access_token, guarded_viser, url_hosts
 from app.view import PROPOSAL_RGB, StationView, planner_text
-from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station, StationState
+from smartpack.session import (
+    AWAIT_ITEM,
+    CAMERA_LOST,
+    NO_PLACEMENT,
+    PLANNED,
+    PLAYBACK_ENDED,
+    SHELVE,
+    Station,
+    StationState,
+)
 from smartpack.sources.base import preview_frame
 from smartpack.station import write_config
 
@@ -232,10 +241,13 @@ class Dashboard:
         self._confirm_key: tuple[int, bool] | None = None
         self._actions: list = []
         self._actions_version: int | None = None
+        self._order_buttons: list = []
+        self._order_key: tuple[int, bool, bool] | None = None
         with self.view.controls:
             self.retry_btn = gui.add_button("Retry", icon=viser.Icon.REFRESH, hint="Measure and plan again", order=5)
         self._arm_confirm(0, False)
         self._arm_actions(-1, True)
+        self._arm_order(-1, False, True)
         self.retry_btn.on_click(lambda _: self._press("measuring again", self.station.retry))
 
     def _arm_actions(self, version: int, enabled: bool) -> None:
@@ -260,6 +272,27 @@ class Dashboard:
         commands = (self.station.skip, self.station.new_container, self.station.undo)
         for button, command, what in zip(self._actions, commands, ("next item", "new container", "taking one out")):
             button.on_click(lambda _, command=command, what=what: self._press(what, command, seen))
+
+    def _arm_order(self, version: int, shelve: bool, enabled: bool) -> None:
+        """New "Confirm on shelf" and "Order complete" buttons for every state, bound to its version (as
+        Skip is): "Confirm on shelf" only while the station proposes a shelf slot for the held item."""
+        if self._order_key == (version, shelve, enabled):
+            return
+        self._order_key = (version, shelve, enabled)
+        for button in self._order_buttons:
+            button.remove()
+        gui, seen = self.server.gui, None if version < 0 else version
+        with self.view.controls:
+            self.shelve_btn = gui.add_button("Confirm on shelf", color="green", icon=viser.Icon.CHECK, order=1.5,
+                                             disabled=not (shelve and enabled),
+                                             visible=self.station.config.shelf.slots > 0,
+                                             hint="The held item sits on the shelf slot the instruction names")
+            self.order_btn = gui.add_button("Order complete", icon=viser.Icon.CIRCLE_CHECK, order=4.5,
+                                            disabled=not enabled,
+                                            hint="No more goods of this order: pack the shelf, close the crate")
+        self._order_buttons = [self.shelve_btn, self.order_btn]
+        self.shelve_btn.on_click(lambda _: self._press("putting it on the shelf", self.station.shelve, seen))
+        self.order_btn.on_click(lambda _: self._press("ending the order", self.station.order_complete, seen))
 
     def _capture_container(self):
         # On the station's worker, so the capture never races the station for the camera.
@@ -316,6 +349,7 @@ class Dashboard:
                 self.view.draw(state, previous)
                 self._arm_confirm(state.step, state.phase == PLANNED)
                 self._arm_actions(state.version, state.phase != PLAYBACK_ENDED)
+                self._arm_order(state.version, state.phase == SHELVE, state.phase != PLAYBACK_ENDED)
         fresh_error = previous is None or previous.phase != state.phase or previous.message != state.message
         if fresh_error and state.phase == PLAYBACK_ENDED:
             self._notify("Playback ended", state.message, "blue")  # the end of a recording is no fault

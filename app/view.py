@@ -13,7 +13,7 @@ import trimesh
 import viser
 
 from app import scene
-from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, StationState
+from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, SHELVE, StationState
 from smartpack.station import StationConfig
 
 PROPOSAL_RGB = (255, 0, 255)  # magenta: nothing else in the scene has it
@@ -29,7 +29,35 @@ PHASE_TEXT = {
     NO_PLACEMENT: "no feasible placement",
     CAMERA_LOST: "camera lost",
     PLAYBACK_ENDED: "playback ended",
+    SHELVE: "put the item on the shelf and confirm",
 }
+
+
+def order_text(st: StationState) -> str:
+    """The Order panel: the order, its crate, what is left of it where known, and every shelf slot."""
+    o = st.order
+    p = o.progress
+    head = f"**Order {o.number}**" + (f" ({p.order})" if o.known and p.order != str(o.number) else "")
+    head += f" · crate {st.container - o.first_container + 1} · {p.items_placed} packed"
+    if o.known:
+        head += f" · {len(p.remaining())} of {len(p.known)} still to come"
+    else:
+        head += " · not given: press **Order complete** after its last good"
+    if o.closing:
+        head += " · **ending**: the shelf is emptied, then the crate closes"
+    if not o.slots:
+        return head + "\n\nno staging shelf (`[shelf] slots` in station.toml)"
+    rows = []
+    for k, it in enumerate(p.shelf):
+        size = "" if it is None else f"{it.w_m * 1e3:.0f} x {it.h_m * 1e3:.0f} x {it.d_m * 1e3:.0f} mm"
+        what = "–" if it is None else f"**{it.name or 'item'}** {size}"
+        if k == o.taking:
+            what += " · **take it now**"
+        elif st.phase == SHELVE and k == o.decision_slot:
+            what = "**put the held item here**"
+        rows.append(f"| {k + 1} | {what} |")
+    return head + "\n\n| slot | on it |\n|---|---|\n" + "\n".join(rows)
+
 
 
 def planner_text(planner: str, goods: int | None, live: bool = True) -> str:
@@ -73,6 +101,8 @@ class StationView:
             self.hm_img = gui.add_image(np.zeros((200, 300, 3), np.uint8), label="height map (top view)")
             self.plan_md = gui.add_markdown("–")
             self.planner_md = gui.add_markdown(planner or "–")
+        with gui.add_folder("Order and shelf", order=2.5):
+            self.order_md = gui.add_markdown("–")
         with gui.add_folder("Measurement", order=3):
             self.measure_md = gui.add_markdown("–")
             self.picker_img = gui.add_image(np.zeros((270, 480, 3), np.uint8), label="picker camera (depth band)")
@@ -215,6 +245,7 @@ class StationView:
                                   np.array([1e3 * h.decision_s for h in st.history]))
             else:
                 self.plot.data = (np.zeros(1), np.zeros(1), np.zeros(1))
+        self.order_md.content = order_text(st)
 
     def _draw_proposal(self, p) -> None:
         """The proposed box: solid magenta (lit by the scene's lights) with black edges, its size on

@@ -73,7 +73,7 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
             version=len(session.states), step=s.step, container=s.container, phase=s.phase, message=message,
             item_name=s.item_name, picker_frame=picker.find(s.picker_frame), container_frame=container.find(index),
             measurement=s.measurement, heightmap=heightmaps.get(index), placement=s.placement, placed=s.placed,
-            history=s.history, occupancy=s.occupancy, session_path=str(path),
+            history=s.history, occupancy=s.occupancy, session_path=str(path), order=s.order,
         ))
         session.seqs.append(seq)
 

@@ -1,0 +1,69 @@
+"""The staging shelf in a real browser: the instruction names the slot, "Confirm on shelf" puts the
+item there (journalled, shown in the Order and shelf panel), "Order complete" proposes taking it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from smartpack.orders import ShelfConfig
+from smartpack.recording import SessionRecorder
+from smartpack.session import PLANNED, SHELVE, Station
+from smartpack.sources.sim import SimSource
+from smartpack.station import StationConfig
+from tests.helpers import free_port, open_page, wait_for
+
+SEED = 3  # with this seed the sixth item's best placement wastes room under it: it goes on the shelf
+
+
+@pytest.fixture()
+def shelf_dashboard(tmp_path):
+    from app.dashboard import Dashboard
+
+    config = dataclasses.replace(StationConfig(), shelf=ShelfConfig(slots=2))
+    recorder = SessionRecorder(tmp_path / "recordings", "shelf-browser", config)
+    dash = Dashboard(Station(config, SimSource(config, rng=SEED), recorder), port=free_port())
+    dash.start()
+    yield dash
+    dash.stop()
+    recorder.close()
+
+
+def events(dash) -> list[str]:
+    path = dash.station.recorder.path / "journal.jsonl"
+    return [json.loads(line)["event"] for line in path.read_text().splitlines() if line.strip()]
+
+
+def test_a_shelf_move_and_its_confirmation(browser, shelf_dashboard, artifacts):
+    dash = shelf_dashboard
+    for _ in range(10):  # the operator places what the station proposes until it proposes the shelf
+        shown = wait_for(lambda: dash._shown is not None and dash._shown.phase in (PLANNED, SHELVE) and dash._shown,
+                         what="a proposal")
+        if shown.phase == SHELVE:
+            break
+        dash._press("capturing", dash.station.confirm, shown.step).result()
+    assert dash._shown.phase == SHELVE, dash._shown.message
+    name, slot = dash._shown.item_name, dash._shown.order.decision_slot
+    page = open_page(browser, dash)
+    page.get_by_text(f"put the {name} on shelf slot {slot + 1}").first.wait_for()
+    page.get_by_text("put the held item here").first.wait_for()  # the shelf panel marks the slot
+    assert page.get_by_role("button", name="Confirm placed").is_disabled()
+    page.screenshot(path=str(artifacts / "shelf-proposed.png"))
+    page.get_by_role("button", name="Confirm on shelf").click()
+    page.get_by_text(f"{name} on shelf slot {slot + 1}").first.wait_for()
+    wait_for(lambda: "shelved" in events(dash), what="the shelving journalled")
+    wait_for(lambda: dash._shown.order.progress.shelf[slot] is not None, what="the item on its slot")
+    assert dash._shown.order.progress.shelf[slot].name == name
+    page.screenshot(path=str(artifacts / "shelf-on-slot.png"))
+    # No more goods: the shelf is emptied first, the station proposing the take.
+    page.get_by_role("button", name="Order complete").click()
+    wait_for(lambda: "order_ending" in events(dash), what="Order complete journalled")
+    wait_for(lambda: "take_from_shelf" in events(dash) or "order_complete" in events(dash), what="the take")
+    if "take_from_shelf" in events(dash):
+        page.get_by_text(f"take the {name} from shelf slot {slot + 1}").first.wait_for()
+        page.get_by_role("button", name="Confirm placed").click()
+        wait_for(lambda: "order_complete" in events(dash), what="the order closed after the take")
+    page.get_by_text("Order 2").first.wait_for()
+    page.close()
