@@ -9,7 +9,8 @@ variant, from the same arrival sequence with the same placement-error draws (pai
 - ``crate-at-a-time``: as before the shelf, ``pack_container`` crate after crate, told nothing
   (``pack_crate_at_a_time``): ``0:none`` must take no more crates.
 - ``offline``: the whole order known and sorted by volume, largest first, packed with 0 slots and
-  told the order: what knowing everything in advance buys.
+  told the order: what knowing everything in advance buys. ``offline:none``: the same sorted order
+  packed told nothing (first-fit decreasing with the greedy planner, a fraction of the time).
 
 Workloads (``--workload``): ``catalog`` (catalog goods, every good equally often, the crate,
 margin 5 mm, +-3 mm / +-3 deg: the issue's setting), ``tuning`` / ``test`` (the generated
@@ -19,12 +20,13 @@ Simulated orders hold 1-6 crates' worth of goods (``catalog_orders``, ``assortme
 
     nice -n 10 .venv/bin/python benchmarks/bench_shelf.py --workload catalog --orders 8 \\
         --variants 0:none,1:none,2:none,3:none,5:none,0:order,3:order,crate-at-a-time,offline --json out.json
+
+``--write-orders FILE.csv`` writes the workload's orders as an orders CSV for ``smartpack simulate --orders``.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import os
@@ -32,11 +34,12 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 
-from smartpack.orders import Order, ShelfConfig
+from smartpack.orders import Order, ShelfConfig, write_orders_csv
 from smartpack.planning.knowledge import Knowledge
 from smartpack.planning.shelf import ShelfRule
 from smartpack.sim.assortments import CRATE_M, held_out_set, tuning_set
@@ -54,8 +57,7 @@ WORKLOADS = ("catalog", "tuning", "test", "bed-bpp")
 DEFAULT_VARIANTS = "0:none,1:none,2:none,3:none,5:none,0:order,1:order,2:order,3:order,5:order,crate-at-a-time,offline"
 
 
-@dataclasses.dataclass(frozen=True)
-class Variant:
+class Variant(NamedTuple):
     """One way of packing an order (module docstring)."""
 
     name: str
@@ -66,8 +68,8 @@ class Variant:
 
     @classmethod
     def parse(cls, text: str) -> Variant:
-        if text in ("crate-at-a-time", "offline"):
-            return cls(text, 0, "order" if text == "offline" else "none", None, text)
+        if text in ("crate-at-a-time", "offline", "offline:none"):
+            return cls(text, 0, "order" if text == "offline" else "none", None, text.partition(":")[0])
         spec, _, waste = text.partition("@")
         slots, _, told = spec.partition(":")
         try:
@@ -162,8 +164,10 @@ def summarise(rows: list[dict], variants: list[str], base: str = "0:none") -> di
             "decision_ms_median": float(np.median([x["decision_ms_median"] for x in rs])),
             "decision_cpu_ms_median": float(np.median([x["decision_cpu_ms_median"] for x in rs])),
         }
-        if "offline" in variants:
-            off = [r["variants"]["offline"]["crates"] for r in rows]
+        ref = "offline" if "offline" in variants else "offline:none" if "offline:none" in variants else None
+        if ref is not None:
+            off = [r["variants"][ref]["crates"] for r in rows]
+            s["offline_reference"] = ref
             s["crates_over_offline"] = float(np.sum(crates) / np.sum(off))
             d = paired_difference(crates, off)
             s["crates_minus_offline"] = [d.mean, d.low, d.high]
@@ -215,6 +219,8 @@ def main(argv=None) -> int:
                         help="ideal: the exact height map (default); rendered: D435-simulated frames (bed-bpp: ideal)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the results here")
+    parser.add_argument("--write-orders", metavar="FILE.csv", default=None,
+                        help="write the workload's orders as an orders CSV (smartpack simulate --orders) and stop")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -228,6 +234,10 @@ def main(argv=None) -> int:
     t0 = time.time()
     rows = []
     all_cases = cases(args.workload, args.orders, args.seed)
+    if args.write_orders:
+        write_orders_csv(args.write_orders, [c["order"] for c in all_cases])
+        print(f"bench_shelf: {len(all_cases)} orders written to {args.write_orders}", file=sys.stderr)
+        return 0
     for k, case in enumerate(all_cases):
         rows.append(run_case(case, variants, args.planner, args.sensing, args.seed, k))
         if not args.quiet:
