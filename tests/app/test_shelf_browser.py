@@ -15,14 +15,16 @@ from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
 from tests.helpers import free_port, open_page, wait_for
 
-SEED = 3  # with this seed the sixth item's best placement wastes room under it: it goes on the shelf
+SEED = 1  # with this seed the 18th item fits nowhere in the first crate: it goes on the shelf
 
 
 @pytest.fixture()
 def shelf_dashboard(tmp_path):
     from app.dashboard import Dashboard
 
-    config = dataclasses.replace(StationConfig(), shelf=ShelfConfig(slots=2))
+    config = StationConfig()
+    config = dataclasses.replace(config, shelf=ShelfConfig(slots=2),
+                                 planning=dataclasses.replace(config.planning, rollouts=0))
     recorder = SessionRecorder(tmp_path / "recordings", "shelf-browser", config)
     dash = Dashboard(Station(config, SimSource(config, rng=SEED), recorder), port=free_port())
     dash.start()
@@ -38,7 +40,7 @@ def events(dash) -> list[str]:
 
 def test_a_shelf_move_and_its_confirmation(browser, shelf_dashboard, artifacts):
     dash = shelf_dashboard
-    for _ in range(10):  # the operator places what the station proposes until it proposes the shelf
+    for _ in range(30):  # the operator places what the station proposes until it proposes the shelf
         shown = wait_for(lambda: dash._shown is not None and dash._shown.phase in (PLANNED, SHELVE) and dash._shown,
                          what="a proposal")
         if shown.phase == SHELVE:
