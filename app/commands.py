@@ -55,6 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--session", default=None, help="session name (default: the start time)")
     p.add_argument("--seed", type=int, default=None, help="--source sim: seed of the simulated station")
     p.add_argument("--no-record", action="store_true", help="do not record this session")
+    p.add_argument("--orders", type=Path, default=None, metavar="FILE.csv",
+                   help="the orders to pack, in turn (header order,name,w_mm,h_mm,d_mm; default: planning.order_m; "
+                        "after them each order ends with Order complete)")
     p.add_argument("--live-view-hz", type=live_view_rate, default=None, metavar="HZ",
                    help="cloud updates a second while the station waits (default 12; 0: off, for a PC whose "
                         "browser draws in software)")
@@ -129,6 +132,7 @@ def run_review(args: argparse.Namespace) -> int:
 def run_serve(args: argparse.Namespace) -> int:
     from app.dashboard import Dashboard, check_listen
     from smartpack.planning import get_planner
+    from smartpack.orders import read_orders_csv
     from smartpack.session import Station
     from smartpack.station import load_config
 
@@ -137,13 +141,14 @@ def run_serve(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     # Bad input fails before the cameras open and the session folder exists ("" is no planner either).
     get_planner(config.planning.planner if args.planner is None else args.planner)
+    orders = None if args.orders is None else tuple(read_orders_csv(args.orders, config.container.inner_size_m))
     check_listen(args.host, args.port)
     _warn_remote(args)
     source = open_source_from_args(args, config)
     recorder = dash = None
     try:
         recorder = _open_recorder(args, config)
-        station = Station(config, source, recorder, planner=args.planner)
+        station = Station(config, source, recorder, planner=args.planner, orders=orders)
         dash = Dashboard(station, host=args.host, port=args.port, token=args.token,
                          allowed_origins=tuple(args.allow_origin), config_path=args.config,
                          live_view_hz=args.live_view_hz)  # None: the dashboard's default

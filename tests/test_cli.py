@@ -125,3 +125,14 @@ def test_count_and_seed_flags_name_themselves(capsys):
 def test_replay_with_an_empty_planner_name_is_refused(capsys):
     assert main(["replay", str(SAMPLE), "--planner", ""]) == 2
     assert "unknown planner ''" in _one_line(capsys.readouterr().err)
+
+
+def test_serve_refuses_a_bad_orders_file_before_the_session(tmp_path, capsys):
+    bad = tmp_path / "orders.csv"
+    bad.write_text("order,name,w_mm\nA,milk,70\n")
+    argv = ["serve", "--recordings", str(tmp_path / "rec"), "--port", "0"]
+    assert main([*argv, "--orders", str(bad)]) == 2
+    assert "missing column h_mm" in _one_line(capsys.readouterr().err)
+    assert main([*argv, "--orders", str(tmp_path / "none.csv")]) == 2
+    assert "no such orders file" in _one_line(capsys.readouterr().err)
+    assert not (tmp_path / "rec").exists()
