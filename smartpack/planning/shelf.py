@@ -106,6 +106,11 @@ def decide_held(
 ) -> ShelfDecision:
     """Place, shelve or close the crate for the item in the picker (module docstring).
 
+    Returns ``place`` (at ``placement``), ``shelve`` (on ``slot``), ``new_crate`` (close the crate;
+    the held item is then decided again in the next one) or ``take``: the held item fits nowhere
+    and the shelf is full, so the item on ``slot`` goes in at ``placement`` first; the held item is
+    then decided again (its slot is free now).
+
     Args:
         hm: the open crate's height map.
         held: the item in the picker.
@@ -113,8 +118,9 @@ def decide_held(
         plan: a planner, ``plan(hm, item, planning, rng=, goods=)``.
         planning: the ``PlanningConfig``.
         shelf_config: the shelf (which items fit a slot).
-        knowledge: what is known of the order's goods not yet arrived (``OrderProgress.remaining``
-            as ``Knowledge.order``), an assortment, or nothing.
+        knowledge: what is known of the order's goods not yet arrived, the held item not among them
+            (``Knowledge.order(progress.remaining()).without([held])`` before the held item is
+            recorded), an assortment, or nothing.
         told_order: True: ``knowledge`` is an order even when it is empty (the last item of a
             known order: the planner is then told the shelf's items). Default: ``knowledge.kind``.
     """
