@@ -107,3 +107,11 @@ def test_summary_keys():
                       "occupancy_closed_mean", "decision_ms_median"}
     assert s["items_placed"] == 2 and s["crates_mean"] == 1 and math.isnan(s["occupancy_closed_mean"])
     assert len(r.decision_s) == 2 and np.isfinite(s["decision_ms_median"])
+
+
+@pytest.mark.rendering  # pack_order renders the crate inside the library
+def test_rendered_sensing_packs_every_good():
+    order = Order("r", tuple(Item(0.2, 0.15, 0.1, 0.0, f"box{k}") for k in range(5)))
+    r = pack_order(order, CONFIG, "smart", shelf=ShelfConfig(1), operator=OPERATOR, sensing="rendered", rng=2,
+                   knowledge=Knowledge())
+    check_every_good_packed_once(order, r)
