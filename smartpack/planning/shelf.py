@@ -2,8 +2,8 @@
 
 For the item in the picker (``decide_held``): place it now where the planner proposes, put it on
 a free shelf slot, or close the crate (it fits nowhere and cannot wait; it is then the first item
-of the next crate). When it fits nowhere and the shelf is full, a shelf item that fits goes in
-first (``take``: its slot is then free for the held item, which is decided again).
+of the next crate). With ``swap``, when it fits nowhere and the shelf is full, a shelf item that
+fits goes in first (``take``: its slot is then free for the held item, which is decided again).
 
 After every placement, and when the order ends (``decide_take``): which shelf
 item goes in next and where, a new crate when shelf items remain at the order's end and none fits,
@@ -102,14 +102,15 @@ def waste_share(hm: HeightMap, item: Item, placement: Placement) -> float:
 def decide_held(
     hm: HeightMap, held: Item, shelf: Sequence[Item | None], plan: Callable[..., Placement], planning,
     shelf_config: ShelfConfig, knowledge: Knowledge = NOTHING, rng=None, rule: ShelfRule = ShelfRule(),
-    *, told_order: bool | None = None,
+    *, told_order: bool | None = None, swap: bool = False,
 ) -> ShelfDecision:
     """Place, shelve or close the crate for the item in the picker (module docstring).
 
     Returns ``place`` (at ``placement``), ``shelve`` (on ``slot``), ``new_crate`` (close the crate;
-    the held item is then decided again in the next one) or ``take``: the held item fits nowhere
-    and the shelf is full, so the item on ``slot`` goes in at ``placement`` first; the held item is
-    then decided again (its slot is free now).
+    the held item is then decided again in the next one) or, only with ``swap``, ``take``: the held
+    item fits nowhere and the shelf is full, so the item on ``slot`` goes in at ``placement`` first
+    and the held item is decided again (its slot is free now). ``pack_order`` swaps; a caller that
+    cannot carry out a ``take`` while an item is held leaves ``swap`` off and gets ``new_crate``.
 
     Args:
         hm: the open crate's height map.
@@ -133,10 +134,10 @@ def decide_held(
     if not p:
         if can_wait:
             return ShelfDecision("shelve", free[0], None, f"fits nowhere now ({p.reason}): waits on the shelf")
-        if not free and fits_shelf(held, shelf_config):
-            swap = _best_take(hm, shelf, plan, planning, rng, lambda share: True)
-            if swap is not None:  # a shelf item placed now frees its slot for the held item: the crate stays open
-                k, q, share = swap
+        if swap and not free and fits_shelf(held, shelf_config):
+            first = _best_take(hm, shelf, plan, planning, rng, lambda share: True)
+            if first is not None:  # a shelf item placed now frees its slot for the held item: the crate stays open
+                k, q, share = first
                 return ShelfDecision("take", k, q, f"the held item fits nowhere and the shelf is full: slot {k + 1}'s "
                                      f"item goes in first ({100 * share:.0f}% of its volume empty under it)")
         why = "the shelf is full" if free == [] and shelf else "it does not fit the shelf" if shelf else "no shelf"

@@ -180,7 +180,7 @@ def pack_order(
         while True:
             hm = sensed()
             d = decide_held(hm, item, state.progress.shelf, plan, planning, shelf, told(item), state.plan_rng, rule,
-                            told_order=told_order)
+                            told_order=told_order, swap=True)
             if d.action == "shelve":
                 state.progress = state.progress.shelved(item, d.slot)
                 break

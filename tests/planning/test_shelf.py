@@ -63,8 +63,10 @@ def test_full_shelf_makes_room_with_a_shelf_item_that_fits():
     h[:, :100] = 0.0  # room at the -x end, 200 mm wide
     tall = Item(0.35, 0.3, 0.29, name="tall")  # fits nowhere
     flat = Item(0.2, 0.15, 0.03, name="flat")
-    d = decide_held(heightmap(h), tall, (flat,), SMART, PLANNING, ShelfConfig(1))
+    d = decide_held(heightmap(h), tall, (flat,), SMART, PLANNING, ShelfConfig(1), swap=True)
     assert d.action == "take" and d.slot == 0 and d.placement
+    d = decide_held(heightmap(h), tall, (flat,), SMART, PLANNING, ShelfConfig(1))  # no swap: the crate closes
+    assert d.action == "new_crate" and "full" in d.reason
 
 
 def test_poor_placement_waits_when_a_slot_is_free():
