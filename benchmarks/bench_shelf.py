@@ -6,6 +6,8 @@ variant, from the same arrival sequence with the same placement-error draws (pai
 - ``K:none`` / ``K:order``: ``K`` shelf slots (``ShelfConfig(K)``, slots of 400 x 300 mm), the
   planner told nothing or the order's goods still to come (and the shelf's items).
 - ``K:none@W``: the same with the shelf rule's waste share ``W`` (``ShelfRule``; tuning only).
+- ``K:none/noswap``: no shelf item goes in first when the held item fits nowhere and the shelf is
+  full (``decide_held`` without ``swap``, as the live station asks): the crate closes.
 - ``crate-at-a-time``: as before the shelf, ``pack_container`` crate after crate, told nothing
   (``pack_crate_at_a_time``): ``0:none`` must take no more crates.
 - ``offline``: the whole order known and sorted by volume, largest first, packed with 0 slots and
@@ -65,12 +67,14 @@ class Variant(NamedTuple):
     told: str = "none"
     waste_share: float | None = None
     kind: str = "shelf"  # "shelf", "crate-at-a-time" or "offline"
+    swap: bool = True
 
     @classmethod
     def parse(cls, text: str) -> Variant:
         if text in ("crate-at-a-time", "offline", "offline:none"):
             return cls(text, 0, "order" if text == "offline" else "none", None, text.partition(":")[0])
-        spec, _, waste = text.partition("@")
+        spec, noswap = (text[: -len("/noswap")], True) if text.endswith("/noswap") else (text, False)
+        spec, _, waste = spec.partition("@")
         slots, _, told = spec.partition(":")
         try:
             k = int(slots)
@@ -79,7 +83,7 @@ class Variant(NamedTuple):
             raise ValueError(f"variant {text!r}: expected K:none|order[@W], crate-at-a-time or offline") from None
         if told not in ("none", "order") or k < 0 or (w is not None and not w >= 0):
             raise ValueError(f"variant {text!r}: expected K:none|order[@W], crate-at-a-time or offline")
-        return cls(text, k, told, w)
+        return cls(text, k, told, w, "shelf", not noswap)
 
 
 
@@ -127,7 +131,7 @@ def run_case(case: dict, variants: list[Variant], planner: str, sensing: str, se
                 o = Order(order.name, tuple(sorted(order.items, key=lambda it: -(it.w_m * it.h_m * it.d_m))))
             res = pack_order(o, config, planner, shelf=ShelfConfig(v.slots), operator=case["operator"], sensing=sense,
                              rng=rng, knowledge="order" if v.told == "order" else Knowledge(),
-                             rule=ShelfRule() if v.waste_share is None else ShelfRule(v.waste_share))
+                             rule=ShelfRule() if v.waste_share is None else ShelfRule(v.waste_share), swap=v.swap)
             dec, cpu = list(res.decision_s), list(res.decision_cpu_s)
             r = {"crates": res.crates, "crate_occupancy": list(res.crate_occupancy), "items_placed": res.items_placed,
                  "shelf_moves": res.shelf_moves, "lower_bound_crates": res.lower_bound_crates,

@@ -94,6 +94,7 @@ def pack_order(
     knowledge: Knowledge | str = "order",
     rule: ShelfRule | None = None,
     camera_model=None,
+    swap: bool = True,
 ) -> OrderResult:
     """Pack every item of ``order`` (module docstring).
 
@@ -108,6 +109,8 @@ def pack_order(
         knowledge: ``"order"``: the planner is told the order's goods not yet arrived (and the shelf's
             items); a ``Knowledge``: that, at every decision (nothing, or an assortment).
         rule: when a placement is poor enough to wait on the shelf (default ``ShelfRule()``).
+        swap: when the held item fits nowhere and the shelf is full, a shelf item that fits goes in
+            first (``decide_held(swap=True)``); False: the crate closes then.
 
     Raises:
         ValueError: an item fits no empty crate (``check_fits_empty_crate``), or bad arguments.
@@ -180,7 +183,7 @@ def pack_order(
         while True:
             hm = sensed()
             d = decide_held(hm, item, state.progress.shelf, plan, planning, shelf, told(item), state.plan_rng, rule,
-                            told_order=told_order, swap=True)
+                            told_order=told_order, swap=swap)
             if d.action == "shelve":
                 state.progress = state.progress.shelved(item, d.slot)
                 break

@@ -16,6 +16,7 @@ def test_variants_parse():
     assert V("3:order") == bench.Variant("3:order", 3, "order")
     assert V("1:none@0.5").waste_share == 0.5 and V("1:none@inf").waste_share == math.inf
     assert V("offline").told == "order" and V("offline:none").kind == "offline"
+    assert V("3:none/noswap").swap is False and V("3:none/noswap").slots == 3 and V("3:none").swap
     for bad in ("x", "3:all", "-1:none", "2:none@-1"):
         with pytest.raises(ValueError, match="expected K:none"):
             V(bad)
