@@ -24,7 +24,7 @@ import numpy as np
 
 from smartpack.recording import DepthRecorder, SessionRecorder
 from smartpack.replay import replay_session
-from smartpack.session import NO_PLACEMENT, PLANNED, Station
+from smartpack.session import MISPLACED, NO_PLACEMENT, PLANNED, Station
 from smartpack.sources.playback import read_depth_frames
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
@@ -69,6 +69,9 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         state = station.start()
         while state.step <= args.steps:  # step N done: the item of step N + 1 is presented
+            if state.phase == MISPLACED:  # the check saw it off its proposal: leave it as seen
+                state = station.accept_placement(state.step)
+                continue
             state = station.confirm(state.step) if state.phase == PLANNED else (
                 station.new_container() if state.phase == NO_PLACEMENT else station.skip())
         session_s = time.perf_counter() - t0

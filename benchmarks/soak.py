@@ -243,8 +243,10 @@ class RecorderFaults:
 
 def choose(rng: random.Random, state, fails: int):
     """The automatic operator's next command (name, args) for ``state``."""
-    from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED
+    from smartpack.session import CAMERA_LOST, MISPLACED, NO_PLACEMENT, PLANNED
 
+    if state.phase == MISPLACED:  # the placement check saw it off its proposal: Accept as placed or Re-check
+        return ("accept_placement" if rng.random() < 0.5 else "recheck_placement"), (state.step,)
     if state.phase == PLANNED:
         r = rng.random()
         if r < 0.06 and state.placed:

@@ -5,6 +5,7 @@ when nothing was put in, or while a hand is over the crate."""
 from __future__ import annotations
 
 import dataclasses
+import time
 
 from smartpack.recording import SessionRecorder, read_journal
 from smartpack.session import PLANNED, Station
@@ -60,3 +61,24 @@ def test_it_never_confirms_when_off(tmp_path):
     assert watch(station, source, 0.0, 3.0, dt=0.5) is None
     assert station.state().phase == PLANNED and station.confirm(state.step).step == state.step + 1
     station.close()
+
+
+def test_the_dashboard_hands_streamed_frames_to_it(tmp_path):
+    """The live view's container frames reach the station's auto-confirm (at most every 0.25 s)."""
+    from app.dashboard import AUTO_CONFIRM_PERIOD_S, Dashboard
+    from tests.helpers import free_port, wait_for
+
+    station, source, state = station_with(True, tmp_path, "dash")
+    dash = Dashboard(station, port=free_port(), live_view_hz=0)  # frames handed in by hand, as the stream does
+    try:
+        dash._on_state(station.state())
+        source.put_down(state.placement)
+        t_end = time.monotonic() + 120
+        while dash.station.state().phase == PLANNED and dash.station.state().step == state.step:
+            assert time.monotonic() < t_end, "no auto-confirm"
+            dash._auto_confirm(dash._shown, source.preview_frame("container"))
+            time.sleep(AUTO_CONFIRM_PERIOD_S)
+        wait_for(lambda: dash._shown.step == state.step + 1, what="the auto-confirmed state drawn")
+        assert "confirmed by the station (auto-confirm)" in dash.view.status_md.content
+    finally:
+        dash.stop()

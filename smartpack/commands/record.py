@@ -1,8 +1,9 @@
 """``smartpack record``: run the station headless for N steps and record the session.
 
 An automatic operator stands in for the person at the dashboard: it confirms every proposal
-(with the simulator, the simulated operator places the item, with its placement error), starts a
-new container when nothing fits, and skips an item that cannot be measured. This is how the
+(with the simulator, the simulated operator places the item, with its placement error), accepts
+an item the placement check did not see as proposed where it was seen, starts a new container
+when nothing fits, and skips an item that cannot be measured. This is how the
 sample session in recordings/ was made, and how a session is recorded from playback files.
 """
 
@@ -37,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from smartpack.planning import get_planner
     from smartpack.recording import SessionRecorder
-    from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station
+    from smartpack.session import CAMERA_LOST, MISPLACED, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station
     from smartpack.station import load_config
 
     if args.steps < 1:
@@ -65,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"step {state.step}: {state.phase}: {state.message}", flush=True)
             if state.phase == PLANNED:
                 state, failures, skips = station.confirm(state.step), 0, 0
+            elif state.phase == MISPLACED:  # the check saw it off its proposal: leave it as seen
+                state = station.accept_placement(state.step)
             elif state.phase == NO_PLACEMENT:
                 state, skips = station.new_container(), 0
             elif state.phase == PLAYBACK_ENDED:

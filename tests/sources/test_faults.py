@@ -16,7 +16,7 @@ import pytest
 
 from smartpack.recording import SessionRecorder, read_journal
 from smartpack.replay import replay_session
-from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, Station
+from smartpack.session import AWAIT_ITEM, CAMERA_LOST, MISPLACED, NO_PLACEMENT, PLANNED, Station
 from smartpack.sources.base import SourceError
 from smartpack.sources.checks import FrameChecks
 from smartpack.sources.faults import FAULT_KINDS, Fault, FaultySource, half_size
@@ -43,6 +43,8 @@ def operate(station: Station, steps: int, on_state=None, max_commands: int = 60)
             return seen
         if state.phase == PLANNED:
             state = station.confirm(state.step)
+        elif state.phase == MISPLACED:  # the placement check saw it off its proposal: leave it as seen
+            state = station.accept_placement(state.step)
         elif state.phase == NO_PLACEMENT:
             state = station.new_container()
         else:
