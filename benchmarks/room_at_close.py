@@ -63,6 +63,13 @@ def parse_params(text: str) -> SmartParams:
 
 
 def main(argv=None) -> int:
+    try:
+        return _main(argv)
+    finally:  # smart+params is this run's planner only: pack_container finds planners by name
+        PLANNERS.pop("smart+params", None)
+
+
+def _main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=SETS, default="tuning")
     parser.add_argument("--workloads", default=None, help="comma-separated names: only these of the set")
