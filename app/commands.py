@@ -131,8 +131,8 @@ def run_review(args: argparse.Namespace) -> int:
 
 def run_serve(args: argparse.Namespace) -> int:
     from app.dashboard import Dashboard, check_listen
-    from smartpack.planning import get_planner
     from smartpack.orders import read_orders_csv
+    from smartpack.planning import get_planner
     from smartpack.session import Station
     from smartpack.station import load_config
 

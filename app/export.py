@@ -54,15 +54,35 @@ def _occupancy_svg(points: list[dict], width: int = 320, height: int = 90) -> st
     )
 
 
+def _outcome(it: dict) -> str:
+    """The item's outcome, with the shelf slot it went on or came from."""
+    outcome, slot = it.get("outcome") or "", it.get("shelf_slot")
+    if slot is None:
+        return outcome
+    return f"on shelf slot {slot}" if outcome == "shelved" else f"{outcome} (from shelf slot {slot})"
+
+
+def _orders_line(orders: list[dict]) -> str:
+    """One line per order: its crates and items, its shelf moves."""
+    lines = [f"order {o['order']}" + (f" ({html.escape(o['name'])})" if o["known"] else "")
+             + f": {o['items_placed']} packed in {o['crates']} crate{'s' * (o['crates'] != 1)}"
+             + (f", {o['skipped']} skipped" if o["skipped"] else "")
+             + (f", {o['shelf_moves']} shelf moves" if o["shelf_moves"] else "")
+             + ("" if o["complete"] else " (open)") for o in orders]
+    return "<br>".join(lines)
+
+
 def _panel(summary: dict) -> str:
     rows = []
     for it in summary["items"]:
-        cells = [it.get("step"), it.get("name"), it.get("code"), it.get("w_mm"), it.get("h_mm"), it.get("d_mm"),
-                 it.get("x_mm"), it.get("y_mm"), it.get("yaw_deg"), it.get("decision_ms"), it.get("outcome")]
+        cells = [it.get("step"), it.get("order"), it.get("container"), it.get("name"), it.get("code"), it.get("w_mm"),
+                 it.get("h_mm"), it.get("d_mm"), it.get("x_mm"), it.get("y_mm"), it.get("yaw_deg"),
+                 it.get("decision_ms"), _outcome(it)]
         rows.append("<tr>" + "".join(f"<td>{html.escape('' if c is None else str(c))}</td>" for c in cells) + "</tr>")
     t = summary["timings"]
     warn = "".join(f"<p class='w'>{html.escape(w)}</p>" for w in summary["warnings"])
-    head = ["step", "item", "code", "w mm", "h mm", "d mm", "x mm", "y mm", "yaw °", "plan ms", "outcome"]
+    head = ["step", "order", "crate", "item", "code", "w mm", "h mm", "d mm", "x mm", "y mm", "yaw °", "plan ms",
+            "outcome"]
     return f"""
 <div id="smartpack-review">
 <style>
@@ -81,6 +101,7 @@ measurement median {t['measurement']['median_ms']} ms, decision median {t['decis
 step median {t['step']['median_ms']} ms
 {warn}
 {_occupancy_svg(summary['occupancy'])}
+{_orders_line(summary.get('orders') or [])}
 <table><tr>{''.join(f'<th>{h}</th>' for h in head)}</tr>{''.join(rows)}</table></details>
 <script type="application/json" id="smartpack-summary">{html.escape(json.dumps(summary), quote=False)}</script>
 </div>"""

@@ -14,6 +14,7 @@ from pathlib import Path
 from smartpack.domain import Item
 from smartpack.heightmap import build_heightmap
 from smartpack.journal.fold import SessionState, walk
+from smartpack.journal.order_folds import shelf_decided
 from smartpack.recording import read_journal, resolve_session, session_end_text
 from smartpack.replay import roles_warning
 from smartpack.session import StationState
@@ -86,6 +87,10 @@ def load_session(spec: str | Path, root: str | Path = "recordings") -> RecordedS
             if kept_out:
                 continue
             if state.planned is not None or (state.measured is not None and not state.measurement):
+                snapshot(rec["seq"], state, state.message)
+            elif shelf_decided(state) is not None:  # the shelf's word on the plan just shown replaces it
+                if session.seqs and session.seqs[-1] == rec["seq"] - 1:
+                    del session.states[-1], session.seqs[-1]
                 snapshot(rec["seq"], state, state.message)
         if state is not None and session.states:  # what the operator did after the last decision (a confirm)
             last = session.states[-1]

@@ -156,7 +156,7 @@ class Station:
         """Capture the container, present the first item, measure and plan."""
         with self._lock:
             self._write(ev.SESSION_START, source=self.source.name, planner=self.planner_name,
-                        goods=[[g.w_m, g.h_m, g.d_m] for g in self.goods])
+                        goods=[[g.w_m, g.h_m, g.d_m] for g in self.goods], shelf_slots=self.config.shelf.slots)
             self._cycle.start_order()
             if self._cycle.capture_container():
                 self._cycle.next_item()

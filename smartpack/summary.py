@@ -16,11 +16,13 @@ import numpy as np
 
 from smartpack.domain import PlacedItem
 from smartpack.journal.fold import Attempt, fold
+from smartpack.orders import OrderProgress
 from smartpack.recording import read_journal
 
 CSV_COLUMNS = (
     "step", "container", "name", "code", "w_mm", "h_mm", "d_mm", "phi_deg", "planner", "ok", "x_mm", "y_mm",
     "yaw_deg", "h_thres_mm", "cost", "measure_ms", "decision_ms", "outcome", "occupancy_after",
+    "order", "shelf_slot",
 )
 
 
@@ -45,10 +47,11 @@ def _num(v: float | None) -> float | None:
     return None if v is None or math.isnan(v) else v
 
 
-def _row(a: Attempt) -> dict:
-    """An attempt as the summary's ``items`` row (mm, degrees, ms)."""
+def _row(a: Attempt, orders: dict[int, int]) -> dict:
+    """An attempt as the summary's ``items`` row (mm, degrees, ms); ``orders``: container -> its order."""
     m, p = a.measurement, a.plan
     row = {
+        "order": orders.get(a.container), "shelf_slot": None if a.shelf_slot is None else a.shelf_slot + 1,
         "step": a.step, "container": a.container, "name": a.name, "code": m.code,
         "w_mm": _mm(_num(m.w_m)), "h_mm": _mm(_num(m.h_m)), "d_mm": _mm(_num(m.d_m)),
         "phi_deg": _deg(_num(m.phi_rad)), "measure_ms": _mm(a.measure_s),
@@ -69,6 +72,25 @@ def _box(container: int, b: PlacedItem) -> dict:
             "x_m": b.x_m, "y_m": b.y_m, "z_bottom_m": b.z_bottom_m, "yaw_rad": b.yaw_rad}
 
 
+def _order(number: int, p: OrderProgress, first_container: int) -> dict:
+    """An order as the summary's ``orders`` entry (``OrderProgress``: its crates, items and shelf moves)."""
+    return {"order": number, "name": p.order, "known": p.known is not None,
+            "goods": None if p.known is None else len(p.known), "items_arrived": p.items_arrived,
+            "items_placed": p.items_placed, "skipped": p.skipped, "crates": p.crates_used,
+            "crate_items": list(p.crate_items), "shelf_moves": p.shelf_moves, "on_shelf": len(p.on_shelf()),
+            "complete": p.is_closed, "first_container": first_container}
+
+
+def _orders(s) -> tuple[list[dict], dict[int, int]]:
+    """The session's orders (the completed ones, then the open one) and each container's order."""
+    by_container = {c.container: c.order for c in s.closed}
+    by_container[s.container] = s.order.number
+    out = [_order(k, p, min((c.container for c in s.closed if c.order == k), default=s.order.first_container))
+           for k, p in enumerate(s.order.done, start=1)]
+    out.append(_order(s.order.number, s.order.progress, s.order.first_container))
+    return out, by_container
+
+
 def session_summary(session: str | Path, journal: tuple[list[dict], list[str]] | None = None) -> dict:
     """The session's items (one per measurement), placements, containers and timings: the journal's
     fold (``smartpack.journal.fold``) in the export's words.
@@ -81,9 +103,11 @@ def session_summary(session: str | Path, journal: tuple[list[dict], list[str]] |
     t0 = s.t_first or 0.0
     occupancy = [{"seq": c.seq, "t_s": round(c.t - t0, 3), "step": c.step, "container": c.container,
                   "occupancy": c.occupancy} for c in s.captures]
-    containers = [{"container": c.container, "occupancy": c.occupancy, "items": c.items,
+    orders, order_of = _orders(s)
+    containers = [{"container": c.container, "order": c.order, "occupancy": c.occupancy, "items": c.items,
                    "boxes": [_box(c.container, b) for b in c.placed]} for c in s.closed]
-    containers.append({"container": s.container, "occupancy": occupancy[-1]["occupancy"] if occupancy else 0.0,
+    containers.append({"container": s.container, "order": s.order.number,
+                       "occupancy": occupancy[-1]["occupancy"] if occupancy else 0.0,
                        "items": len(s.placed), "boxes": [_box(s.container, b) for b in s.placed]})
     planned = [a.plan for a in s.attempts if a.plan is not None]
     confirm_t = [a.placed_t for a in s.attempts if a.placed_t is not None]
@@ -102,7 +126,8 @@ def session_summary(session: str | Path, journal: tuple[list[dict], list[str]] |
         "end_error": s.end_error,
         "duration_s": round((s.t_last or t0) - t0, 3),
         "warnings": warnings,
-        "items": [_row(a) for a in s.attempts],
+        "items": [_row(a, order_of) for a in s.attempts],
+        "orders": orders,
         "containers": containers,
         "occupancy": occupancy,
         "timings": {"measurement": _stats_ms([a.measure_s for a in s.attempts if a.measure_s is not None]),

@@ -18,9 +18,11 @@ from smartpack.journal.fold import fold, fold_event
 from smartpack.orders import Order, ShelfConfig
 from smartpack.recording import SessionRecorder, read_journal
 from smartpack.replay import replay_session
+from smartpack.review_states import load_session
 from smartpack.session import NO_PLACEMENT, PLANNED, SHELVE, Station
 from smartpack.sources.sim import SimSource, catalog_items
 from smartpack.station import StationConfig
+from smartpack.summary import session_summary, summary_csv
 
 
 class CrateLog(SimSource):
@@ -128,6 +130,19 @@ def test_a_shelf_move_its_take_undo_and_order_complete(tmp_path):
     report = replay_session(recorder.path)
     assert report.complete and report.plans > 0
     assert report.differences == [], [str(d) for d in report.differences]
+    # Review and export show the orders, their crates and the shelf moves.
+    review = load_session(recorder.path)
+    assert any(st.phase == SHELVE and "on shelf slot" in st.message for st in review.states)
+    assert {st.order.number for st in review.states} >= {1, 2}
+    summary = session_summary(recorder.path)
+    assert [o["order"] for o in summary["orders"]] == [1, 2, 3]
+    first = summary["orders"][0]
+    assert first["known"] and first["complete"] and first["shelf_moves"] > 0 and first["name"] == "A"
+    assert first["items_placed"] + first["skipped"] == len(order.items) and first["on_shelf"] == 0
+    assert any(it["outcome"] == "shelved" and it["shelf_slot"] for it in summary["items"])
+    assert any(it["outcome"] == "placed" and it["shelf_slot"] for it in summary["items"])
+    assert {c["order"] for c in summary["containers"]} == {1, 2, 3}
+    assert summary_csv(summary).splitlines()[0].endswith(",order,shelf_slot")
 
 
 def test_with_no_shelf_an_order_is_packed_crate_after_crate():

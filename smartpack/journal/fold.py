@@ -61,7 +61,8 @@ class Attempt:
     plan_seed: int = ev.DEFAULT_SEED
     """The planner's rng seed of the plan."""
     outcome: str = ""
-    """"measurement failed", "proposed", "no placement: <reason>", "placed", "skipped" or "undone"."""
+    """"measurement failed", "proposed", "no placement: <reason>", "placed", "skipped" or "undone"; with
+    orders also "shelved", "left on the shelf" (a take not done), "returned" (held when its order ended)."""
     placed_t: float | None = None
     """Unix time of its confirmation (None: not placed)."""
     occupancy_after: float | None = None
@@ -69,7 +70,7 @@ class Attempt:
     check: PlacementObservation | None = None
     """Where it was seen after it was placed, against the plan (``placement_checked``); None: not checked."""
     shelf_slot: int | None = None
-    """The shelf slot (from 0) the item was taken from (``take_from_shelf``); None: from the picker."""
+    """The shelf slot (from 0) the item was put on (outcome "shelved") or taken from (``take_from_shelf``)."""
 
 
 @dataclass(frozen=True)

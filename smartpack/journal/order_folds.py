@@ -119,7 +119,7 @@ def _shelved(state: SessionState, rec: dict) -> SessionState:
     if state.phase != SHELVE or not state.attempt_open:
         raise Damaged(f"{_where(rec)} with no item to put on the shelf")
     item = Item(_number(rec, "w_m"), _number(rec, "h_m"), _number(rec, "d_m"), name=_text(rec, "name"))
-    state = _last_attempt(state, outcome="shelved")
+    state = _last_attempt(state, outcome="shelved", shelf_slot=slot)
     o = state.order.stepped(("shelved", item, slot))
     o = replace(o, moves=(*o.moves, Move("shelved", state.step, item, slot, len(o.ops) - 1, state.attempts[-1])),
                 shelf_attempts=_at(o.shelf_attempts, slot, state.attempts[-1]), decision="")
@@ -201,6 +201,19 @@ def _order_complete(state: SessionState, rec: dict) -> SessionState:
 
 
 # --- what the cycle's commands also do to the order ------------------------------------------------
+
+
+@also_folds(ev.SESSION_START)
+def _shelf_slots(before: SessionState, after: SessionState, rec: dict) -> SessionState:
+    """``session_start``'s ``shelf_slots``: the shelf the session has (absent in journals before the shelf:
+    the configuration's, none by default), so a journal folds alone."""
+    if rec.get("shelf_slots") is None:
+        return after
+    slots = _integer(rec, "shelf_slots")
+    if slots < 0:
+        raise Damaged(f"{_where(rec)} shelf_slots must be 0 or more, got {slots}")
+    o = after.order
+    return replace(after, order=OrderState.start(o.number, slots, o.first_container, done=o.done))
 
 
 @also_folds(ev.CONFIRM)
