@@ -45,6 +45,10 @@ class SimulatedStation(Protocol):
         """The operator takes the last placed item out again (undo)."""
         ...
 
+    def fix_last(self, placement: Placement) -> Any:
+        """The operator puts the last placed item where ``placement`` says (after the check saw it elsewhere)."""
+        ...
+
     def new_container(self) -> None:
         """A fresh, empty container."""
         ...
@@ -60,6 +64,9 @@ class RealStation:
         pass
 
     def remove_last(self) -> None:
+        pass
+
+    def fix_last(self, placement: Placement) -> None:
         pass
 
     def new_container(self) -> None:
@@ -175,6 +182,7 @@ class PackingCycle:
         self._knowledge = knowledge
         self._frames = {"picker": 0, "container": 0}  # frames taken, when none is recorded
         self._checks = FrameChecks()  # a frame of another size, or a stale one, is a camera fault
+        self._checking: tuple[Placement, HeightMap | None] | None = None  # the last confirmed plan, and its map
 
     @property
     def config(self):
@@ -218,16 +226,25 @@ class PackingCycle:
                            occupancy=s.occupancy)
         return True
 
-    def check_placement(self, planned: Placement, planned_on: HeightMap | None) -> None:
+    def check_placement(self, planned: Placement, planned_on: HeightMap | None) -> bool:
         """After a confirm and the capture that followed it: where the item was seen, against the plan
-        made on ``planned_on`` (journalled as ``placement_checked``; nothing without that height map)."""
+        made on ``planned_on`` (journalled as ``placement_checked``; nothing without that height map).
+
+        False when it was not seen where proposed: the fold's phase is ``MISPLACED``, and the next item
+        waits for Accept or Re-check (``recheck_placement``)."""
+        self._checking = (planned, planned_on)
         after = self.views.heightmap
         if planned_on is None or after is None or planned_on.shape != after.shape:
-            return  # a reconfigured grid: the two maps do not compare
+            return True  # a reconfigured grid: the two maps do not compare
         cc = self.config.container_camera
         obs = check_placement(planned_on, after, Item(planned.w_m, planned.h_m, planned.d_m), planned,
                               self.config.placement_check, imager_positions(cc.T, cc.baseline_m))
-        self.journal.write(ev.PLACEMENT_CHECKED, step=self.journal.state.step - 1, **ev.check_fields(obs))
+        self.journal.write(ev.PLACEMENT_CHECKED, step=self.journal.state.step, **ev.check_fields(obs))
+        return bool(obs)
+
+    def recheck_placement(self) -> bool:
+        """After a Re-check and its capture: the last confirmed item checked again (``check_placement``)."""
+        return self.check_placement(*self._checking)
 
     def carry_on(self) -> None:
         """After the container was captured: the next good (``next_good``), or plan the held one again."""
@@ -240,7 +257,7 @@ class PackingCycle:
     def next_item(self) -> None:
         name = self.hooks.present_item()
         self.views.measurement = None
-        self.journal.write(ev.ITEM_PRESENTED, step=self.journal.state.step, name=name)
+        self.journal.write(ev.ITEM_PRESENTED, step=self.journal.state.step + 1, name=name)  # the step it starts
         self.measure_and_plan()
 
     def playback_ended(self, camera: str, exc: EndOfRecording) -> None:
@@ -320,7 +337,7 @@ class PackingCycle:
             d = plan_take(s, self.views.heightmap, self._plan, self._knowledge, self._rng_seed)
             if d is not None and d.action == "take":
                 name = s.order.progress.shelf[d.slot].name
-                self.journal.write(ev.TAKE_FROM_SHELF, step=s.step, slot=d.slot, name=name)
+                self.journal.write(ev.TAKE_FROM_SHELF, step=s.step + 1, slot=d.slot, name=name)  # the step it starts
                 self.shelf.take(d.slot)
                 self._write_plan(d.placement, d, time.perf_counter() - t0)
                 return

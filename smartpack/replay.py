@@ -81,6 +81,8 @@ class ReplayReport:
     frame_read_s: float = 0.0
     decisions: list[dict] = field(default_factory=list)
     """Per plan event: the recorded and replayed placement, for review."""
+    checks: list[dict] = field(default_factory=list)
+    """Per ``placement_checked`` event: the proposal and the pose seen (container frame, SI), as recorded."""
 
     @property
     def intact(self) -> bool:
@@ -99,6 +101,7 @@ class ReplayReport:
             "stopped_at_seq": self.stopped_at_seq, "ended_cleanly": self.ended_cleanly,
             "end_error": self.end_error,
             "replay_s": round(self.replay_s, 4), "frame_read_s": round(self.frame_read_s, 4),
+            "checks": self.checks,
         }
 
 
@@ -256,11 +259,13 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
         try:
             if damage is not None:  # what it should have set, every decision after it would be re-run without
                 raise DamagedEvent(str(damage))
+            if state.checked is not None:
+                report.checks.append(_check_row(rec["seq"], state))
             if state.measured is not None:
                 m = measure_object(cams["picker"].get(state.picker_frame), state.config)
                 report.measurements += 1
                 replayed[seq] = m
-                _compare_measurement(report, rec, state.measurement, m)
+                _compare_measurement(report, rec, state.step, state.measurement, m)
             elif state.planned is not None:
                 if state.config is not heightmaps_config:  # a calibration applied: built with the one before
                     heightmaps, heightmaps_config = {}, state.config
@@ -278,9 +283,18 @@ def _replay_decisions(report: ReplayReport, session: Path, records: list[dict], 
             return
 
 
-def _compare_measurement(report: ReplayReport, rec: dict, recorded: ObjectMeasurement, m) -> None:
-    """``m``, re-measured, against ``recorded`` (the fold's reading of ``rec``)."""
-    seq, event, step = rec["seq"], rec["event"], rec.get("step")
+def _check_row(seq: int, state: SessionState) -> dict:
+    """A placement check as recorded: the plan's pose and the one seen, side by side (SI, null: not seen)."""
+    a = state.checked
+    pose = ("x_m", "y_m", "yaw_rad")
+    return {"seq": seq, "step": state.step, "ok": bool(a.check), "found": a.check.found, "reason": a.check.reason,
+            "planned": {k: _num(getattr(a.plan, k)) for k in pose},
+            "observed": {k: _num(getattr(a.check, k)) for k in (*pose, "top_m")}}
+
+
+def _compare_measurement(report: ReplayReport, rec: dict, step: int, recorded: ObjectMeasurement, m) -> None:
+    """``m``, re-measured, against ``recorded`` (the fold's reading of ``rec``, at ``step``)."""
+    seq, event = rec["seq"], rec["event"]
     if recorded.code != m.code:
         report.differences.append(Difference(seq, event, step, "code", recorded.code, m.code))
         return
@@ -303,7 +317,7 @@ def _compare_decision(report: ReplayReport, rec: dict, recorded: tuple[str, int 
 def _replay_plan(report: ReplayReport, rec: dict, state: SessionState, hm: HeightMap, m, planner: str | None):
     """Plan again for ``m`` (the item re-measured; a shelf item: as it was measured) on ``hm`` and compare with
     the plan the fold read from ``rec``; returns the shelf's decision re-made (None: no shelf)."""
-    seq, event, step = rec["seq"], rec["event"], rec.get("step")
+    seq, event, step = rec["seq"], rec["event"], state.step  # the fold's numbering, old journals' too
     attempt = state.planned
     recorded, config = attempt.plan, state.config
     name = planner if planner is not None else recorded.planner or config.planning.planner

@@ -20,14 +20,16 @@ import threading
 from dataclasses import dataclass, replace
 from typing import Any
 
+from smartpack.auto_confirm import StillWatch
 from smartpack.cycle import PackingCycle, SimulatedStation, shelf_hooks, station_hooks
 from smartpack.domain import Item, PlacedItem, Placement
 from smartpack.geometry import DepthFrame
-from smartpack.heightmap import HeightMap
+from smartpack.heightmap import HeightMap, build_heightmap
 from smartpack.journal import schema as ev
 from smartpack.journal.fold import (  # noqa: F401  (the phases and StepRecord are the Station's API too)
     AWAIT_ITEM,
     CAMERA_LOST,
+    MISPLACED,
     NO_PLACEMENT,
     PLANNED,
     PLAYBACK_ENDED,
@@ -39,6 +41,7 @@ from smartpack.journal.order_state import OrderState
 from smartpack.journal.writer import JournalWriter
 from smartpack.measure import ObjectMeasurement
 from smartpack.orders import Order
+from smartpack.placement_check import PlacementObservation, imager_positions
 from smartpack.planning import get_planner
 from smartpack.planning.knowledge import session_knowledge
 from smartpack.sources.base import FrameSource, SourceError
@@ -52,7 +55,7 @@ class StationState:
     version: int
     """Increments on every change."""
     step: int
-    """The step being worked on: the number of confirmed placements so far in this session."""
+    """The step being worked on: each item presented is a new step, from 1 (``SessionState.step``)."""
     container: int
     """1-based count of containers in this session."""
     phase: str
@@ -69,6 +72,8 @@ class StationState:
     occupancy: float = 0.0
     """Placed item volume (as measured) / container L x W x H_max."""
     session_path: str = ""
+    observed: PlacementObservation | None = None
+    """The placement check of the item just confirmed while it waits for Accept or Re-check (``MISPLACED``)."""
     order: OrderState = OrderState()
     """The open order: its number, progress and shelf (``smartpack.journal.order_state``)."""
 
@@ -114,6 +119,7 @@ class Station:
         self._lock = threading.RLock()
         self._version = 0
         self._listeners: list = []
+        self._watch: tuple[int, StillWatch] | None = None  # auto-confirm: (the version it watches, the watch)
 
     @property
     def config(self) -> StationConfig:
@@ -133,6 +139,7 @@ class Station:
                 item_name=s.item_name, picker_frame=v.picker_frame, container_frame=v.container_frame,
                 measurement=v.measurement, heightmap=v.heightmap, placement=s.placement, placed=s.placed,
                 history=s.history, occupancy=s.occupancy, session_path=str(getattr(self.recorder, "path", "")),
+                observed=s.observed,
                 order=s.order,
             )
 
@@ -167,6 +174,11 @@ class Station:
         changes anything (no undo that could never be followed by a capture)."""
         return self.journal.state.phase == PLAYBACK_ENDED
 
+    def _held_back(self) -> bool:
+        """A misplaced item awaits Accept or Re-check: Skip, New container and Retry, which act on the held
+        item, change nothing (there is none yet: the next one waits); Undo takes the misplaced one out."""
+        return self.journal.state.phase == MISPLACED
+
     def reconfigure(self, config: StationConfig) -> StationState:
         """Adopt a new configuration (e.g. a calibrated container camera), then capture and plan again."""
         with self._lock:
@@ -176,7 +188,7 @@ class Station:
     def retry(self) -> StationState:
         """Measure the held item again (and re-capture the container if the camera was lost)."""
         with self._lock:
-            if self._ended():
+            if self._ended() or self._held_back():
                 return self.state()
             lost = self.journal.state.phase == CAMERA_LOST
             self._write(ev.RETRY, step=self.journal.state.step, phase=self.journal.state.phase)
@@ -208,8 +220,9 @@ class Station:
             self._cycle.measure_and_plan(looked)
             return self._changed()
 
-    def confirm(self, step: int) -> StationState:
-        """The operator placed the item of ``step``; a stale or repeated confirmation changes nothing."""
+    def confirm(self, step: int, auto: bool = False) -> StationState:
+        """The operator placed the item of ``step``; a stale or repeated confirmation changes nothing.
+        ``auto``: the station confirmed by itself (``watch_placement``), journalled so."""
         with self._lock:
             s = self.journal.state
             if step != s.step or s.phase != PLANNED or not s.placement:
@@ -219,9 +232,63 @@ class Station:
                                                      f"(current step {s.step}, {s.phase})")
             planned, planned_on = s.placement, self._cycle.views.heightmap
             self.hooks.place(planned)
-            self._write(ev.CONFIRM, step=s.step, container=s.container, name=s.item_name)
-            if self._cycle.capture_container():
-                self._cycle.check_placement(planned, planned_on)
+            extra = {"auto": True} if auto else {}
+            self._write(ev.CONFIRM, step=s.step, container=s.container, name=s.item_name, **extra)
+            if self._cycle.capture_container() and self._cycle.check_placement(planned, planned_on):
+                self._cycle.carry_on()
+            return self._changed()
+
+    def watch_placement(self, frame: DepthFrame, t_s: float) -> StationState | None:
+        """Auto-confirm (station.toml ``placement_check.auto_confirm``): a streamed container ``frame``, seen
+        at ``t_s`` (monotonic seconds), while a proposal waits; confirms, and returns the new state, once the
+        item has been seen in place with nothing else over the container for ``still_s``. None otherwise."""
+        with self._lock:
+            s, check = self.journal.state, self.config.placement_check
+            planned_on = self._cycle.views.heightmap
+            if not check.auto_confirm or s.phase != PLANNED or not s.placement or planned_on is None:
+                self._watch = None
+                return None
+            if self._watch is None or self._watch[0] != self._version:
+                cc = self.config.container_camera
+                self._watch = (self._version, StillWatch(s.placement, planned_on, check,
+                                                         imager_positions(cc.T, cc.baseline_m)))
+            try:
+                hm = build_heightmap(frame, self.config)
+            except ValueError:  # a frame with no valid pixel: nothing seen
+                return None
+            if hm.shape != planned_on.shape or not self._watch[1].sample(t_s, hm):
+                return None
+            self._watch = None
+            return self.confirm(s.step, auto=True)
+
+    def _misplaced(self, step: int, refused: str) -> bool:
+        """``step``'s item is the misplaced one awaiting Accept or Re-check; else the press is journalled
+        as ``refused`` (a stale or repeated press) and changes nothing."""
+        s = self.journal.state
+        if step == s.step and s.phase == MISPLACED:
+            return True
+        self._write(refused, step=step, current_step=s.step, phase=s.phase)
+        return False
+
+    def accept_placement(self, step: int) -> StationState:
+        """The operator leaves the misplaced item of ``step`` where the check saw it: that pose is journalled as
+        its placement, and the next item comes (its plan is made on the container as captured)."""
+        with self._lock:
+            if not self._misplaced(step, ev.CHECK_REFUSED[0]):
+                return self.state()
+            self._write(ev.PLACEMENT_ACCEPTED, step=step, name=self.journal.state.item_name)
+            self._cycle.carry_on()
+            return self._changed()
+
+    def recheck_placement(self, step: int) -> StationState:
+        """The operator fixed the misplaced item of ``step``: capture the container and check it again; the next
+        item comes once it is where proposed."""
+        with self._lock:
+            if not self._misplaced(step, ev.CHECK_REFUSED[1]):
+                return self.state()
+            self._write(ev.PLACEMENT_RECHECK, step=step, name=self.journal.state.item_name)
+            self.hooks.fix_last(self.journal.state.placement)
+            if self._cycle.capture_container() and self._cycle.recheck_placement():
                 self._cycle.carry_on()
             return self._changed()
 
@@ -238,7 +305,7 @@ class Station:
         """Set the held item aside and present the next one. ``seen_version``: the ``StationState.version``
         the operator acted on; a press on an older state changes nothing (as for ``confirm``)."""
         with self._lock:
-            if self._stale(ev.SKIP, seen_version) or self._ended():
+            if self._stale(ev.SKIP, seen_version) or self._ended() or self._held_back():
                 return self.state()
             if self.journal.state.order.taking is not None:  # the shelf item stays on its slot for now
                 self._cycle.cancel_take()
@@ -254,7 +321,7 @@ class Station:
 
         ``seen_version``: as for ``skip``."""
         with self._lock:
-            if self._stale(ev.NEW_CONTAINER, seen_version) or self._ended():
+            if self._stale(ev.NEW_CONTAINER, seen_version) or self._ended() or self._held_back():
                 return self.state()
             self._cycle.cancel_take()
             s = self.journal.state
@@ -291,7 +358,7 @@ class Station:
 
         ``seen_version``: as for ``skip``; a press when no shelving is proposed changes nothing."""
         with self._lock:
-            if self._stale("shelve", seen_version) or self._ended():
+            if self._stale("shelve", seen_version) or self._ended() or self._held_back():
                 return self.state()
             s = self.journal.state
             if s.phase != SHELVE:
@@ -308,7 +375,7 @@ class Station:
         proposes each), then the order's last crate closes and the next order starts in an empty crate.
         A held item waits for the next order. ``seen_version``: as for ``skip``."""
         with self._lock:
-            if self._stale("order_complete", seen_version) or self._ended():
+            if self._stale("order_complete", seen_version) or self._ended() or self._held_back():
                 return self.state()
             self._cycle.cancel_take()
             s = self.journal.state

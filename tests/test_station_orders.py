@@ -19,7 +19,7 @@ from smartpack.orders import Order, ShelfConfig
 from smartpack.recording import SessionRecorder, read_journal
 from smartpack.replay import replay_session
 from smartpack.review_states import load_session
-from smartpack.session import NO_PLACEMENT, PLANNED, SHELVE, Station
+from smartpack.session import MISPLACED, NO_PLACEMENT, PLANNED, SHELVE, Station
 from smartpack.sources.sim import SimSource, catalog_items
 from smartpack.station import StationConfig
 from smartpack.summary import session_summary, summary_csv
@@ -57,6 +57,8 @@ def step(station: Station):
         return station.shelve()
     if s.phase == NO_PLACEMENT:
         return station.new_container()
+    if s.phase == MISPLACED:
+        return station.accept_placement(s.step)
     return station.skip()
 
 
@@ -142,7 +144,7 @@ def test_a_shelf_move_its_take_undo_and_order_complete(tmp_path):
     assert any(it["outcome"] == "shelved" and it["shelf_slot"] for it in summary["items"])
     assert any(it["outcome"] == "placed" and it["shelf_slot"] for it in summary["items"])
     assert {c["order"] for c in summary["containers"]} == {1, 2, 3}
-    assert summary_csv(summary).splitlines()[0].endswith(",order,shelf_slot")
+    assert ",occupancy_after,order,shelf_slot," in summary_csv(summary).splitlines()[0]
 
 
 def test_with_no_shelf_an_order_is_packed_crate_after_crate():

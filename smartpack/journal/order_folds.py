@@ -148,10 +148,12 @@ def _take_from_shelf(state: SessionState, rec: dict) -> SessionState:
     if o.progress.shelf[slot] is None or shelved is None:
         raise Damaged(f"{_where(rec)} slot {slot} is empty")
     item = o.progress.shelf[slot]
-    attempt = replace(shelved, step=state.step, container=state.container, plan=None, plan_seq=None, outcome="",
-                      placed_t=None, occupancy_after=None, check=None, shelf_slot=slot)
+    step = state.step + 1  # a new step, as for an item presented
+    attempt = replace(shelved, step=step, container=state.container, plan=None, plan_seq=None, outcome="",
+                      placed_t=None, occupancy_after=None, check=None, check_seq=None, accepted=False,
+                      shelf_slot=slot)
     return replace(_cycle_step(state), item_name=item.name, need_item=False, measurement=shelved.measurement,
-                   attempts=(*state.attempts, attempt), attempt_open=True, placement=None,
+                   attempts=(*state.attempts, attempt), attempt_open=True, placement=None, observed=None, step=step,
                    order=replace(o, taking=slot, decision=""))
 
 

@@ -12,7 +12,7 @@ import math
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -83,6 +83,8 @@ class SimSource:
         self._max_offset_m = max_offset_m
         self.held: HeldObject | None = None
         self._held_item: CatalogItem | None = None
+        self._last_placed: tuple[CatalogItem, PlacedBox | None] | None = None  # for fix_last
+        self._put_down = False  # the held item was put in before its Confirm (put_down)
         self._sequence: Iterator[CatalogItem] | None = None
         self._queue: list[CatalogItem] = []  # goods to present before drawing from the catalog (an order's)
         self.shelf: dict[int, CatalogItem] = {}  # the staging shelf: slot (from 0) -> the item on it
@@ -116,7 +118,11 @@ class SimSource:
 
     def place(self, placement: Placement) -> PlacedBox | None:
         """The operator puts the held item's true box where ``placement`` says (with error); None when
-        they did not put it in (a gross error on request: ``SimulatedOperator.gross_error_share``)."""
+        they did not put it in (a gross error on request: ``SimulatedOperator.gross_error_share``).
+        After ``put_down`` (the item is in already): the box put down."""
+        if self._held_item is None and self._put_down:
+            self._put_down = False
+            return self._last_placed[1]
         if self._held_item is None:
             raise ValueError("simulated operator: no item is held")
         it = self._held_item
@@ -129,6 +135,29 @@ class SimSource:
             self.world.add(box)
         self._placed.append(it)
         self.held, self._held_item = None, None
+        self._last_placed = (it, box)
+        return box
+
+    def put_down(self, placement: Placement) -> PlacedBox | None:
+        """The operator puts the held item in without pressing Confirm (an auto-confirming station sees it):
+        as ``place``; the Confirm that follows places nothing more."""
+        box = self.place(placement)
+        self._put_down = True
+        return box
+
+    def fix_last(self, placement: Placement) -> PlacedBox:
+        """The operator puts the last placed item right (after the placement check saw it elsewhere, or
+        not at all): where ``placement`` says, with the small error only, never a gross one."""
+        if self._last_placed is None:
+            raise ValueError("simulated operator: no item was placed")
+        it, box = self._last_placed
+        if box is not None and box in self.world.boxes:
+            self.world.boxes.remove(box)
+        careful = replace(self.operator, gross_error_share=0.0)
+        box = careful.place(self.world, max(it.w_m, it.h_m), min(it.w_m, it.h_m), it.d_m, placement.x_m,
+                            placement.y_m, placement.yaw_rad, self._op_rng, it.name)
+        self.world.add(box)
+        self._last_placed = (it, box)
         return box
 
     def remove_last(self) -> PlacedBox | None:
