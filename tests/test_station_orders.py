@@ -9,7 +9,7 @@ import random
 from collections import Counter
 
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 from smartpack.domain import Item
@@ -171,6 +171,8 @@ COMMANDS = ("confirm", "shelve", "undo", "skip", "new_container", "order_complet
           phases=(Phase.explicit, Phase.generate))  # shrinking re-runs whole rendered sessions: minutes
 @given(commands=st.lists(st.sampled_from(COMMANDS), min_size=4, max_size=14), slots=st.integers(0, 3),
        seed=st.integers(0, 2**16), known=st.booleans())
+@example(commands=["new_container", "order_complete", "new_container", "undo", "confirm", "undo", "confirm", "skip",
+                   "shelve"], slots=0, seed=191, known=False)  # an undone item stayed in the simulator's crate
 def test_no_good_is_lost_or_packed_twice_and_the_journal_folds_to_the_station(commands, slots, seed, known):
     cfg = shelf_config(slots)
     source = CrateLog(cfg, rng=seed)

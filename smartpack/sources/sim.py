@@ -89,6 +89,7 @@ class SimSource:
         self._queue: list[CatalogItem] = []  # goods to present before drawing from the catalog (an order's)
         self.shelf: dict[int, CatalogItem] = {}  # the staging shelf: slot (from 0) -> the item on it
         self._placed: list[CatalogItem] = []  # the open crate's items, as the operator put them in
+        self._removed: CatalogItem | None = None  # the item the last Undo took out, until ``unplace``
         self._preview: dict[str, tuple] = {}  # camera -> (renderer, T_world_camera, scene key, ideal depth, hidden)
         self._preview_rng = np.random.default_rng(cam_rng.integers(2**63))  # never the decision frames' noise
         self._preview_lock = threading.Lock()
@@ -161,7 +162,8 @@ class SimSource:
         return box
 
     def remove_last(self) -> PlacedBox | None:
-        """The operator takes the last placed item out again (undo)."""
+        """The operator takes the last placed item out again (undo); ``unplace`` says where it goes."""
+        self._removed = self._placed.pop() if self._placed else None
         return self.world.boxes.pop() if self.world.boxes else None
 
     def new_container(self) -> None:
@@ -205,9 +207,9 @@ class SimSource:
         self._queue.insert(0, self.shelf.pop(slot))
 
     def unplace(self, slot: int | None) -> None:
-        if not self._placed:
+        item, self._removed = self._removed, None
+        if item is None:
             return
-        item = self._placed.pop()
         if slot is None:
             self._queue.insert(0, item)
         else:

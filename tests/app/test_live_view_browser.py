@@ -15,7 +15,7 @@ from tests.helpers import free_port, make_station, open_page, wait_for
 TEST_HZ = 2.0
 
 SIZES = ((1600, 1000), (1280, 800))
-BUTTONS = ("Confirm placed", "Skip item", "New container", "Undo", "Retry")
+BUTTONS = ("Confirm placed", "Skip item", "New container", "Undo", "Order complete", "Retry")
 
 
 def canvas_pixels(page, panel_x: int) -> np.ndarray:
