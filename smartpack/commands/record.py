@@ -2,8 +2,9 @@
 
 An automatic operator stands in for the person at the dashboard: it confirms every proposal
 (with the simulator, the simulated operator places the item, with its placement error), starts a
-new container when nothing fits, and skips an item that cannot be measured. This is how the
-sample session in recordings/ was made, and how a session is recorded from playback files.
+new container when nothing fits, puts an item on the shelf slot proposed (with a staging shelf), and
+skips an item that cannot be measured. This is how the sample session in recordings/ was made, and
+how a session is recorded from playback files.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from smartpack.planning import get_planner
     from smartpack.recording import SessionRecorder
-    from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, Station
+    from smartpack.session import CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, SHELVE, Station
     from smartpack.station import load_config
 
     if args.steps < 1:
@@ -67,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
                 state, failures, skips = station.confirm(state.step), 0, 0
             elif state.phase == NO_PLACEMENT:
                 state, skips = station.new_container(), 0
+            elif state.phase == SHELVE:  # with a staging shelf: it goes on the slot proposed
+                state, skips = station.shelve(), 0
             elif state.phase == PLAYBACK_ENDED:
                 # The end of a playback ends the session; one that recorded nothing is an error (swapped files?).
                 if not state.history:
