@@ -10,7 +10,7 @@ import pytest
 
 from smartpack.orders import ShelfConfig
 from smartpack.recording import SessionRecorder
-from smartpack.session import PLANNED, SHELVE, Station
+from smartpack.session import NO_PLACEMENT, PLANNED, SHELVE, Station
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
 from tests.helpers import free_port, open_page, wait_for
@@ -59,13 +59,18 @@ def test_a_shelf_move_and_its_confirmation(browser, shelf_dashboard, artifacts):
     wait_for(lambda: dash._shown.order.progress.shelf[slot] is not None, what="the item on its slot")
     assert dash._shown.order.progress.shelf[slot].name == name
     page.screenshot(path=str(artifacts / "shelf-on-slot.png"))
-    # No more goods: the shelf is emptied first, the station proposing the take.
+    # No more goods: the shelf is emptied first, the station proposing the take (in a new crate when the
+    # item, which fitted nowhere in this one, still does not).
     page.get_by_role("button", name="Order complete").click()
     wait_for(lambda: "order_ending" in events(dash), what="Order complete journalled")
-    wait_for(lambda: "take_from_shelf" in events(dash) or "order_complete" in events(dash), what="the take")
-    if "take_from_shelf" in events(dash):
-        page.get_by_text(f"take the {name} from shelf slot {slot + 1}").first.wait_for()
-        page.get_by_role("button", name="Confirm placed").click()
-        wait_for(lambda: "order_complete" in events(dash), what="the order closed after the take")
+    wait_for(lambda: dash._shown.order.taking is not None or dash._shown.phase == NO_PLACEMENT, timeout_s=180,
+             what="the take, or a new crate for it")
+    if dash._shown.order.taking is None:
+        page.get_by_text("press New container").first.wait_for()
+        page.get_by_role("button", name="New container").click()
+        wait_for(lambda: dash._shown.order.taking is not None, timeout_s=180, what="the take in the new crate")
+    page.get_by_text(f"take the {name} from shelf slot {slot + 1}").first.wait_for()
+    page.get_by_role("button", name="Confirm placed").click()
+    wait_for(lambda: "order_complete" in events(dash), timeout_s=180, what="the order closed after the take")
     page.get_by_text("Order 2").first.wait_for()
     page.close()
