@@ -337,7 +337,7 @@ class PackingCycle:
             d = plan_take(s, self.views.heightmap, self._plan, self._knowledge, self._rng_seed)
             if d is not None and d.action == "take":
                 name = s.order.progress.shelf[d.slot].name
-                self.journal.write(ev.TAKE_FROM_SHELF, step=s.step, slot=d.slot, name=name)
+                self.journal.write(ev.TAKE_FROM_SHELF, step=s.step + 1, slot=d.slot, name=name)  # the step it starts
                 self.shelf.take(d.slot)
                 self._write_plan(d.placement, d, time.perf_counter() - t0)
                 return

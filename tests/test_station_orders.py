@@ -9,7 +9,7 @@ import random
 from collections import Counter
 
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 from smartpack.domain import Item
@@ -18,9 +18,11 @@ from smartpack.journal.fold import fold, fold_event
 from smartpack.orders import Order, ShelfConfig
 from smartpack.recording import SessionRecorder, read_journal
 from smartpack.replay import replay_session
-from smartpack.session import NO_PLACEMENT, PLANNED, SHELVE, Station
+from smartpack.review_states import load_session
+from smartpack.session import MISPLACED, NO_PLACEMENT, PLANNED, SHELVE, Station
 from smartpack.sources.sim import SimSource, catalog_items
 from smartpack.station import StationConfig
+from smartpack.summary import session_summary, summary_csv
 
 
 class CrateLog(SimSource):
@@ -55,6 +57,8 @@ def step(station: Station):
         return station.shelve()
     if s.phase == NO_PLACEMENT:
         return station.new_container()
+    if s.phase == MISPLACED:
+        return station.accept_placement(s.step)
     return station.skip()
 
 
@@ -128,6 +132,19 @@ def test_a_shelf_move_its_take_undo_and_order_complete(tmp_path):
     report = replay_session(recorder.path)
     assert report.complete and report.plans > 0
     assert report.differences == [], [str(d) for d in report.differences]
+    # Review and export show the orders, their crates and the shelf moves.
+    review = load_session(recorder.path)
+    assert any(st.phase == SHELVE and "on shelf slot" in st.message for st in review.states)
+    assert {st.order.number for st in review.states} >= {1, 2}
+    summary = session_summary(recorder.path)
+    assert [o["order"] for o in summary["orders"]] == [1, 2, 3]
+    first = summary["orders"][0]
+    assert first["known"] and first["complete"] and first["shelf_moves"] > 0 and first["name"] == "A"
+    assert first["items_placed"] + first["skipped"] == len(order.items) and first["on_shelf"] == 0
+    assert any(it["outcome"] == "shelved" and it["shelf_slot"] for it in summary["items"])
+    assert any(it["outcome"] == "placed" and it["shelf_slot"] for it in summary["items"])
+    assert {c["order"] for c in summary["containers"]} == {1, 2, 3}
+    assert ",occupancy_after,order,shelf_slot," in summary_csv(summary).splitlines()[0]
 
 
 def test_with_no_shelf_an_order_is_packed_crate_after_crate():
@@ -154,6 +171,8 @@ COMMANDS = ("confirm", "shelve", "undo", "skip", "new_container", "order_complet
           phases=(Phase.explicit, Phase.generate))  # shrinking re-runs whole rendered sessions: minutes
 @given(commands=st.lists(st.sampled_from(COMMANDS), min_size=4, max_size=14), slots=st.integers(0, 3),
        seed=st.integers(0, 2**16), known=st.booleans())
+@example(commands=["new_container", "order_complete", "new_container", "undo", "confirm", "undo", "confirm", "skip",
+                   "shelve"], slots=0, seed=191, known=False)  # an undone item stayed in the simulator's crate
 def test_no_good_is_lost_or_packed_twice_and_the_journal_folds_to_the_station(commands, slots, seed, known):
     cfg = shelf_config(slots)
     source = CrateLog(cfg, rng=seed)
