@@ -521,8 +521,9 @@ def kills(args) -> list[dict]:
 def targets(run: dict, kill_runs: list[dict]) -> dict:
     """The issue's targets, as measured (memory and decision time from step 200 on, or the first sample)."""
     samples = run["samples"]
-    # step 200 on (the issue's targets); a short run from its second sample (the first precedes the browsers' load)
-    base = next((s for s in samples if s["step"] >= 200), samples[min(1, len(samples) - 1)])
+    # step 200 on (the issue's targets); a run that ends at step 200 or before from its second sample (the
+    # first precedes the browsers' load), so that the last sample is not compared with itself
+    base = next((s for s in samples[:-1] if s["step"] >= 200), samples[min(1, len(samples) - 1)])
     last = samples[-1]
     done, journal = run["done"], run["journal"]
     faults = done["camera_faults"]

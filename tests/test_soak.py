@@ -1,4 +1,4 @@
-"""The soak run's CI size: a short shift with every fault, two browsers and two kills.
+"""The soak run's CI size: a short shift (200 steps) with every fault, two browsers and two kills.
 
 The full run (2,000 steps, 20 kills) is a benchmark: ``benchmarks/soak.py`` (docs/reliability.md).
 """
@@ -18,12 +18,12 @@ from tests.helpers import load_bench
 def test_a_short_soak_survives_every_fault_and_every_kill(tmp_path):
     soak = load_bench("soak")
     out = tmp_path / "soak"
-    result = soak.main(["--steps", "20", "--sample-every", "5", "--kills", "2", "--kill-after-s", "0", "5",
-                        "--max-minutes", "20", "--out", str(out)])
+    result = soak.main(["--steps", "200", "--sample-every", "50", "--kills", "2", "--kill-after-s", "0", "5",
+                        "--max-minutes", "40", "--out", str(out)])
     assert json.loads(out.with_suffix(".json").read_text())["targets"] == result["targets"]
     assert out.with_suffix(".png").stat().st_size > 1000
     t, run = result["targets"], result["long_run"]
-    assert run["done"]["stopped"] == "steps" and t["to_step"] == 20
+    assert run["done"]["stopped"] == "steps" and (t["from_step"], t["to_step"]) == (50, 200)
     injected = {(f["kind"], f["camera"]) for f in run["done"]["camera_faults"]}
     assert injected == {(k, c) for k in FAULT_KINDS for c in CAMERAS}  # every fault, on both cameras
     assert t["recorder_faults_injected"] >= 1 and t["recorder_faults_cleared"] == t["recorder_faults_injected"]
@@ -34,10 +34,11 @@ def test_a_short_soak_survives_every_fault_and_every_kill(tmp_path):
     assert min(s["clients"] for s in run["samples"]) == 2  # both browsers connected throughout
     assert all(s["probe_cpu_ms"] > 0 and s["control_cpu_ms"] > 0 and s["probe_ratio"] > 0 for s in run["samples"])
     assert t["probe_ratio"] == [t_s["probe_ratio"] for t_s in (run["samples"][1], run["samples"][-1])]
-    assert len(run["browser_closes"]) == 2 and all(run["browser_closes"])  # each lost its connection at the end
+    assert run["browser_reconnects"] == [0, 0], run["browser_closes"]  # no connection lost while the server ran
+    assert all(closes and "(server stopping)" in closes[-1] for closes in run["browser_closes"])
     assert run["tracebacks"] == 0
     assert run["journal"]["errors"] >= len(injected)  # each camera fault journalled
-    assert "| 20 |" in soak.report(result)  # the last sample's row of the docs' table
+    assert "| 200 |" in soak.report(result)  # the last sample's row of the docs' table
 
 
 def test_the_report_prints_an_earlier_runs_json_and_refuses_what_is_none(tmp_path, capsys):
