@@ -182,7 +182,9 @@ def test_the_end_of_a_playback_shows_as_the_end_not_as_a_lost_camera(browser, tm
     source = open_source("playback", config, picker_recording=SAMPLE / "picker.db3",
                          container_recording=SAMPLE / "container.db3")
     recorder = SessionRecorder(tmp_path / "recordings", "playback-end", config)
-    dash = Dashboard(Station(config, source, recorder), port=free_port())
+    # The sample was planned with seed 1: with it the proposals are where the recording's items went, so
+    # the placement check passes each confirm (another seed may propose another spot, seen as misplaced).
+    dash = Dashboard(Station(config, source, recorder, rng=1), port=free_port())
     try:
         dash.start()
         page = open_page(browser, dash, 900, 700)
