@@ -267,7 +267,7 @@ def child_main(args) -> int:
     """The server: station, dashboard and automatic operator; one JSON line per event on stdout."""
     from app.dashboard import Dashboard
     from smartpack.recording import SessionRecorder, read_journal
-    from smartpack.session import PLAYBACK_ENDED, Station
+    from smartpack.session import PLANNED, PLAYBACK_ENDED, Station
     from smartpack.sources.faults import FaultySource
     from smartpack.sources.sim import SimSource
     from smartpack.station import StationConfig
@@ -318,18 +318,19 @@ def child_main(args) -> int:
                      **(probe(control) if control else {})})
 
     while True:
-        if state.step >= next_sample:
-            sample(state.step)
-            sampled = state.step
+        # Steps here are confirmed steps: a skip is a step of the session too (docs/architecture.md, "Steps").
+        if confirmed >= next_sample:
+            sample(confirmed)
+            sampled = confirmed
             next_sample += args.sample_every
-        if state.step >= args.steps or state.phase == PLAYBACK_ENDED:
+        if confirmed >= args.steps or state.phase == PLAYBACK_ENDED:
             break
         if time.monotonic() > deadline:
             stopped = "time"
-            if sampled != state.step:  # the last figures of a run stopped between samples
-                sample(state.step)
+            if sampled != confirmed:  # the last figures of a run stopped between samples
+                sample(confirmed)
             break
-        rec_faults.maybe_arm(state.step)
+        rec_faults.maybe_arm(confirmed)
         name, cargs = choose(rng, state, fails)
         commands[name] = commands.get(name, 0) + 1
         before = state.step
@@ -337,8 +338,9 @@ def child_main(args) -> int:
         state = station.state()
         if result is None:  # the command raised (a recording fault): the dashboard said so
             rec_faults.failed()
-        fails = fails + 1 if name == "retry" and state.phase != "planned" else 0
-        confirmed += state.step - before if name == "confirm" else 0  # a skip is a new step too
+        fails = fails + 1 if name == "retry" and state.phase != PLANNED else 0
+        # A confirm the station took: it left the proposal (the next step, a misplaced item, a lost camera).
+        confirmed += name == "confirm" and (state.step > before or state.phase != PLANNED)
     rec_faults.clear()
     if control:
         control.close()
@@ -346,7 +348,7 @@ def child_main(args) -> int:
     dash.stop()
     recorder.close()
     source_faults = [{"kind": i.fault.kind, "camera": i.fault.camera, "request": i.request} for i in source.injected]
-    emit(done={"steps": state.step, "confirmed": confirmed, "commands": commands, "stopped": stopped,
+    emit(done={"steps": confirmed, "confirmed": confirmed, "commands": commands, "stopped": stopped,
                "elapsed_s": time.monotonic() - t0, "cpu_s": time.process_time() - cpu0,
                "camera_faults": source_faults, "recorder_faults": rec_faults.done, "notice": dash.last_notice})
     return 0

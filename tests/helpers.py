@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+from smartpack.journal import schema as ev
+from smartpack.journal.fold import SessionState, fold
 from smartpack.session import Station
 from smartpack.sources.base import SourceError
 from smartpack.sources.sim import SimSource
@@ -82,3 +84,34 @@ def smartpack(*args: str, timeout_s: float = 120, **kw) -> subprocess.CompletedP
     exe = Path(sys.executable).with_name("smartpack")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "smartpack.cli"]
     return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout_s, **kw)
+
+
+class Journal:
+    """A journal written by hand, one event at a time (``seq`` and ``t`` counted)."""
+
+    def __init__(self):
+        self.records: list[dict] = []
+        self.add(ev.JOURNAL, format=ev.JOURNAL_FORMAT, session="hand")
+        self.add(ev.SESSION_START, source="sim", planner="smart", goods=[[0.2, 0.1, 0.05]])
+
+    def add(self, event: str, **fields) -> Journal:
+        self.records.append({"seq": len(self.records), "t": 100.0 + len(self.records), "event": event, **fields})
+        return self
+
+    def item(self, step: int, name: str, w_m: float = 0.2, ok: bool = True, x_m: float = 0.1,
+             presented: bool = True) -> Journal:
+        """An item presented (``presented``; else the held one), measured (w x 0.1 x 0.05 m) and planned at (x, 0.1)."""
+        if presented:
+            self.add(ev.ITEM_PRESENTED, step=step, name=name)
+        self.add(ev.MEASUREMENT, step=step, picker_frame=len(self.records), code=0, reason="", w_m=w_m, h_m=0.1,
+                 d_m=0.05, phi_rad=0.0, px_m=0.0, py_m=0.0, center_x_m=0.0, center_y_m=0.0, z_bottom_m=0.95,
+                 round=False, time_s=0.01)
+        return self.add(ev.PLAN, step=step, container_frame=0, seed=0, planner="smart", ok=ok,
+                        reason="" if ok else "no room", x_m=x_m, y_m=0.1, yaw_rad=0.0, h_thres_m=0.0, cost=-1.0,
+                        w_m=w_m, h_m=0.1, d_m=0.05, decision_s=0.02)
+
+    def capture(self, step: int, container: int = 1, occupancy: float = 0.0) -> Journal:
+        return self.add(ev.CONTAINER_CAPTURE, step=step, container=container, container_frame=0, occupancy=occupancy)
+
+    def state(self, config: StationConfig | None = None) -> SessionState:
+        return fold(self.records, config or StationConfig())

@@ -54,8 +54,9 @@ def test_record_stops_when_nothing_can_be_measured(tmp_path, capsys):
     cfg = tmp_path / "amin.toml"
     cfg.write_text(text)
     rec = tmp_path / "rec"
-    assert main(["record", "--steps", "1", "--recordings", str(rec), "--session", "s", "--config", str(cfg),
-                 "--quiet"]) == 1
+    # A skipped item is a step too: more steps than MAX_SKIPS, so the run meets its limit first.
+    assert main(["record", "--steps", str(MAX_SKIPS + 5), "--recordings", str(rec), "--session", "s",
+                 "--config", str(cfg), "--quiet"]) == 1
     assert f"stopped: {MAX_SKIPS} items in a row could not be measured" in capsys.readouterr().err
     journal = (rec / "s" / "journal.jsonl").read_text()
     assert journal.count('"event":"skip"') == MAX_SKIPS

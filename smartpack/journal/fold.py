@@ -619,5 +619,3 @@ def _session_end(state: SessionState, rec: dict) -> SessionState:
     pairs = tuple((str(k), int(v)) for k, v in frames.items()) if isinstance(frames, dict) else ()
     return replace(state, end=SessionEnd(None if error in (None, "") else str(error), pairs))
 
-
-from smartpack.journal import order_folds  # noqa: E402, F401  (registers the order and shelf events)

@@ -9,7 +9,7 @@ from smartpack.journal.fold import AWAIT_ITEM, NO_PLACEMENT, PLANNED
 from smartpack.journal.order_folds import SHELVE
 from smartpack.orders import ShelfConfig
 from smartpack.station import StationConfig
-from tests.journal.test_fold import Journal
+from tests.helpers import Journal
 
 SHELF = dataclasses.replace(StationConfig(), shelf=ShelfConfig(slots=2))
 GOODS = [[0.2, 0.1, 0.05, "tea"], [0.3, 0.1, 0.05, "rice"], [0.25, 0.1, 0.05, "kimbap"]]
