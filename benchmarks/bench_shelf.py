@@ -110,7 +110,8 @@ def cases(workload: str, n: int, seed: int) -> list[dict]:
     return out
 
 
-def run_case(case: dict, variants: list[Variant], planner: str, sensing: str, seed: int, k: int) -> dict:
+def run_case(case: dict, variants: list[Variant], planner: str, sensing: str, seed: int, k: int,
+             trace: bool = False) -> dict:
     order, config = case["order"], case["config"]
     sense = "ideal" if case["exact"] else sensing
     row = {"set": case["set"], "order": order.name, "items": len(order.items), "variants": {}}
@@ -133,6 +134,13 @@ def run_case(case: dict, variants: list[Variant], planner: str, sensing: str, se
                              rng=rng, knowledge="order" if v.told == "order" else Knowledge(),
                              rule=ShelfRule() if v.waste_share is None else ShelfRule(v.waste_share), swap=v.swap)
             dec, cpu = list(res.decision_s), list(res.decision_cpu_s)
+            if trace:
+                print(f"{case['set']} order {order.name}, {v.name}: {res.crates} crates "
+                      f"({', '.join(f'{100 * o:.1f}%' for o in res.crate_occupancy)})", file=sys.stderr)
+                for m in res.moves:
+                    slot = f" slot {m.slot + 1}" if m.slot is not None else ""
+                    print(f"  item {m.item + 1}, crate {m.crate + 1}: {m.action}{slot} {m.name}: {m.reason}",
+                          file=sys.stderr)
             r = {"crates": res.crates, "crate_occupancy": list(res.crate_occupancy), "items_placed": res.items_placed,
                  "shelf_moves": res.shelf_moves, "lower_bound_crates": res.lower_bound_crates,
                  "unstable": res.unstable}
@@ -227,6 +235,8 @@ def main(argv=None) -> int:
     parser.add_argument("--write-orders", metavar="FILE.csv", default=None,
                         help="write the workload's orders as an orders CSV (smartpack simulate --orders) and stop")
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--trace", action="store_true",
+                        help="list every shelf move and crate close of every order and variant (on stderr)")
     args = parser.parse_args(argv)
     try:
         variants = [Variant.parse(v.strip()) for v in args.variants.split(",") if v.strip()]
@@ -244,7 +254,7 @@ def main(argv=None) -> int:
         print(f"bench_shelf: {len(all_cases)} orders written to {args.write_orders}", file=sys.stderr)
         return 0
     for k, case in enumerate(all_cases):
-        rows.append(run_case(case, variants, args.planner, args.sensing, args.seed, k))
+        rows.append(run_case(case, variants, args.planner, args.sensing, args.seed, k, args.trace))
         if not args.quiet:
             r = rows[-1]
             print(f"bench_shelf: {k + 1}/{len(all_cases)} {r['set']} {r['order']} ({r['items']} items, lower bound "

@@ -59,10 +59,28 @@ class OrderResult:
     """The order's final state (closed, its shelf empty)."""
     decision_cpu_s: tuple[float, ...] = ()
     """``decision_s`` as CPU time of the calling thread (unaffected by other processes' load)."""
+    moves: tuple[ShelfMove, ...] = ()
+    """Every decision other than placing the arriving item, in order: what the shelf did and why crates closed."""
 
     @property
     def crates(self) -> int:
         return len(self.crate_occupancy)
+
+
+@dataclass(frozen=True)
+class ShelfMove:
+    """One of ``pack_order``'s decisions other than placing the arriving item where it was planned."""
+
+    item: int
+    """Index (from 0) of the arriving item the decision was made for, or after."""
+    name: str
+    """The good it concerns: the held item (``shelve``, ``new_crate``), or the shelf item taken (``take``)."""
+    action: str
+    """``shelve``, ``take`` or ``new_crate`` (``smartpack.planning.shelf.ACTIONS``)."""
+    slot: int | None
+    crate: int
+    """The crate (from 0) open when the decision was made."""
+    reason: str
 
 
 def order_volume_m3(items: Sequence[Item]) -> float:
@@ -131,6 +149,12 @@ def pack_order(
     state.open_crate()
     decisions: list[float] = []
     decisions_cpu: list[float] = []
+    moves: list[ShelfMove] = []
+    arrived = [0]  # the index of the item arriving now
+
+    def log(d, name: str) -> None:
+        moves.append(ShelfMove(arrived[0], name, d.action, d.slot, len(state.closed), d.reason))
+
     sensing_s = [0.0, 0.0]  # wall and CPU time spent sensing during the current item's decisions
 
     def sensed():
@@ -150,6 +174,7 @@ def pack_order(
         """The box added to the open crate; None: not put in (retry) or above H_max (next crate)."""
         box, why = operator_put(state.world, operator, p, state.op_rng, item.name)
         if box is None and why != NOT_PUT_IN:
+            moves.append(ShelfMove(arrived[0], item.name, "new_crate", None, len(state.closed), f"placed: {why}"))
             state.close_crate(f"{item.name or 'item'} {why}")
             return None
         if box is not None:
@@ -165,6 +190,7 @@ def pack_order(
                             told_order=told_order)
             if d is None:
                 return
+            log(d, "" if d.action == "new_crate" else state.progress.shelf[d.slot].name)
             if d.action == "new_crate":
                 state.close_crate(d.reason)
                 continue
@@ -176,6 +202,7 @@ def pack_order(
                 raise RuntimeError(f"order {order.name!r}: shelf item {item.name!r} not put in {tries} times")
 
     for n, item in enumerate(order.items):
+        arrived[0] = n
         t0, c0 = time.perf_counter(), time.thread_time()
         sensing_s[:] = [0.0, 0.0]
         tries = 0
@@ -184,6 +211,8 @@ def pack_order(
             hm = sensed()
             d = decide_held(hm, item, state.progress.shelf, plan, planning, shelf, told(item), state.plan_rng, rule,
                             told_order=told_order, swap=swap)
+            if d.action != "place":
+                log(d, state.progress.shelf[d.slot].name if d.action == "take" else item.name)
             if d.action == "shelve":
                 state.progress = state.progress.shelved(item, d.slot)
                 break
@@ -213,7 +242,7 @@ def pack_order(
         order.name, len(order.items), state.progress.items_placed,
         tuple(w.occupancy() for w in crates), tuple(len(w.boxes) for w in crates),
         lower_bound_crates(order.items, size), state.progress.shelf_moves, tuple(decisions),
-        tuple(tuple(w.boxes) for w in crates), state.unstable, state.progress, tuple(decisions_cpu),
+        tuple(tuple(w.boxes) for w in crates), state.unstable, state.progress, tuple(decisions_cpu), tuple(moves),
     )
 
 

@@ -62,6 +62,10 @@ def test_no_good_lost_or_packed_twice(items, slots, told, waste, seed):
     r = pack_order(order, CONFIG, "smart", shelf=ShelfConfig(slots, (0.3, 0.2)), operator=OPERATOR,
                    sensing="ideal", rng=seed, knowledge="order" if told else Knowledge(), rule=ShelfRule(waste))
     check_every_good_packed_once(order, r)
+    actions = Counter(m.action for m in r.moves)
+    assert actions["shelve"] + actions["take"] == r.shelf_moves  # the log holds every shelf move...
+    assert actions["new_crate"] == r.crates - 1  # ...and says why each crate closed
+    assert [m.crate for m in r.moves] == sorted(m.crate for m in r.moves)
     if slots == 0:
         assert r.shelf_moves == 0
 
