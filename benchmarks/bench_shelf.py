@@ -35,6 +35,9 @@ import os
 import platform
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import partial
+from multiprocessing import get_context
 from pathlib import Path
 from typing import NamedTuple
 
@@ -48,6 +51,7 @@ from smartpack.sim.assortments import CRATE_M, held_out_set, tuning_set
 from smartpack.sim.compare import paired_difference
 from smartpack.sim.orders import assortment_orders, catalog_orders, pack_crate_at_a_time, pack_order
 from smartpack.sim.packing import SENSING, station_for
+from smartpack.sim.sweep import _quiet_worker, default_jobs
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
 
@@ -153,6 +157,12 @@ def run_case(case: dict, variants: list[Variant], planner: str, sensing: str, se
     return row
 
 
+def _worker_init() -> None:
+    """One thread per worker for OpenCV and the numeric libraries: the pool already uses every core."""
+    _quiet_worker()
+    cv2.setNumThreads(1)
+
+
 def closed_mean(occ: list[float]) -> float:
     return float(np.mean(occ[:-1])) if len(occ) > 1 else math.nan
 
@@ -234,6 +244,8 @@ def main(argv=None) -> int:
     parser.add_argument("--json", default=None, help="write the results here")
     parser.add_argument("--write-orders", metavar="FILE.csv", default=None,
                         help="write the workload's orders as an orders CSV (smartpack simulate --orders) and stop")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="processes, one order each at a time (default: every core)")
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--trace", action="store_true",
                         help="list every shelf move and crate close of every order and variant (on stderr)")
@@ -242,24 +254,42 @@ def main(argv=None) -> int:
         variants = [Variant.parse(v.strip()) for v in args.variants.split(",") if v.strip()]
         if args.orders < 0:
             raise ValueError(f"--orders expects a non-negative integer, got {args.orders}")
+        if args.jobs is not None and args.jobs < 1:
+            raise ValueError(f"--jobs expects at least 1, got {args.jobs}")
     except ValueError as exc:
         print(f"bench_shelf: {exc}", file=sys.stderr)
         return 2
     cv2.setNumThreads(1)
     t0 = time.time()
-    rows = []
     all_cases = cases(args.workload, args.orders, args.seed)
     if args.write_orders:
         write_orders_csv(args.write_orders, [c["order"] for c in all_cases])
         print(f"bench_shelf: {len(all_cases)} orders written to {args.write_orders}", file=sys.stderr)
         return 0
-    for k, case in enumerate(all_cases):
-        rows.append(run_case(case, variants, args.planner, args.sensing, args.seed, k, args.trace))
+    def progress(r: dict) -> None:
         if not args.quiet:
-            r = rows[-1]
-            print(f"bench_shelf: {k + 1}/{len(all_cases)} {r['set']} {r['order']} ({r['items']} items, lower bound "
-                  f"{r['lower_bound_crates']}): " + ", ".join(f"{v} {x['crates']}" for v, x in r["variants"].items()),
-                  file=sys.stderr, flush=True)
+            print(f"bench_shelf: {len(done) + 1}/{len(all_cases)} {r['set']} {r['order']} ({r['items']} items, "
+                  f"lower bound {r['lower_bound_crates']}): "
+                  + ", ".join(f"{v} {x['crates']}" for v, x in r["variants"].items()), file=sys.stderr, flush=True)
+        done.append(r)
+
+    done: list[dict] = []
+    run = partial(run_case, variants=variants, planner=args.planner, sensing=args.sensing, seed=args.seed,
+                  trace=args.trace)
+    jobs = min(default_jobs() if args.jobs is None else args.jobs, max(len(all_cases), 1))
+    if jobs == 1:
+        rows = []
+        for k, case in enumerate(all_cases):
+            rows.append(run(case, k=k))
+            progress(rows[-1])
+    else:  # one order per task; each order's draws depend on its index only, so the rows are those of one process
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
+            futures = {pool.submit(run, case, k=k): k for k, case in enumerate(all_cases)}
+            by_index = {}
+            for f in as_completed(futures):
+                by_index[futures[f]] = f.result()
+                progress(by_index[futures[f]])
+        rows = [by_index[k] for k in range(len(all_cases))]
     names = [v.name for v in variants]
     summary = summarise(rows, names)
     out = {"command": " ".join(sys.argv), "machine": {"cpu": cpu_model(), "cores": os.cpu_count(),

@@ -62,6 +62,12 @@ def parse_params(text: str) -> SmartParams:
     return SmartParams(**out)
 
 
+def _diff(occ, base) -> str:
+    """The paired difference of two planners' occupancies in points with its 95% interval ("" when alike)."""
+    d = paired_difference(occ, base)
+    return "" if np.isnan(d.low) else f"{100 * d.mean:+.1f} [{100 * d.low:+.1f}, {100 * d.high:+.1f}]"
+
+
 def main(argv=None) -> int:
     try:
         return _main(argv)
@@ -105,6 +111,7 @@ def _main(argv=None) -> int:
         if not workloads:
             return fail(f"--workloads: none of {sorted(wanted)} in set {args.set}")
     t0 = time.process_time()
+    pooled: dict[str, list[float]] = {p: [] for p in planners}  # every container of every workload, in turn
     print("| workload | planner | occupancy | - first (points) [95% CI] | trapped under | open above | bare floor |")
     print("|---|---|---|---|---|---|---|")
     for w in workloads:
@@ -126,15 +133,18 @@ def _main(argv=None) -> int:
                 split[p].append(room(r, w.container_size_m))
                 closed[p].append(f"{100 * r.occupancy:.1f}%: {r.closed_reason}")
         for p in planners:
-            d = paired_difference(occ[p], occ[planners[0]])
-            diff = "" if p == planners[0] or np.isnan(d.low) else f"{100 * d.mean:+.1f} [{100 * d.low:+.1f}, " \
-                                                                  f"{100 * d.high:+.1f}]"
+            pooled[p] += occ[p]
+            diff = _diff(occ[p], occ[planners[0]]) if p != planners[0] else ""
             a = 100 * np.mean(split[p], axis=0)
             print(f"| {w.name} | {p} | {100 * np.mean(occ[p]):.1f}% | {diff} | {a[0]:.1f}% | {a[1]:.1f}% | "
                   f"{a[2]:.1f}% |", flush=True)
             if args.verbose:
                 for line in closed[p]:
                     print(f"    {p}: {line}", file=sys.stderr)
+    if len(workloads) > 1:
+        for p in planners:
+            diff = _diff(pooled[p], pooled[planners[0]]) if p != planners[0] else ""
+            print(f"| all {len(workloads)} | {p} | {100 * np.mean(pooled[p]):.1f}% | {diff} | | | |")
     print(f"\n{args.set} set, {args.containers} containers, seed {args.seed}, told {args.knowledge}; "
           f"{time.process_time() - t0:.0f} s CPU")
     return 0

@@ -57,10 +57,12 @@ def make_station(tmp_path: Path, seed: int = 3):
 
 
 def load_bench(name: str = "bench_plan"):
-    """A benchmark script (``benchmarks/NAME.py``) as a module."""
+    """A benchmark script (``benchmarks/NAME.py``) as a module, registered as ``NAME`` (a process pool pickles
+    its functions by that name)."""
     path = ROOT / "benchmarks" / f"{name}.py"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
 

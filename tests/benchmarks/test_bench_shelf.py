@@ -43,3 +43,25 @@ def test_summary_pairs_orders():
 def test_bad_variant_exits_2(capsys):
     assert bench.main(["--variants", "3:maybe"]) == 2
     assert "bench_shelf: variant '3:maybe'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_jobs_give_the_rows_of_one_process(tmp_path):
+    """Each order's draws depend on its index only: two processes pack exactly what one does."""
+    import json
+
+    one, two = tmp_path / "one.json", tmp_path / "two.json"
+    for jobs, out in ((1, one), (2, two)):
+        assert bench.main(["--workload", "catalog", "--orders", "2", "--variants", "0:none,1:none", "--quiet",
+                           "--jobs", str(jobs), "--json", str(out)]) == 0
+    rows = [[{k: v for k, v in r.items()} for r in json.loads(p.read_text())["orders"]] for p in (one, two)]
+    for r in (*rows[0], *rows[1]):
+        for v in r["variants"].values():  # times differ from run to run
+            for key in ("decision_ms_median", "decision_cpu_ms_median", "wall_s"):
+                v.pop(key)
+    assert rows[0] == rows[1] and len(rows[0]) == 2
+
+
+def test_bad_jobs_exit_2(capsys):
+    assert bench.main(["--jobs", "0"]) == 2
+    assert "--jobs expects at least 1" in capsys.readouterr().err
