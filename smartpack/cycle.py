@@ -105,6 +105,10 @@ class ShelfHooks(Protocol):
         """The held item goes back among the goods to come (it waits for the next order)."""
         ...
 
+    def drop_rest(self) -> None:
+        """A known order ended early: its goods still to come, and the held item, are short (never packed)."""
+        ...
+
 
 class NoShelf:
     """The shelf hooks of a station with a person at it: the operator moves the goods, nothing is simulated."""
@@ -128,6 +132,9 @@ class NoShelf:
         pass
 
     def give_back(self) -> None:
+        pass
+
+    def drop_rest(self) -> None:
         pass
 
 
@@ -322,7 +329,7 @@ class PackingCycle:
         if self._orders:
             order = self._orders.pop(0)
             self.journal.write(ev.ORDER_STARTED, order=order.name,
-                               goods=[[g.w_m, g.h_m, g.d_m, g.name] for g in order.items])
+                               goods=ev.goods_list(order.items))
             self.shelf.feed(order.items)
 
     def next_good(self) -> None:

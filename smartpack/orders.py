@@ -6,7 +6,7 @@ holding one item whose footprint fits the slot; an item may wait there for a bet
 every shelf item is packed before the order's last crate closes.
 
 ``OrderProgress`` is where one order stands: a frozen value with pure transitions (``placed``,
-``shelved``, ``taken``, ``skipped``, ``crate_closed``, ``closed``). The simulation
+``shelved``, ``taken``, ``skipped``, ``ended_short``, ``crate_closed``, ``closed``). The simulation
 (``smartpack.sim.orders.pack_order``) and the live station's journal fold both step it, so the
 rules of an order exist once; an invalid transition (a good put on an occupied slot, taken from an
 empty one, an empty crate closed) raises ValueError. Undo re-folds the journal, so the transitions
@@ -120,6 +120,8 @@ class OrderProgress:
     """Arrived items the operator skipped (not packed)."""
     shelf_moves: int = 0
     """Items put on the shelf plus items taken from it."""
+    short: tuple[Item, ...] = ()
+    """Goods of the known order that the order ended without (``ended_short``): never packed."""
     is_closed: bool = False
 
     @classmethod
@@ -158,13 +160,13 @@ class OrderProgress:
         return tuple(k for k, it in enumerate(self.shelf) if it is None)
 
     def remaining(self) -> tuple[Item, ...]:
-        """The known order's goods that have not arrived yet (each arrival takes away the good nearest
-        to it in size, ``Knowledge.without``); () when the order is not known."""
+        """The known order's goods that have not arrived yet and are not short (each arrival or short
+        good takes away the good nearest to it in size, ``Knowledge.without``); () when the order is not known."""
         if self.known is None:
             return ()
         from smartpack.planning.knowledge import Knowledge  # the configuration imports this module, not the planners
 
-        return Knowledge.order(self.known).without(self.arrivals).goods
+        return Knowledge.order(self.known).without((*self.arrivals, *self.short)).goods
 
     def may_close_order(self) -> bool:
         """True when the shelf is empty: every shelf item must be packed before the order closes."""
@@ -207,6 +209,16 @@ class OrderProgress:
         """The arriving ``item`` skipped by the operator: it arrived and is not packed."""
         self._open()
         return replace(self, arrivals=(*self.arrivals, item), skipped=self.skipped + 1)
+
+    def ended_short(self, items: Sequence[Item]) -> OrderProgress:
+        """The known order ended before ``items`` (its goods still to come) arrived: they are short, not packed."""
+        self._open()
+        if self.known is None:
+            raise ValueError(f"order {self.order!r}: only a known order has goods short")
+        if len(self.short) + len(items) > len(self.known):
+            raise ValueError(f"order {self.order!r}: {len(self.short) + len(items)} goods short of "
+                             f"{len(self.known)} in the order")
+        return replace(self, short=(*self.short, *items))
 
     def crate_closed(self) -> OrderProgress:
         """The open crate closed and the next one opened."""

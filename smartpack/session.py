@@ -373,17 +373,21 @@ class Station:
     def order_complete(self, seen_version: int | None = None) -> StationState:
         """The operator says no more goods of this order come: the shelf's items are packed (the station
         proposes each), then the order's last crate closes and the next order starts in an empty crate.
-        A held item waits for the next order. ``seen_version``: as for ``skip``."""
+        A known order's goods still to come, the held item among them, are short: journalled, never
+        packed. An order not known: the held item waits for the next order. ``seen_version``: as for ``skip``."""
         with self._lock:
             if self._stale("order_complete", seen_version) or self._ended() or self._held_back():
                 return self.state()
             self._cycle.cancel_take()
             s = self.journal.state
-            returned = not s.need_item
-            if returned:
+            fields = {"returned": None}
+            if s.order.known:
+                self._cycle.shelf.drop_rest()
+                fields["short"] = ev.goods_list(s.order.to_come())
+            elif not s.need_item:
                 self._cycle.shelf.give_back()
-            self._write(ev.ORDER_ENDING, order=s.order.number, by="operator",
-                        returned=s.item_name if returned else None)
+                fields["returned"] = s.item_name
+            self._write(ev.ORDER_ENDING, order=s.order.number, by="operator", **fields)
             self._cycle.next_good()
             return self._changed()
 

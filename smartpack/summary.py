@@ -89,7 +89,8 @@ def _order(number: int, p: OrderProgress, first_container: int) -> dict:
     """An order as the summary's ``orders`` entry (``OrderProgress``: its crates, items and shelf moves)."""
     return {"order": number, "name": p.order, "known": p.known is not None,
             "goods": None if p.known is None else len(p.known), "items_arrived": p.items_arrived,
-            "items_placed": p.items_placed, "skipped": p.skipped, "crates": p.crates_used,
+            "items_placed": p.items_placed, "skipped": p.skipped, "short": [g.name for g in p.short],
+            "crates": p.crates_used,
             "crate_items": list(p.crate_items), "shelf_moves": p.shelf_moves, "on_shelf": len(p.on_shelf()),
             "complete": p.is_closed, "first_container": first_container}
 

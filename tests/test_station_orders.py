@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from smartpack.domain import Item
 from smartpack.journal import schema as ev
 from smartpack.journal.fold import fold, fold_event
+from smartpack.journal.order_folds import short_text
 from smartpack.orders import Order, ShelfConfig
 from smartpack.recording import SessionRecorder, read_journal
 from smartpack.replay import replay_session
@@ -147,6 +148,71 @@ def test_a_shelf_move_its_take_undo_and_order_complete(tmp_path):
     assert ",occupancy_after,order,shelf_slot," in summary_csv(summary).splitlines()[0]
 
 
+def end_order_a_early(tmp_path, first: Order, rng: int, until) -> tuple[Station, SessionRecorder, list[str]]:
+    """A station given orders ``first`` and B; the operator does as told until ``until(state)`` holds with an
+    item of ``first`` held, presses Order complete, then packs what is proposed until B starts. Returns the
+    station (closed), its recorder and the names of ``first``'s goods that were short."""
+    cfg = shelf_config(2)
+    source = CrateLog(cfg, rng=rng)
+    recorder = SessionRecorder(tmp_path, "short", cfg)
+    second = an_order(cfg, 4, seed=12, name="B")
+    station = Station(cfg, source, recorder, orders=(first, second))
+    s = station.start()
+    while not (until(s) and s.phase in (PLANNED, SHELVE) and s.order.taking is None):
+        assert s.order.number == 1, "order A ended before the moment came"
+        s = step(station)
+        check_against_the_simulator(station, source)
+    assert s.item_name != second.items[0].name
+    held = s.item_name
+    short = [g.name for g in s.order.to_come()]
+    assert held in short and len(short) == len(first.items) - s.order.progress.items_arrived
+    assert sorted(short) == sorted([*source.queued, held])  # the simulator's goods to come, and the held one
+    s = station.order_complete(s.version)
+    check_against_the_simulator(station, source)
+    for _ in range(10):  # the shelf's items are packed first, then order B starts with its own first good
+        if s.order.number == 2:
+            break
+        assert s.order.taking is not None or s.phase == NO_PLACEMENT, s.phase
+        s = step(station)
+        check_against_the_simulator(station, source)
+    assert s.order.number == 2 and s.item_name == second.items[0].name and source.held.kind == s.item_name
+    assert short_text(len(short)) in s.message and short_text(len(short)).startswith(f"{len(short)} good")
+    assert source.queued == tuple(g.name for g in second.items[1:])
+    done = s.order.done[0]
+    assert [g.name for g in done.short] == short and not done.on_shelf()
+    closed = station.journal.state.closed
+    packed = [p.name for c in closed if c.order == 1 for p in c.placed]
+    assert packed == [n for crate in source.crates for n in crate]  # what the simulated operator packed
+    skipped = [a.name for a in station.journal.state.attempts if a.outcome == "skipped"]
+    assert Counter(packed) + Counter(skipped) + Counter(short) == Counter(g.name for g in first.items)  # none lost
+    assert len(packed) == done.items_placed  # nor packed twice
+    station.close()
+    records, _ = read_journal(recorder.path / "journal.jsonl")
+    ending = [r for r in records if r["event"] == ev.ORDER_ENDING]
+    assert len(ending) == 1 and [g[3] for g in ending[0]["short"]] == short and ending[0]["returned"] is None
+    assert repr(fold(records, cfg).order) == repr(station.journal.state.order)
+    report = replay_session(recorder.path)
+    assert report.complete and report.differences == [], [str(d) for d in report.differences]
+    summary = session_summary(recorder.path)
+    assert summary["orders"][0]["short"] == short and summary["orders"][0]["items_placed"] == len(packed)
+    assert [it["outcome"] for it in summary["items"] if it["name"] == held][-1] == "short"
+    assert len(station.state().history) == len(packed) + sum(it["order"] == 2 and it["outcome"] == "placed"
+                                                            for it in summary["items"])  # short goods: no step
+    return station, recorder, short
+
+
+def test_order_complete_pressed_early_on_a_known_order_leaves_its_rest_short(tmp_path):
+    first = an_order(shelf_config(2), 6, seed=11)
+    _, _, short = end_order_a_early(tmp_path, first, 5, lambda s: s.order.progress.items_arrived == 2)
+    assert short == [g.name for g in first.items[2:]]  # the third good was held
+
+
+def test_order_complete_pressed_with_items_on_the_shelf_packs_them_first(tmp_path):
+    station, _, short = end_order_a_early(tmp_path, an_order(shelf_config(2), 30, seed=1), 3,
+                                          lambda s: bool(s.order.progress.on_shelf()))
+    assert short and station.state().order.done[0].shelf_moves >= 2  # on the shelf, and taken off it
+
+
 def test_with_no_shelf_an_order_is_packed_crate_after_crate():
     cfg = shelf_config(0)
     source = CrateLog(cfg, rng=4)
@@ -201,4 +267,5 @@ def test_no_good_is_lost_or_packed_twice_and_the_journal_folds_to_the_station(co
         if known and s.order.number == 1:  # every good of the order is packed, on the shelf, skipped or to come
             held = source._held_item is not None and s.order.taking is None
             p = s.order.progress
-            assert p.items_placed + len(p.on_shelf()) + p.skipped + len(source.queued) + held == len(order.items)
+            assert (p.items_placed + len(p.on_shelf()) + p.skipped + len(p.short) + len(source.queued) + held
+                    == len(order.items))

@@ -169,17 +169,29 @@ def _take_cancelled(state: SessionState, rec: dict) -> SessionState:
 
 @folds(ev.ORDER_ENDING)
 def _order_ending(state: SessionState, rec: dict) -> SessionState:
-    """No more goods of this order come; a held item (already the next order's) waits for it."""
+    """No more goods of this order come. ``short`` (a known order's goods that never came, the held item's
+    among them): they are not packed. Without it (an order not known, or a journal before it) a held item
+    is taken to be the next order's and waits for it."""
     o = state.order
     if o.taking is not None:
         raise Damaged(f"{_where(rec)} while a take is proposed")
-    returned = not state.need_item
-    if returned:
-        state = _last_attempt(state, outcome="returned")
-    done = f"order {o.number}: no more goods" + (f" ({state.item_name or 'the held item'} waits for the next order)"
-                                                  if returned else "")
+    held = not state.need_item
+    if rec.get("short") is not None:
+        short = parse_order_goods(rec["short"], rec)
+        o = o.stepped(("ended_short", short))  # a ValueError (an order not known) is a damage note
+        state = _last_attempt(state, outcome="short") if held else state
+        done = f"order {o.number}: no more goods" + (f" ({short_text(len(short))})" if short else "")
+    else:
+        state = _last_attempt(state, outcome="returned") if held else state
+        done = f"order {o.number}: no more goods" + (
+            f" ({state.item_name or 'the held item'} waits for the next order)" if held else "")
     return _after_command(replace(state, order=replace(o, ending=True, decision="")), done, need_item=True,
                           attempt_open=False)
+
+
+def short_text(n: int) -> str:
+    """"3 goods short, not packed"."""
+    return f"{n} good{'s' * (n != 1)} short, not packed"
 
 
 @folds(ev.ORDER_COMPLETE)
@@ -197,8 +209,10 @@ def _order_complete(state: SessionState, rec: dict) -> SessionState:
         container += 1
     crates = progress.crates_used
     order = OrderState.start(o.number + 1, o.slots, container, done=(*o.done, progress))
+    short = f", {short_text(len(progress.short))}" if progress.short else ""
     return _after_command(state, f"order {o.number} complete: {progress.items_placed} item"
-                                 f"{'s' * (progress.items_placed != 1)} in {crates} crate{'s' * (crates != 1)}",
+                                 f"{'s' * (progress.items_placed != 1)} in {crates} crate{'s' * (crates != 1)}"
+                                 f"{short}",
                           container=container, placed=(), closed=closed, order=order)
 
 

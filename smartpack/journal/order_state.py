@@ -83,6 +83,24 @@ class OrderState:
         """No more goods come: the operator said so, or every good of the known order arrived."""
         return self.ending or self.all_arrived
 
+    def to_come(self) -> tuple[Item, ...]:
+        """The known order's goods that have not arrived (nor are short), as the order lists them: each
+        arrival takes away the first good of its name, else (unnamed, or none of that name left) the good
+        nearest to it in size; () when the order is not known. What is short when the order ends now."""
+        p = self.progress
+        if p.known is None:
+            return ()
+        from smartpack.planning.knowledge import Knowledge  # as in smartpack.orders: not the planners
+
+        rest, by_size = list(p.known), []
+        for it in (*p.arrivals, *p.short):
+            k = next((n for n, g in enumerate(rest) if it.name and g.name == it.name), None)
+            if k is None:
+                by_size.append(it)
+            else:
+                del rest[k]
+        return Knowledge.order(rest).without(by_size).goods
+
     def stepped(self, op: tuple) -> OrderState:
         """With ``op`` applied to the progress and appended to ``ops``."""
         name, *args = op

@@ -51,7 +51,8 @@ SHELVED = "shelved"  # step, slot, name, w_m, h_m, d_m: the operator put the hel
 UNSHELVE = "unshelve"  # step, slot, name: Undo of a shelving (the item is back among the goods to come)
 TAKE_FROM_SHELF = "take_from_shelf"  # step, slot, name: the station proposes the item of that slot next
 TAKE_CANCELLED = "take_cancelled"  # step, slot: the proposed take was not done (the item stays on its slot)
-ORDER_ENDING = "order_ending"  # order, by (operator, station), returned (the held item's name, or null)
+ORDER_ENDING = "order_ending"  # order, by (operator, station), returned (the held item's name, or null),
+# short (a known order's goods that never came, the held one's among them: [w_m, h_m, d_m, name] each)
 ORDER_COMPLETE = "order_complete"  # order, crates, occupancy, items: the order's last crate closed
 
 MEASUREMENT_KEYS = ("w_m", "h_m", "d_m", "phi_rad", "px_m", "py_m", "center_x_m", "center_y_m", "z_bottom_m")
@@ -65,6 +66,11 @@ DECISION_MEASUREMENT_KEYS = MEASUREMENT_KEYS[:6]
 DECISION_PLAN_KEYS = PLACEMENT_KEYS[:4]
 SCORE_KEYS = ("cost",)
 """The planner's score: a change that leaves the placement as it was is a note, not a difference."""
+
+
+def goods_list(items) -> list[list]:
+    """``Item``s as ``order_started``'s ``goods`` and ``order_ending``'s ``short``: [w_m, h_m, d_m, name] each."""
+    return [[g.w_m, g.h_m, g.d_m, g.name] for g in items]
 
 
 def measurement_fields(m) -> dict:

@@ -219,6 +219,11 @@ class SimSource:
         if self._held_item is not None:
             self._queue.insert(0, self._let_go())
 
+    def drop_rest(self) -> None:
+        """The goods to come (a known order's, fed at its start) and the held item are dropped: short."""
+        self._queue.clear()
+        self.held, self._held_item = None, None
+
     # -- the live view ----------------------------------------------------------------------
     def preview_frame(self, camera: str) -> DepthFrame | None:
         """A display-only frame of ``camera`` ("picker" or "container") as the scene is now.

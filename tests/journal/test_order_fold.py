@@ -98,6 +98,32 @@ def test_a_cancelled_take_leaves_the_item_on_its_slot_and_order_ending_returns_t
     assert after.notes[-1].damage and "still hold" in after.notes[-1].text and after.order.number == 1
 
 
+def test_a_known_order_ended_early_lists_its_goods_short_and_the_held_one_is_short_too():
+    j = Journal().add(ev.ORDER_STARTED, order="A", goods=GOODS).capture(0)
+    placed(j, 0, "tea", 0.2)
+    j.item(1, "rice", w_m=0.3)
+    s = j.add(ev.ORDER_ENDING, order=1, by="operator", returned=None, short=GOODS[1:]).state(SHELF)
+    p = s.order.progress
+    assert [g.name for g in p.short] == ["rice", "kimbap"] and p.remaining() == () and s.order.to_come() == ()
+    assert s.attempts[-1].outcome == "short" and s.need_item and s.order.ending
+    assert s.message == "order 1: no more goods (2 goods short, not packed)"
+    s = j.add(ev.ORDER_COMPLETE, order=1, crates=1, occupancy=0.01, items=1).state(SHELF)
+    assert s.order.done[0].items_placed == 1 and len(s.order.done[0].short) == 2
+    assert "order 1 complete: 1 item in 1 crate, 2 goods short, not packed" in s.message
+    # An order not known has no list to be short of: damage, and nothing changes.
+    before = j.item(0, "tea").state(SHELF)
+    after = j.add(ev.ORDER_ENDING, order=2, by="operator", returned=None, short=GOODS[:1]).state(SHELF)
+    assert after.notes[-1].damage and after.order == before.order
+
+
+def test_to_come_matches_the_goods_by_name_before_size():
+    j = Journal().add(ev.ORDER_STARTED, order="A", goods=[[0.2, 0.1, 0.05, "tea"], [0.21, 0.1, 0.05, "coffee"]])
+    placed(j.capture(0), 0, "coffee", 0.2)  # measured at tea's size: by size it would take the tea
+    s = j.state(SHELF)
+    assert [g.name for g in s.order.to_come()] == ["tea"]
+    assert [g.name for g in s.order.progress.remaining()] == ["coffee"]
+
+
 def test_a_new_crate_decision_and_a_shelving_onto_a_taken_slot():
     j = Journal().capture(0)
     j.item(0, "tray", ok=False).add(ev.SHELF_DECISION, step=0, action="new_crate", slot=None,
