@@ -67,6 +67,7 @@ def _orders_line(orders: list[dict]) -> str:
     lines = [f"order {o['order']}" + (f" ({html.escape(o['name'])})" if o["known"] else "")
              + f": {o['items_placed']} packed in {o['crates']} crate{'s' * (o['crates'] != 1)}"
              + (f", {o['skipped']} skipped" if o["skipped"] else "")
+             + (f", {len(o['short'])} short" if o.get("short") else "")
              + (f", {o['shelf_moves']} shelf moves" if o["shelf_moves"] else "")
              + ("" if o["complete"] else " (open)") for o in orders]
     return "<br>".join(lines)

@@ -43,6 +43,8 @@ def order_text(st: StationState) -> str:
     head += f" · crate {st.container - o.first_container + 1} · {p.items_placed} packed"
     if o.known:
         head += f" · {len(p.remaining())} of {len(p.known)} still to come"
+        if p.short:
+            head += f" · **{len(p.short)} short** (not packed)"
     else:
         head += " · not given: press **Order complete** after its last good"
     if o.closing:

@@ -108,3 +108,18 @@ def test_a_press_says_planning_at_once_and_an_observed_footprint_shows_beside_th
     assert "**⚠ seen** at x" in view.plan_md.content and "34 mm and 0° from the proposal" in view.plan_md.content
     view.draw(state, state)
     assert "observed" not in view.nodes and np.array_equal(np.asarray(view.hm_img.image), plain)
+
+
+def test_the_order_panel_counts_the_goods_an_order_ended_without():
+    from app.view import order_text
+    from smartpack.journal import schema as ev
+    from smartpack.session import StationState
+    from tests.helpers import Journal
+
+    goods = [[0.2, 0.1, 0.05, "tea"], [0.3, 0.1, 0.05, "rice"], [0.25, 0.1, 0.05, "kimbap"]]
+    j = Journal().add(ev.ORDER_STARTED, order="A", goods=goods).capture(0).item(0, "tea")
+    j.add(ev.CONFIRM, step=0, container=1, name="tea").capture(1)
+    s = j.add(ev.ORDER_ENDING, order=1, by="operator", returned=None, short=goods[1:]).state()
+    text = order_text(StationState(version=0, step=s.step, container=1, phase=s.phase, message=s.message,
+                                   order=s.order))
+    assert "1 packed · 0 of 3 still to come · **2 short** (not packed)" in text
