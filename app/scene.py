@@ -329,6 +329,76 @@ def footprint_segments(fp: Footprint) -> np.ndarray:
     return closed_polyline_segments(corners)
 
 
+# --- the staging shelf ---------------------------------------------------------------------------
+
+SHELF_GAP_M = 0.1  # between the crate's back wall and the shelf, and between its slots
+SHELF_SLOT_RGB = (60, 60, 60)
+SHELF_ITEM_RGB = (150, 160, 175)  # as an item placed in the crate
+SHELF_TARGET_RGB = PROPOSAL_FILL_RGB  # the slot the instruction names, in the proposal's magenta: "this one"
+
+
+@dataclass(frozen=True)
+class ShelfNode:
+    """One scene node of the staging shelf, as plain data: compared to the one drawn, it is sent only when
+    it changed. Container frame, metres."""
+
+    kind: str
+    """"slot" (a flat outline of ``size_m``'s two sides), "item" (a box of ``size_m``) or "label" (``text``)."""
+    position: tuple[float, float, float]
+    """The slot's centre on the floor; an item's centre; a label's anchor."""
+    rgb: tuple[int, int, int] = SHELF_SLOT_RGB
+    size_m: tuple[float, ...] = ()
+    yaw_rad: float = 0.0
+    text: str = ""
+    opacity: float = 1.0
+
+
+def shelf_slot_centres(config: StationConfig) -> list[tuple[float, float]]:
+    """(x, y) floor centre of each ``[shelf]`` slot, container frame, metres: behind the crate's back wall
+    (y = W; the operator stands at the front, the picker camera at the +x end), where the default view
+    (``default_camera_pose``) sees the first row. ``slot_m`` = (side along x, side along y); slot 1 at the
+    back-left corner, then along +x, as many to a row as span the crate and the picker station (at least
+    one), the next row behind."""
+    a, b = config.shelf.slot_m
+    L, W, _ = config.container.inner_size_m
+    per_row = max(1, int((L + PICKER_OFFSET_M + SHELF_GAP_M) // (a + SHELF_GAP_M)))
+    return [(a / 2 + (k % per_row) * (a + SHELF_GAP_M), W + SHELF_GAP_M + b / 2 + (k // per_row) * (b + SHELF_GAP_M))
+            for k in range(config.shelf.slots)]
+
+
+def shelf_nodes(config: StationConfig, shelf, target: int | None = None, held=None) -> dict[str, ShelfNode]:
+    """The staging shelf's scene nodes by name: per slot (from 0, shown as N + 1) its outline
+    ``/shelf/slot_N`` and label ``/shelf/slot_N_label``, and a box ``/shelf/item_N`` of the item on it.
+
+    ``shelf``: the item (an ``Item``: measured sides, as held) on each slot, or None; ``target``: the slot
+    the instruction names (put the held item on it, or take its item), drawn in SHELF_TARGET_RGB;
+    ``held``: the held item to be put on ``target``, drawn there as where it goes. Nothing with no slots.
+    An item's longer side lies along the slot's longer side (as it fits, ``smartpack.orders.fits_shelf``)."""
+    a, b = config.shelf.slot_m
+    nodes: dict[str, ShelfNode] = {}
+    for k, (x, y) in enumerate(shelf_slot_centres(config)):
+        n, rgb = k + 1, SHELF_TARGET_RGB if k == target else SHELF_SLOT_RGB
+        item = shelf[k] if k < len(shelf) else None
+        nodes[f"/shelf/slot_{n}"] = ShelfNode("slot", (x, y, 0.0), rgb, (a, b))
+        what = "" if k != target else " · take it" if item is not None else " · put it here"
+        nodes[f"/shelf/slot_{n}_label"] = ShelfNode("label", (x, y + b / 2 + 0.03, 0.0), rgb, text=f"slot {n}{what}")
+        box = item if item is not None else held if k == target else None
+        if box is not None:
+            yaw = 0.0 if (box.w_m >= box.h_m) == (a >= b) else math.pi / 2
+            rgb, opacity = (SHELF_TARGET_RGB, 0.8) if k == target else (SHELF_ITEM_RGB, 0.55)
+            nodes[f"/shelf/item_{n}"] = ShelfNode("item", (x, y, box.d_m / 2), rgb, (box.w_m, box.h_m, box.d_m), yaw,
+                                                  opacity=opacity)
+    return nodes
+
+
+def shelf_slot_segments(size_m) -> np.ndarray:
+    """(4, 2, 3) outline of a slot's footprint ``(side along x, side along y)`` around its centre, just above
+    the floor."""
+    a, b = size_m
+    return closed_polyline_segments(np.array([[-a / 2, -b / 2, 0.002], [a / 2, -b / 2, 0.002],
+                                              [a / 2, b / 2, 0.002], [-a / 2, b / 2, 0.002]]))
+
+
 PICKER_CROP_MARGIN = 0.3  # the picker image shows the object with this share of its size around it
 
 

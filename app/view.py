@@ -13,6 +13,7 @@ import trimesh
 import viser
 
 from app import scene
+from smartpack.domain import Item
 from smartpack.journal.fold import MISPLACED
 from smartpack.session import AWAIT_ITEM, CAMERA_LOST, NO_PLACEMENT, PLANNED, PLAYBACK_ENDED, SHELVE, StationState
 from smartpack.station import StationConfig
@@ -116,6 +117,7 @@ class StationView:
         self.server, self.config = server, config
         self.nodes: dict[str, object] = {}
         self._heightmap = self._placement = self._observed = None  # what the height-map image shows
+        self._shelf: dict[str, scene.ShelfNode] = {}  # the shelf's nodes as drawn (``_draw_shelf``)
         gui = server.gui
         self.status_md = gui.add_markdown("**Step 0** · starting…", order=0)
         self.controls = gui.add_folder("Operator", order=1)  # callers fill it
@@ -247,6 +249,7 @@ class StationView:
             self._remove("heightmap")
             self.hm_img.image = np.zeros((200, 300, 3), np.uint8)
         self._draw_placed(st)
+        self._draw_shelf(st)
         p = st.placement
         if p:
             self._draw_proposal(p)
@@ -335,6 +338,32 @@ class StationView:
             return
         with self.server.atomic():
             node.points, node.colors = pts, rgb
+
+    def _draw_shelf(self, st: StationState) -> None:
+        """The staging shelf beside the crate (``scene.shelf_nodes``), its slot named by the instruction
+        (shelve the held item, or take) in magenta. A node is sent only when it differs from the one drawn:
+        most states change nothing on the shelf."""
+        o, m = st.order, st.measurement
+        shelving = st.phase == SHELVE and o.decision_slot is not None
+        target = o.taking if o.taking is not None else o.decision_slot if shelving else None
+        held = Item(m.w_m, m.h_m, m.d_m) if shelving and m else None
+        wanted = scene.shelf_nodes(self.config, o.progress.shelf, target, held)
+        for name in [n for n in self._shelf if n not in wanted]:
+            self._remove(name)
+            del self._shelf[name]
+        s = self.server.scene
+        for name, node in wanted.items():
+            if self._shelf.get(name) == node:
+                continue
+            if node.kind == "slot":
+                self.nodes[name] = s.add_line_segments(name, scene.shelf_slot_segments(node.size_m), node.rgb,
+                                                       thickness=0.006, position=node.position)
+            elif node.kind == "label":
+                self.nodes[name] = s.add_label(name, node.text, position=node.position)
+            else:
+                self.nodes[name] = s.add_box(name, node.rgb, node.size_m, opacity=node.opacity, cast_shadow=False,
+                                             position=node.position, wxyz=scene.yaw_quaternion(node.yaw_rad))
+            self._shelf[name] = node
 
     def _draw_placed(self, st: StationState) -> None:
         s = self.server.scene

@@ -245,3 +245,64 @@ def test_a_decimated_frame_sees_the_same_points():
         DepthFrame(raw, K, 0.001)))))
     full = DepthFrame(raw, K, 0.001)
     assert scene.decimated(full, 1280) is full
+
+
+def with_shelf(slots: int, size_m=(0.6, 0.4, 0.3), slot_m=(0.4, 0.3)) -> StationConfig:
+    from smartpack.orders import ShelfConfig
+
+    return dataclasses.replace(with_container(size_m), shelf=ShelfConfig(slots=slots, slot_m=slot_m))
+
+
+def test_the_shelf_lies_behind_the_crate_one_outline_and_label_per_slot():
+    assert scene.shelf_nodes(with_shelf(0), ()) == {}
+    cfg = with_shelf(3)
+    nodes = scene.shelf_nodes(cfg, (None, None, None))
+    assert set(nodes) == {f"/shelf/slot_{n}{s}" for n in (1, 2, 3) for s in ("", "_label")}  # no item, none drawn
+    # Two slots to a row over the crate and the picker station (0.6 + 0.45 m), the third behind slot 1.
+    centres = [nodes[f"/shelf/slot_{n}"].position for n in (1, 2, 3)]
+    assert np.allclose(centres, [(0.2, 0.65, 0.0), (0.7, 0.65, 0.0), (0.2, 1.05, 0.0)])
+    for n in (1, 2, 3):
+        slot, label = nodes[f"/shelf/slot_{n}"], nodes[f"/shelf/slot_{n}_label"]
+        assert slot.kind == "slot" and slot.size_m == (0.4, 0.3) and slot.rgb == scene.SHELF_SLOT_RGB
+        assert label.text == f"slot {n}" and label.position[:2] == pytest.approx((slot.position[0], slot.position[1]
+                                                                                 + 0.15 + 0.03))
+    # Every slot's footprint behind the back wall and clear of the others.
+    boxes = [(x - 0.2, y - 0.15, x + 0.2, y + 0.15) for x, y, _ in centres]
+    assert all(y0 >= 0.4 + scene.SHELF_GAP_M - 1e-9 for _, y0, _, _ in boxes)
+    assert all(a[2] <= b[0] + 1e-9 or b[2] <= a[0] + 1e-9 or a[3] <= b[1] + 1e-9 or b[3] <= a[1] + 1e-9
+               for i, a in enumerate(boxes) for b in boxes[i + 1:])
+    # The default view sees the first row.
+    position, look_at = scene.default_camera_pose(cfg)
+    u, v, z = pixels(position, look_at, centres[:2]).T
+    assert (z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all()
+    # A short crate and wide slots: one slot to a row (at least one), each row behind the last.
+    assert len({y for _, y in scene.shelf_slot_centres(with_shelf(3, (0.2, 0.2, 0.2), (0.5, 0.3)))}) == 3
+
+
+def test_a_shelf_item_is_a_box_of_its_size_on_its_slot_and_the_instructed_slot_is_magenta():
+    from smartpack.domain import Item
+
+    cfg = with_shelf(2)
+    tray = Item(0.25, 0.12, 0.05, name="tray")
+    cup = Item(0.08, 0.2, 0.1, name="cup")  # its longer side along y: turned onto the slot's longer side (x)
+    taking = scene.shelf_nodes(cfg, (tray, cup), target=1)
+    first = taking["/shelf/item_1"]
+    assert first.rgb == scene.SHELF_ITEM_RGB and first.size_m == (0.25, 0.12, 0.05)
+    assert first.position == pytest.approx((0.2, 0.65, 0.025)) and first.yaw_rad == 0
+    item = taking["/shelf/item_2"]
+    assert item.rgb == scene.SHELF_TARGET_RGB and item.position == pytest.approx((0.7, 0.65, 0.05))
+    assert item.yaw_rad == pytest.approx(math.pi / 2)
+    assert taking["/shelf/slot_2"].rgb == scene.SHELF_TARGET_RGB and taking["/shelf/slot_1"].rgb == scene.SHELF_SLOT_RGB
+    assert taking["/shelf/slot_2_label"].text == "slot 2 · take it" and taking["/shelf/slot_1_label"].text == "slot 1"
+    # To be put on slot 1: the held item drawn there, magenta; slot 2's item as it is.
+    shelving = scene.shelf_nodes(cfg, (None, cup), target=0, held=tray)
+    assert shelving["/shelf/item_1"].rgb == scene.SHELF_TARGET_RGB and shelving["/shelf/item_1"].size_m[0] == 0.25
+    assert shelving["/shelf/slot_1_label"].text == "slot 1 · put it here"
+    assert shelving["/shelf/item_2"] == scene.shelf_nodes(cfg, (None, cup))["/shelf/item_2"]  # unchanged: not resent
+    assert "/shelf/item_1" not in scene.shelf_nodes(cfg, (None, cup), target=None, held=tray)
+
+
+def test_a_slot_outline_is_its_footprint_around_its_centre():
+    seg = scene.shelf_slot_segments((0.4, 0.3))
+    assert seg.shape == (4, 2, 3)
+    assert np.allclose(seg[:, 0, :2].min(axis=0), (-0.2, -0.15)) and np.allclose(seg[:, 0, :2].max(axis=0), (0.2, 0.15))

@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from app import scene
 from app.dashboard import start_guarded_server
 from app.view import StationView
 from smartpack.domain import Placement
@@ -123,3 +124,39 @@ def test_the_order_panel_counts_the_goods_an_order_ended_without():
     text = order_text(StationState(version=0, step=s.step, container=1, phase=s.phase, message=s.message,
                                    order=s.order))
     assert "1 packed · 0 of 3 still to come · **2 short** (not packed)" in text
+
+
+def test_the_shelf_is_drawn_beside_the_crate_and_a_node_is_sent_only_when_it_changed():
+    from smartpack.journal import schema as ev
+    from smartpack.orders import ShelfConfig
+    from smartpack.session import StationState
+    from tests.helpers import Journal
+
+    def shown(s) -> StationState:
+        return StationState(version=s.seq, step=s.step, container=s.container, phase=s.phase, message=s.message,
+                            item_name=s.item_name, measurement=s.measurement, placement=s.placement, order=s.order)
+
+    cfg = dataclasses.replace(StationConfig(), shelf=ShelfConfig(slots=2))
+    server = start_guarded_server("127.0.0.1", 0, "", ())
+    try:
+        view = StationView(server, cfg)
+        j = Journal().capture(0).item(0, "rice", w_m=0.3, ok=False)
+        s = j.add(ev.SHELF_DECISION, step=0, action="shelve", slot=1, reason="").state(cfg)
+        view.draw(shown(s), None)
+        assert view.nodes["/shelf/item_2"] and view._shelf["/shelf/item_2"].rgb == scene.SHELF_TARGET_RGB
+        assert view._shelf["/shelf/slot_2_label"].text == "slot 2 · put it here"
+        slot_1 = view.nodes["/shelf/slot_1"]
+        s = j.add(ev.SHELVED, step=0, slot=1, name="rice", w_m=0.3, h_m=0.1, d_m=0.05).state(cfg)
+        view.draw(shown(s), None)
+        on_slot = view._shelf["/shelf/item_2"]
+        assert on_slot.rgb == scene.SHELF_ITEM_RGB and on_slot.size_m[0] == 0.3
+        assert view._shelf["/shelf/slot_2_label"].text == "slot 2"
+        assert view.nodes["/shelf/slot_1"] is slot_1  # unchanged: not sent again
+        item = view.nodes["/shelf/item_2"]
+        view.draw(shown(j.item(1, "tea").state(cfg)), None)  # the next item planned: nothing on the shelf changed
+        assert view.nodes["/shelf/item_2"] is item and view.nodes["/shelf/slot_1"] is slot_1
+        view.set_config(dataclasses.replace(cfg, shelf=ShelfConfig(slots=0)))
+        view.draw(shown(j.state(cfg)), None)
+        assert not [n for n in view.nodes if n.startswith("/shelf/")]  # no slots: nothing drawn
+    finally:
+        server.stop()
