@@ -1,11 +1,14 @@
 """The staging shelf in a real browser: the instruction names the slot, "Confirm on shelf" puts the
-item there (journalled, shown in the Order and shelf panel), "Order complete" proposes taking it."""
+item there (journalled, shown in the Order and shelf panel and in the 3D scene behind the crate),
+"Order complete" proposes taking it."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 
+import cv2
+import numpy as np
 import pytest
 
 from smartpack.orders import ShelfConfig
@@ -38,6 +41,15 @@ def events(dash) -> list[str]:
     return [json.loads(line)["event"] for line in path.read_text().splitlines() if line.strip()]
 
 
+def magenta_pixels(page) -> int:
+    """Pixels of the 3D canvas left of the panel in the magenta of the slot the instruction names
+    (``SHELF_TARGET_RGB``, the proposal's too), shaded and anti-aliased ones included."""
+    panel_x = int(page.locator("text=Operator").first.bounding_box()["x"]) - 20
+    img = cv2.imdecode(np.frombuffer(page.screenshot(), np.uint8), cv2.IMREAD_COLOR)[:, :panel_x, ::-1].astype(int)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return int(((r > 120) & (b > 120) & (g < 0.6 * np.minimum(r, b))).sum())
+
+
 def test_a_shelf_move_and_its_confirmation(browser, shelf_dashboard, artifacts):
     dash = shelf_dashboard
     for _ in range(30):  # the operator places what the station proposes until it proposes the shelf
@@ -51,6 +63,9 @@ def test_a_shelf_move_and_its_confirmation(browser, shelf_dashboard, artifacts):
     page = open_page(browser, dash)
     page.get_by_text(f"put the {name} on shelf slot {slot + 1}").first.wait_for()
     page.get_by_text("put the held item here").first.wait_for()  # the shelf panel marks the slot
+    # The 3D scene: no proposal in the crate, the slot to put it on in magenta behind it, the held item on it.
+    assert dash.nodes[f"/shelf/item_{slot + 1}"] and "proposal" not in dash.nodes
+    wait_for(lambda: magenta_pixels(page) > 500, timeout_s=60, what="the slot in magenta in the 3D scene")
     assert page.get_by_role("button", name="Confirm placed").is_disabled()
     page.screenshot(path=str(artifacts / "shelf-proposed.png"))
     page.get_by_role("button", name="Confirm on shelf").click()
@@ -59,6 +74,8 @@ def test_a_shelf_move_and_its_confirmation(browser, shelf_dashboard, artifacts):
     wait_for(lambda: dash._shown.order.progress.shelf[slot] is not None, what="the item on its slot")
     assert dash._shown.order.progress.shelf[slot].name == name
     page.screenshot(path=str(artifacts / "shelf-on-slot.png"))
+    assert dash.view._shelf[f"/shelf/item_{slot + 1}"].size_m[0] == pytest.approx(dash._shown.order.progress
+                                                                                  .shelf[slot].w_m)
     # No more goods: the shelf is emptied first, the station proposing the take (in a new crate when the
     # item, which fitted nowhere in this one, still does not).
     page.get_by_role("button", name="Order complete").click()
