@@ -339,9 +339,15 @@ class Station:
             self._cycle.cancel_take()
             s = self.journal.state
             moves = s.order.moves
+            # A given order that is ending has no goods to come: an item that would come again (off the shelf,
+            # or out of the crate when it came from the picker, not a shelf) is short, as the rest of the order.
+            comes_again = bool(moves) and moves[-1].kind in ("shelved", "placed")
+            short = {"short": True} if s.order.known and s.order.ending and comes_again else {}
             if moves and moves[-1].kind == "shelved":  # the item comes off the shelf, to come again
                 self._cycle.shelf.unshelve(moves[-1].slot)
-                self._write(ev.UNSHELVE, step=moves[-1].step, slot=moves[-1].slot, name=moves[-1].item.name)
+                if short:
+                    self._cycle.shelf.drop_rest()
+                self._write(ev.UNSHELVE, step=moves[-1].step, slot=moves[-1].slot, name=moves[-1].item.name, **short)
                 return self._container_changed()
             if not s.placed:
                 self._write(ev.NOTHING_TO_UNDO, step=s.step, container=s.container)
@@ -350,7 +356,9 @@ class Station:
             self.hooks.remove_last()
             if s.order.known or s.order.slots:  # back onto its slot, or among the order's goods to come
                 self._cycle.shelf.unplace(moves[-1].slot if moves else None)
-            self._write(ev.UNDO, step=last.step, name=last.name)
+            if short:
+                self._cycle.shelf.drop_rest()
+            self._write(ev.UNDO, step=last.step, name=last.name, **short)
             return self._container_changed()
 
     def shelve(self, seen_version: int | None = None) -> StationState:

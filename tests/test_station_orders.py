@@ -148,10 +148,12 @@ def test_a_shelf_move_its_take_undo_and_order_complete(tmp_path):
     assert ",occupancy_after,order,shelf_slot," in summary_csv(summary).splitlines()[0]
 
 
-def end_order_a_early(tmp_path, first: Order, rng: int, until) -> tuple[Station, SessionRecorder, list[str]]:
+def end_order_a_early(tmp_path, first: Order, rng: int, until, undo: bool = False
+                      ) -> tuple[Station, SessionRecorder, list[str]]:
     """A station given orders ``first`` and B; the operator does as told until ``until(state)`` holds with an
-    item of ``first`` held, presses Order complete, then packs what is proposed until B starts. Returns the
-    station (closed), its recorder and the names of ``first``'s goods that were short."""
+    item of ``first`` held, presses Order complete (then Undo, with ``undo``: the last item placed comes out
+    of the crate), then packs what is proposed until B starts. Returns the station (closed), its recorder
+    and the names of ``first``'s goods that were short."""
     cfg = shelf_config(2)
     source = CrateLog(cfg, rng=rng)
     recorder = SessionRecorder(tmp_path, "short", cfg)
@@ -169,6 +171,13 @@ def end_order_a_early(tmp_path, first: Order, rng: int, until) -> tuple[Station,
     assert sorted(short) == sorted([*source.queued, held])  # the simulator's goods to come, and the held one
     s = station.order_complete(s.version)
     check_against_the_simulator(station, source)
+    listed = list(short)  # what order_ending says
+    if undo:  # the last move undone (a shelving, or a placement): the item cannot come again, its order ended
+        last = station.journal.state.order.moves[-1]
+        assert last.kind in ("shelved", "placed")
+        short.append(last.item.name)
+        s = station.undo(s.version)  # journalled short (checked below); the fold's message: test_order_fold
+        check_against_the_simulator(station, source)
     for _ in range(10):  # the shelf's items are packed first, then order B starts with its own first good
         if s.order.number == 2:
             break
@@ -189,7 +198,9 @@ def end_order_a_early(tmp_path, first: Order, rng: int, until) -> tuple[Station,
     station.close()
     records, _ = read_journal(recorder.path / "journal.jsonl")
     ending = [r for r in records if r["event"] == ev.ORDER_ENDING]
-    assert len(ending) == 1 and [g[3] for g in ending[0]["short"]] == short and ending[0]["returned"] is None
+    assert len(ending) == 1 and [g[3] for g in ending[0]["short"]] == listed and ending[0]["returned"] is None
+    undone_short = [r["name"] for r in records if r["event"] in (ev.UNDO, ev.UNSHELVE) and r.get("short")]
+    assert undone_short == short[len(listed):]
     assert repr(fold(records, cfg).order) == repr(station.journal.state.order)
     report = replay_session(recorder.path)
     assert report.complete and report.differences == [], [str(d) for d in report.differences]
@@ -211,6 +222,11 @@ def test_order_complete_pressed_with_items_on_the_shelf_packs_them_first(tmp_pat
     station, _, short = end_order_a_early(tmp_path, an_order(shelf_config(2), 30, seed=1), 3,
                                           lambda s: bool(s.order.progress.on_shelf()))
     assert short and station.state().order.done[0].shelf_moves >= 2  # on the shelf, and taken off it
+
+
+def test_an_item_undone_after_a_given_order_ended_is_short_too(tmp_path):
+    end_order_a_early(tmp_path, an_order(shelf_config(2), 30, seed=1), 3, lambda s: bool(s.order.progress.on_shelf()),
+                      undo=True)
 
 
 def test_with_no_shelf_an_order_is_packed_crate_after_crate():

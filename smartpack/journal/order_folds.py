@@ -37,6 +37,7 @@ from smartpack.journal.fold import (
 from smartpack.journal.order_state import Move, OrderState
 
 SHELVE = "shelve"  # the held item is to go on a shelf slot: waiting for "Confirm on shelf"
+SHORT_AFTER_UNDO = "(short, not packed: its order has ended)"  # an item undone after its given order ended
 ACTIONS = ("place", "shelve", "new_crate", "take")  # smartpack.planning.shelf.ACTIONS, as the journal spells them
 
 
@@ -135,8 +136,11 @@ def _unshelve(state: SessionState, rec: dict) -> SessionState:
     o = o.without_op(m.op)
     o = replace(o, moves=o.moves[:-1], shelf_attempts=_at(o.shelf_attempts, m.slot, None), decision="")
     attempts = tuple(replace(a, outcome="undone") if a is m.attempt else a for a in state.attempts)
+    then = "(it comes again)"
+    if rec.get("short"):  # its given order has ended: it does not come again
+        o, then = o.stepped(("ended_short", (m.item,))), SHORT_AFTER_UNDO
     return _after_command(replace(state, order=o, attempts=attempts),
-                          f"took the {m.item.name or 'item'} off shelf slot {m.slot + 1} (it comes again)")
+                          f"took the {m.item.name or 'item'} off shelf slot {m.slot + 1} {then}")
 
 
 @folds(ev.TAKE_FROM_SHELF)
@@ -271,6 +275,9 @@ def _undone(before: SessionState, after: SessionState, rec: dict) -> SessionStat
         raise Damaged(f"{_where(rec)} when the last move was a shelving (unshelve undoes it)")
     o = o.without_op(m.op)
     attempts = o.shelf_attempts if m.slot is None else _at(o.shelf_attempts, m.slot, m.attempt)
+    if rec.get("short"):  # taken out of the crate after its given order ended: short, not to come
+        o = o.stepped(("ended_short", (m.item,)))
+        after = replace(after, done=f"{after.done} {SHORT_AFTER_UNDO}")
     return replace(after, order=replace(o, moves=o.moves[:-1], shelf_attempts=attempts, decision=""))
 
 

@@ -116,6 +116,21 @@ def test_a_known_order_ended_early_lists_its_goods_short_and_the_held_one_is_sho
     assert after.notes[-1].damage and after.order == before.order
 
 
+def test_an_item_undone_after_its_given_order_ended_is_short():
+    j = Journal().add(ev.ORDER_STARTED, order="A", goods=GOODS).capture(0)
+    placed(j, 0, "tea", 0.2)
+    shelved(j, 1, "rice", 0.3, slot=0)
+    j.add(ev.ORDER_ENDING, order=1, by="operator", returned=None, short=GOODS[2:])
+    s = j.add(ev.UNSHELVE, step=1, slot=0, name="rice", short=True).state(SHELF)
+    assert [g.name for g in s.order.progress.short] == ["kimbap", "rice"] and s.order.progress.shelf == (None, None)
+    assert s.message == "took the rice off shelf slot 1 (short, not packed: its order has ended)"
+    s = j.add(ev.UNDO, step=0, name="tea", short=True).state(SHELF)
+    assert [g.name for g in s.order.progress.short] == ["kimbap", "rice", "tea"] and s.order.progress.items_placed == 0
+    assert s.message == "undid step 1 (tea) (short, not packed: its order has ended)" and s.order.to_come() == ()
+    s = j.add(ev.ORDER_COMPLETE, order=1, crates=0, occupancy=0.0, items=0).state(SHELF)
+    assert "3 goods short, not packed" in s.message
+
+
 def test_to_come_matches_the_goods_by_name_before_size():
     j = Journal().add(ev.ORDER_STARTED, order="A", goods=[[0.2, 0.1, 0.05, "tea"], [0.21, 0.1, 0.05, "coffee"]])
     placed(j.capture(0), 0, "coffee", 0.2)  # measured at tea's size: by size it would take the tea
