@@ -209,6 +209,9 @@ def end_order_a_early(tmp_path, first: Order, rng: int, until, undo: bool = Fals
     assert [it["outcome"] for it in summary["items"] if it["name"] == held][-1] == "short"
     assert len(station.state().history) == len(packed) + sum(it["order"] == 2 and it["outcome"] == "placed"
                                                             for it in summary["items"])  # short goods: no step
+    review = load_session(recorder.path)  # the review says so too, and counts them out of the packed
+    said = [st for st in review.states if short_text(len(short)) in st.message]
+    assert said and said[-1].order.done[0].items_placed == len(packed)  # the last: "order 1 complete: ..."
     return station, recorder, short
 
 
