@@ -11,10 +11,11 @@ import cv2
 import numpy as np
 import pytest
 
-from smartpack.orders import ShelfConfig
+from smartpack.domain import Item
+from smartpack.orders import Order, ShelfConfig
 from smartpack.recording import SessionRecorder
 from smartpack.session import NO_PLACEMENT, PLANNED, SHELVE, Station
-from smartpack.sources.sim import SimSource
+from smartpack.sources.sim import SimSource, catalog_items
 from smartpack.station import StationConfig
 from tests.helpers import free_port, open_page, wait_for
 
@@ -91,3 +92,35 @@ def test_a_shelf_move_and_its_confirmation(browser, shelf_dashboard, artifacts):
     wait_for(lambda: "order_complete" in events(dash), timeout_s=180, what="the order closed after the take")
     page.get_by_text("Order 2").first.wait_for()
     page.close()
+
+
+def test_order_complete_pressed_early_on_a_given_order_says_how_many_goods_were_short(browser, tmp_path, artifacts):
+    from app.dashboard import Dashboard
+
+    config = StationConfig()
+    config = dataclasses.replace(config, shelf=ShelfConfig(slots=2),
+                                 planning=dataclasses.replace(config.planning, rollouts=0))
+    goods = [Item(c.w_m, c.h_m, c.d_m, name=c.name) for c in catalog_items(config)]
+    first, second = Order("A", tuple(goods[:5])), Order("B", tuple(goods[5:8]))
+    recorder = SessionRecorder(tmp_path / "recordings", "short-browser", config)
+    dash = Dashboard(Station(config, SimSource(config, rng=SEED), recorder, orders=(first, second)),
+                     port=free_port(), live_view_hz=0)
+    dash.start()
+    try:
+        wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
+        page = open_page(browser, dash)
+        page.get_by_text(f"place {goods[0].name} as shown").first.wait_for()
+        page.get_by_role("button", name="Confirm placed").click()
+        page.get_by_text(f"place {goods[1].name} as shown").first.wait_for()
+        page.get_by_role("button", name="Order complete").click()  # goods 2-5 of order A never come
+        page.get_by_text("4 goods short, not packed").first.wait_for()
+        page.get_by_text(f"place {second.items[0].name} as shown").first.wait_for()  # order B's own first good
+        page.get_by_text("Order 2").first.wait_for()
+        ending = [r for r in map(json.loads, (recorder.path / "journal.jsonl").read_text().splitlines())
+                  if r["event"] == "order_ending"]
+        assert [g[3] for g in ending[0]["short"]] == [g.name for g in goods[1:5]]
+        page.screenshot(path=str(artifacts / "order-short.png"))
+        page.close()
+    finally:
+        dash.stop()
+        recorder.close()
