@@ -340,7 +340,7 @@ class Station:
             s = self.journal.state
             moves = s.order.moves
             # A given order that is ending has no goods to come: an item that would come again (off the shelf,
-            # or out of the crate when it came from the picker, not a shelf) is short, as the rest of the order.
+            # or out of the crate when it came straight from the picker) is short, as the rest of the order.
             comes_again = bool(moves) and moves[-1].kind in ("shelved", "placed")
             short = {"short": True} if s.order.known and s.order.ending and comes_again else {}
             if moves and moves[-1].kind == "shelved":  # the item comes off the shelf, to come again
