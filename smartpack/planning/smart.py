@@ -4,11 +4,9 @@ Every window of both yaws (0 and 90 deg in the container) is a position; the ite
 window maximum ``M`` (the lowest height its footprint, grown by the margin, clears). Positions
 that could slide toward -x/+x and -y/+y without dropping are dominated by the position they
 slide to, so only positions blocked on an x side and on a y side (by a wall or something higher)
-are scored. The score (lower is better) prefers, in order of weight: little empty volume trapped
-under the item, a large share of the item's side area against walls or neighbours, tops level
-with the neighbours, and one corner of the container. A low top is not preferred for itself
-(``SmartParams.w_top`` is 0): on goods it was not tuned on, lowest-first left more of the crate
-open above its surface at the close. A position is kept
+are scored. The score (lower is better) prefers, in order of weight: a low top, little empty
+volume trapped under the item, a large share of the item's side area against walls or
+neighbours, tops level with the neighbours, and one corner of the container. A position is kept
 only when the item rests stably (``support.py``, the check ``dbl`` and ``hm`` share): its centre
 lies inside the convex hull of the cells that support it, tested best score first. This greedy
 decision takes a few milliseconds at 2 mm cells on a 600 x 400 crate.
@@ -47,8 +45,8 @@ class SmartParams:
     """Weights and tolerances of the smart planner; defaults say where they come from."""
 
     # The weights were chosen by a random search on both benchmark workloads with seeds other than
-    # the benchmark's, and w_top again on the generated tuning assortments (docs/planning.md, "smart").
-    w_top: float = 0.0  # the item's top height / H_max (paper criterion 1, pack low first): off, see above
+    # the benchmark's (docs/planning.md, "smart").
+    w_top: float = 0.3  # the item's top height / H_max: pack low first (paper criterion 1)
     w_waste: float = 1.0  # mean empty gap under the item / H_max (docs/architecture.md, planning notes)
     w_contact: float = 0.5  # share of side area against walls or neighbours (planning notes)
     w_level: float = 0.25  # share of the border whose height matches the item's top (planning notes)
