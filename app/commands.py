@@ -130,6 +130,9 @@ def run_review(args: argparse.Namespace) -> int:
 
 
 def run_serve(args: argparse.Namespace) -> int:
+    from app.memory import cap_malloc_arenas
+
+    cap_malloc_arenas()  # before any thread starts: a shift's resident size stays bounded (app/memory.py)
     from app.dashboard import Dashboard, check_listen
     from smartpack.orders import read_orders_csv
     from smartpack.planning import get_planner

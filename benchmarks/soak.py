@@ -265,6 +265,9 @@ def choose(rng: random.Random, state, fails: int):
 
 def child_main(args) -> int:
     """The server: station, dashboard and automatic operator; one JSON line per event on stdout."""
+    from app.memory import cap_malloc_arenas
+
+    cap_malloc_arenas()  # as ``smartpack serve`` does, before any thread starts
     from app.dashboard import Dashboard
     from smartpack.recording import SessionRecorder, read_journal
     from smartpack.session import PLANNED, PLAYBACK_ENDED, Station
