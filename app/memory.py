@@ -11,7 +11,6 @@ nothing here: the threads spend their time in NumPy, Open3D and the network, not
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 
 M_ARENA_MAX = -8  # glibc's malloc.h
 
@@ -21,11 +20,8 @@ def cap_malloc_arenas(arenas: int = 2) -> bool:
 
     Call before the process starts its threads: an arena a thread already has stays.
     """
-    name = ctypes.util.find_library("c")
-    if name is None:
-        return False
-    try:
-        mallopt = ctypes.CDLL(name).mallopt
+    try:  # the process's own symbols: libc's, without ctypes.util's ldconfig subprocess
+        mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):  # not glibc (musl has no mallopt)
         return False
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int

@@ -24,7 +24,7 @@ def test_threads_share_the_capped_arenas():
     """After the cap, eight threads that each allocate get no arenas of their own: glibc's malloc_info
     lists the arenas (one <heap> each), at most the two allowed."""
     code = """
-import ctypes, ctypes.util, os, tempfile, threading
+import ctypes, os, tempfile, threading
 from app.memory import cap_malloc_arenas
 assert cap_malloc_arenas(2)
 def work():
@@ -32,7 +32,7 @@ def work():
     del blocks
 threads = [threading.Thread(target=work) for _ in range(8)]
 [t.start() for t in threads]; [t.join() for t in threads]
-libc = ctypes.CDLL(ctypes.util.find_library("c"))
+libc = ctypes.CDLL(None)
 libc.fopen.restype = ctypes.c_void_p
 libc.fopen.argtypes = (ctypes.c_char_p, ctypes.c_char_p)
 libc.malloc_info.argtypes = (ctypes.c_int, ctypes.c_void_p)
