@@ -35,9 +35,7 @@ import os
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import partial
-from multiprocessing import get_context
 from pathlib import Path
 from typing import NamedTuple
 
@@ -51,7 +49,7 @@ from smartpack.sim.assortments import CRATE_M, held_out_set, tuning_set
 from smartpack.sim.compare import paired_difference
 from smartpack.sim.orders import assortment_orders, catalog_orders, pack_crate_at_a_time, pack_order
 from smartpack.sim.packing import SENSING, station_for
-from smartpack.sim.sweep import _quiet_worker, default_jobs
+from smartpack.sim.sweep import _quiet_worker, map_in_processes
 from smartpack.sim.world import SimulatedOperator
 from smartpack.station import StationConfig
 
@@ -114,9 +112,9 @@ def cases(workload: str, n: int, seed: int) -> list[dict]:
     return out
 
 
-def run_case(case: dict, variants: list[Variant], planner: str, sensing: str, seed: int, k: int,
-             trace: bool = False) -> dict:
-    order, config = case["order"], case["config"]
+def run_case(case: dict, variants: list[Variant], planner: str, sensing: str, seed: int, trace: bool = False) -> dict:
+    """Every variant packs ``case``'s order; ``case["index"]`` (its place in the workload) seeds the draws."""
+    order, config, k = case["order"], case["config"], case["index"]
     sense = "ideal" if case["exact"] else sensing
     row = {"set": case["set"], "order": order.name, "items": len(order.items), "variants": {}}
     for v in variants:
@@ -267,29 +265,18 @@ def main(argv=None) -> int:
         print(f"bench_shelf: {len(all_cases)} orders written to {args.write_orders}", file=sys.stderr)
         return 0
     def progress(r: dict) -> None:
+        done[0] += 1
         if not args.quiet:
-            print(f"bench_shelf: {len(done) + 1}/{len(all_cases)} {r['set']} {r['order']} ({r['items']} items, "
+            print(f"bench_shelf: {done[0]}/{len(all_cases)} {r['set']} {r['order']} ({r['items']} items, "
                   f"lower bound {r['lower_bound_crates']}): "
                   + ", ".join(f"{v} {x['crates']}" for v, x in r["variants"].items()), file=sys.stderr, flush=True)
-        done.append(r)
 
-    done: list[dict] = []
+    done = [0]
+    # one order per task; each order's draws depend on its index only, so the rows are those of one process
     run = partial(run_case, variants=variants, planner=args.planner, sensing=args.sensing, seed=args.seed,
                   trace=args.trace)
-    jobs = min(default_jobs() if args.jobs is None else args.jobs, max(len(all_cases), 1))
-    if jobs == 1:
-        rows = []
-        for k, case in enumerate(all_cases):
-            rows.append(run(case, k=k))
-            progress(rows[-1])
-    else:  # one order per task; each order's draws depend on its index only, so the rows are those of one process
-        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
-            futures = {pool.submit(run, case, k=k): k for k, case in enumerate(all_cases)}
-            by_index = {}
-            for f in as_completed(futures):
-                by_index[futures[f]] = f.result()
-                progress(by_index[futures[f]])
-        rows = [by_index[k] for k in range(len(all_cases))]
+    rows = map_in_processes(run, [dict(c, index=k) for k, c in enumerate(all_cases)], args.jobs, progress,
+                            initializer=_worker_init)
     names = [v.name for v in variants]
     summary = summarise(rows, names)
     out = {"command": " ".join(sys.argv), "machine": {"cpu": cpu_model(), "cores": os.cpu_count(),

@@ -152,26 +152,40 @@ def run_tasks(tasks: Sequence[Task], jobs: int | None = None, ray_address: str |
             PlannerSpec.parse(p)
     if ray_address is not None:
         return _run_on_ray(tasks, ray_address, on_result)
+    return map_in_processes(run_task, tasks, jobs, on_result)
+
+
+def map_in_processes(fn: Callable, items: Sequence, jobs: int | None = None,
+                     on_result: Callable | None = None, initializer: Callable = _quiet_worker) -> list:
+    """``[fn(item) for item in items]``, in ``items``' order, on a pool of spawned processes.
+
+    Args:
+        fn: a module-level function (the pool pickles it by name), or a ``functools.partial`` of one.
+        jobs: processes; 1 (or a single item) runs in this process; default every core.
+        on_result: called with each result as it arrives (progress), in completion order.
+        initializer: run once in each worker (default: one thread for the numeric libraries).
+    """
+    items = list(items)
     jobs = default_jobs() if jobs is None else jobs
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
-    results: list[dict | None] = [None] * len(tasks)
-    if jobs == 1 or len(tasks) <= 1:
-        for i, t in enumerate(tasks):
-            results[i] = run_task(t)
+    results: list = [None] * len(items)
+    if jobs == 1 or len(items) <= 1:
+        for i, item in enumerate(items):
+            results[i] = fn(item)
             if on_result:
                 on_result(results[i])
-        return results  # type: ignore[return-value]
+        return results
     from concurrent.futures import as_completed
 
-    with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=get_context("spawn"),
-                             initializer=_quiet_worker) as pool:
-        futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+    with ProcessPoolExecutor(min(jobs, len(items)), mp_context=get_context("spawn"),
+                             initializer=initializer) as pool:
+        futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
         for f in as_completed(futures):
             results[futures[f]] = f.result()
             if on_result:
                 on_result(results[futures[f]])
-    return results  # type: ignore[return-value]
+    return results
 
 
 def _resolved(address: str) -> str:
