@@ -152,8 +152,8 @@ def pack_order(
     moves: list[ShelfMove] = []
     arrived = [0]  # the index of the item arriving now
 
-    def log(d, name: str) -> None:
-        moves.append(ShelfMove(arrived[0], name, d.action, d.slot, len(state.closed), d.reason))
+    def log(action: str, name: str, slot: int | None, reason: str) -> None:
+        moves.append(ShelfMove(arrived[0], name, action, slot, len(state.closed), reason))
 
     sensing_s = [0.0, 0.0]  # wall and CPU time spent sensing during the current item's decisions
 
@@ -174,7 +174,7 @@ def pack_order(
         """The box added to the open crate; None: not put in (retry) or above H_max (next crate)."""
         box, why = operator_put(state.world, operator, p, state.op_rng, item.name)
         if box is None and why != NOT_PUT_IN:
-            moves.append(ShelfMove(arrived[0], item.name, "new_crate", None, len(state.closed), f"placed: {why}"))
+            log("new_crate", item.name, None, f"placed: {why}")
             state.close_crate(f"{item.name or 'item'} {why}")
             return None
         if box is not None:
@@ -190,7 +190,7 @@ def pack_order(
                             told_order=told_order)
             if d is None:
                 return
-            log(d, "" if d.action == "new_crate" else state.progress.shelf[d.slot].name)
+            log(d.action, "" if d.action == "new_crate" else state.progress.shelf[d.slot].name, d.slot, d.reason)
             if d.action == "new_crate":
                 state.close_crate(d.reason)
                 continue
@@ -212,7 +212,7 @@ def pack_order(
             d = decide_held(hm, item, state.progress.shelf, plan, planning, shelf, told(item), state.plan_rng, rule,
                             told_order=told_order, swap=swap)
             if d.action != "place":
-                log(d, state.progress.shelf[d.slot].name if d.action == "take" else item.name)
+                log(d.action, state.progress.shelf[d.slot].name if d.action == "take" else item.name, d.slot, d.reason)
             if d.action == "shelve":
                 state.progress = state.progress.shelved(item, d.slot)
                 break
