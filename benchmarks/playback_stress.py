@@ -1,8 +1,8 @@
 """Reading recordings over and over: how often does a process crash (pyrealsense2 playback teardown)?
 
 Starts ``--processes`` fresh Python processes one after the other; each reads both recordings of
-``recordings/sample`` ``--reads`` times and checks the frame counts. Prints how many processes
-crashed (a signal, e.g. SIGSEGV) or failed.
+``recordings/sample`` ``--reads`` times and checks that every read got every recorded frame (exit 3
+when one lost any). Prints how many processes crashed (a signal, e.g. SIGSEGV) or failed.
 
 ``--reader frames`` reads with ``smartpack.sources.playback.read_depth_frames`` (replay, measure,
 export); ``--reader station`` plays both recordings as the station's cameras (``PlaybackSource``,
@@ -25,18 +25,22 @@ SAMPLE = Path(__file__).resolve().parents[1] / "recordings" / "sample"
 CHILD = """
 import sys
 from smartpack.sources.playback import read_depth_frames
+from smartpack.sources.player import recorded_frame_count
+expected = tuple(recorded_frame_count(p) for p in sys.argv[2:])
 counts = set()
 for _ in range(int(sys.argv[1])):
     counts.add(tuple(sum(1 for _ in read_depth_frames(p)) for p in sys.argv[2:]))
-sys.exit(0 if len(counts) == 1 else 3)
+sys.exit(0 if counts == {expected} else 3)
 """
 STATION_CHILD = """
 import sys
 from smartpack.sources.base import SourceError
 from smartpack.sources.playback import PlaybackSource
+from smartpack.sources.player import recorded_frame_count
 from smartpack.station import load_config
 reads, picker, container, toml, close_after = int(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5])
 config = load_config(toml)
+expected = tuple(min(recorded_frame_count(p), close_after or 10**9) for p in (picker, container))
 counts = set()
 for _ in range(reads):
     source = PlaybackSource(config, picker, container)
@@ -52,7 +56,7 @@ for _ in range(reads):
         counts.add(tuple(n))
     finally:
         source.close()
-sys.exit(0 if len(counts) == 1 else 3)
+sys.exit(0 if counts == {expected} else 3)
 """
 
 

@@ -10,19 +10,13 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
-
-from smartpack.geometry import DepthFrame, Intrinsics
+from smartpack.geometry import DepthFrame
 from smartpack.realsense_sdk import rs, sdk_message
-from smartpack.sources.player import POLL_MS, end_polls, recorded_frame_count, wait_until_stopped
+from smartpack.sources.base import EndOfRecording, SourceError
+from smartpack.sources.player import STALL_TIMEOUT_S, RecordedDepth, RecordingError
 from smartpack.sources.realsense import StationCameras
 
-# Give up on a player that neither delivers nor stops.
-STALL_TIMEOUT_MS = 20000  # a file never stalls this long but on a starved machine (load 9 on 2 cores: seconds)
-
-
-class RecordingError(ValueError):
-    """A recording that cannot be read, with a one-line reason."""
+__all__ = ["PlaybackSource", "RecordingError", "read_depth_frames"]
 
 
 def check_recording_file(path: Path) -> None:
@@ -97,78 +91,27 @@ def read_depth_frames(path: str | Path) -> Iterator[DepthFrame]:
 
 
 def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
-    lib = rs()
-    pipeline = lib.pipeline()
-    config = lib.config()
+    device = load_recording(rs().context(), path, shown)
+    reader = RecordedDepth(device, str(shown))
     try:
-        config.enable_device_from_file(str(path), repeat_playback=False)
-        profile = pipeline.start(config)
-    except RuntimeError as exc:
-        raise RecordingError(f"{shown}: not a readable RealSense recording ({sdk_message(exc)})") from None
-    try:
-        device = profile.get_device()
-        playback = device.as_playback()
-        playback.set_real_time(False)
-        depth_profiles = [s for s in profile.get_streams() if s.stream_type() == lib.stream.depth]
-        if not depth_profiles:
-            raise RecordingError(f"{shown}: the recording has no depth stream")
-        has_serial = device.supports(lib.camera_info.serial_number)
-        serial = device.get_info(lib.camera_info.serial_number) if has_serial else ""
-        try:
-            depth_scale_m = device.first_depth_sensor().get_depth_scale()
-        except RuntimeError:
-            depth_scale_m = 0.001  # a recording without the depth-units option: the D4xx default
-        intrinsics = None
-        expected, delivered = recorded_frame_count(path), 0
         while True:
-            frames = _next_frames(pipeline, playback, lib, None if expected is None else expected - delivered)
-            if frames is None:
-                break
-            depth = frames.get_depth_frame()
-            if not depth:
-                continue
-            delivered += 1
-            if intrinsics is None:
-                i = depth.profile.as_video_stream_profile().intrinsics
-                intrinsics = Intrinsics(i.width, i.height, i.fx, i.fy, i.ppx, i.ppy)
-            if depth.profile.format() != lib.format.z16:
-                raise RecordingError(f"{shown}: depth stream format {depth.profile.format()} is not z16")
-            data = np.asanyarray(depth.get_data()).copy()
-            yield DepthFrame(
-                depth_raw=data,
-                intrinsics=intrinsics,
-                depth_scale_m=float(depth_scale_m),
-                timestamp_s=depth.get_timestamp() / 1000.0,
-                serial=serial,
-                frame_number=int(depth.get_frame_number()),
-            )
-        frames = depth = None  # noqa: F841 - release the SDK's frames before the pipeline stops
-        wait_until_stopped(playback)
+            try:
+                frame = reader.frame()
+            except EndOfRecording:
+                return
+            except SourceError as exc:  # the player stalled
+                raise RecordingError(str(exc)) from None
+            yield frame
     finally:
-        pipeline.stop()
-
-
-def _next_frames(pipeline, playback, lib, remaining: int | None = None):
-    """The next frameset, or None at the end of the recording (``remaining``: frames still expected)."""
-    if remaining is not None and remaining <= 0:
-        return None
-    waited_ms, stopped = 0, 0
-    while waited_ms < STALL_TIMEOUT_MS:
-        ok, frames = pipeline.try_wait_for_frames(POLL_MS)
-        if ok:
-            return frames
-        stopped = stopped + 1 if playback.current_status() == lib.playback_status.stopped else 0
-        if stopped >= end_polls(remaining):
-            return None
-        waited_ms += POLL_MS
-    raise RecordingError(f"{playback.file_name()}: playback stalled (no frame for {STALL_TIMEOUT_MS / 1000:.0f} s)")
+        reader.close()
 
 
 class PlaybackSource:
     """The station's two cameras played back from one recording each (.db3 or .bag), non-real-time.
 
-    Each recording is loaded into an ``rs.context`` and opened by its serial through the same code
-    as a live camera (``sources.realsense.RsCamera``). A configured serial (station.toml
+    Each recording is loaded into an ``rs.context`` and read frame by frame, none lost
+    (``sources.player.RecordedDepth``); the two play as the station's cameras (``StationCameras``,
+    as the live D435s do). A configured serial (station.toml
     ``picker_camera.serial``, ``container_camera.serial``) must match the recording's; an empty one
     takes whatever camera the recording holds. Every call returns the next recorded frame; the end
     of a recording raises EndOfRecording (a SourceError).
@@ -218,9 +161,16 @@ class PlaybackSource:
                     f"{paths['picker']} and {paths['container']}: both hold camera {serials['picker']}; the picker "
                     "and container recordings must come from two cameras"
                 )
-            self._cameras = StationCameras(
-                "playback", ctx, serials, config, 0, STALL_TIMEOUT_MS / 1000 if timeout_s is None else timeout_s
-            )
+            devices = dict(zip(paths, self._devices))
+            timeout_s = STALL_TIMEOUT_S if timeout_s is None else timeout_s
+
+            def open_camera(role: str) -> RecordedDepth:
+                intr = getattr(config, f"{role}_camera").intrinsics
+                size_px = (intr.width, intr.height)
+                return RecordedDepth(devices[role], f"{role} recording {paths[role]}", size_px, timeout_s)
+
+            self._cameras = StationCameras("playback", open_camera)
+            self._context = ctx  # lists the loaded recordings
         except BaseException:
             self.close()
             raise

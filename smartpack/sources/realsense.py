@@ -1,8 +1,9 @@
 """Live D435s as a frame source: each camera's depth stream through ``rs.pipeline``, selected by serial.
 
-The same ``RsCamera`` serves recorded cameras: ``PlaybackSource`` loads each recording into an
-``rs.context`` (``context.load_device``), where it is listed like a connected camera, and opens it
-through this code path, so the live path is tested with recordings.
+A recording loaded into an ``rs.context`` (``context.load_device``) is listed like a connected
+camera: the tests stand recordings in for the two cameras, so the live path runs here without a
+D435 (played in real time, as a camera streams). ``PlaybackSource`` reads recordings frame by
+frame instead (``sources.player.RecordedDepth``) and shares ``StationCameras`` with the live source.
 """
 
 from __future__ import annotations
@@ -14,12 +15,11 @@ import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.realsense_sdk import rs, sdk_message
-from smartpack.sources.base import EndOfRecording, SourceError
-from smartpack.sources.player import POLL_MS, end_polls, recorded_frame_count, wait_until_stopped
+from smartpack.sources.base import SourceError
 
 LIVE_FPS = 30  # the D435 depth stream at 1280x720 runs at 30 fps at most (datasheet)
 FRAME_TIMEOUT_S = 5.0  # a D435 delivers every 33 ms; nothing for 5 s means it is gone (unplugged)
-PREVIEW_WAIT_MS = 20  # the live view waits this long for a recording's next frame (the station's read waits on it)
+POLL_MS = 50  # one wait for a frame; the camera is lost once the waits add up to its timeout
 
 
 class CameraUnavailable(SourceError, ValueError):
@@ -62,11 +62,11 @@ class RsCamera:
     """One camera's z16 depth stream, opened by serial among the devices of ``context``.
 
     Args:
-        context: an ``rs.context`` listing the device (a connected camera or a loaded recording).
+        context: an ``rs.context`` listing the device (a connected camera, or a recording standing in for one).
         serial: the device's serial number.
         role: "picker" or "container", for messages.
         width, height: the depth stream's size (1280x720 on the station).
-        fps: frame rate to ask for; 0 takes the recording's.
+        fps: frame rate to ask for; 0 takes any.
         timeout_s: how long a frame may take before the camera counts as lost.
     """
 
@@ -87,9 +87,6 @@ class RsCamera:
         self._started = True
         self._lock = threading.Lock()  # the station's reads and the live view's polls share the pipeline
         device = profile.get_device()
-        self.playback = device.as_playback() if device.is_playback() else None
-        if self.playback is not None:
-            self.playback.set_real_time(False)  # every recorded frame, as fast as it is asked for
         try:
             self.depth_scale_m = float(device.first_depth_sensor().get_depth_scale())
         except RuntimeError:
@@ -98,36 +95,23 @@ class RsCamera:
         i = stream.get_intrinsics()
         self.intrinsics = Intrinsics(i.width, i.height, i.fx, i.fy, i.ppx, i.ppy)
         self.frames_delivered = 0
-        self._expected = None
-        if self.playback is not None:
-            self._expected = recorded_frame_count(self.playback.file_name())
-
-    @property
-    def what(self) -> str:
-        if self.playback is not None:
-            return f"{self.role} recording {self.playback.file_name()}"
-        return f"{self.role} camera {self.serial}"
+        self.what = f"{role} camera {serial}"
 
     def frame(self) -> DepthFrame:
-        """The next depth frame; EndOfRecording at the end of a recording, SourceError when the camera is lost."""
+        """The next depth frame; SourceError when the camera is lost."""
         with self._lock:
             return self._frame()
 
     def poll(self) -> DepthFrame | None:
-        """The next depth frame if one is ready now, else None (none yet, the end of a recording, a
-        lost camera, or the station reading this camera at the moment): for the live view, never waits."""
+        """The next depth frame if one is ready now, else None (none yet, a lost camera, or the station
+        reading this camera at the moment): for the live view, never waits."""
         if not self._lock.acquire(blocking=False):
             return None
         try:
-            if not self._started or (self._expected is not None and self.frames_delivered >= self._expected):
+            if not self._started:
                 return None
             try:
                 frames = self._pipeline.poll_for_frames()
-                if not frames and self.playback is not None:
-                    # A recording has its next frame; the SDK's reader thread, starved on a loaded
-                    # machine, may just not have decoded it yet: a short wait, not a skipped update.
-                    ok, frames = self._pipeline.try_wait_for_frames(PREVIEW_WAIT_MS)
-                    frames = frames if ok else None
             except RuntimeError:
                 return None  # the station's next read says what happened
             depth = frames.get_depth_frame() if frames else None
@@ -138,11 +122,7 @@ class RsCamera:
     def _frame(self) -> DepthFrame:
         if not self._started:
             raise SourceError(f"{self.what}: closed")
-        lib = rs()
-        waited_ms, stopped = 0.0, 0
-        remaining = None if self._expected is None else self._expected - self.frames_delivered
-        if remaining is not None and remaining <= 0:
-            raise self._end()
+        waited_ms = 0.0
         while True:
             try:
                 ok, frames = self._pipeline.try_wait_for_frames(POLL_MS)
@@ -153,10 +133,6 @@ class RsCamera:
                 if depth:
                     break
                 continue
-            if self.playback is not None:
-                stopped = stopped + 1 if self.playback.current_status() == lib.playback_status.stopped else 0
-                if stopped >= end_polls(remaining):  # stays stopped: the end (a fresh player is stopped briefly)
-                    raise self._end()
             waited_ms += POLL_MS
             if waited_ms >= self.timeout_s * 1000.0:
                 raise SourceError(f"{self.what}: no frame for {self.timeout_s:g} s (unplugged?)")
@@ -173,10 +149,6 @@ class RsCamera:
             frame_number=int(depth.get_frame_number()),
         )
 
-    def _end(self) -> EndOfRecording:
-        return EndOfRecording(f"{self.what}: end of recording after {self.frames_delivered} frames",
-                              self.frames_delivered)
-
     def close(self) -> None:
         with self._lock:
             self._close()
@@ -184,8 +156,6 @@ class RsCamera:
     def _close(self) -> None:
         if self._started:
             self._started = False
-            if self.playback is not None and self._expected is not None and self.frames_delivered >= self._expected:
-                wait_until_stopped(self.playback)  # the same teardown crash as read_depth_frames' (SIGABRT here)
             try:
                 self._pipeline.stop()
             except RuntimeError:
@@ -193,19 +163,20 @@ class RsCamera:
 
 
 class StationCameras:
-    """The picker and container cameras opened by serial from ``context`` (shared by live and playback)."""
+    """The picker and container cameras as a frame source (shared by live and playback).
+
+    ``open_camera(role)`` opens the "picker" or "container" camera: anything with ``frame()``,
+    ``poll()`` and ``close()`` (``RsCamera``, ``player.RecordedDepth``).
+    """
 
     goods = ()  # cameras do not know the assortment: the station takes station.toml's planning.goods_m
 
-    def __init__(self, name: str, context, serials: dict[str, str], config, fps: int, timeout_s: float):
+    def __init__(self, name: str, open_camera):
         self.name = name
-        self._context = context
-        self._cameras: dict[str, RsCamera] = {}
+        self._cameras = {}
         try:
             for role in ("picker", "container"):
-                cam_cfg = config.picker_camera if role == "picker" else config.container_camera
-                intr = cam_cfg.intrinsics
-                self._cameras[role] = RsCamera(context, serials[role], role, intr.width, intr.height, fps, timeout_s)
+                self._cameras[role] = open_camera(role)
         except BaseException:
             self.close()
             raise
@@ -260,4 +231,9 @@ class RealSenseSource(StationCameras):
             raise CameraUnavailable(
                 f"station.toml: the picker and container cameras have the same serial {serials['picker']}"
             )
-        super().__init__("realsense", ctx, serials, config, LIVE_FPS, timeout_s)
+        def open_camera(role: str) -> RsCamera:
+            intr = getattr(config, f"{role}_camera").intrinsics
+            return RsCamera(ctx, serials[role], role, intr.width, intr.height, LIVE_FPS, timeout_s)
+
+        super().__init__("realsense", open_camera)
+        self._context = ctx  # the pipelines' devices are listed by it

@@ -110,9 +110,9 @@ def test_a_camera_that_stops_delivering_times_out(recordings):
     handle = ctx.load_device(str(p))
     cam = RsCamera(ctx, "812612345678", "picker", 1280, 720, fps=0, timeout_s=0.3)
     cam.frame()
-    cam.playback.pause()
-    with pytest.raises(SourceError, match=r"picker recording .*no frame for 0.3 s \(unplugged\?\)") as info:
-        for _ in range(3):  # frames the player queued before the pause still arrive; then nothing does
+    handle.as_playback().pause()
+    with pytest.raises(SourceError, match=r"picker camera 812612345678: no frame for 0.3 s \(unplugged\?\)") as info:
+        for _ in range(3):  # frames the pipeline queued before the pause still arrive; then nothing does
             cam.frame()
     assert not isinstance(info.value, EndOfRecording)  # a camera that stops delivering is lost, not at its end
     cam.close()
@@ -135,7 +135,9 @@ def test_live_source_selects_by_serial_among_listed_devices(recordings, config):
     # Swapped serials: the picker role gets the container recording, exactly as a swapped cable would.
     src = RealSenseSource(with_serials(config, "812687654321", "812612345678"), context=ctx)
     assert src.name == "realsense" and src.picker_frame().serial == "812687654321"
-    assert np.array_equal(src.container_frame().depth_raw, pick[0].depth_raw)
+    # Played in real time, as a camera streams: a frame may pass before the first read.
+    got = src.container_frame()
+    assert np.array_equal(got.depth_raw, pick[got.frame_number - pick[0].frame_number].depth_raw)
     src.close()
     del handles
 
