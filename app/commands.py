@@ -108,6 +108,9 @@ def _wait_for_stop() -> None:
 
 
 def run_review(args: argparse.Namespace) -> int:
+    from app.memory import cap_malloc_arenas
+
+    cap_malloc_arenas()  # before the SDK's player threads start: a review left open stays bounded too
     from app.dashboard import check_listen
     from app.review import Review
     from smartpack.review_states import load_session
