@@ -7,10 +7,17 @@ the top surface; ``bare floor`` is the share of the floor no good covers. With `
 good that closed each container is listed.
 
 ``--params k=v,...`` adds ``smart+params``: ``smart`` with those ``SmartParams`` fields changed
-(weights tried on the tuning set), told what ``--knowledge`` says, beside the planners listed.
+(weights tried on the tuning set), told what ``--knowledge`` says, beside the planners listed;
+given more than once, ``smart+params1``, ``smart+params2``, ... in turn.
+
+``--container L,W,H`` (mm) packs every workload's goods into that container instead of the one the
+set names (the goods stay as generated: e.g. the tuning set's crate goods in an 800 x 700 x 2000 mm
+roll container, a tall target to tune on without tuning on BED-BPP's orders).
 
     nice -n 10 .venv/bin/python benchmarks/room_at_close.py --set tuning --planners smart:none,hm \
         --containers 10
+    nice -n 10 .venv/bin/python benchmarks/room_at_close.py --set tuning --container 800,700,2000 \
+        --containers 2 --params height_scale_floor_ratio=0.5
 """
 
 from __future__ import annotations
@@ -71,8 +78,24 @@ def _diff(occ, base) -> str:
 def main(argv=None) -> int:
     try:
         return _main(argv)
-    finally:  # smart+params is this run's planner only: pack_container finds planners by name
-        PLANNERS.pop("smart+params", None)
+    finally:  # smart+params* are this run's planners only: pack_container finds planners by name
+        for name in [p for p in PLANNERS if p.startswith("smart+params")]:
+            PLANNERS.pop(name)
+
+
+def _with_params(params: SmartParams):
+    return lambda hm, item, config, rng=None, goods=(): plan_smart(hm, item, config, rng, goods, params)
+
+
+def parse_container(text: str) -> tuple[float, float, float]:
+    """``L,W,H`` in mm as metres; raises ValueError on anything else."""
+    try:
+        size_mm = [float(v) for v in text.split(",")]
+    except ValueError:
+        size_mm = []
+    if len(size_mm) != 3 or not all(v > 0 for v in size_mm):
+        raise ValueError(f"--container: expected L,W,H in mm, three positive numbers, got {text!r}")
+    return tuple(v / 1e3 for v in size_mm)
 
 
 def _main(argv=None) -> int:
@@ -82,8 +105,11 @@ def _main(argv=None) -> int:
     parser.add_argument("--planners", default="smart:none,hm", help="the first is the baseline of the differences")
     parser.add_argument("--knowledge", choices=KNOWLEDGE, default="none")
     parser.add_argument("--containers", type=int, default=10)
+    parser.add_argument("--first", type=int, default=0, help="the first container's index (default 0)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--params", default=None, help="k=v,...: add smart+params, smart with these SmartParams")
+    parser.add_argument("--params", action="append", default=[],
+                        help="k=v,...: add smart+params, smart with these SmartParams (repeatable)")
+    parser.add_argument("--container", default=None, help="L,W,H in mm: pack every workload into this container")
     parser.add_argument("--verbose", action="store_true", help="list the good that closed each container")
     args = parser.parse_args(argv)
 
@@ -95,16 +121,20 @@ def _main(argv=None) -> int:
     try:
         for p in planners:
             PlannerSpec.parse(p)
-        if args.params is not None:
-            params = parse_params(args.params)
-            PLANNERS["smart+params"] = lambda hm, item, config, rng=None, goods=(): plan_smart(
-                hm, item, config, rng, goods, params)
-            planners.append("smart+params")
+        names = ["smart+params"] if len(args.params) == 1 else [f"smart+params{i + 1}" for i in range(len(args.params))]
+        for name, text in zip(names, args.params):
+            PLANNERS[name] = _with_params(parse_params(text))
+            planners.append(name)
         workloads = workload_set(args.set)
+        if args.container is not None:
+            size_m = parse_container(args.container)
+            workloads = [dataclasses.replace(w, container_size_m=size_m) for w in workloads]
     except ValueError as exc:
         return fail(str(exc))
     if args.containers < 1:
         return fail(f"--containers: expected at least 1, got {args.containers}")
+    if args.first < 0:
+        return fail(f"--first: expected at least 0, got {args.first}")
     if args.workloads:
         wanted = {w.strip() for w in args.workloads.split(",") if w.strip()}
         workloads = [w for w in workloads if w.name in wanted]
@@ -121,11 +151,11 @@ def _main(argv=None) -> int:
         occ: dict[str, list[float]] = {p: [] for p in planners}
         split: dict[str, list[tuple]] = {p: [] for p in planners}
         closed: dict[str, list[str]] = {p: [] for p in planners}
-        for c in range(args.containers):
+        for c in range(args.first, args.first + args.containers):
             task = Task(w, c, ("smart",), args.knowledge, "ideal", args.seed)  # the sweep's seeds
             items = w.container_items(np.random.default_rng([*task.entropy(), 0]))
             for p in planners:
-                spec = PlannerSpec.parse(p) if p != "smart+params" else PlannerSpec(p, p)
+                spec = PlannerSpec(p, p) if p.startswith("smart+params") else PlannerSpec.parse(p)
                 r = pack_container(items, spec.config(config), spec.planner, operator=operator, sensing="ideal",
                                    rng=np.random.default_rng([*task.entropy(), 1]),
                                    knowledge=told[spec.knowledge(args.knowledge)])
@@ -145,7 +175,11 @@ def _main(argv=None) -> int:
         for p in planners:
             diff = _diff(pooled[p], pooled[planners[0]]) if p != planners[0] else ""
             print(f"| all {len(workloads)} | {p} | {100 * np.mean(pooled[p]):.1f}% | {diff} | | | |")
-    print(f"\n{args.set} set, {args.containers} containers, seed {args.seed}, told {args.knowledge}; "
+    for name, text in zip(names, args.params):
+        print(f"\n{name}: {text}")
+    where = "" if args.container is None else f", in a {args.container} mm container"
+    first = "" if args.first == 0 else f" from container {args.first}"
+    print(f"\n{args.set} set{where}, {args.containers} containers{first}, seed {args.seed}, told {args.knowledge}; "
           f"{time.process_time() - t0:.0f} s CPU")
     return 0
 
