@@ -17,7 +17,7 @@ roll container, a tall target to tune on without tuning on BED-BPP's orders).
     nice -n 10 .venv/bin/python benchmarks/room_at_close.py --set tuning --planners smart:none,hm \
         --containers 10
     nice -n 10 .venv/bin/python benchmarks/room_at_close.py --set tuning --container 800,700,2000 \
-        --containers 2 --params height_scale_floor_ratio=0.5
+        --planners smart:none --containers 2 --params w_top=0
 """
 
 from __future__ import annotations

@@ -100,7 +100,7 @@ class _BasePlanner:
         cm, P, W = self.cm, self.P, self.W
         d = good.d_m
         rows, cols = heights.shape
-        S = padded = surface = None
+        S = padded = None
         best = None
         for _, sx, sy, kx, ky in self.footprints(good):
             if kx > cols or ky > rows:
@@ -125,9 +125,7 @@ class _BasePlanner:
             x, y = self._xy(kx, ky)
             rest = M[ii, jj].astype(np.float64)
             gap = rest - rect_sum(S, ii, jj, kx, ky) / (kx * ky)
-            if surface is None:
-                surface = float(heights.mean()) if W.top_band_floor_ratio > 0 else 0.0
-            cheap = cheap_score(W, rest, gap, x[jj], y[ii], d, (cm.L, cm.W, cm.H), surface)
+            cheap = cheap_score(W, rest, gap, x[jj], y[ii], d, (cm.L, cm.W, cm.H))
             top = np.argsort(cheap, kind="stable")[: P.scored]
             contact, level = side_terms(padded, ii[top] + 1, jj[top] + 1, kx, ky, rest[top], d, W.level_tol_m)
             score = cheap[top] - W.w_contact * contact - W.w_level * level

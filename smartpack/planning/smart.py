@@ -19,7 +19,6 @@ wins. Told nothing, it is the greedy planner.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -47,16 +46,11 @@ class SmartParams:
 
     # The weights were chosen by a random search on both benchmark workloads with seeds other than
     # the benchmark's (docs/planning.md, "smart").
-    w_top: float = 0.3  # the item's top height / S (below): pack low first (paper criterion 1)
-    w_waste: float = 1.0  # mean empty gap under the item / S (docs/architecture.md, planning notes)
+    w_top: float = 0.3  # the item's top height / H_max: pack low first (paper criterion 1)
+    w_waste: float = 1.0  # mean empty gap under the item / H_max (docs/architecture.md, planning notes)
     w_contact: float = 0.5  # share of side area against walls or neighbours (planning notes)
     w_level: float = 0.25  # share of the border whose height matches the item's top (planning notes)
     w_corner: float = 0.3  # (x + y) / (L + W): a preference for the origin corner (planning notes)
-    # The height terms (w_top, w_waste) divide by S = min(H, this * (L + W)), metres (terms.height_scale_m);
-    # inf: by H_max.
-    height_scale_floor_ratio: float = math.inf
-    # > 0: the top term counts the item's top only above the surface's mean + this * (L + W) (terms.cheap_score)
-    top_band_floor_ratio: float = 0.0
     justify_tol_m: float = 0.003  # a side is blocked when the neighbour window is this much higher
     level_tol_m: float = 0.005  # a neighbour cell is level with the item's top within this
     batch: int = 128  # candidates scored in full at a time, best cheap score first
@@ -88,7 +82,6 @@ def ranked_positions(hm: HeightMap, item: Item, config, P: SmartParams) -> list[
     heights = hm.heights_m
     padded = padded_heights(heights)
     S = integral(heights)  # of the unpadded heights: window (i, j) starts at cell (i, j)
-    surface_mean = float(heights.mean()) if P.top_band_floor_ratio > 0 else 0.0
     ranked: list[Position] = []
     for o in orientations(hm, item, config.margin_m, config.yaws):
         M = o.M
@@ -105,7 +98,7 @@ def ranked_positions(hm: HeightMap, item: Item, config, P: SmartParams) -> list[
         mx, my = inner_offsets(o, config.margin_m, r)
         ax, ay = o.kx - 2 * mx, o.ky - 2 * my
         gap = ell - rect_sum(S, ii + my, jj + mx, ax, ay) / (ax * ay)
-        cheap = cheap_score(P, ell, gap, x, y, item.d_m, (L, W, H), surface_mean)
+        cheap = cheap_score(P, ell, gap, x, y, item.d_m, (L, W, H))
         order = np.argsort(cheap, kind="stable")
         for start in range(0, len(order), P.batch):
             sel = order[start : start + P.batch]

@@ -9,8 +9,6 @@ Heights come padded by one wall cell on every side (``support.padded_heights``),
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from smartpack.planning.support import WALL_M
@@ -28,35 +26,13 @@ def justified(M: np.ndarray, feasible: np.ndarray, tol_m: float) -> np.ndarray:
     return cand if cand.any() else feasible
 
 
-def height_scale_m(size_m, floor_ratio: float = math.inf) -> float:
-    """The length (metres) the height terms of ``cheap_score`` divide by: ``min(H, floor_ratio * (L + W))``.
+def cheap_score(P, rest_m, gap_m, x_m, y_m, d_m: float, size_m) -> np.ndarray:
+    """``w_top * top / H + w_waste * gap / H + w_corner * (x + y) / (L + W)`` (lower is better), broadcast.
 
-    ``size_m``: the container's inner (L, W, H), metres; ``floor_ratio``: dimensionless
-    (``SmartParams.height_scale_floor_ratio``). With ``inf`` the scale is the container's height H.
-    With 0.5 it is H for a crate whose height is at most the mean of its floor's sides (the
-    600 x 400 x 300 mm crate: 0.3 m; the 400 mm RS-like cube: 0.4 m), and that mean for a taller
-    target (the 800 x 700 x 2000 mm roll container: 0.75 m, not 2 m), so a millimetre of height
-    weighs against the corner term's millimetre of floor, ``(x + y) / (L + W)``, as in a crate
-    whose height is the floor's scale, however tall the target.
+    ``P``: the weights (``smart.SmartParams``); ``gap_m``: the mean empty height trapped under the item.
     """
     L, W, H = size_m
-    return float(min(H, floor_ratio * (L + W)))
-
-
-def cheap_score(P, rest_m, gap_m, x_m, y_m, d_m: float, size_m, surface_mean_m: float = 0.0) -> np.ndarray:
-    """``w_top * top / S + w_waste * gap / S + w_corner * (x + y) / (L + W)`` (lower is better), broadcast.
-
-    ``P``: the weights (``smart.SmartParams``); ``gap_m``: the mean empty height trapped under the item;
-    ``S``: ``height_scale_m(size_m, P.height_scale_floor_ratio)``, metres. With
-    ``P.top_band_floor_ratio`` > 0, ``top`` counts only above ``surface_mean_m`` (the height map's
-    mean, metres) plus that ratio times ``L + W``.
-    """
-    L, W, _ = size_m
-    S = height_scale_m(size_m, P.height_scale_floor_ratio)
-    top = rest_m + d_m
-    if P.top_band_floor_ratio > 0:
-        top = np.maximum(top - (surface_mean_m + P.top_band_floor_ratio * (L + W)), 0.0)
-    return P.w_top * top / S + P.w_waste * gap_m / S + P.w_corner * ((x_m + y_m) / (L + W))
+    return P.w_top * (rest_m + d_m) / H + P.w_waste * gap_m / H + P.w_corner * ((x_m + y_m) / (L + W))
 
 
 def side_terms(padded: np.ndarray, I0, J0, kx: int, ky: int, rest_m, d_m: float,

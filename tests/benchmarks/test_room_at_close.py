@@ -24,18 +24,19 @@ def test_the_table_splits_the_crate_and_adds_smart_with_other_weights(capsys):
 def test_another_container_and_several_weight_sets(capsys):
     bench = load_bench("room_at_close")
     assert bench.main(["--set", "fixed", "--workloads", "cut", "--planners", "smart:none", "--containers", "1",
-                       "--container", "300,200,150", "--params", "w_top=0", "--params",
-                       "height_scale_floor_ratio=0.5"]) == 0
+                       "--container", "300,200,150", "--first", "1", "--params", "w_top=0", "--params",
+                       "w_top=0.3"]) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| cut |")]
     assert [r.split(" | ")[1] for r in rows] == ["smart:none", "smart+params1", "smart+params2"]
-    assert "in a 300,200,150 mm container" in out and "smart+params2: height_scale_floor_ratio=0.5" in out
-    # 300 x 200 x 150 mm: H <= (L + W) / 2, so the floor's scale is H and the planner packs alike
-    assert rows[2].split(" | ")[2:] == rows[0].split(" | ")[2:]
+    assert "in a 300,200,150 mm container, 1 containers from container 1" in out
+    assert "smart+params2: w_top=0.3" in out
+    assert rows[2].split(" | ")[2:] == rows[0].split(" | ")[2:]  # the default's weights: packed alike
 
 
 @pytest.mark.parametrize("argv, message", [
     (["--container", "800,700"], "L,W,H in mm"),
+    (["--first", "-1"], "--first"),
     (["--params", "w_nothing=1"], "SmartParams field"),
     (["--params", "w_top=high"], "expected a number"),
     (["--workloads", "nowhere"], "none of"),
