@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
-from smartpack.realsense_sdk import rs
+from smartpack.realsense_sdk import rs, sdk_message
 from smartpack.sources.base import EndOfRecording, SourceError
 
 POLL_MS = 50
@@ -55,9 +55,9 @@ def recorded_frame_count(path: str | Path) -> int | None:
 
 
 def wait_until_stopped(playback, timeout_s: float = 1.0) -> None:
-    """Let the player reach the end of the file before the pipeline stops: stopping it while its
-    reader thread still runs crashed 3-7 of 30 processes of 20 reads each (benchmarks/playback_stress.py,
-    docs/recordings.md); waiting for "stopped" crashed none of 90."""
+    """Let the player reach the end of the file before its sensor stops: stopping it while its reader
+    thread still runs crashed processes now and then (benchmarks/playback_stress.py, docs/recordings.md,
+    "Playback teardown")."""
     lib = rs()
     t_end = time.monotonic() + timeout_s
     while playback.current_status() != lib.playback_status.stopped and time.monotonic() < t_end:
@@ -122,8 +122,11 @@ class RecordedDepth:
         self._lock = threading.Lock()  # the station's reads and the live view's polls take from one queue
         self._sensor = sensor
         self.playback.set_real_time(False)
-        sensor.open(profile)
-        sensor.start(self._on_frame)
+        try:
+            sensor.open(profile)
+            sensor.start(self._on_frame)
+        except RuntimeError as exc:
+            raise RecordingError(f"{what}: cannot play the depth stream ({sdk_message(exc)})") from None
         self._started = True
 
     def _on_frame(self, frame) -> None:
