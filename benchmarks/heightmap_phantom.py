@@ -1,0 +1,82 @@
+"""How much room the rendered height map hides: rendered against exact, on packed crates.
+
+The first catalog order of ``bench_shelf.py`` is packed with no shelf on the exact height map; each
+of its first ``--crates`` crates, as it closed, is rendered by the simulated D435 (``--frames``
+frames) and by the same camera without noise and edge artefacts (``D435Model().ideal``). Per crate:
+the share of cells no depth point falls in (unseen: occlusion and stereo shadows; the 10 mm wall
+band aside), the share whose rendered height is more than 10 mm above the exact one, the phantom
+volume (rendered above exact, summed) against the crate's empty volume, and how much of the
+phantom is within 12 mm of a wall. ``--frames`` > 1 also reports the share above exact by 10 mm in
+every frame (what does not change from frame to frame).
+
+    nice -n 10 .venv/bin/python benchmarks/heightmap_phantom.py --crates 3 --frames 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from smartpack.geometry import depth_to_points, transform_points
+from smartpack.orders import ShelfConfig
+from smartpack.planning.knowledge import Knowledge
+from smartpack.sim.d435 import D435Model
+from smartpack.sim.orders import pack_order
+from smartpack.sim.packing import container_camera, sense
+from smartpack.sim.world import World
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_shelf import cases  # noqa: E402
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--crates", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=3)
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+    case = cases("catalog", 1, 0)[0]
+    cfg = case["config"]
+    res = pack_order(case["order"], cfg, "smart", shelf=ShelfConfig(0), operator=case["operator"], sensing="ideal",
+                     rng=np.random.default_rng([0, 0]), knowledge=Knowledge())
+    r = cfg.planning.resolution_m
+    L, W, H = cfg.container.inner_size_m
+    cam = container_camera(cfg, "rendered", np.random.default_rng(5))
+    clean = container_camera(cfg, "rendered", np.random.default_rng(5), D435Model().ideal)
+    print("| crate | occupancy | unseen cells | cells > 10 mm above exact (in every frame) | phantom L, D435 / noise-free "
+          "| of it within 12 mm of a wall, L | empty volume L |")
+    print("|---|---|---|---|---|---|---|")
+    for c, boxes in enumerate(res.boxes[: args.crates]):
+        w = World((L, W, H))
+        for b in boxes:
+            w.add(b)
+        exact = w.heightmap(r).heights_m.astype(np.float64)
+        rows, cols = exact.shape
+        p = transform_points(cfg.container_camera.T, depth_to_points(cam.render(w.shapes())))
+        band = 0.010
+        ok = (p[:, 0] >= band) & (p[:, 0] < L - band) & (p[:, 1] >= band) & (p[:, 1] < W - band)
+        seen = np.zeros((rows, cols), bool)
+        seen[np.minimum((p[ok, 1] / r).astype(int), rows - 1), np.minimum((p[ok, 0] / r).astype(int), cols - 1)] = True
+        b = int(round(band / r))
+        inner = np.zeros_like(seen)
+        inner[b:-b, b:-b] = True
+        errs = [sense(w, cam, cfg).heights_m - exact for _ in range(args.frames)]
+        e = errs[0]
+        e_clean = sense(w, clean, cfg).heights_m - exact
+        every = np.logical_and.reduce([x > 0.01 for x in errs])
+        ii, jj = np.mgrid[0:rows, 0:cols]
+        wall = np.minimum.reduce([ii, jj, rows - 1 - ii, cols - 1 - jj]) * r < 0.012
+        phantom = np.clip(e, 0, None) * r * r * 1e3
+        print(f"| {c + 1} | {100 * w.occupancy():.1f}% | {100 * np.mean(~seen[inner]):.1f}% | "
+              f"{100 * np.mean(e > 0.01):.1f}% ({100 * np.mean(every):.1f}%) | "
+              f"{phantom.sum():.2f} / {(np.clip(e_clean, 0, None) * r * r * 1e3).sum():.2f} | {phantom[wall].sum():.2f} | "
+              f"{((H - exact) * r * r * 1e3).sum():.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

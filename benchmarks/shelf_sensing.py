@@ -1,0 +1,233 @@
+"""Why rendered sensing costs the staging shelf: every shelf decision checked against the exact height map.
+
+The catalog orders of ``bench_shelf.py`` (the same orders, the same draws: order ``k`` seeds
+``[seed, k]``) are packed by ``pack_order`` with ``K`` slots, told nothing, the planner seeing the
+height map of ``--sensing``. At every decision that does not place the arriving item (shelve it,
+close the crate) and every time no shelf item goes in after a placement, the same planner is asked
+again on the exact height map of the crate as it stands: would the item (or some shelf item) have
+fitted? Those are the decisions the sensor got wrong. The planner's second call draws nothing
+(``smart`` told nothing is deterministic), so the packing is the one ``bench_shelf.py`` measures.
+
+``--camera noisefree``: the simulated D435 without its noise and edge artefacts (``D435Model().ideal``:
+the same viewpoint, occlusion and stereo shadows); ``--fill exact``: the rendered frame, but the
+cells no depth point falls in take the exact height instead of their neighbours' (what a perfect
+fill of what the camera cannot see would give; a diagnosis, not a station's option).
+
+Per variant it reports the closed crates' mean occupancy, the occupancy when the first item of a
+crate found no place and when the crate closed, and the share of each kind of decision that the
+exact map contradicts.
+
+    nice -n 10 .venv/bin/python benchmarks/shelf_sensing.py --orders 4 --sensing rendered --json out.json
+
+``--paired-runs A.json B.json`` (two ``bench_shelf.py`` results of the same orders, e.g. the exact
+map and rendered frames) prints, per variant, B's closed-crate occupancy minus A's per order (95%
+t-interval), and the difference of those costs between the variants: what B's sensing costs each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+import smartpack.sim.orders as orders_mod
+from smartpack.geometry import depth_to_points, transform_points
+from smartpack.heightmap import HeightMap, grid_shape
+from smartpack.orders import ShelfConfig
+from smartpack.planning import get_planner
+from smartpack.planning.knowledge import Knowledge
+from smartpack.sim.compare import paired_difference
+from smartpack.sim.packing import SENSING
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_shelf import cases  # noqa: E402
+
+
+def exact_fill_heightmap(world, camera, config, wall_band_m: float = 0.010) -> HeightMap:
+    """``build_heightmap`` of a rendered frame, the cells with no depth point taking the exact height
+    (``heightmap_from_points`` otherwise: highest point per cell, wall band replicated, median, mean)."""
+    r = config.planning.resolution_m
+    L, W, H = config.container.inner_size_m
+    p = transform_points(config.container_camera.T, depth_to_points(camera.render(world.shapes())))
+    rows, cols = grid_shape((L, W, H), r)
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    inside = ((x >= wall_band_m) & (x < cols * r - wall_band_m) & (y >= wall_band_m) & (y < rows * r - wall_band_m)
+              & (z > -0.05) & (z < H + 0.5) & np.isfinite(z))
+    x, y, z = x[inside], y[inside], np.clip(z[inside], 0.0, None)
+    j = np.minimum((x / r).astype(np.int64), cols - 1)
+    i = np.minimum((y / r).astype(np.int64), rows - 1)
+    flat = np.full(rows * cols, -np.inf)
+    np.maximum.at(flat, i * cols + j, z)
+    grid = flat.reshape(rows, cols)
+    grid = np.where(np.isfinite(grid), grid, world.heightmap(r).heights_m).astype(np.float32)
+    b = int(math.ceil(wall_band_m / r - 1e-6))
+    filled = cv2.copyMakeBorder(grid[b:-b, b:-b], b, b, b, b, cv2.BORDER_REPLICATE)
+    filled = cv2.blur(cv2.medianBlur(filled, 3), (3, 3), borderType=cv2.BORDER_REPLICATE)
+    return HeightMap(np.clip(filled, 0.0, None).astype(np.float32), r, (L, W, H))
+
+
+class Checker:
+    """Wraps ``pack_order``'s sensing and shelf decisions (module docstring)."""
+
+    def __init__(self, fill: str):
+        self.fill = fill
+        self.world = None
+        self.log: list[dict] = []
+        self.plan = get_planner("smart")
+        self._sense, self._held, self._take = orders_mod.sense, orders_mod.decide_held, orders_mod.decide_take
+
+    @contextmanager
+    def installed(self):
+        """``pack_order`` senses and decides through this checker inside the block."""
+        orders_mod.sense, orders_mod.decide_held, orders_mod.decide_take = self.sense, self.decide_held, self.decide_take
+        try:
+            yield self
+        finally:
+            orders_mod.sense, orders_mod.decide_held, orders_mod.decide_take = self._sense, self._held, self._take
+
+    def sense(self, world, camera, config):
+        self.world = world
+        if self.fill == "exact" and camera is not None:
+            return exact_fill_heightmap(world, camera, config)
+        return self._sense(world, camera, config)
+
+    def fits_exact(self, item, planning) -> bool:
+        return bool(self.plan(self.world.heightmap(planning.resolution_m), item, planning, rng=None, goods=Knowledge()))
+
+    def decide_held(self, hm, held, shelf, plan, planning, shelf_config, knowledge, rng, rule, **kw):
+        d = self._held(hm, held, shelf, plan, planning, shelf_config, knowledge, rng, rule, **kw)
+        rec = {"kind": "held", "action": d.action, "occupancy": self.world.occupancy(), "boxes": len(self.world.boxes)}
+        if d.action in ("shelve", "new_crate"):
+            rec["fits_exact"] = self.fits_exact(held, planning)
+        self.log.append(rec)
+        return d
+
+    def decide_take(self, hm, shelf, plan, planning, knowledge, order_ending, rng, rule, **kw):
+        d = self._take(hm, shelf, plan, planning, knowledge, order_ending, rng, rule, **kw)
+        rec = {"kind": "take", "action": None if d is None else d.action, "occupancy": self.world.occupancy(),
+               "boxes": len(self.world.boxes), "ending": order_ending}
+        if d is None or d.action == "new_crate":
+            rec["fits_exact"] = any(self.fits_exact(it, planning) for it in shelf if it is not None)
+        self.log.append(rec)
+        return d
+
+
+def crate_phases(log: list[dict]) -> list[tuple[float, float]]:
+    """(occupancy at the crate's first item that found no place, occupancy at its close) per closed crate."""
+    out, first = [], None
+    for x in log:
+        if x["kind"] == "held" and x["action"] in ("shelve", "new_crate") and first is None:
+            first = x["occupancy"]
+        if x["action"] == "new_crate" and x["boxes"] > 0:
+            out.append((x["occupancy"] if first is None else first, x["occupancy"]))
+            first = None
+    return out
+
+
+def summarise(rows: list[dict], slots: list[int]) -> dict:
+    out = {}
+    for k in slots:
+        rs = [r["variants"][str(k)] for r in rows]
+        log = [x for r in rs for x in r["log"]]
+
+        def wrong(kind, action):
+            xs = [x["fits_exact"] for x in log if x["kind"] == kind and x["action"] == action]
+            return [int(np.sum(xs)), len(xs)]
+
+        phases = [p for r in rs for p in crate_phases(r["log"])]
+        out[str(k)] = {
+            "crates": int(sum(r["crates"] for r in rs)),
+            "occupancy_closed_mean": float(np.mean([o for r in rs for o in r["crate_occupancy"][:-1]])),
+            "shelf_moves_per_item": sum(r["shelf_moves"] for r in rs) / sum(r["items"] for r in rows),
+            "shelved_but_fits_exact": wrong("held", "shelve"),
+            "closed_but_fits_exact": wrong("held", "new_crate"),
+            "no_take_but_one_fits_exact": wrong("take", None),
+            "occupancy_first_no_place_mean": float(np.mean([a for a, _ in phases])) if phases else math.nan,
+            "occupancy_at_close_mean": float(np.mean([b for _, b in phases])) if phases else math.nan,
+        }
+    if len(slots) == 2:
+        a, b = (str(s) for s in slots)
+        pairs = [(np.mean(r["variants"][b]["crate_occupancy"][:-1]), np.mean(r["variants"][a]["crate_occupancy"][:-1]))
+                 for r in rows if len(r["variants"][a]["crate_occupancy"]) > 1 and len(r["variants"][b]["crate_occupancy"]) > 1]
+        d = paired_difference([x for x, _ in pairs], [y for _, y in pairs])
+        out[f"{b}-{a}"] = {"closed_points": [100 * d.mean, 100 * d.low, 100 * d.high, d.n]}
+    return out
+
+
+def paired_runs(path_a: str, path_b: str, variants=("0:none", "3:none")) -> dict:
+    """Per variant, B minus A in closed-crate occupancy per order, points (module docstring)."""
+    rows_a, rows_b = (json.loads(Path(p).read_text())["orders"] for p in (path_a, path_b))
+    if [r["order"] for r in rows_a] != [r["order"] for r in rows_b]:
+        raise ValueError("--paired-runs: the two runs hold different orders")
+
+    def closed(x):
+        return 100 * float(np.mean(x["crate_occupancy"][:-1])) if len(x["crate_occupancy"]) > 1 else math.nan
+
+    cost = {v: [closed(b["variants"][v]) - closed(a["variants"][v]) for a, b in zip(rows_a, rows_b)] for v in variants}
+    out = {}
+    for v in variants:
+        d = paired_difference(cost[v], [0.0] * len(cost[v]))
+        out[v] = [d.mean, d.low, d.high, d.n]
+    if len(variants) == 2:
+        d = paired_difference(cost[variants[1]], cost[variants[0]])
+        out[f"{variants[1]} - {variants[0]}"] = [d.mean, d.low, d.high, d.n]
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--paired-runs", nargs=2, metavar=("A.json", "B.json"), default=None)
+    parser.add_argument("--orders", type=int, default=4)
+    parser.add_argument("--first", type=int, default=0, help="skip this many of the workload's orders")
+    parser.add_argument("--slots", default="0,3", help="comma-separated slot counts, told nothing")
+    parser.add_argument("--sensing", choices=SENSING, default="rendered")
+    parser.add_argument("--camera", choices=("d435", "noisefree"), default="d435")
+    parser.add_argument("--fill", choices=("neighbours", "exact"), default="neighbours")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args(argv)
+    if args.paired_runs:
+        for k, (mean, low, high, n) in paired_runs(*args.paired_runs).items():
+            print(f"{k}: {mean:+.1f} [{low:+.1f}, {high:+.1f}] points ({n} orders)")
+        return 0
+    cv2.setNumThreads(1)
+    from smartpack.sim.d435 import D435Model
+
+    model = D435Model().ideal if args.camera == "noisefree" else None
+    checker = Checker(args.fill)
+    slots = [int(s) for s in args.slots.split(",")]
+    t0 = time.time()
+    rows = []
+    for k, case in list(enumerate(cases("catalog", args.first + args.orders, args.seed)))[args.first:]:
+        row = {"order": case["order"].name, "items": len(case["order"].items), "variants": {}}
+        for s in slots:
+            checker.log = []
+            with checker.installed():
+                res = orders_mod.pack_order(case["order"], case["config"], "smart", shelf=ShelfConfig(s),
+                                            operator=case["operator"], sensing=args.sensing,
+                                            rng=np.random.default_rng([args.seed, k]), knowledge=Knowledge(),
+                                            camera_model=model)
+            row["variants"][str(s)] = {"crates": res.crates, "crate_occupancy": list(res.crate_occupancy),
+                                       "shelf_moves": res.shelf_moves, "items_placed": res.items_placed,
+                                       "log": checker.log}
+            print(f"shelf_sensing: {row['order']} {s} slots: {res.crates} crates "
+                  f"({', '.join(f'{100 * o:.1f}%' for o in res.crate_occupancy)})", file=sys.stderr, flush=True)
+        rows.append(row)
+    summary = summarise(rows, slots)
+    out = {"command": " ".join(sys.argv), "sensing": args.sensing, "camera": args.camera, "fill": args.fill,
+           "wall_s": time.time() - t0, "summary": summary, "orders": rows}
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

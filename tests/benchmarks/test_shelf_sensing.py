@@ -1,0 +1,65 @@
+"""benchmarks/shelf_sensing.py: the checked packing is the unchecked one; its crate phases and paired runs."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from smartpack.orders import Order, ShelfConfig
+from smartpack.planning.knowledge import Knowledge
+from smartpack.sim import orders as orders_mod
+from tests.helpers import load_bench
+
+bench = load_bench("shelf_sensing")
+
+
+def test_checking_changes_nothing_and_the_exact_map_is_never_wrong():
+    case = bench.cases("catalog", 1, 0)[0]
+    order = Order("short", case["order"].items[:45])
+
+    def pack():
+        return orders_mod.pack_order(order, case["config"], "smart", shelf=ShelfConfig(3), operator=case["operator"],
+                                     sensing="ideal", rng=np.random.default_rng([0, 0]), knowledge=Knowledge())
+
+    plain = pack()
+    checker = bench.Checker("neighbours")
+    with checker.installed():
+        checked = pack()
+    assert orders_mod.decide_held is not checker.decide_held  # restored
+    assert checked.crate_occupancy == plain.crate_occupancy and checked.shelf_moves == plain.shelf_moves
+    tested = [x for x in checker.log if "fits_exact" in x]
+    assert tested and not any(x["fits_exact"] for x in tested)  # sensed = exact: no decision contradicted
+
+
+def test_crate_phases_and_summary():
+    log = [{"kind": "held", "action": "place", "occupancy": 0.1, "boxes": 1},
+           {"kind": "held", "action": "shelve", "occupancy": 0.4, "boxes": 5, "fits_exact": True},
+           {"kind": "take", "action": None, "occupancy": 0.45, "boxes": 6, "fits_exact": False},
+           {"kind": "held", "action": "new_crate", "occupancy": 0.5, "boxes": 7, "fits_exact": False},
+           {"kind": "held", "action": "new_crate", "occupancy": 0.3, "boxes": 3, "fits_exact": True}]
+    assert bench.crate_phases(log) == [(0.4, 0.5), (0.3, 0.3)]
+    rows = [{"items": 10, "variants": {"0": {"crates": 2, "crate_occupancy": [0.3, 0.1], "shelf_moves": 0, "log": []},
+                                       "3": {"crates": 3, "crate_occupancy": [0.5, 0.3, 0.1], "shelf_moves": 2,
+                                             "log": log}}}]
+    s = bench.summarise(rows, [0, 3])
+    assert s["3"]["shelved_but_fits_exact"] == [1, 1] and s["3"]["closed_but_fits_exact"] == [1, 2]
+    assert s["3"]["no_take_but_one_fits_exact"] == [0, 1] and s["3"]["shelf_moves_per_item"] == 0.2
+    assert s["3-0"]["closed_points"][0] == pytest.approx(10.0)
+
+
+def test_paired_runs(tmp_path):
+    def run(path, occ0, occ3):
+        rows = [{"order": f"o{k}", "variants": {"0:none": {"crate_occupancy": a}, "3:none": {"crate_occupancy": b}}}
+                for k, (a, b) in enumerate(zip(occ0, occ3))]
+        path.write_text(json.dumps({"orders": rows}))
+        return str(path)
+
+    a = run(tmp_path / "a.json", [[0.4, 0.1], [0.5, 0.2]], [[0.6, 0.1], [0.6, 0.1]])
+    b = run(tmp_path / "b.json", [[0.38, 0.1], [0.5, 0.1]], [[0.54, 0.1], [0.56, 0.3]])
+    out = bench.paired_runs(a, b)
+    assert out["0:none"][0] == pytest.approx(-1.0) and out["3:none"][0] == pytest.approx(-5.0)
+    assert out["3:none - 0:none"][0] == pytest.approx(-4.0) and out["3:none"][3] == 2
+    assert not math.isnan(out["3:none"][1])
