@@ -7,7 +7,9 @@ the share of cells no depth point falls in (unseen: occlusion and stereo shadows
 band aside), the share whose rendered height is more than 10 mm above the exact one, the phantom
 volume (rendered above exact, summed) against the crate's empty volume, and how much of the
 phantom is within 12 mm of a wall. ``--frames`` > 1 also reports the share above exact by 10 mm in
-every frame (what does not change from frame to frame).
+every frame (what does not change from frame to frame), and a second table: the share of cells
+more than 5 mm above / below the noise-free camera's map from one frame, from the per-pixel median
+of ``--frames`` frames and from their lowest reading (the farthest depth; dropouts ignored).
 
     nice -n 10 .venv/bin/python benchmarks/heightmap_phantom.py --crates 3 --frames 3
 """
@@ -16,15 +18,17 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from smartpack.geometry import depth_to_points, transform_points
+from smartpack.geometry import DepthFrame, depth_to_points, transform_points
+from smartpack.heightmap import build_heightmap
 from smartpack.orders import ShelfConfig
 from smartpack.planning.knowledge import Knowledge
-from smartpack.sim.d435 import D435Model
+from smartpack.sim.d435 import D435Model, apply_d435_artefacts
 from smartpack.sim.orders import pack_order
 from smartpack.sim.packing import container_camera, sense
 from smartpack.sim.world import World
@@ -47,8 +51,8 @@ def main(argv=None) -> int:
     L, W, H = cfg.container.inner_size_m
     cam = container_camera(cfg, "rendered", np.random.default_rng(5))
     clean = container_camera(cfg, "rendered", np.random.default_rng(5), D435Model().ideal)
-    print("| crate | occupancy | unseen cells | cells > 10 mm above exact (in every frame) | phantom L, D435 / noise-free "
-          "| of it within 12 mm of a wall, L | empty volume L |")
+    print("| crate | occupancy | unseen cells | cells > 10 mm above exact (in every frame) "
+          "| phantom L, D435 / noise-free | of it within 12 mm of a wall, L | empty volume L |")
     print("|---|---|---|---|---|---|---|")
     for c, boxes in enumerate(res.boxes[: args.crates]):
         w = World((L, W, H))
@@ -60,7 +64,8 @@ def main(argv=None) -> int:
         band = 0.010
         ok = (p[:, 0] >= band) & (p[:, 0] < L - band) & (p[:, 1] >= band) & (p[:, 1] < W - band)
         seen = np.zeros((rows, cols), bool)
-        seen[np.minimum((p[ok, 1] / r).astype(int), rows - 1), np.minimum((p[ok, 0] / r).astype(int), cols - 1)] = True
+        i, j = (p[ok, 1] / r).astype(int), (p[ok, 0] / r).astype(int)
+        seen[np.minimum(i, rows - 1), np.minimum(j, cols - 1)] = True
         b = int(round(band / r))
         inner = np.zeros_like(seen)
         inner[b:-b, b:-b] = True
@@ -73,8 +78,37 @@ def main(argv=None) -> int:
         phantom = np.clip(e, 0, None) * r * r * 1e3
         print(f"| {c + 1} | {100 * w.occupancy():.1f}% | {100 * np.mean(~seen[inner]):.1f}% | "
               f"{100 * np.mean(e > 0.01):.1f}% ({100 * np.mean(every):.1f}%) | "
-              f"{phantom.sum():.2f} / {(np.clip(e_clean, 0, None) * r * r * 1e3).sum():.2f} | {phantom[wall].sum():.2f} | "
+              f"{phantom.sum():.2f} / {(np.clip(e_clean, 0, None) * r * r * 1e3).sum():.2f} | "
+              f"{phantom[wall].sum():.2f} | "
               f"{((H - exact) * r * r * 1e3).sum():.1f} |")
+    print()
+    print(f"| crate | > 5 mm above noise-free: 1 frame / median of {args.frames} / lowest of {args.frames} "
+          f"| > 5 mm below: 1 frame / lowest of {args.frames} |")
+    print("|---|---|---|")
+    for c, boxes in enumerate(res.boxes[: args.crates]):
+        w = World((L, W, H))
+        for b in boxes:
+            w.add(b)
+        ref = sense(w, clean, cfg).heights_m.astype(np.float64)
+        z, scene = cam._renderer.ideal_depth(w.shapes(), cam.T_world_camera)
+        hidden = cam._renderer.right_imager_hidden(scene, z, cam.model.baseline_m)
+        raws = np.stack([apply_d435_artefacts(z, hidden, cam.intrinsics.fx, cam.model, cam.rng)
+                         for _ in range(args.frames)]).astype(np.float64)
+        valid = raws > 0
+        with warnings.catch_warnings():  # a pixel no frame returned stays empty
+            warnings.simplefilter("ignore", RuntimeWarning)
+            median = np.nanmedian(np.where(valid, raws, np.nan), axis=0)
+        lowest = np.where(valid, raws, -1.0).max(axis=0)  # the farthest reading is the lowest surface
+
+        def hm(raw, ref=ref):
+            raw = np.where(np.isfinite(raw) & (raw > 0), np.round(raw), 0).astype(np.uint16)
+            frame = DepthFrame(raw, cam.intrinsics, cam.model.depth_scale_m, 0.0, "sim", 1)
+            return build_heightmap(frame, cfg).heights_m - ref
+
+        one, med, low = hm(raws[0]), hm(median), hm(lowest)
+        print(f"| {c + 1} | {100 * np.mean(one > 0.005):.1f}% / {100 * np.mean(med > 0.005):.1f}% / "
+              f"{100 * np.mean(low > 0.005):.1f}% | {100 * np.mean(one < -0.005):.1f}% / "
+              f"{100 * np.mean(low < -0.005):.1f}% |")
     return 0
 
 

@@ -86,7 +86,8 @@ class Checker:
     @contextmanager
     def installed(self):
         """``pack_order`` senses and decides through this checker inside the block."""
-        orders_mod.sense, orders_mod.decide_held, orders_mod.decide_take = self.sense, self.decide_held, self.decide_take
+        orders_mod.sense, orders_mod.decide_held = self.sense, self.decide_held
+        orders_mod.decide_take = self.decide_take
         try:
             yield self
         finally:
@@ -137,7 +138,7 @@ def summarise(rows: list[dict], slots: list[int]) -> dict:
         rs = [r["variants"][str(k)] for r in rows]
         log = [x for r in rs for x in r["log"]]
 
-        def wrong(kind, action):
+        def wrong(kind, action, log=log):
             xs = [x["fits_exact"] for x in log if x["kind"] == kind and x["action"] == action]
             return [int(np.sum(xs)), len(xs)]
 
@@ -154,8 +155,9 @@ def summarise(rows: list[dict], slots: list[int]) -> dict:
         }
     if len(slots) == 2:
         a, b = (str(s) for s in slots)
-        pairs = [(np.mean(r["variants"][b]["crate_occupancy"][:-1]), np.mean(r["variants"][a]["crate_occupancy"][:-1]))
-                 for r in rows if len(r["variants"][a]["crate_occupancy"]) > 1 and len(r["variants"][b]["crate_occupancy"]) > 1]
+        both = [r["variants"] for r in rows
+                if len(r["variants"][a]["crate_occupancy"]) > 1 and len(r["variants"][b]["crate_occupancy"]) > 1]
+        pairs = [(np.mean(v[b]["crate_occupancy"][:-1]), np.mean(v[a]["crate_occupancy"][:-1])) for v in both]
         d = paired_difference([x for x, _ in pairs], [y for _, y in pairs])
         out[f"{b}-{a}"] = {"closed_points": [100 * d.mean, 100 * d.low, 100 * d.high, d.n]}
     return out
@@ -178,6 +180,13 @@ def paired_runs(path_a: str, path_b: str, variants=("0:none", "3:none")) -> dict
     if len(variants) == 2:
         d = paired_difference(cost[variants[1]], cost[variants[0]])
         out[f"{variants[1]} - {variants[0]}"] = [d.mean, d.low, d.high, d.n]
+    half = len(rows_a) // 2
+    out["halves"] = {v: [float(np.nanmean(cost[v][:half])), float(np.nanmean(cost[v][half:]))] for v in variants}
+    out["spread"] = {}
+    for name, rows in (("A", rows_a), ("B", rows_b)):
+        for v in variants:
+            occ = [100 * o for r in rows for o in r["variants"][v]["crate_occupancy"][:-1]]
+            out["spread"][f"{name} {v}"] = [len(occ), float(np.std(occ)), int(sum(o < 30 for o in occ))]
     return out
 
 
@@ -194,7 +203,12 @@ def main(argv=None) -> int:
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
     if args.paired_runs:
-        for k, (mean, low, high, n) in paired_runs(*args.paired_runs).items():
+        out = paired_runs(*args.paired_runs)
+        for k, v in out.pop("halves").items():
+            print(f"{k}: first half of the orders {v[0]:+.1f}, second half {v[1]:+.1f} points")
+        for k, (n, sd, low) in out.pop("spread").items():
+            print(f"{k}: {n} closed crates, standard deviation {sd:.1f} points, {low} below 30% full")
+        for k, (mean, low, high, n) in out.items():
             print(f"{k}: {mean:+.1f} [{low:+.1f}, {high:+.1f}] points ({n} orders)")
         return 0
     cv2.setNumThreads(1)
