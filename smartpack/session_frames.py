@@ -129,8 +129,8 @@ class _FrameReader:
     def drain(self) -> None:
         if self._it is None:
             return
-        # Read to the end: closing the reader mid-recording stops the pipeline while the player's
-        # thread still runs, which crashes the process now and then (SIGSEGV, docs/recordings.md).
+        # Read to the end: a player stopped at its end is the teardown that never crashed
+        # (docs/recordings.md, "Playback teardown"); one stopped mid-file crashed now and then.
         try:
             for frame in self._it:
                 self.last = (self._next, frame)

@@ -79,7 +79,7 @@ def container_frame(path: Path, index: int, config: StationConfig) -> DepthFrame
     """Frame ``index`` (negative: from the end) of a container camera's recording."""
     kept: deque[DepthFrame] = deque(maxlen=max(-index, 1))
     count, role, serial = 0, None, ""
-    for frame in read_depth_frames(path):  # read to the end: stopping a player mid-file crashes now and then
+    for frame in read_depth_frames(path):  # read to the end: the teardown that never crashed (recordings.md)
         if count == 0:
             role, serial = recorded_role(frame, config), frame.serial
         if role != "picker" and (index < 0 or count == index):

@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     frames = read_depth_frames(args.recording)
     for index, frame in enumerate(frames):
         if index == 0 and recorded_role(frame, config) == "container":  # it "measured" the crate as an object
-            for _ in frames:  # read to the end: stopping a player mid-file crashes now and then (recordings.md)
+            for _ in frames:  # read to the end: the teardown that never crashed (recordings.md)
                 pass
             raise ValueError(f"{args.recording}: holds the container camera's frames (serial {frame.serial}); "
                              "measure reads a picker camera's recording")

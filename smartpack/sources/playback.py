@@ -16,8 +16,6 @@ from smartpack.sources.base import EndOfRecording, SourceError
 from smartpack.sources.player import STALL_TIMEOUT_S, RecordedDepth, RecordingError
 from smartpack.sources.realsense import StationCameras
 
-__all__ = ["PlaybackSource", "RecordingError", "read_depth_frames"]
-
 
 def check_recording_file(path: Path) -> None:
     """RecordingError unless ``path`` is a non-empty .db3 or .bag file."""
@@ -91,8 +89,8 @@ def read_depth_frames(path: str | Path) -> Iterator[DepthFrame]:
 
 
 def _read_depth_frames(path: Path, shown: Path) -> Iterator[DepthFrame]:
-    device = load_recording(rs().context(), path, shown)
-    reader = RecordedDepth(device, str(shown))
+    ctx = rs().context()  # lists the loaded recording while it plays
+    reader = RecordedDepth(load_recording(ctx, path, shown), str(shown))
     try:
         while True:
             try:

@@ -6,10 +6,12 @@ file ended once the player stays stopped.
 
 from __future__ import annotations
 
+import atexit
 import queue
 import sqlite3
 import threading
 import time
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +45,7 @@ def recorded_frame_count(path: str | Path) -> int | None:
     if path.suffix != ".db3":
         return None
     try:
-        with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+        with sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True) as db:
             (n,) = db.execute(
                 "select count(*) from messages m join topics t on m.topic_id = t.id "
                 "where t.name like '%/Depth_%/image/data%'"
@@ -121,16 +123,23 @@ class RecordedDepth:
         self._closing = threading.Event()
         self._lock = threading.Lock()  # the station's reads and the live view's polls take from one queue
         self._sensor = sensor
+        self._player_thread: int | None = None  # the SDK thread that calls _on_frame
         self.playback.set_real_time(False)
         try:
             sensor.open(profile)
-            sensor.start(self._on_frame)
         except RuntimeError as exc:
             raise RecordingError(f"{what}: cannot play the depth stream ({sdk_message(exc)})") from None
+        try:
+            sensor.start(self._on_frame)
+        except RuntimeError as exc:
+            sensor.close()
+            raise RecordingError(f"{what}: cannot play the depth stream ({sdk_message(exc)})") from None
         self._started = True
+        _OPEN.add(self)
 
     def _on_frame(self, frame) -> None:
         """The player's thread: copy the frame out of the SDK and wait for room in the queue."""
+        self._player_thread = threading.get_ident()
         item = (np.asanyarray(frame.get_data()).copy(), frame.get_timestamp() / 1000.0, int(frame.get_frame_number()))
         while not self._closing.is_set():
             try:
@@ -161,8 +170,12 @@ class RecordedDepth:
                 return self._depth_frame(self._queue.get(timeout=POLL_MS / 1000))
             except queue.Empty:
                 pass
+            if self._closing.is_set():  # close() from another thread waits for this read
+                raise SourceError(f"{self.what}: closed")
             stopped = stopped + 1 if self.playback.current_status() == lib.playback_status.stopped else 0
-            if stopped >= end_polls(remaining):  # stays stopped: the end (a fresh player is stopped briefly)
+            # A player that stays stopped is at the end; a fresh one (a .bag's at once) reports
+            # "stopped" before its first frame, so before one arrives the end waits as when more are due.
+            if stopped >= (end_polls(remaining) if self.frames_delivered else LATE_STOPPED_POLLS):
                 raise self._end()
             waited_ms += POLL_MS
             if waited_ms >= self.timeout_s * 1000:
@@ -194,7 +207,12 @@ class RecordedDepth:
                               self.frames_delivered)
 
     def close(self) -> None:
-        """Stop the player; one played to its end is let reach "stopped" first (``wait_until_stopped``)."""
+        """Stop the player; one played to its end is let reach "stopped" first (``wait_until_stopped``).
+
+        Required: the SDK's callback keeps an open reader alive, with its threads and file; readers
+        still open when Python exits are closed then (a player thread left in the callback aborts the
+        interpreter's shutdown)."""
+        self._closing.set()  # a callback waiting for room returns, a read in progress gives up
         with self._lock:
             self._close()
 
@@ -202,11 +220,29 @@ class RecordedDepth:
         if not self._started:
             return
         self._started = False
-        self._closing.set()  # a callback waiting for room returns
-        if self.at_end:
+        _OPEN.discard(self)
+        if threading.get_ident() == self._player_thread:
+            # Closed on the player's own thread (a garbage collection inside the callback): neither
+            # can the player reach "stopped" nor its sensor stop while this thread is in the callback.
+            threading.Thread(target=self._stop_sensor, args=(self.at_end,), daemon=True).start()
+        else:
+            self._stop_sensor(self.at_end)
+
+    def _stop_sensor(self, at_end: bool) -> None:
+        if at_end:
             wait_until_stopped(self.playback)
         for step in (self._sensor.stop, self._sensor.close):
             try:
                 step()
             except RuntimeError:
                 pass
+
+
+_OPEN: weakref.WeakSet[RecordedDepth] = weakref.WeakSet()
+"""The readers not closed yet."""
+
+
+@atexit.register
+def _close_open_readers() -> None:
+    for reader in list(_OPEN):
+        reader.close()

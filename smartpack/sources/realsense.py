@@ -9,17 +9,19 @@ frame instead (``sources.player.RecordedDepth``) and shares ``StationCameras`` w
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.realsense_sdk import rs, sdk_message
 from smartpack.sources.base import SourceError
+from smartpack.sources.player import POLL_MS
 
 LIVE_FPS = 30  # the D435 depth stream at 1280x720 runs at 30 fps at most (datasheet)
 FRAME_TIMEOUT_S = 5.0  # a D435 delivers every 33 ms; nothing for 5 s means it is gone (unplugged)
-POLL_MS = 50  # one wait for a frame; the camera is lost once the waits add up to its timeout
 
 
 class CameraUnavailable(SourceError, ValueError):
@@ -162,18 +164,31 @@ class RsCamera:
                 pass  # a camera unplugged while streaming cannot be stopped cleanly
 
 
+class Camera(Protocol):
+    """One camera of the station: ``RsCamera`` (live) or ``player.RecordedDepth`` (a recording)."""
+
+    def frame(self) -> DepthFrame:
+        """The next frame; SourceError when none can be had."""
+        ...
+
+    def poll(self) -> DepthFrame | None:
+        """For the live view: the next frame if one is ready now, else None."""
+        ...
+
+    def close(self) -> None: ...
+
+
 class StationCameras:
     """The picker and container cameras as a frame source (shared by live and playback).
 
-    ``open_camera(role)`` opens the "picker" or "container" camera: anything with ``frame()``,
-    ``poll()`` and ``close()`` (``RsCamera``, ``player.RecordedDepth``).
+    ``open_camera(role)`` opens the "picker" or "container" camera.
     """
 
     goods = ()  # cameras do not know the assortment: the station takes station.toml's planning.goods_m
 
-    def __init__(self, name: str, open_camera):
+    def __init__(self, name: str, open_camera: Callable[[str], Camera]):
         self.name = name
-        self._cameras = {}
+        self._cameras: dict[str, Camera] = {}
         try:
             for role in ("picker", "container"):
                 self._cameras[role] = open_camera(role)

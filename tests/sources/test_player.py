@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import threading
 import time
 
 import numpy as np
@@ -11,7 +14,7 @@ from smartpack.geometry import DepthFrame, Intrinsics
 from smartpack.realsense_sdk import rs
 from smartpack.recording import write_recording
 from smartpack.sources.base import EndOfRecording, SourceError
-from smartpack.sources.player import FRAME_QUEUE, RecordedDepth, RecordingError
+from smartpack.sources.player import FRAME_QUEUE, RecordedDepth, RecordingError, recorded_frame_count
 
 N_FRAMES = 3 * FRAME_QUEUE  # more than the queue holds: a reader that fell behind would lose some
 
@@ -74,3 +77,44 @@ def test_a_stream_of_another_size_is_refused(recording):
     path, _ = recording
     with pytest.raises(RecordingError, match=r"recording .*picker.db3: the recording has no 1280x720 depth stream"):
         open_player(path, size_px=(1280, 720))
+
+
+def test_close_from_another_thread_ends_a_read_at_once(recording):
+    path, _ = recording
+    _ctx, player = open_player(path, timeout_s=30.0)
+    player.frame()
+    player.playback.pause()  # the station's read below waits for a frame that does not come
+    got = {}
+
+    def station():
+        try:
+            while True:
+                player.frame()
+        except SourceError as exc:
+            got["error"] = str(exc)
+
+    reader = threading.Thread(target=station)
+    reader.start()
+    time.sleep(0.3)
+    player.close()
+    reader.join(timeout=10)
+    assert not reader.is_alive() and got["error"].endswith(": closed")
+
+
+def test_the_frame_count_of_a_path_with_uri_characters(tmp_path, recording):
+    path, frames = recording
+    odd = tmp_path / "run#2?x" / "picker.db3"
+    odd.parent.mkdir()
+    odd.write_bytes(path.read_bytes())
+    assert recorded_frame_count(odd) == len(frames)
+
+
+@pytest.mark.subprocess
+def test_a_reader_left_open_at_exit_does_not_abort_the_process(recording):
+    """The SDK's player thread waits in the Python callback; at exit the open readers are closed first."""
+    path, _ = recording
+    script = (f"from smartpack.realsense_sdk import rs\nfrom smartpack.sources.player import RecordedDepth\n"
+              f"ctx = rs().context()\nr = RecordedDepth(ctx.load_device({str(path)!r}), 'picker')\nr.frame()\n")
+    for _ in range(3):  # without the close at exit each of these aborted (SIGABRT) here
+        run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+        assert run.returncode == 0, run.stderr[-500:]
