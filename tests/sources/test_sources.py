@@ -14,6 +14,7 @@ from smartpack.realsense_sdk import rs
 from smartpack.recording import write_recording
 from smartpack.sources.base import EndOfRecording, FrameSource, SourceError
 from smartpack.sources.playback import PlaybackSource, RecordingError
+from smartpack.sources.player import wait_until_stopped
 from smartpack.sources.realsense import CameraUnavailable, RealSenseSource, RsCamera, list_devices
 from smartpack.station import StationConfig
 from tests.helpers import smartpack
@@ -115,6 +116,8 @@ def test_a_camera_that_stops_delivering_times_out(recordings):
         for _ in range(3):  # frames the pipeline queued before the pause still arrive; then nothing does
             cam.frame()
     assert not isinstance(info.value, EndOfRecording)  # a camera that stops delivering is lost, not at its end
+    handle.as_playback().resume()
+    wait_until_stopped(handle.as_playback(), timeout_s=5.0)  # stopping a running player crashes now and then
     cam.close()
     with pytest.raises(SourceError, match="closed"):
         cam.frame()
@@ -138,6 +141,8 @@ def test_live_source_selects_by_serial_among_listed_devices(recordings, config):
     # Played in real time, as a camera streams: a frame may pass before the first read.
     got = src.container_frame()
     assert np.array_equal(got.depth_raw, pick[got.frame_number - pick[0].frame_number].depth_raw)
+    for h in handles:
+        wait_until_stopped(h.as_playback(), timeout_s=5.0)  # as above
     src.close()
     del handles
 
