@@ -121,7 +121,7 @@ class PlaybackSource:
                  goods: tuple = ()):
         self.goods = tuple(goods)  # the assortment, when known (the recorded session's: ``open_source``)
         self._tmp: tempfile.TemporaryDirectory | None = None
-        self._devices = []  # a loaded device stays listed only while its handle lives
+        self._devices = {}  # by role; a loaded device stays listed only while its handle lives
         lib = rs()
         ctx = lib.context()
         serials: dict[str, str] = {}
@@ -138,7 +138,7 @@ class PlaybackSource:
                     sub.mkdir()
                     path = recover_copy(path, sub)
                 device = load_recording(ctx, path, shown=paths[role])
-                self._devices.append(device)
+                self._devices[role] = device
                 has_serial = device.supports(lib.camera_info.serial_number)
                 serial = device.get_info(lib.camera_info.serial_number) if has_serial else ""
                 wanted = (config.picker_camera if role == "picker" else config.container_camera).serial
@@ -159,13 +159,12 @@ class PlaybackSource:
                     f"{paths['picker']} and {paths['container']}: both hold camera {serials['picker']}; the picker "
                     "and container recordings must come from two cameras"
                 )
-            devices = dict(zip(paths, self._devices))
             timeout_s = STALL_TIMEOUT_S if timeout_s is None else timeout_s
 
             def open_camera(role: str) -> RecordedDepth:
                 intr = getattr(config, f"{role}_camera").intrinsics
                 size_px = (intr.width, intr.height)
-                return RecordedDepth(devices[role], f"{role} recording {paths[role]}", size_px, timeout_s)
+                return RecordedDepth(self._devices[role], f"{role} recording {paths[role]}", size_px, timeout_s)
 
             self._cameras = StationCameras("playback", open_camera)
             self._context = ctx  # lists the loaded recordings
@@ -194,7 +193,7 @@ class PlaybackSource:
         cams = getattr(self, "_cameras", None)
         if cams is not None:
             cams.close()
-        self._devices = []
+        self._devices = {}
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None

@@ -246,6 +246,7 @@ class RealSenseSource(StationCameras):
             raise CameraUnavailable(
                 f"station.toml: the picker and container cameras have the same serial {serials['picker']}"
             )
+
         def open_camera(role: str) -> RsCamera:
             intr = getattr(config, f"{role}_camera").intrinsics
             return RsCamera(ctx, serials[role], role, intr.width, intr.height, LIVE_FPS, timeout_s)
