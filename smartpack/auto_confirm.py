@@ -50,6 +50,8 @@ class StillWatch:
     """When the item was first seen in place with nothing else moving, seconds (None: not now)."""
     last: PlacementObservation | None = None
     """The pose seen in the last sample."""
+    in_place: bool = False
+    """The last sample saw the item where proposed with nothing else over the container (not yet still)."""
 
     def sample(self, t_s: float, hm: HeightMap) -> bool:
         """``hm``, captured at ``t_s`` seconds (any monotonic clock): True when the item has been seen in place,
@@ -58,7 +60,8 @@ class StillWatch:
         obs = check_placement(self.planned_on, hm, Item(p.w_m, p.h_m, p.d_m), p, self.config, self.imagers_m)
         moved = self.last is None or not _same_pose(self.last, obs)
         self.last = obs
-        if not obs or self.something_else(hm, obs):
+        self.in_place = bool(obs) and not self.something_else(hm, obs)
+        if not self.in_place:
             self.still_since_s = None
             return False
         if moved or self.still_since_s is None:

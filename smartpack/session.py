@@ -386,6 +386,17 @@ class Station:
         with self._lock:
             if self._stale("order_complete", seen_version) or self._ended() or self._held_back():
                 return self.state()
+            s = self.journal.state
+            if s.phase == PLANNED and self._watch is not None and self._watch[0] == self._version \
+                    and self._watch[1].in_place:
+                # Auto-confirm saw the item in place but not yet for still_s: the operator put it in and
+                # pressed Order complete at once. It is packed (a Confirm, with its capture and check), not
+                # short or returned. A check that finds it elsewhere leaves the order open: Accept or
+                # Re-check first.
+                self._watch = None
+                self.confirm(s.step, auto=True)
+                if self._ended() or self._held_back():
+                    return self.state()
             self._cycle.cancel_take()
             s = self.journal.state
             fields = {"returned": None}

@@ -8,6 +8,7 @@ import dataclasses
 import time
 
 from smartpack.recording import SessionRecorder, read_journal
+from smartpack.replay import replay_session
 from smartpack.session import PLANNED, Station
 from smartpack.sim.world import PlacedBox
 from smartpack.sources.sim import SimSource
@@ -82,3 +83,34 @@ def test_the_dashboard_hands_streamed_frames_to_it(tmp_path):
         assert "confirmed by the station (auto-confirm)" in dash.view.status_md.content
     finally:
         dash.stop()
+
+
+def test_order_complete_before_the_scene_was_still_packs_the_item(tmp_path):
+    """The operator puts the item in and presses Order complete within ``still_s``: the item is confirmed
+    (journalled as auto) and packed, not returned to wait for the next order."""
+    station, source, state = station_with(True, tmp_path, "complete")
+    source.put_down(state.placement)
+    assert watch(station, source, 0.0, 0.5) is None  # seen in place, not yet still for 1 s
+    done = station.order_complete()
+    (first,) = done.order.done
+    assert first.is_closed and first.items_placed == 1 and first.crate_items == (1,)
+    assert len(done.placed) == 0  # the next order starts in an empty crate
+    station.close()
+    records = read_journal(tmp_path / "complete" / "journal.jsonl")[0]
+    events = [r["event"] for r in records]
+    assert events.index("confirm") < events.index("order_ending")
+    assert [r.get("auto") for r in records if r["event"] == "confirm"] == [True]
+    (ending,) = [r for r in records if r["event"] == "order_ending"]
+    assert ending["returned"] != state.item_name  # the next item, held by then, waits for the next order
+    report = replay_session(tmp_path / "complete")
+    assert report.intact and report.ended_cleanly and not report.differences, report.to_dict()
+
+
+def test_order_complete_with_nothing_put_in_returns_the_held_item(tmp_path):
+    station, source, state = station_with(True, tmp_path, "returned")
+    assert watch(station, source, 0.0, 0.5) is None  # the crate is as planned: the item is still held
+    station.order_complete()
+    station.close()
+    records = read_journal(tmp_path / "returned" / "journal.jsonl")[0]
+    assert not [r for r in records if r["event"] == "confirm"]
+    assert [r["returned"] for r in records if r["event"] == "order_ending"] == [state.item_name]
