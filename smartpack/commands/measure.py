@@ -14,6 +14,7 @@ import numpy as np
 from smartpack.measure import ObjectMeasurement, fuse_measurements, measure_object, measure_object_paper
 from smartpack.replay import recorded_role
 from smartpack.sources.playback import read_depth_frames
+from smartpack.sources.player import recorded_frame_count
 from smartpack.station import load_config
 
 VARIANTS = {"station": measure_object, "paper": measure_object_paper}
@@ -74,6 +75,10 @@ def run(args: argparse.Namespace) -> int:
             reasons.setdefault(str(m.code), m.reason)
     if not records:
         raise ValueError(f"{args.recording}: the recording holds no depth frame")
+    recorded = recorded_frame_count(args.recording)
+    if recorded is not None and len(records) < recorded:  # the player ends at the first frame it cannot decode
+        print(f"smartpack measure: warning: {args.recording}: read {len(records)} of its {recorded} recorded depth "
+              "frames; the rest could not be decoded (the file is damaged there)", file=sys.stderr)
     times = np.array([r["time_ms"] for r in records])
     summary = {
         "recording": str(args.recording),

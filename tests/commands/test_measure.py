@@ -47,6 +47,24 @@ def test_measure_json_contract(recording):
     assert out.stderr == ""  # one object: no warning
 
 
+def test_a_recording_damaged_mid_file_is_a_warning(recording):
+    """The player ends at the first depth frame it cannot decode: the frames before it are measured,
+    and the user is told the file held more."""
+    import sqlite3
+
+    path, _ = recording
+    with sqlite3.connect(path) as db:
+        (third,) = db.execute("select m.id from messages m join topics t on m.topic_id = t.id where t.name like "
+                              "'%/Depth_%/image/data%' order by m.timestamp limit 1 offset 2").fetchone()
+        db.execute("update messages set data = substr(data, 1, 100) where id = ?", (third,))
+    db.close()
+    out = smartpack("measure", str(path), "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["summary"]["frames"] == 2
+    assert out.stderr == (f"smartpack measure: warning: {path}: read 2 of its 5 recorded depth frames; the rest "
+                          "could not be decoded (the file is damaged there)\n")
+
+
 def test_fusing_frames_of_several_objects_is_a_warning():
     """A session's picker.db3 holds every item of the session; its fused measurement, a median over
     a milk carton and a cheese tray, came with no word that it means nothing."""
