@@ -1,0 +1,66 @@
+"""Two ``bench_generalise.py`` runs of the same containers, paired: what a change of the code costs or gains.
+
+Both runs must hold the same workloads, containers and seed (``--set``, ``--containers``, ``--seed``,
+``--sensing``), made with two versions of the code (e.g. a scratch clone run with its own
+``PYTHONPATH``). Per workload and over all containers: each run's mean occupancy of ``--planner``
+and B minus A in points with its paired 95% t-interval (``smartpack.sim.compare.paired_difference``).
+
+    .venv/bin/python benchmarks/paired_runs.py A.json B.json --planner smart:none
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from smartpack.sim.compare import paired_difference
+
+
+def paired_table(a: dict, b: dict, planner: str) -> list[str]:
+    """Markdown rows: workload, containers, A %, B %, B - A points [95% CI]; the last row over all."""
+    if a.get("seed") != b.get("seed") or a.get("sensing") != b.get("sensing") or set(a["workloads"]) != set(b["workloads"]):
+        raise ValueError("the two runs hold different containers (workloads, seed or sensing differ)")
+    rows = ["| workload | containers | A | B | B - A, points [95% CI] |", "|---|---|---|---|---|"]
+    all_a, all_b = [], []
+
+    def row(name: str, x: list[float], y: list[float]) -> str:
+        d = paired_difference(100 * np.asarray(y), 100 * np.asarray(x))
+        return (f"| {name} | {len(x)} | {100 * np.mean(x):.1f} | {100 * np.mean(y):.1f} | "
+                f"{d.mean:+.1f} [{d.low:+.1f}, {d.high:+.1f}] |")
+
+    for w in a["workloads"]:
+        try:
+            x = a["workloads"][w]["planners"][planner]["occupancy_per_container"]
+            y = b["workloads"][w]["planners"][planner]["occupancy_per_container"]
+        except KeyError:
+            raise ValueError(f"{w}: planner {planner!r} is not in both runs") from None
+        if len(x) != len(y):
+            raise ValueError(f"{w}: {len(x)} containers against {len(y)}")
+        rows.append(row(w, x, y))
+        all_a += x
+        all_b += y
+    rows.append(row("all", all_a, all_b))
+    return rows
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs=2, type=Path, metavar=("A.json", "B.json"))
+    parser.add_argument("--planner", default="smart:none")
+    args = parser.parse_args(argv)
+    try:
+        a, b = (json.loads(p.read_text()) for p in args.runs)
+        rows = paired_table(a, b, args.planner)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(f"paired_runs: {exc}", file=sys.stderr)
+        return 2
+    print("\n".join(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,34 @@
+"""benchmarks/paired_runs.py: two runs of the same containers, paired by hand-checkable numbers."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.helpers import load_bench
+
+
+def run(per_container: dict[str, list[float]], seed: int = 0) -> dict:
+    return {"seed": seed, "sensing": "rendered", "workloads": {
+        w: {"planners": {"smart:none": {"occupancy_per_container": occ}}} for w, occ in per_container.items()}}
+
+
+def test_the_interval_is_the_paired_t_interval():
+    pr = load_bench("paired_runs")
+    a = run({"w1": [0.40, 0.50], "w2": [0.30, 0.30, 0.30]})
+    b = run({"w1": [0.42, 0.54], "w2": [0.30, 0.30, 0.30]})
+    rows = pr.paired_table(a, b, "smart:none")
+    # w1: differences 2 and 4 points, mean 3, sd sqrt(2), t(0.975, 1) = 12.706: half width 12.706.
+    assert rows[2] == "| w1 | 2 | 45.0 | 48.0 | +3.0 [-9.7, +15.7] |"
+    assert rows[3] == "| w2 | 3 | 30.0 | 30.0 | +0.0 [+0.0, +0.0] |"
+    # all five: differences 2, 4, 0, 0, 0: mean 1.2, sd 1.789, t(0.975, 4) = 2.776: half width 2.22.
+    assert rows[4] == "| all | 5 | 36.0 | 37.2 | +1.2 [-1.0, +3.4] |"
+
+
+def test_runs_of_other_containers_are_refused(tmp_path, capsys):
+    pr = load_bench("paired_runs")
+    with pytest.raises(ValueError, match="different containers"):
+        pr.paired_table(run({"w1": [0.4, 0.5]}), run({"w1": [0.4, 0.5]}, seed=1), "smart:none")
+    (tmp_path / "a.json").write_text("{not json")
+    (tmp_path / "b.json").write_text("{}")
+    assert pr.main([str(tmp_path / "a.json"), str(tmp_path / "b.json")]) == 2
+    assert capsys.readouterr().err.startswith("paired_runs: ")
