@@ -23,31 +23,19 @@ import cv2
 import numpy as np
 
 from smartpack.geometry import depth_to_points, transform_points
-from smartpack.heightmap import fill_holes, grid_shape, heightmap_from_points
-from smartpack.orders import ShelfConfig
-from smartpack.planning.knowledge import Knowledge
-from smartpack.sim.orders import pack_order
+from smartpack.heightmap import fill_holes, heightmap_from_points, highest_point_grid
 from smartpack.sim.packing import container_camera
 from smartpack.sim.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_shelf import cases  # noqa: E402
+from heightmap_phantom import first_catalog_order  # noqa: E402
 
 BAND_M = 0.010  # heightmap_from_points' wall band
 
 
 def unfiltered(points: np.ndarray, size_m: tuple[float, float, float], r: float) -> np.ndarray:
     """(rows, cols) float32: ``heightmap_from_points`` up to, not including, its median and mean."""
-    rows, cols = grid_shape(size_m, r)
-    x, y, z = points[:, 0], points[:, 1], points[:, 2]
-    inside = ((x >= BAND_M) & (x < cols * r - BAND_M) & (y >= BAND_M) & (y < rows * r - BAND_M)
-              & (z > -0.05) & (z < size_m[2] + 0.5) & np.isfinite(z))
-    x, y, z = x[inside], y[inside], np.clip(z[inside], 0.0, None)
-    j = np.minimum((x / r).astype(np.int64), cols - 1)
-    i = np.minimum((y / r).astype(np.int64), rows - 1)
-    flat = np.full(rows * cols, -np.inf)
-    np.maximum.at(flat, i * cols + j, z)
-    grid = flat.reshape(rows, cols)
+    grid = highest_point_grid(points, size_m, r, BAND_M)
     b = int(math.ceil(BAND_M / r - 1e-6))
     inner = fill_holes(grid[b:-b, b:-b].astype(np.float32), np.isfinite(grid[b:-b, b:-b]))
     return cv2.copyMakeBorder(inner, b, b, b, b, cv2.BORDER_REPLICATE)
@@ -72,10 +60,7 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=2)
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
-    case = cases("catalog", 1, 0)[0]
-    cfg = case["config"]
-    res = pack_order(case["order"], cfg, "smart", shelf=ShelfConfig(0), operator=case["operator"], sensing="ideal",
-                     rng=np.random.default_rng([0, 0]), knowledge=Knowledge())
+    cfg, res = first_catalog_order()
     r, size = cfg.planning.resolution_m, tuple(cfg.container.inner_size_m)
     cam = container_camera(cfg, "rendered", np.random.default_rng(5))
     rows: dict[str, list] = {}
@@ -92,7 +77,8 @@ def main(argv=None) -> int:
                                heightmap_from_points(points, size, r, BAND_M).heights_m, atol=1e-6)
             for name, hm in variants(grid).items():
                 e = np.clip(hm, 0.0, None) - exact
-                rows.setdefault(name, []).append((np.mean(e > 0.01), np.mean(e > 0.005), np.clip(e, 0, None).sum() * r * r * 1e3,
+                phantom_l = np.clip(e, 0, None).sum() * r * r * 1e3
+                rows.setdefault(name, []).append((np.mean(e > 0.01), np.mean(e > 0.005), phantom_l,
                                                   np.mean(e < -0.005), np.mean(e < -0.01), np.abs(e).mean() * 1e3))
     print("| last filter | > 10 mm above | > 5 mm above | phantom L | > 5 mm below | > 10 mm below | mean abs, mm |")
     print("|---|---|---|---|---|---|---|")

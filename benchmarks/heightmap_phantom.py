@@ -37,16 +37,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_shelf import cases  # noqa: E402
 
 
+def first_catalog_order():
+    """(config, ``pack_order`` result): the first catalog order of ``bench_shelf.py``, packed with no
+    shelf on the exact height map; ``result.boxes[c]`` are crate ``c``'s boxes as it closed."""
+    case = cases("catalog", 1, 0)[0]
+    cfg = case["config"]
+    return cfg, pack_order(case["order"], cfg, "smart", shelf=ShelfConfig(0), operator=case["operator"],
+                           sensing="ideal", rng=np.random.default_rng([0, 0]), knowledge=Knowledge())
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--crates", type=int, default=3)
     parser.add_argument("--frames", type=int, default=3)
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
-    case = cases("catalog", 1, 0)[0]
-    cfg = case["config"]
-    res = pack_order(case["order"], cfg, "smart", shelf=ShelfConfig(0), operator=case["operator"], sensing="ideal",
-                     rng=np.random.default_rng([0, 0]), knowledge=Knowledge())
+    cfg, res = first_catalog_order()
     r = cfg.planning.resolution_m
     L, W, H = cfg.container.inner_size_m
     cam = container_camera(cfg, "rendered", np.random.default_rng(5))

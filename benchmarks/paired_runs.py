@@ -22,7 +22,8 @@ from smartpack.sim.compare import paired_difference
 
 def paired_table(a: dict, b: dict, planner: str) -> list[str]:
     """Markdown rows: workload, containers, A %, B %, B - A points [95% CI]; the last row over all."""
-    if a.get("seed") != b.get("seed") or a.get("sensing") != b.get("sensing") or set(a["workloads"]) != set(b["workloads"]):
+    same = a.get("seed") == b.get("seed") and a.get("sensing") == b.get("sensing")
+    if not same or set(a["workloads"]) != set(b["workloads"]):
         raise ValueError("the two runs hold different containers (workloads, seed or sensing differ)")
     rows = ["| workload | containers | A | B | B - A, points [95% CI] |", "|---|---|---|---|---|"]
     all_a, all_b = [], []

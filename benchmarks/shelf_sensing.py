@@ -39,7 +39,7 @@ import numpy as np
 
 import smartpack.sim.orders as orders_mod
 from smartpack.geometry import depth_to_points, transform_points
-from smartpack.heightmap import HeightMap, grid_shape
+from smartpack.heightmap import HeightMap, highest_point_grid
 from smartpack.orders import ShelfConfig
 from smartpack.planning import get_planner
 from smartpack.planning.knowledge import Knowledge
@@ -56,16 +56,7 @@ def exact_fill_heightmap(world, camera, config, wall_band_m: float = 0.010) -> H
     r = config.planning.resolution_m
     L, W, H = config.container.inner_size_m
     p = transform_points(config.container_camera.T, depth_to_points(camera.render(world.shapes())))
-    rows, cols = grid_shape((L, W, H), r)
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    inside = ((x >= wall_band_m) & (x < cols * r - wall_band_m) & (y >= wall_band_m) & (y < rows * r - wall_band_m)
-              & (z > -0.05) & (z < H + 0.5) & np.isfinite(z))
-    x, y, z = x[inside], y[inside], np.clip(z[inside], 0.0, None)
-    j = np.minimum((x / r).astype(np.int64), cols - 1)
-    i = np.minimum((y / r).astype(np.int64), rows - 1)
-    flat = np.full(rows * cols, -np.inf)
-    np.maximum.at(flat, i * cols + j, z)
-    grid = flat.reshape(rows, cols)
+    grid = highest_point_grid(p, (L, W, H), r, wall_band_m)
     grid = np.where(np.isfinite(grid), grid, world.heightmap(r).heights_m).astype(np.float32)
     b = int(math.ceil(wall_band_m / r - 1e-6))
     filled = cv2.copyMakeBorder(grid[b:-b, b:-b], b, b, b, b, cv2.BORDER_REPLICATE)

@@ -89,6 +89,34 @@ def fill_holes(values: np.ndarray, known: np.ndarray, max_iterations: int = 10_0
     raise AssertionError("hole filling did not converge")  # pragma: no cover - bounded by grid size
 
 
+def highest_point_grid(
+    points_container: np.ndarray,
+    container_size_m: tuple[float, float, float],
+    resolution_m: float,
+    wall_band_m: float,
+) -> np.ndarray:
+    """(rows, cols) float64 metres: the highest point in each cell, -inf where none falls.
+
+    Points within ``wall_band_m`` of a wall, below -5 cm or over 0.5 m above ``H_max`` are dropped;
+    heights below the floor read as the floor. ``points_container``: (N, 3) metres, container frame.
+    """
+    H = container_size_m[2]
+    rows, cols = grid_shape(container_size_m, resolution_m)
+    p = np.asarray(points_container, dtype=np.float64).reshape(-1, 3)
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    band = wall_band_m
+    inside = (
+        (x >= band) & (x < cols * resolution_m - band) & (y >= band) & (y < rows * resolution_m - band)
+        & (z > -0.05) & (z < H + 0.5) & np.isfinite(z)
+    )
+    x, y, z = x[inside], y[inside], np.clip(z[inside], 0.0, None)
+    j = np.minimum((x / resolution_m).astype(np.int64), cols - 1)
+    i = np.minimum((y / resolution_m).astype(np.int64), rows - 1)
+    flat = np.full(rows * cols, -np.inf, np.float64)
+    np.maximum.at(flat, i * cols + j, z)
+    return flat.reshape(rows, cols)
+
+
 def heightmap_from_points(
     points_container: np.ndarray,
     container_size_m: tuple[float, float, float],
@@ -109,21 +137,9 @@ def heightmap_from_points(
         resolution_m: cell side, metres.
         wall_band_m: width of the band along each wall whose points are ignored.
     """
-    L, W, H = container_size_m
     rows, cols = grid_shape(container_size_m, resolution_m)
-    p = np.asarray(points_container, dtype=np.float64).reshape(-1, 3)
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
     band = max(wall_band_m, 0.0)
-    inside = (
-        (x >= band) & (x < cols * resolution_m - band) & (y >= band) & (y < rows * resolution_m - band)
-        & (z > -0.05) & (z < H + 0.5) & np.isfinite(z)
-    )
-    x, y, z = x[inside], y[inside], np.clip(z[inside], 0.0, None)
-    j = np.minimum((x / resolution_m).astype(np.int64), cols - 1)
-    i = np.minimum((y / resolution_m).astype(np.int64), rows - 1)
-    flat = np.full(rows * cols, -np.inf, np.float64)
-    np.maximum.at(flat, i * cols + j, z)
-    grid = flat.reshape(rows, cols)
+    grid = highest_point_grid(points_container, container_size_m, resolution_m, band)
     known = np.isfinite(grid)
     # The band has no points by construction. Filled like any other hole, it would take the mean
     # of both sides of every edge that meets a wall, and a box in a corner would grow a ramp of
