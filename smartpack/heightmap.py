@@ -104,7 +104,7 @@ def highest_point_grid(
     rows, cols = grid_shape(container_size_m, resolution_m)
     p = np.asarray(points_container, dtype=np.float64).reshape(-1, 3)
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    band = wall_band_m
+    band = max(wall_band_m, 0.0)
     inside = (
         (x >= band) & (x < cols * resolution_m - band) & (y >= band) & (y < rows * resolution_m - band)
         & (z > -0.05) & (z < H + 0.5) & np.isfinite(z)

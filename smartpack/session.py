@@ -382,7 +382,8 @@ class Station:
         """The operator says no more goods of this order come: the shelf's items are packed (the station
         proposes each), then the order's last crate closes and the next order starts in an empty crate.
         A known order's goods still to come, the held item among them, are short: journalled, never
-        packed. An order not known: the held item waits for the next order. ``seen_version``: as for ``skip``."""
+        packed. An order not known: the held item waits for the next order. An item auto-confirm has seen
+        in place is confirmed first (``watch_placement``). ``seen_version``: as for ``skip``."""
         with self._lock:
             if self._stale("order_complete", seen_version) or self._ended() or self._held_back():
                 return self.state()
