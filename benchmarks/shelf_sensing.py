@@ -22,6 +22,9 @@ exact map contradicts.
 ``--paired-runs A.json B.json`` (two ``bench_shelf.py`` results of the same orders, e.g. the exact
 map and rendered frames) prints, per variant, B's closed-crate occupancy minus A's per order (95%
 t-interval), and the difference of those costs between the variants: what B's sensing costs each.
+``--across A.json VA B.json VB`` pairs two variants of two runs of the same orders (e.g. a variant run
+alone against the stored run's ``0:none``): per order, VB's closed-crate occupancy minus VA's and
+its crates minus VA's.
 """
 
 from __future__ import annotations
@@ -181,9 +184,25 @@ def paired_runs(path_a: str, path_b: str, variants=("0:none", "3:none")) -> dict
     return out
 
 
+def across_runs(path_a: str, variant_a: str, path_b: str, variant_b: str) -> dict:
+    """Per order, ``variant_b`` of run B minus ``variant_a`` of run A: closed-crate occupancy in points and
+    crates, each as [mean, low, high, orders] (95% t-interval); orders with a closed crate in both."""
+    rows_a, rows_b = (json.loads(Path(p).read_text())["orders"] for p in (path_a, path_b))
+    if [r["order"] for r in rows_a] != [r["order"] for r in rows_b]:
+        raise ValueError("--across: the two runs hold different orders")
+    va = [r["variants"][variant_a] for r in rows_a]
+    vb = [r["variants"][variant_b] for r in rows_b]
+    closed = [(100 * np.mean(b["crate_occupancy"][:-1]), 100 * np.mean(a["crate_occupancy"][:-1]))
+              for a, b in zip(va, vb) if len(a["crate_occupancy"]) > 1 and len(b["crate_occupancy"]) > 1]
+    d = paired_difference([x for x, _ in closed], [y for _, y in closed])
+    c = paired_difference([b["crates"] for b in vb], [a["crates"] for a in va])
+    return {"closed_points": [d.mean, d.low, d.high, d.n], "crates": [c.mean, c.low, c.high, c.n]}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--paired-runs", nargs=2, metavar=("A.json", "B.json"), default=None)
+    parser.add_argument("--across", nargs=4, metavar=("A.json", "VA", "B.json", "VB"), default=None)
     parser.add_argument("--orders", type=int, default=4)
     parser.add_argument("--first", type=int, default=0, help="skip this many of the workload's orders")
     parser.add_argument("--slots", default="0,3", help="comma-separated slot counts, told nothing")
@@ -193,6 +212,16 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
+    if args.across:
+        try:
+            out = across_runs(*args.across)
+        except (OSError, ValueError, KeyError) as exc:  # json's decode error is a ValueError
+            print(f"shelf_sensing: --across: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 2
+        for k, (mean, low, high, n) in out.items():
+            print(f"{args.across[3]} - {args.across[1]}, {k.replace('_', ' ')}: {mean:+.2f} [{low:+.2f}, {high:+.2f}] "
+                  f"({n} orders)")
+        return 0
     if args.paired_runs:
         out = paired_runs(*args.paired_runs)
         for k, v in out.pop("halves").items():

@@ -63,3 +63,20 @@ def test_paired_runs(tmp_path):
     assert out["0:none"][0] == pytest.approx(-1.0) and out["3:none"][0] == pytest.approx(-5.0)
     assert out["3:none - 0:none"][0] == pytest.approx(-4.0) and out["3:none"][3] == 2
     assert not math.isnan(out["3:none"][1])
+
+
+def test_across_runs(tmp_path):
+    """Two variants of two runs: per order B's variant minus A's, the closed crates' fill and the crates."""
+    def run(path, variant, occs):
+        rows = [{"order": f"o{k}", "variants": {variant: {"crate_occupancy": o, "crates": len(o)}}}
+                for k, o in enumerate(occs)]
+        path.write_text(json.dumps({"orders": rows}))
+        return str(path)
+
+    a = run(tmp_path / "a.json", "0:none", [[0.4, 0.4, 0.1], [0.5, 0.2]])
+    b = run(tmp_path / "b.json", "3:order", [[0.5, 0.1], [0.6, 0.1]])
+    out = bench.across_runs(a, "0:none", b, "3:order")
+    assert out["closed_points"][0] == pytest.approx(10.0) and out["closed_points"][3] == 2
+    assert out["crates"][0] == pytest.approx(-0.5)
+    with pytest.raises(KeyError):
+        bench.across_runs(a, "3:none", b, "3:order")
