@@ -15,7 +15,6 @@ above it), the share more than 5 / 10 mm below it, and the mean absolute error.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -23,22 +22,14 @@ import cv2
 import numpy as np
 
 from smartpack.geometry import depth_to_points, transform_points
-from smartpack.heightmap import fill_holes, heightmap_from_points, highest_point_grid
+from smartpack.heightmap import filled_grid, heightmap_from_points
 from smartpack.sim.packing import container_camera
 from smartpack.sim.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from heightmap_phantom import first_catalog_order  # noqa: E402
 
-BAND_M = 0.010  # heightmap_from_points' wall band
-
-
-def unfiltered(points: np.ndarray, size_m: tuple[float, float, float], r: float) -> np.ndarray:
-    """(rows, cols) float32: ``heightmap_from_points`` up to, not including, its median and mean."""
-    grid = highest_point_grid(points, size_m, r, BAND_M)
-    b = int(math.ceil(BAND_M / r - 1e-6))
-    inner = fill_holes(grid[b:-b, b:-b].astype(np.float32), np.isfinite(grid[b:-b, b:-b]))
-    return cv2.copyMakeBorder(inner, b, b, b, b, cv2.BORDER_REPLICATE)
+BAND_M = 0.010  # heightmap_from_points' wall band (its default)
 
 
 def variants(grid: np.ndarray) -> dict[str, np.ndarray]:
@@ -65,13 +56,11 @@ def main(argv=None) -> int:
     cam = container_camera(cfg, "rendered", np.random.default_rng(5))
     rows: dict[str, list] = {}
     for boxes in res.boxes[: args.crates]:
-        world = World(size)
-        for b in boxes:
-            world.add(b)
+        world = World(size, list(boxes))
         exact = world.heightmap(r).heights_m.astype(np.float64)
         for _ in range(args.frames):
             points = transform_points(cfg.container_camera.T, depth_to_points(cam.render(world.shapes())))
-            grid = unfiltered(points, size, r)
+            grid = filled_grid(points, size, r, BAND_M)
             # The variant named the station's must be what heightmap_from_points builds.
             assert np.allclose(variants(grid)["median, then mean (the station's)"].clip(0),
                                heightmap_from_points(points, size, r, BAND_M).heights_m, atol=1e-6)

@@ -61,9 +61,7 @@ def main(argv=None) -> int:
           "| phantom L, D435 / noise-free | of it within 12 mm of a wall, L | empty volume L |")
     print("|---|---|---|---|---|---|---|")
     for c, boxes in enumerate(res.boxes[: args.crates]):
-        w = World((L, W, H))
-        for b in boxes:
-            w.add(b)
+        w = World((L, W, H), list(boxes))
         exact = w.heightmap(r).heights_m.astype(np.float64)
         rows, cols = exact.shape
         p = transform_points(cfg.container_camera.T, depth_to_points(cam.render(w.shapes())))
@@ -92,9 +90,7 @@ def main(argv=None) -> int:
           f"| > 5 mm below: 1 frame / lowest of {args.frames} |")
     print("|---|---|---|")
     for c, boxes in enumerate(res.boxes[: args.crates]):
-        w = World((L, W, H))
-        for b in boxes:
-            w.add(b)
+        w = World((L, W, H), list(boxes))
         ref = sense(w, clean, cfg).heights_m.astype(np.float64)
         z, scene = cam._renderer.ideal_depth(w.shapes(), cam.T_world_camera)
         hidden = cam._renderer.right_imager_hidden(scene, z, cam.model.baseline_m)

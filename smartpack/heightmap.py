@@ -117,25 +117,16 @@ def highest_point_grid(
     return flat.reshape(rows, cols)
 
 
-def heightmap_from_points(
+def filled_grid(
     points_container: np.ndarray,
     container_size_m: tuple[float, float, float],
     resolution_m: float,
     wall_band_m: float = 0.010,
-) -> HeightMap:
-    """Project container-frame points onto the grid (Algorithm 2, step 2).
+) -> np.ndarray:
+    """(rows, cols) float32 metres: ``heightmap_from_points`` before its median and mean filters.
 
-    Each cell takes the highest point that falls in it (the surface an item would land on); points
-    within ``wall_band_m`` of a wall are dropped (they are the walls' inner faces, which a camera
-    near the middle sees); empty cells inside the band are filled from their neighbours, and the
-    band takes the nearest cell across it; a 3x3 median removes isolated hot pixels and the
-    paper's 3x3 mean filter smooths the rest.
-
-    Args:
-        points_container: (N, 3) metres, container frame.
-        container_size_m: inner (L, W, H_max), metres.
-        resolution_m: cell side, metres.
-        wall_band_m: width of the band along each wall whose points are ignored.
+    The highest point per cell (``highest_point_grid``); empty cells inside the wall band filled from
+    their neighbours (``fill_holes``), and the band takes the nearest cell across it.
     """
     rows, cols = grid_shape(container_size_m, resolution_m)
     band = max(wall_band_m, 0.0)
@@ -147,10 +138,31 @@ def heightmap_from_points(
     b = int(math.ceil(band / resolution_m - 1e-6))
     if 0 < b and 2 * b < min(rows, cols):
         inner = fill_holes(grid[b:-b, b:-b].astype(np.float32), known[b:-b, b:-b])
-        filled = cv2.copyMakeBorder(inner, b, b, b, b, cv2.BORDER_REPLICATE)
-    else:
-        filled = fill_holes(grid.astype(np.float32), known)
-    filled = cv2.medianBlur(filled, 3)
+        return cv2.copyMakeBorder(inner, b, b, b, b, cv2.BORDER_REPLICATE)
+    return fill_holes(grid.astype(np.float32), known)
+
+
+def heightmap_from_points(
+    points_container: np.ndarray,
+    container_size_m: tuple[float, float, float],
+    resolution_m: float,
+    wall_band_m: float = 0.010,
+) -> HeightMap:
+    """Project container-frame points onto the grid (Algorithm 2, step 2).
+
+    Each cell takes the highest point that falls in it (the surface an item would land on); points
+    within ``wall_band_m`` of a wall are dropped (they are the walls' inner faces, which a camera
+    near the middle sees); empty cells inside the band are filled from their neighbours, and the
+    band takes the nearest cell across it (``filled_grid``); a 3x3 median removes isolated hot
+    pixels and the paper's 3x3 mean filter smooths the rest.
+
+    Args:
+        points_container: (N, 3) metres, container frame.
+        container_size_m: inner (L, W, H_max), metres.
+        resolution_m: cell side, metres.
+        wall_band_m: width of the band along each wall whose points are ignored.
+    """
+    filled = cv2.medianBlur(filled_grid(points_container, container_size_m, resolution_m, wall_band_m), 3)
     filled = cv2.blur(filled, (3, 3), borderType=cv2.BORDER_REPLICATE)
     return HeightMap(np.clip(filled, 0.0, None).astype(np.float32), resolution_m, tuple(container_size_m))
 
