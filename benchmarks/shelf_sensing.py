@@ -151,22 +151,31 @@ def summarise(rows: list[dict], slots: list[int]) -> dict:
         a, b = (str(s) for s in slots)
         both = [r["variants"] for r in rows
                 if len(r["variants"][a]["crate_occupancy"]) > 1 and len(r["variants"][b]["crate_occupancy"]) > 1]
-        pairs = [(np.mean(v[b]["crate_occupancy"][:-1]), np.mean(v[a]["crate_occupancy"][:-1])) for v in both]
+        pairs = [(closed_points(v[b]), closed_points(v[a])) for v in both]
         d = paired_difference([x for x, _ in pairs], [y for _, y in pairs])
-        out[f"{b}-{a}"] = {"closed_points": [100 * d.mean, 100 * d.low, 100 * d.high, d.n]}
+        out[f"{b}-{a}"] = {"closed_points": [d.mean, d.low, d.high, d.n]}
     return out
+
+
+def _same_orders(path_a: str, path_b: str, option: str) -> tuple[list, list]:
+    """The ``orders`` rows of two ``bench_shelf.py`` results; ValueError unless they hold the same orders."""
+    rows_a, rows_b = (json.loads(Path(p).read_text())["orders"] for p in (path_a, path_b))
+    if [r["order"] for r in rows_a] != [r["order"] for r in rows_b]:
+        raise ValueError(f"{option}: the two runs hold different orders")
+    return rows_a, rows_b
+
+
+def closed_points(variant: dict) -> float:
+    """Mean occupancy of an order's closed crates (every crate but its last), points; NaN with one crate."""
+    occ = variant["crate_occupancy"]
+    return 100 * float(np.mean(occ[:-1])) if len(occ) > 1 else math.nan
 
 
 def paired_runs(path_a: str, path_b: str, variants=("0:none", "3:none")) -> dict:
     """Per variant, B minus A in closed-crate occupancy per order, points (module docstring)."""
-    rows_a, rows_b = (json.loads(Path(p).read_text())["orders"] for p in (path_a, path_b))
-    if [r["order"] for r in rows_a] != [r["order"] for r in rows_b]:
-        raise ValueError("--paired-runs: the two runs hold different orders")
-
-    def closed(x):
-        return 100 * float(np.mean(x["crate_occupancy"][:-1])) if len(x["crate_occupancy"]) > 1 else math.nan
-
-    cost = {v: [closed(b["variants"][v]) - closed(a["variants"][v]) for a, b in zip(rows_a, rows_b)] for v in variants}
+    rows_a, rows_b = _same_orders(path_a, path_b, "--paired-runs")
+    cost = {v: [closed_points(b["variants"][v]) - closed_points(a["variants"][v]) for a, b in zip(rows_a, rows_b)]
+            for v in variants}
     out = {}
     for v in variants:
         d = paired_difference(cost[v], [0.0] * len(cost[v]))
@@ -187,13 +196,11 @@ def paired_runs(path_a: str, path_b: str, variants=("0:none", "3:none")) -> dict
 def across_runs(path_a: str, variant_a: str, path_b: str, variant_b: str) -> dict:
     """Per order, ``variant_b`` of run B minus ``variant_a`` of run A: closed-crate occupancy in points and
     crates, each as [mean, low, high, orders] (95% t-interval); orders with a closed crate in both."""
-    rows_a, rows_b = (json.loads(Path(p).read_text())["orders"] for p in (path_a, path_b))
-    if [r["order"] for r in rows_a] != [r["order"] for r in rows_b]:
-        raise ValueError("--across: the two runs hold different orders")
+    rows_a, rows_b = _same_orders(path_a, path_b, "--across")
     va = [r["variants"][variant_a] for r in rows_a]
     vb = [r["variants"][variant_b] for r in rows_b]
-    closed = [(100 * np.mean(b["crate_occupancy"][:-1]), 100 * np.mean(a["crate_occupancy"][:-1]))
-              for a, b in zip(va, vb) if len(a["crate_occupancy"]) > 1 and len(b["crate_occupancy"]) > 1]
+    closed = [(closed_points(b), closed_points(a)) for a, b in zip(va, vb)]
+    closed = [(x, y) for x, y in closed if not (math.isnan(x) or math.isnan(y))]
     d = paired_difference([x for x, _ in closed], [y for _, y in closed])
     c = paired_difference([b["crates"] for b in vb], [a["crates"] for a in va])
     return {"closed_points": [d.mean, d.low, d.high, d.n], "crates": [c.mean, c.low, c.high, c.n]}
