@@ -357,13 +357,19 @@ def shelf_slot_centres(config: StationConfig) -> list[tuple[float, float]]:
     """(x, y) floor centre of each ``[shelf]`` slot, container frame, metres: behind the crate's back wall
     (y = W; the operator stands at the front, the picker camera at the +x end), where the default view
     (``default_camera_pose``) sees the first row. ``slot_m`` = (side along x, side along y); slot 1 at the
-    back-left corner, then along +x, as many to a row as span the crate and the picker station (at least
-    one), the next row behind."""
+    left, then along +x, as many to a row as span the crate with a picker station's width on either side
+    (at least one; three of the default 0.4 m slots beside the default crate), each row centred on the
+    crate, the next row behind."""
     a, b = config.shelf.slot_m
     L, W, _ = config.container.inner_size_m
-    per_row = max(1, int((L + PICKER_OFFSET_M + SHELF_GAP_M) // (a + SHELF_GAP_M)))
-    return [(a / 2 + (k % per_row) * (a + SHELF_GAP_M), W + SHELF_GAP_M + b / 2 + (k // per_row) * (b + SHELF_GAP_M))
-            for k in range(config.shelf.slots)]
+    per_row = max(1, int((L + 2 * PICKER_OFFSET_M + SHELF_GAP_M) // (a + SHELF_GAP_M)))
+    centres = []
+    for k in range(config.shelf.slots):
+        row, col = divmod(k, per_row)
+        in_row = min(per_row, config.shelf.slots - row * per_row)
+        x0 = L / 2 - (in_row * a + (in_row - 1) * SHELF_GAP_M) / 2  # the row's left edge
+        centres.append((x0 + a / 2 + col * (a + SHELF_GAP_M), W + SHELF_GAP_M + b / 2 + row * (b + SHELF_GAP_M)))
+    return centres
 
 
 def shelf_nodes(config: StationConfig, shelf, target: int | None = None, held=None) -> dict[str, ShelfNode]:

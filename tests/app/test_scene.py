@@ -258,9 +258,10 @@ def test_the_shelf_lies_behind_the_crate_one_outline_and_label_per_slot():
     cfg = with_shelf(3)
     nodes = scene.shelf_nodes(cfg, (None, None, None))
     assert set(nodes) == {f"/shelf/slot_{n}{s}" for n in (1, 2, 3) for s in ("", "_label")}  # no item, none drawn
-    # Two slots to a row over the crate and the picker station (0.6 + 0.45 m), the third behind slot 1.
+    # Three slots to a row over the crate with a picker station's width either side (0.45 + 0.6 + 0.45 m),
+    # the row centred on the crate (x = 0.3 m).
     centres = [nodes[f"/shelf/slot_{n}"].position for n in (1, 2, 3)]
-    assert np.allclose(centres, [(0.2, 0.65, 0.0), (0.7, 0.65, 0.0), (0.2, 1.05, 0.0)])
+    assert np.allclose(centres, [(-0.2, 0.65, 0.0), (0.3, 0.65, 0.0), (0.8, 0.65, 0.0)])
     for n in (1, 2, 3):
         slot, label = nodes[f"/shelf/slot_{n}"], nodes[f"/shelf/slot_{n}_label"]
         assert slot.kind == "slot" and slot.size_m == (0.4, 0.3) and slot.rgb == scene.SHELF_SLOT_RGB
@@ -271,12 +272,14 @@ def test_the_shelf_lies_behind_the_crate_one_outline_and_label_per_slot():
     assert all(y0 >= 0.4 + scene.SHELF_GAP_M - 1e-9 for _, y0, _, _ in boxes)
     assert all(a[2] <= b[0] + 1e-9 or b[2] <= a[0] + 1e-9 or a[3] <= b[1] + 1e-9 or b[3] <= a[1] + 1e-9
                for i, a in enumerate(boxes) for b in boxes[i + 1:])
-    # The default view sees the first row.
+    # The default view sees every slot of the row and its label, left of the panel (slot 3 was in a second
+    # row behind the first, out of it).
     position, look_at = scene.default_camera_pose(cfg)
-    u, v, z = pixels(position, look_at, centres[:2]).T
+    labels = [nodes[f"/shelf/slot_{n}_label"].position for n in (1, 2, 3)]
+    u, v, z = pixels(position, look_at, centres + labels).T
     assert (z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all()
     # A short crate and wide slots: one slot to a row (at least one), each row behind the last.
-    assert len({y for _, y in scene.shelf_slot_centres(with_shelf(3, (0.2, 0.2, 0.2), (0.5, 0.3)))}) == 3
+    assert len({y for _, y in scene.shelf_slot_centres(with_shelf(3, (0.2, 0.2, 0.2), (0.8, 0.3)))}) == 3
 
 
 def test_a_shelf_item_is_a_box_of_its_size_on_its_slot_and_the_instructed_slot_is_magenta():
@@ -288,9 +291,9 @@ def test_a_shelf_item_is_a_box_of_its_size_on_its_slot_and_the_instructed_slot_i
     taking = scene.shelf_nodes(cfg, (tray, cup), target=1)
     first = taking["/shelf/item_1"]
     assert first.rgb == scene.SHELF_ITEM_RGB and first.size_m == (0.25, 0.12, 0.05)
-    assert first.position == pytest.approx((0.2, 0.65, 0.025)) and first.yaw_rad == 0
+    assert first.position == pytest.approx((0.05, 0.65, 0.025)) and first.yaw_rad == 0
     item = taking["/shelf/item_2"]
-    assert item.rgb == scene.SHELF_TARGET_RGB and item.position == pytest.approx((0.7, 0.65, 0.05))
+    assert item.rgb == scene.SHELF_TARGET_RGB and item.position == pytest.approx((0.55, 0.65, 0.05))
     assert item.yaw_rad == pytest.approx(math.pi / 2)
     assert taking["/shelf/slot_2"].rgb == scene.SHELF_TARGET_RGB and taking["/shelf/slot_1"].rgb == scene.SHELF_SLOT_RGB
     assert taking["/shelf/slot_2_label"].text == "slot 2 · take it" and taking["/shelf/slot_1_label"].text == "slot 1"
