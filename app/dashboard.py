@@ -116,7 +116,8 @@ class Dashboard:
         self._draw_lock = threading.Lock()
         self._shown: StationState | None = None
         self._stop = threading.Event()
-        self.view = StationView(self.server, station.config, planner_text(station.planner_name, len(station.goods)))
+        planner = planner_text(station.planner_name, len(station.goods), rollouts=station.config.planning.rollouts)
+        self.view = StationView(self.server, station.config, planner)
         self._build_controls()
         self.config_path = config_path
         self.last_notice: tuple[str, str, str] | None = None  # (title, body, color) of the last notification

@@ -25,7 +25,8 @@ class Review:
         self.server = start_guarded_server(host, port, self.token, allowed_origins)
         self.port = self.server.get_port()
         goods = None if session.goods is None else len(session.goods)
-        self.view = StationView(self.server, session.config, planner_text(session.planner, goods, live=False))
+        planner = planner_text(session.planner, goods, live=False, rollouts=session.config.planning.rollouts)
+        self.view = StationView(self.server, session.config, planner)
         self._lock = threading.Lock()
         self._shown = None
         self._index = -1

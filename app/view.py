@@ -65,18 +65,22 @@ def order_text(st: StationState) -> str:
 
 
 
-def planner_text(planner: str, goods: int | None, live: bool = True) -> str:
+def planner_text(planner: str, goods: int | None, live: bool = True, rollouts: int = 1) -> str:
     """The Plan panel's planner line: which planner, and whether ``smart`` knows the assortment.
 
     ``goods``: how many goods it was told (0: none, it plans blind); None: not recorded.
     ``live``: a running station (the line says how to set the assortment), not a review.
+    ``rollouts``: ``planning.rollouts``; 0 keeps ``smart`` greedy whatever it was told.
     """
     if planner != "smart":
         return f"planner **{planner}**" if planner else ""
     if goods is None:
         return "planner **smart** (whether it knew the assortment was not recorded)"
+    known = f"{goods} known good{'s' * (goods != 1)}"
+    if goods and not rollouts:
+        return f"planner **smart**, greedy: {known}, no lookahead (`planning.rollouts` 0)"
     if goods:
-        return f"planner **smart**, looking ahead with {goods} known good{'s' * (goods != 1)}"
+        return f"planner **smart**, looking ahead with {known}"
     text = "planner **smart**, blind: no assortment known"
     if live:
         text += " (`smartpack assortment ITEMS.csv --config station.toml --write` sets one; then restart)"

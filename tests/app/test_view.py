@@ -111,6 +111,18 @@ def test_a_press_says_planning_at_once_and_an_observed_footprint_shows_beside_th
     assert "observed" not in view.nodes and np.array_equal(np.asarray(view.hm_img.image), plain)
 
 
+def test_the_planner_line_says_greedy_when_rollouts_are_off_though_goods_are_known():
+    """With ``planning.rollouts`` 0 the station plans greedily whatever it was told; the line said "looking
+    ahead with 45 known goods" all the same."""
+    from app.view import planner_text
+
+    assert planner_text("smart", 45) == "planner **smart**, looking ahead with 45 known goods"
+    off = planner_text("smart", 45, rollouts=0)
+    assert "looking ahead" not in off and off.startswith("planner **smart**, greedy: 45 known goods")
+    assert planner_text("smart", 0, rollouts=0).startswith("planner **smart**, blind")
+    assert planner_text("dbl", 45, rollouts=0) == "planner **dbl**"
+
+
 def test_the_order_panel_counts_the_goods_an_order_ended_without():
     from app.view import order_text
     from smartpack.journal import schema as ev
