@@ -24,7 +24,9 @@ map and rendered frames) prints, per variant, B's closed-crate occupancy minus A
 t-interval), and the difference of those costs between the variants: what B's sensing costs each.
 ``--across A.json VA B.json VB`` pairs two variants of two runs of the same orders (e.g. a variant run
 alone against the stored run's ``0:none``): per order, VB's closed-crate occupancy minus VA's and
-its crates minus VA's.
+its crates minus VA's. ``--summary A.json[,B.json...]`` prints the summary of one run, or of several runs
+of consecutive orders (``--first``) taken as one. Wherever a run is named, ``A.json,B.json`` is the
+orders of both, in turn.
 """
 
 from __future__ import annotations
@@ -157,9 +159,14 @@ def summarise(rows: list[dict], slots: list[int]) -> dict:
     return out
 
 
+def load_orders(spec: str) -> list[dict]:
+    """The ``orders`` rows of a result, or of comma-separated results one after the other."""
+    return [row for path in spec.split(",") for row in json.loads(Path(path).read_text())["orders"]]
+
+
 def _same_orders(path_a: str, path_b: str, option: str) -> tuple[list, list]:
-    """The ``orders`` rows of two ``bench_shelf.py`` results; ValueError unless they hold the same orders."""
-    rows_a, rows_b = (json.loads(Path(p).read_text())["orders"] for p in (path_a, path_b))
+    """The ``orders`` rows of two results (``load_orders``); ValueError unless they hold the same orders."""
+    rows_a, rows_b = load_orders(path_a), load_orders(path_b)
     if [r["order"] for r in rows_a] != [r["order"] for r in rows_b]:
         raise ValueError(f"{option}: the two runs hold different orders")
     return rows_a, rows_b
@@ -210,6 +217,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--paired-runs", nargs=2, metavar=("A.json", "B.json"), default=None)
     parser.add_argument("--across", nargs=4, metavar=("A.json", "VA", "B.json", "VB"), default=None)
+    parser.add_argument("--summary", metavar="A.json[,B.json...]", default=None)
     parser.add_argument("--orders", type=int, default=4)
     parser.add_argument("--first", type=int, default=0, help="skip this many of the workload's orders")
     parser.add_argument("--slots", default="0,3", help="comma-separated slot counts, told nothing")
@@ -228,6 +236,14 @@ def main(argv=None) -> int:
         for k, (mean, low, high, n) in out.items():
             print(f"{args.across[3]} - {args.across[1]}, {k.replace('_', ' ')}: {mean:+.2f} [{low:+.2f}, {high:+.2f}] "
                   f"({n} orders)")
+        return 0
+    if args.summary:
+        try:
+            rows = load_orders(args.summary)
+            print(json.dumps(summarise(rows, sorted(int(k) for k in rows[0]["variants"])), indent=1))
+        except (OSError, ValueError, KeyError, IndexError) as exc:
+            print(f"shelf_sensing: --summary: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 2
         return 0
     if args.paired_runs:
         out = paired_runs(*args.paired_runs)

@@ -80,3 +80,20 @@ def test_across_runs(tmp_path):
     assert out["crates"][0] == pytest.approx(-0.5)
     with pytest.raises(KeyError):
         bench.across_runs(a, "3:none", b, "3:order")
+
+
+def test_runs_of_consecutive_orders_are_read_as_one(tmp_path):
+    """``A.json,B.json`` is the orders of both in turn: two runs of orders 1-2 and 3 pair with one run of 1-3."""
+    def run(path, first, occs):
+        rows = [{"order": f"o{first + k}", "variants": {"3": {"crate_occupancy": o, "crates": len(o)}}}
+                for k, o in enumerate(occs)]
+        path.write_text(json.dumps({"orders": rows}))
+        return str(path)
+
+    whole = run(tmp_path / "whole.json", 1, [[0.4, 0.1], [0.5, 0.1], [0.6, 0.1]])
+    parts = run(tmp_path / "p1.json", 1, [[0.5, 0.1], [0.5, 0.1]]) + "," + run(tmp_path / "p2.json", 3, [[0.3, 0.1]])
+    assert [r["order"] for r in bench.load_orders(parts)] == ["o1", "o2", "o3"]
+    out = bench.across_runs(whole, "3", parts, "3")
+    assert out["closed_points"][0] == pytest.approx((10 + 0 - 30) / 3) and out["closed_points"][3] == 3
+    with pytest.raises(ValueError, match="different orders"):
+        bench.across_runs(whole, "3", parts.split(",")[0], "3")
