@@ -23,7 +23,6 @@ import viser
 
 from app import view
 from app.calibration_panel import add_calibration_panel
-from app.memory import release_free_memory
 from app.security import AccessPolicy, MessageGuard, access_token, guarded_viser, url_hosts
 from app.view import PROPOSAL_RGB, StationView, planner_text
 from smartpack.journal.fold import MISPLACED
@@ -46,7 +45,6 @@ POLL_S = 0.5  # how often to look for an item while waiting for one
 STREAM_HZ = 12.0  # the live view asks each camera for a frame at most this often (the D435s deliver 30)
 STREAM_PHASES = (AWAIT_ITEM, PLANNED, NO_PLACEMENT)  # the station waits for the operator: the view streams
 AUTO_CONFIRM_PERIOD_S = 0.25  # auto-confirm looks at a streamed container frame at most this often
-RELEASE_MEMORY_S = 1.0  # free heap pages go back to the system after a command at most this often (app/memory.py)
 
 
 def check_listen(host: str, port: int) -> int:
@@ -135,7 +133,6 @@ class Dashboard:
         """The live view's cloud updates a second at most (0: off)."""
         self._streamer = threading.Thread(target=self._stream_loop, daemon=True, name="live-view")
         self._auto_confirm_t = -math.inf
-        self._released_t = -math.inf  # when the worker last handed free memory back (release_free_memory)
 
     @property
     def nodes(self) -> dict:
@@ -186,9 +183,6 @@ class Dashboard:
             finally:
                 with self._pending_lock:
                     self._pending -= 1
-                if time.monotonic() - self._released_t >= RELEASE_MEMORY_S:  # a step's frames and maps were freed
-                    release_free_memory()
-                    self._released_t = time.monotonic()
 
         with self._pending_lock:
             self._pending += 1

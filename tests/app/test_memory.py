@@ -44,30 +44,3 @@ os.remove(path)
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert 1 <= int(out.stdout.strip()) <= 2, out.stdout
-
-
-@pytest.mark.subprocess
-def test_freed_memory_below_a_live_block_goes_back_to_the_system():
-    """80 MB of small blocks freed under one that stays: glibc keeps the pages (it trims only the heap's
-    top by itself) until ``release_free_memory`` hands them back; resident size from /proc/self/statm."""
-    code = """
-import ctypes
-from app.memory import release_free_memory
-libc = ctypes.CDLL(None)
-libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, (ctypes.c_size_t,)
-libc.free.argtypes = (ctypes.c_void_p,)
-def rss_mb():
-    return int(open("/proc/self/statm").read().split()[1]) * 4096 / 1e6
-blocks = [libc.malloc(1000) for _ in range(80_000)]
-for b in blocks:
-    ctypes.memset(b, 1, 1000)  # touched: resident
-pin = libc.malloc(1000)
-for b in blocks:
-    libc.free(b)
-kept = rss_mb()
-released = release_free_memory()
-print(kept, rss_mb(), released)
-"""
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
-    kept, after, released = out.stdout.split()
-    assert released == "True" and float(kept) - float(after) > 60, out.stdout
