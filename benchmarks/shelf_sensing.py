@@ -213,6 +213,25 @@ def across_runs(path_a: str, variant_a: str, path_b: str, variant_b: str) -> dic
     return {"closed_points": [d.mean, d.low, d.high, d.n], "crates": [c.mean, c.low, c.high, c.n]}
 
 
+def report_runs(args) -> None:
+    """Print what ``--across``, ``--summary`` or ``--paired-runs`` reads from stored runs."""
+    if args.across:
+        for k, (mean, low, high, n) in across_runs(*args.across).items():
+            print(f"{args.across[3]} - {args.across[1]}, {k.replace('_', ' ')}: {mean:+.2f} [{low:+.2f}, {high:+.2f}] "
+                  f"({n} orders)")
+    elif args.summary:
+        rows = load_orders(args.summary)
+        print(json.dumps(summarise(rows, sorted(int(k) for k in rows[0]["variants"])), indent=1))
+    else:
+        out = paired_runs(*args.paired_runs)
+        for k, v in out.pop("halves").items():
+            print(f"{k}: first half of the orders {v[0]:+.1f}, second half {v[1]:+.1f} points")
+        for k, (n, sd, low) in out.pop("spread").items():
+            print(f"{k}: {n} closed crates, standard deviation {sd:.1f} points, {low} below 30% full")
+        for k, (mean, low, high, n) in out.items():
+            print(f"{k}: {mean:+.1f} [{low:+.1f}, {high:+.1f}] points ({n} orders)")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--paired-runs", nargs=2, metavar=("A.json", "B.json"), default=None)
@@ -227,32 +246,14 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
-    if args.across:
+    reading = next((opt for opt, given in (("--across", args.across), ("--summary", args.summary),
+                                           ("--paired-runs", args.paired_runs)) if given), None)
+    if reading:
         try:
-            out = across_runs(*args.across)
-        except (OSError, ValueError, KeyError) as exc:  # json's decode error is a ValueError
-            print(f"shelf_sensing: --across: {type(exc).__name__}: {exc}", file=sys.stderr)
+            report_runs(args)
+        except (OSError, ValueError, KeyError, IndexError) as exc:  # json's decode error is a ValueError
+            print(f"shelf_sensing: {reading}: {type(exc).__name__}: {exc}", file=sys.stderr)
             return 2
-        for k, (mean, low, high, n) in out.items():
-            print(f"{args.across[3]} - {args.across[1]}, {k.replace('_', ' ')}: {mean:+.2f} [{low:+.2f}, {high:+.2f}] "
-                  f"({n} orders)")
-        return 0
-    if args.summary:
-        try:
-            rows = load_orders(args.summary)
-            print(json.dumps(summarise(rows, sorted(int(k) for k in rows[0]["variants"])), indent=1))
-        except (OSError, ValueError, KeyError, IndexError) as exc:
-            print(f"shelf_sensing: --summary: {type(exc).__name__}: {exc}", file=sys.stderr)
-            return 2
-        return 0
-    if args.paired_runs:
-        out = paired_runs(*args.paired_runs)
-        for k, v in out.pop("halves").items():
-            print(f"{k}: first half of the orders {v[0]:+.1f}, second half {v[1]:+.1f} points")
-        for k, (n, sd, low) in out.pop("spread").items():
-            print(f"{k}: {n} closed crates, standard deviation {sd:.1f} points, {low} below 30% full")
-        for k, (mean, low, high, n) in out.items():
-            print(f"{k}: {mean:+.1f} [{low:+.1f}, {high:+.1f}] points ({n} orders)")
         return 0
     cv2.setNumThreads(1)
     from smartpack.sim.d435 import D435Model

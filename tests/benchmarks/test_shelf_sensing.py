@@ -65,16 +65,18 @@ def test_paired_runs(tmp_path):
     assert not math.isnan(out["3:none"][1])
 
 
+def write_run(path, variant, occs, first=0) -> str:
+    """A stored run of one variant: orders ``o{first}``, ... with these crates' occupancies."""
+    rows = [{"order": f"o{first + k}", "variants": {variant: {"crate_occupancy": o, "crates": len(o)}}}
+            for k, o in enumerate(occs)]
+    path.write_text(json.dumps({"orders": rows}))
+    return str(path)
+
+
 def test_across_runs(tmp_path):
     """Two variants of two runs: per order B's variant minus A's, the closed crates' fill and the crates."""
-    def run(path, variant, occs):
-        rows = [{"order": f"o{k}", "variants": {variant: {"crate_occupancy": o, "crates": len(o)}}}
-                for k, o in enumerate(occs)]
-        path.write_text(json.dumps({"orders": rows}))
-        return str(path)
-
-    a = run(tmp_path / "a.json", "0:none", [[0.4, 0.4, 0.1], [0.5, 0.2]])
-    b = run(tmp_path / "b.json", "3:order", [[0.5, 0.1], [0.6, 0.1]])
+    a = write_run(tmp_path / "a.json", "0:none", [[0.4, 0.4, 0.1], [0.5, 0.2]])
+    b = write_run(tmp_path / "b.json", "3:order", [[0.5, 0.1], [0.6, 0.1]])
     out = bench.across_runs(a, "0:none", b, "3:order")
     assert out["closed_points"][0] == pytest.approx(10.0) and out["closed_points"][3] == 2
     assert out["crates"][0] == pytest.approx(-0.5)
@@ -84,16 +86,21 @@ def test_across_runs(tmp_path):
 
 def test_runs_of_consecutive_orders_are_read_as_one(tmp_path):
     """``A.json,B.json`` is the orders of both in turn: two runs of orders 1-2 and 3 pair with one run of 1-3."""
-    def run(path, first, occs):
-        rows = [{"order": f"o{first + k}", "variants": {"3": {"crate_occupancy": o, "crates": len(o)}}}
-                for k, o in enumerate(occs)]
-        path.write_text(json.dumps({"orders": rows}))
-        return str(path)
-
-    whole = run(tmp_path / "whole.json", 1, [[0.4, 0.1], [0.5, 0.1], [0.6, 0.1]])
-    parts = run(tmp_path / "p1.json", 1, [[0.5, 0.1], [0.5, 0.1]]) + "," + run(tmp_path / "p2.json", 3, [[0.3, 0.1]])
+    whole = write_run(tmp_path / "whole.json", "3", [[0.4, 0.1], [0.5, 0.1], [0.6, 0.1]], first=1)
+    parts = (write_run(tmp_path / "p1.json", "3", [[0.5, 0.1], [0.5, 0.1]], first=1) + ","
+             + write_run(tmp_path / "p2.json", "3", [[0.3, 0.1]], first=3))
     assert [r["order"] for r in bench.load_orders(parts)] == ["o1", "o2", "o3"]
     out = bench.across_runs(whole, "3", parts, "3")
     assert out["closed_points"][0] == pytest.approx((10 + 0 - 30) / 3) and out["closed_points"][3] == 3
     with pytest.raises(ValueError, match="different orders"):
         bench.across_runs(whole, "3", parts.split(",")[0], "3")
+
+
+@pytest.mark.parametrize("option", [["--paired-runs", "{a}", "{missing}"], ["--summary", "{missing}"],
+                                    ["--across", "{a}", "3", "{missing}", "3"]])
+def test_a_missing_run_is_one_line_and_exit_2(tmp_path, capsys, option):
+    a = write_run(tmp_path / "a.json", "3", [[0.4, 0.1]])
+    argv = [x.format(a=a, missing=tmp_path / "missing.json") for x in option]
+    assert bench.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"shelf_sensing: {option[0]}: FileNotFoundError")
