@@ -7,7 +7,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from smartpack.domain import Item
@@ -46,13 +46,20 @@ def check_every_good_packed_once(order: Order, r) -> None:
     assert r.crates >= r.lower_bound_crates
 
 
-goods = st.tuples(st.integers(40, 300), st.integers(40, 200), st.integers(20, 280)).map(
-    lambda s: Item(max(s[0], s[1]) / 1e3, min(s[0], s[1]) / 1e3, s[2] / 1e3, 0.0, f"{s[0]}x{s[1]}x{s[2]}"))
+def _good(a_mm: int, b_mm: int, d_mm: int) -> Item:
+    return Item(max(a_mm, b_mm) / 1e3, min(a_mm, b_mm) / 1e3, d_mm / 1e3, 0.0, f"{a_mm}x{b_mm}x{d_mm}")
+
+
+goods = st.tuples(st.integers(40, 300), st.integers(40, 200), st.integers(20, 280)).map(lambda s: _good(*s))
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(items=st.lists(goods, min_size=1, max_size=24), slots=st.integers(0, 5), told=st.booleans(),
        waste=st.sampled_from([0.0, 0.25, 1.0, math.inf]), seed=st.integers(0, 2**16))
+@example(items=[_good(*s) for s in [(167, 190, 124), (40, 85, 183), (83, 123, 139), (261, 52, 48), (56, 123, 177),
+                                     (100, 133, 187), (127, 143, 248), (203, 105, 20), (70, 99, 253), (75, 103, 263),
+                                     (285, 131, 38)]],
+         slots=2, told=False, waste=0.0, seed=3286)  # the last take comes to rest 1 mm above H_max
 def test_no_good_lost_or_packed_twice(items, slots, told, waste, seed):
     """Random orders, shelf sizes and rules (which give different decision sequences): every good ends in
     exactly one crate and the shelf is empty when the order closes."""
@@ -63,7 +70,11 @@ def test_no_good_lost_or_packed_twice(items, slots, told, waste, seed):
                    sensing="ideal", rng=seed, knowledge="order" if told else Knowledge(), rule=ShelfRule(waste))
     check_every_good_packed_once(order, r)
     actions = Counter(m.action for m in r.moves)
-    assert actions["shelve"] + actions["take"] == r.shelf_moves  # the log holds every shelf move...
+    # A take whose item came to rest above H_max closes the crate and leaves the item on the shelf: the log
+    # holds that take, then the new_crate saying why, and the take again in the next crate.
+    retaken = sum(a.action == "take" and b.action == "new_crate" and b.name == a.name and b.reason.startswith("placed:")
+                  for a, b in zip(r.moves, r.moves[1:]))
+    assert actions["shelve"] + actions["take"] - retaken == r.shelf_moves  # the log holds every shelf move...
     assert actions["new_crate"] == r.crates - 1  # ...and says why each crate closed
     assert [m.crate for m in r.moves] == sorted(m.crate for m in r.moves)
     if slots == 0:
