@@ -10,6 +10,7 @@ cells outside the container are walls.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -50,9 +51,17 @@ def window_max(heights_m: np.ndarray, kx: int, ky: int) -> np.ndarray:
     rows, cols = heights_m.shape
     if kx > cols or ky > rows:
         return np.zeros((max(rows - ky + 1, 0), max(cols - kx + 1, 0)), np.float32)
-    kernel = np.ones((ky, kx), np.uint8)
-    dil = cv2.dilate(heights_m.astype(np.float32), kernel, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+    dil = cv2.dilate(heights_m.astype(np.float32, copy=False), _ones(ky, kx), anchor=(0, 0),
+                     borderType=cv2.BORDER_REPLICATE)
     return dil[: rows - ky + 1, : cols - kx + 1]
+
+
+@functools.lru_cache(maxsize=256)
+def _ones(rows: int, cols: int) -> np.ndarray:
+    """The (rows, cols) all-ones kernel of ``window_max`` (read only: it is shared)."""
+    k = np.ones((rows, cols), np.uint8)
+    k.flags.writeable = False
+    return k
 
 
 def window_sum(values: np.ndarray, kx: int, ky: int) -> np.ndarray:

@@ -9,16 +9,18 @@ Heights come padded by one wall cell on every side (``support.padded_heights``),
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from smartpack.planning.support import WALL_M
+from smartpack.planning.support import padded_heights
 
 
 def justified(M: np.ndarray, feasible: np.ndarray, tol_m: float) -> np.ndarray:
     """(rows, cols) bool: the feasible windows blocked on an x side and on a y side (a wall, or a window
     ``tol_m`` higher next to it); all feasible ones when none is. A window that could slide toward a
     side without dropping is dominated by the one it slides to."""
-    Mp = np.pad(M, 1, constant_values=WALL_M)
+    Mp = padded_heights(M)
     top = M + tol_m
     jx = (Mp[1:-1, :-2] > top) | (Mp[1:-1, 2:] > top)
     jy = (Mp[:-2, 1:-1] > top) | (Mp[2:, 1:-1] > top)
@@ -44,13 +46,20 @@ def side_terms(padded: np.ndarray, I0, J0, kx: int, ky: int, rest_m, d_m: float,
     the border within ``level_tol_m`` of the item's top.
     """
     e = np.asarray(rest_m, dtype=np.float64)[:, None]
-    ar_y, ar_x = np.arange(ky), np.arange(kx)
-    border = np.concatenate([
-        padded[I0[:, None] + ar_y, (J0 - 1)[:, None]],
-        padded[I0[:, None] + ar_y, (J0 + kx)[:, None]],
-        padded[(I0 - 1)[:, None], J0[:, None] + ar_x],
-        padded[(I0 + ky)[:, None], J0[:, None] + ar_x],
-    ], axis=1)
-    contact = np.clip((border - e) / d_m, 0.0, 1.0).mean(axis=1)
-    level = (np.abs(border - (e + d_m)) <= level_tol_m).mean(axis=1)
+    base = np.asarray(I0) * padded.shape[1] + np.asarray(J0)
+    border = padded.ravel()[base[:, None] + _ring(kx, ky, padded.shape[1])]
+    n = border.shape[1]
+    contact = np.clip((border - e) / d_m, 0.0, 1.0).sum(axis=1) / n  # .mean, without its per-call overhead
+    level = np.count_nonzero(np.abs(border - (e + d_m)) <= level_tol_m, axis=1) / n
     return contact, level
+
+
+@functools.lru_cache(maxsize=1024)
+def _ring(kx: int, ky: int, cols: int) -> np.ndarray:
+    """(2 ky + 2 kx,) flat offsets, in a C-ordered grid of ``cols`` columns, of the ring of cells around a
+    ``kx x ky`` window from its first cell: the column left of it, the one right, the row before, the row
+    after."""
+    ar_y, ar_x = np.arange(ky) * cols, np.arange(kx)
+    ring = np.concatenate([ar_y - 1, ar_y + kx, ar_x - cols, ar_x + ky * cols])
+    ring.flags.writeable = False
+    return ring
