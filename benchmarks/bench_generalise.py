@@ -52,13 +52,14 @@ def markdown(summary: dict, workloads: dict, baseline: str) -> str:
                      + (f", {len(w.assortment.goods)} goods" if w.assortment is not None else ""))
         lines.append("")
         lines.append(f"| planner | told | occupancy mean | std | - {baseline} (points) | 95% CI | items/container |"
-                     " decision ms median | would tip |")
-        lines.append("|---|---|---|---|---|---|---|---|---|")
+                     " decision ms median, wall | CPU | would tip |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|")
         for p, r in s["planners"].items():
             ci = "" if p == baseline or math.isnan(r["diff_low"]) else f"[{pct(r['diff_low'])}, {pct(r['diff_high'])}]"
             lines.append(f"| {p} | {r['knowledge']} | {100 * r['occupancy_mean']:.1f}% | "
                          f"{100 * r['occupancy_std']:.1f} | {'' if p == baseline else pct(r['diff_mean'])} | {ci} | "
-                         f"{r['items_placed_mean']:.1f} | {r['decision_ms_median']:.1f} | {r['unstable']} |")
+                         f"{r['items_placed_mean']:.1f} | {r['decision_ms_median']:.1f} | "
+                         f"{r.get('decision_cpu_ms_median', math.nan):.1f} | {r['unstable']} |")
         lines.append("")
     planners = list(next(iter(summary.values()))["planners"]) if summary else []
     if len(summary) > 1 and len(planners) > 1:

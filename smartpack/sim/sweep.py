@@ -111,6 +111,8 @@ def run_task(task: Task) -> dict:
                            knowledge=told[knowledge])
         out[spec.spec] = {"occupancy": r.occupancy, "items_placed": r.items_placed, "unstable": r.unstable,
                           "decision_ms_median": float(np.median(r.decision_s) * 1e3) if r.decision_s else math.nan,
+                          "decision_cpu_ms_median": float(np.median(r.decision_cpu_s) * 1e3) if r.decision_cpu_s
+                          else math.nan,
                           "closed": r.closed_reason, "knowledge": knowledge}
     return {"workload": w.name, "container": task.container, "items": len(items), "sensing": w.sensing(task.sensing),
             "planners": out}
@@ -243,6 +245,12 @@ def _run_on_ray(tasks: list[Task], address: str, on_result) -> list[dict]:
     return results  # type: ignore[return-value]
 
 
+def _median_of(values) -> float:
+    """Median of the finite ``values``; nan when there are none (results stored before a field existed)."""
+    v = [x for x in values if not math.isnan(x)]
+    return float(np.median(v)) if v else math.nan
+
+
 def summarise(results: Sequence[dict], baseline: str) -> dict:
     """Per workload (in first-seen order), per planner: occupancy mean / std and the paired difference to
     ``baseline`` over the workload's containers (``diff_mean``, ``diff_low``, ``diff_high``: 95% t-interval)."""
@@ -263,6 +271,8 @@ def summarise(results: Sequence[dict], baseline: str) -> dict:
                       "items_placed_mean": float(np.mean([r["planners"][p]["items_placed"] for r in rows])),
                       "decision_ms_median": float(np.nanmedian([r["planners"][p]["decision_ms_median"]
                                                                 for r in rows])),
+                      "decision_cpu_ms_median": _median_of(r["planners"][p].get("decision_cpu_ms_median", math.nan)
+                                                           for r in rows),
                       "unstable": int(sum(r["planners"][p]["unstable"] for r in rows)),
                       "knowledge": rows[0]["planners"][p]["knowledge"],
                       "occupancy_per_container": occ}

@@ -30,8 +30,9 @@ def test_a_planner_packs_the_same_container_alone_or_beside_others():
     t = tiny_tasks()[0]
     alone = run_task(Task(t.workload, t.container, ("dbl",), resolution_m=t.resolution_m))
     both = run_task(t)
-    assert alone["planners"]["dbl"] == {**both["planners"]["dbl"], "decision_ms_median":
-                                        alone["planners"]["dbl"]["decision_ms_median"]}
+    timed = ("decision_ms_median", "decision_cpu_ms_median")
+    assert alone["planners"]["dbl"] == {**both["planners"]["dbl"], **{k: alone["planners"]["dbl"][k] for k in timed}}
+    assert all(0 < alone["planners"]["dbl"][k] < 60e3 for k in timed)
 
 
 @pytest.mark.rendering
