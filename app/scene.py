@@ -31,6 +31,13 @@ def T_world_picker(config: StationConfig) -> np.ndarray:
     return make_T(np.eye(3), np.array([L + PICKER_OFFSET_M, W / 2, 0.0]))
 
 
+# The page a new client's view is framed for: viser's default vertical field of view, on a 1400 x 900
+# page whose right 420 px the panel covers.
+VIEW_FOV_RAD = math.radians(75.0)
+VIEW_PAGE_PX = (1400, 900)
+VIEW_LEFT_OF_PANEL_PX = 980
+
+
 def default_camera_pose(config: StationConfig) -> tuple[np.ndarray, np.ndarray]:
     """(3,) position and (3,) look-at point of a new client's camera, in the scene (container frame, metres).
 
@@ -39,14 +46,37 @@ def default_camera_pose(config: StationConfig) -> tuple[np.ndarray, np.ndarray]:
     however close to it (from the operator's side of the front wall, y = 0, an item 30 mm tall within
     about 10 cm of it was hidden). As low as holds the whole crate in view left of the panel, so the
     crate, where the operator places the item, fills most of it; turned 10 degrees toward +x to keep
-    the crate clear of the panel. The held item is in the panel's picker image, and in the 3D scene
-    beside the crate (zoom out).
+    the crate clear of the panel. With a staging shelf, higher where needed, until every slot and its
+    label is in view too (a second row of slots lies behind the first). The held item is in the
+    panel's picker image, and in the 3D scene beside the crate (zoom out).
     """
     L, W, H = config.container.inner_size_m
-    position = np.array([0.78 * L, 0.1 * W, H + 0.8 * max(L, W)])
-    ahead_m = 0.6 * W - position[1]
-    look_at = np.array([position[0] + ahead_m * math.tan(math.radians(10.0)), 0.6 * W, 0.0])
+    shelf = [node.position for node in shelf_nodes(config, ()).values()]  # each slot's centre and label
+    for rise in np.arange(0.8, 4.0, 0.05):  # height above the rim, in crate lengths
+        position = np.array([0.78 * L, 0.1 * W, H + rise * max(L, W)])
+        ahead_m = 0.6 * W - position[1]
+        look_at = np.array([position[0] + ahead_m * math.tan(math.radians(10.0)), 0.6 * W, 0.0])
+        if in_view(position, look_at, shelf):
+            break
     return position, look_at
+
+
+def in_view(position: np.ndarray, look_at: np.ndarray, points) -> bool:
+    """Whether all ``points`` ((N, 3), scene frame, metres) project into the page left of the panel from
+    a camera at ``position`` looking at ``look_at`` (+z up; ``VIEW_*``)."""
+    points = np.asarray(points, float).reshape(-1, 3)
+    forward = (look_at - position) / np.linalg.norm(look_at - position)
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rel = points - position
+    x, y, z = rel @ right, rel @ up, rel @ forward
+    if (z <= 0).any():
+        return False
+    width, height = VIEW_PAGE_PX
+    f = height / 2 / math.tan(VIEW_FOV_RAD / 2)
+    u, v = width / 2 + f * x / z, height / 2 - f * y / z
+    return bool(((u > 0) & (u < VIEW_LEFT_OF_PANEL_PX) & (v > 0) & (v < height)).all())
 
 
 _TURBO_RGB = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_TURBO)[:, 0, ::-1].copy()
@@ -356,7 +386,7 @@ class ShelfNode:
 def shelf_slot_centres(config: StationConfig) -> list[tuple[float, float]]:
     """(x, y) floor centre of each ``[shelf]`` slot, container frame, metres: behind the crate's back wall
     (y = W; the operator stands at the front, the picker camera at the +x end), where the default view
-    (``default_camera_pose``) sees the first row. ``slot_m`` = (side along x, side along y); slot 1 at the
+    (``default_camera_pose``) sees them. ``slot_m`` = (side along x, side along y); slot 1 at the
     left, then along +x, as many to a row as span the crate with a picker station's width on either side
     (at least one; three of the default 0.4 m slots beside the default crate), each row centred on the
     crate, the next row behind."""

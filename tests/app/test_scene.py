@@ -282,6 +282,28 @@ def test_the_shelf_lies_behind_the_crate_one_outline_and_label_per_slot():
     assert len({y for _, y in scene.shelf_slot_centres(with_shelf(3, (0.2, 0.2, 0.2), (0.8, 0.3)))}) == 3
 
 
+@pytest.mark.parametrize("slots", [1, 2, 3, 4, 5, 8])
+def test_the_default_view_sees_every_shelf_slot_and_the_whole_crate(slots):
+    """With 4 or more slots a second row lies behind the first, out of the crate's view: the view rises
+    until every slot's centre and label is in it, left of the panel, and the crate's corners with them."""
+    cfg = with_shelf(slots)
+    nodes = scene.shelf_nodes(cfg, (None,) * slots)
+    points = [nodes[f"/shelf/slot_{n}{s}"].position for n in range(1, slots + 1) for s in ("", "_label")]
+    corners = [(x, y, z) for x in (0, 0.6) for y in (0, 0.4) for z in (0, 0.3)]
+    position, look_at = scene.default_camera_pose(cfg)
+    u, v, z = pixels(position, look_at, points + corners).T
+    assert (z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all()
+    plain = scene.default_camera_pose(with_shelf(0))
+    if slots <= 3:  # one row: the crate's own view
+        assert np.allclose(position, plain[0]) and np.allclose(look_at, plain[1])
+    else:  # higher, and no higher than needed: one step (0.05 crate lengths) lower, a slot or label leaves the view
+        assert position[2] > plain[0][2]
+        u, v, z = pixels(position - (0, 0, 0.05 * 0.6), look_at, points).T
+        assert not ((z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all())
+    # Over the crate's front strip at any height, no wall hides the floor.
+    assert not [p for p in floor_points_near_the_walls((0.6, 0.4, 0.3)) if wall_hides(position, p, (0.6, 0.4, 0.3))]
+
+
 def test_a_shelf_item_is_a_box_of_its_size_on_its_slot_and_the_instructed_slot_is_magenta():
     from smartpack.domain import Item
 
