@@ -78,6 +78,8 @@ class ShelfMove:
     action: str
     """``shelve``, ``take`` or ``new_crate`` (``smartpack.planning.shelf.ACTIONS``)."""
     slot: int | None
+    """The slot put on or taken from; for a ``new_crate`` the slot of a taken item that closed the crate
+    (it came to rest above ``H_max``: it stays on the slot, taken again in the next crate), else None."""
     crate: int
     """The crate (from 0) open when the decision was made."""
     reason: str
@@ -170,11 +172,12 @@ def pack_order(
         rest = Knowledge.order(state.progress.remaining())
         return rest.without([held]) if held is not None else rest
 
-    def put(item: Item, p) -> PlacedBox | None:
-        """The box added to the open crate; None: not put in (retry) or above H_max (next crate)."""
+    def put(item: Item, p, slot: int | None = None) -> PlacedBox | None:
+        """The box added to the open crate (``item`` taken from ``slot``, if given); None: not put in (retry)
+        or above H_max (next crate)."""
         box, why = operator_put(state.world, operator, p, state.op_rng, item.name)
         if box is None and why != NOT_PUT_IN:
-            log("new_crate", item.name, None, f"placed: {why}")
+            log("new_crate", item.name, slot, f"placed: {why}")
             state.close_crate(f"{item.name or 'item'} {why}")
             return None
         if box is not None:
@@ -195,7 +198,7 @@ def pack_order(
                 state.close_crate(d.reason)
                 continue
             item = state.progress.shelf[d.slot]
-            if put(item, d.placement) is not None:
+            if put(item, d.placement, d.slot) is not None:
                 state.progress = state.progress.taken(d.slot)
                 tries = 0
             elif (tries := tries + 1) >= NOT_PUT_IN_TRIES:
@@ -220,7 +223,7 @@ def pack_order(
                 state.close_crate(d.reason)
                 continue
             if d.action == "take":  # the shelf is full and the held item fits nowhere: a shelf item goes in first
-                if put(state.progress.shelf[d.slot], d.placement) is not None:
+                if put(state.progress.shelf[d.slot], d.placement, d.slot) is not None:
                     state.progress = state.progress.taken(d.slot)
                 elif (tries := tries + 1) >= NOT_PUT_IN_TRIES:
                     raise RuntimeError(f"order {order.name!r}: a shelf item not put in {tries} times")

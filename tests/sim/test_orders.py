@@ -60,6 +60,8 @@ goods = st.tuples(st.integers(40, 300), st.integers(40, 200), st.integers(20, 28
                                      (100, 133, 187), (127, 143, 248), (203, 105, 20), (70, 99, 253), (75, 103, 263),
                                      (285, 131, 38)]],
          slots=2, told=False, waste=0.0, seed=3286)  # the last take comes to rest 1 mm above H_max
+@example(items=[_good(294, 126, 173)] * 13, slots=1, told=False, waste=0.25, seed=23004)  # a take, then the
+# next arrival of the same good closes the crate: not a take that closed it
 def test_no_good_lost_or_packed_twice(items, slots, told, waste, seed):
     """Random orders, shelf sizes and rules (which give different decision sequences): every good ends in
     exactly one crate and the shelf is empty when the order closes."""
@@ -70,11 +72,14 @@ def test_no_good_lost_or_packed_twice(items, slots, told, waste, seed):
                    sensing="ideal", rng=seed, knowledge="order" if told else Knowledge(), rule=ShelfRule(waste))
     check_every_good_packed_once(order, r)
     actions = Counter(m.action for m in r.moves)
-    # A take whose item came to rest above H_max closes the crate and leaves the item on the shelf: the log
-    # holds that take, then the new_crate saying why, and the take again in the next crate.
-    retaken = sum(a.action == "take" and b.action == "new_crate" and b.name == a.name and b.reason.startswith("placed:")
-                  for a, b in zip(r.moves, r.moves[1:]))
-    assert actions["shelve"] + actions["take"] - retaken == r.shelf_moves  # the log holds every shelf move...
+    # A take whose item came to rest above H_max closes the crate and leaves the item on its slot: the log
+    # holds that take, then the new_crate naming the slot, and the take from that slot in the next crate.
+    closed_by_take = [(k, m) for k, m in enumerate(r.moves) if m.action == "new_crate" and m.slot is not None]
+    for k, m in closed_by_take:
+        assert r.moves[k - 1].action == "take" and r.moves[k - 1].slot == m.slot and m.reason.startswith("placed:")
+        again = next(n for n in r.moves[k + 1:] if n.slot == m.slot)
+        assert again.action == "take" and again.name == m.name and again.crate == m.crate + 1
+    assert actions["shelve"] + actions["take"] - len(closed_by_take) == r.shelf_moves  # the log holds every move...
     assert actions["new_crate"] == r.crates - 1  # ...and says why each crate closed
     assert [m.crate for m in r.moves] == sorted(m.crate for m in r.moves)
     if slots == 0:
