@@ -304,6 +304,16 @@ def test_the_default_view_sees_every_shelf_slot_and_the_whole_crate(slots):
     assert not [p for p in floor_points_near_the_walls((0.6, 0.4, 0.3)) if wall_hides(position, p, (0.6, 0.4, 0.3))]
 
 
+def test_a_shelf_no_height_shows_keeps_the_crates_own_view():
+    """Slots too many or too large to see from over the crate: the crate's view, not the highest one tried."""
+    plain = scene.default_camera_pose(with_shelf(0))
+    for cfg in (with_shelf(20), with_shelf(3, slot_m=(0.8, 0.6))):
+        position, look_at = scene.default_camera_pose(cfg)
+        assert np.allclose(position, plain[0]) and np.allclose(look_at, plain[1])
+        u, v, z = pixels(position, look_at, [n.position for n in scene.shelf_nodes(cfg, ()).values()]).T
+        assert not ((z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all())
+
+
 def test_a_shelf_item_is_a_box_of_its_size_on_its_slot_and_the_instructed_slot_is_magenta():
     from smartpack.domain import Item
 
