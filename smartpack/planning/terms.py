@@ -41,7 +41,8 @@ def side_terms(padded: np.ndarray, I0, J0, kx: int, ky: int, rest_m, d_m: float,
                level_tol_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(contact, level), each (n,) in [0, 1], of the windows starting at padded cells ``(I0, J0)``.
 
-    The border is the ring of cells one cell outside the window. contact: the mean share of the item's
+    The border is the ring of cells one cell outside the window; every window lies inside ``padded``'s
+    wall ring, as the planners' windows do. contact: the mean share of the item's
     side height that the border covers (walls and neighbours up to the item's top); level: the share of
     the border within ``level_tol_m`` of the item's top.
     """

@@ -92,7 +92,8 @@ class Task:
 
 def run_task(task: Task) -> dict:
     """Pack the task's container with each planner: ``{"workload", "container", "items", "planners": {spec:
-    {"occupancy", "items_placed", "unstable", "decision_ms_median", "closed"}}}``."""
+    {"occupancy", "items_placed", "unstable", "decision_ms_median", "decision_cpu_ms_median", "closed",
+    "knowledge"}}}``; the decision times in ms, wall and the decision thread's CPU."""
     import cv2
 
     cv2.setNumThreads(1)  # one core per task: the pool's processes do not compete inside a task
@@ -246,7 +247,8 @@ def _run_on_ray(tasks: list[Task], address: str, on_result) -> list[dict]:
 
 
 def _median_of(values) -> float:
-    """Median of the finite ``values``; nan when there are none (results stored before a field existed)."""
+    """Median of the values that are not nan; nan, without ``np.nanmedian``'s warning, when none is (results
+    stored before the field existed)."""
     v = [x for x in values if not math.isnan(x)]
     return float(np.median(v)) if v else math.nan
 
