@@ -38,13 +38,16 @@ class LookaheadParams:
     """How the lookahead compares positions; defaults say where they come from."""
 
     candidates: int = 3  # positions compared, the greedy's choice first (docs/planning.md, "Lookahead")
-    distinct_m: float = 0.02  # a position this close to a kept one at the same yaw is not another candidate
+    # A position this close to a kept one at the same yaw is not another candidate (chosen on the tuning set
+    # with ``confidence``: docs/benchmarks.md, "The lookahead's guard, loosened").
+    distinct_m: float = 0.05
     cell_m: float = 0.010  # coarse grid of the rollouts (the issue's 8-10 mm)
     horizon: int = 40  # goods packed per rollout at most
     min_gain: float = 0.0  # share of the container's volume a candidate must gain over the greedy's choice
     # ... and by this many standard errors of its paired mean gain: rollouts that miss a rare good must not
-    # move the item off the greedy's choice by chance (docs/planning.md, "Lookahead").
-    confidence: float = 2.0
+    # move the item off the greedy's choice by chance (docs/planning.md, "Lookahead"). Two kept the greedy's
+    # choice in 420 of 423 decisions on the tuning set; one gained 2.5 points there ("loosened", as above).
+    confidence: float = 1.0
     scored: int = 16  # windows per footprint the base planner scores in full, best cheap terms first
     support_tol_m: float = 0.005  # a quadrant supports when its highest cell is this close below the rest height
 
