@@ -45,8 +45,8 @@ class LookaheadParams:
     horizon: int = 40  # goods packed per rollout at most
     min_gain: float = 0.0  # share of the container's volume a candidate must gain over the greedy's choice
     # ... and by this many standard errors of its paired mean gain: rollouts that miss a rare good must not
-    # move the item off the greedy's choice by chance (docs/planning.md, "Lookahead"). Two kept the greedy's
-    # choice in 420 of 423 decisions on the tuning set; one gained 2.5 points there ("loosened", as above).
+    # move the item off the greedy's choice by chance (docs/planning.md, "Lookahead"); two standard errors
+    # kept the greedy's choice in 420 of 423 tuning decisions, so that told more packed no more.
     confidence: float = 1.0
     scored: int = 16  # windows per footprint the base planner scores in full, best cheap terms first
     support_tol_m: float = 0.005  # a quadrant supports when its highest cell is this close below the rest height
