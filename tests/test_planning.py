@@ -510,6 +510,25 @@ def test_the_batched_support_filter_never_rules_out_a_stable_window():
     assert ruled_out > 100 and kept > 100  # the filter did both
 
 
+def test_told_the_order_the_guard_is_the_orders_own(monkeypatch):
+    """Futures of the order hold exactly the goods to come; futures drawn from an assortment may miss a
+    rare one: each knowledge gets its guard and its candidates' spacing."""
+    from smartpack.planning import lookahead
+
+    seen = []
+    real = lookahead.better_than_greedy
+    monkeypatch.setattr(lookahead, "better_than_greedy", lambda v, gain, conf: seen.append(conf) or real(v, gain, conf))
+    spaced = []
+    real_distinct = lookahead.distinct_candidates
+    monkeypatch.setattr(lookahead, "distinct_candidates", lambda r, n, d: spaced.append(d) or real_distinct(r, n, d))
+    hm, short, tall = _hole_scene(), Item(0.09, 0.09, 0.06), Item(0.09, 0.09, 0.25)
+    plan_smart(hm, short, PlanningConfig(), goods=Knowledge.order([tall]), rng=0)
+    plan_smart(hm, short, PlanningConfig(), goods=Knowledge.assortment([short, tall], [1.0, 3.0]), rng=0)
+    P = LookaheadParams()
+    assert seen == [P.order_confidence, P.confidence] and spaced == [P.order_distinct_m, P.distinct_m]
+    assert P.order_confidence < P.confidence and P.order_distinct_m > P.distinct_m
+
+
 def test_the_lookahead_leaves_the_greedy_choice_only_for_a_clear_paired_gain():
     from smartpack.planning.lookahead import better_than_greedy
 

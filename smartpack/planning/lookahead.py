@@ -8,7 +8,8 @@ the height map (``LookaheadParams.cell_m``, cells the maximum of the fine cells 
 a good of the future fits nowhere. Every candidate sees the same futures (paired comparison); the
 one with the most volume packed on average wins, if its paired gain over the greedy's own choice
 (the first candidate) is more than ``min_gain`` of the container's volume and ``confidence``
-standard errors; else the greedy's choice is kept. The candidates are the greedy
+standard errors (``order_confidence`` told the order, whose futures hold exactly the goods to come);
+else the greedy's choice is kept. The candidates are the greedy
 planner's stable positions, so the lookahead never proposes a position the greedy would reject.
 
 The base planner scores as ``smart`` does, with its weights and terms (``terms.py``), so a rollout
@@ -38,16 +39,18 @@ class LookaheadParams:
     """How the lookahead compares positions; defaults say where they come from."""
 
     candidates: int = 3  # positions compared, the greedy's choice first (docs/planning.md, "Lookahead")
-    # A position this close to a kept one at the same yaw is not another candidate (chosen on the tuning set
-    # with ``confidence``: docs/benchmarks.md, "The lookahead's guard, loosened").
-    distinct_m: float = 0.05
+    distinct_m: float = 0.02  # a position this close to a kept one at the same yaw is not another candidate
     cell_m: float = 0.010  # coarse grid of the rollouts (the issue's 8-10 mm)
     horizon: int = 40  # goods packed per rollout at most
     min_gain: float = 0.0  # share of the container's volume a candidate must gain over the greedy's choice
-    # ... and by this many standard errors of its paired mean gain: rollouts that miss a rare good must not
-    # move the item off the greedy's choice by chance (docs/planning.md, "Lookahead"); two standard errors
-    # kept the greedy's choice in 420 of 423 tuning decisions, so that told more packed no more.
-    confidence: float = 1.0
+    # ... and by this many standard errors of its paired mean gain: futures drawn from an assortment's
+    # frequencies that miss a rare good must not move the item off the greedy's choice by chance
+    # (docs/planning.md, "Lookahead").
+    confidence: float = 2.0
+    # Told the order, every future holds exactly the goods to come, only shuffled: a looser guard and
+    # candidates further apart (chosen on the tuning set: docs/benchmarks.md, "The lookahead's guard").
+    order_confidence: float = 1.0
+    order_distinct_m: float = 0.05
     scored: int = 16  # windows per footprint the base planner scores in full, best cheap terms first
     support_tol_m: float = 0.005  # a quadrant supports when its highest cell is this close below the rest height
 
@@ -195,11 +198,12 @@ def choose_by_rollouts(
     greedy's choice is kept.
     """
     P = W.lookahead
-    candidates = distinct_candidates(ranked, P.candidates, P.distinct_m)
+    order = knowledge.kind == "order"
+    candidates = distinct_candidates(ranked, P.candidates, P.order_distinct_m if order else P.distinct_m)
     if len(candidates) < 2:
         return ranked[0], 0
     values = rollout_values(hm, item, candidates, knowledge, config, W, rollouts, rng)
-    k = better_than_greedy(values, P.min_gain * container_volume_m3(hm), P.confidence)
+    k = better_than_greedy(values, P.min_gain * container_volume_m3(hm), P.order_confidence if order else P.confidence)
     return candidates[k], len(candidates) * rollouts
 
 
