@@ -114,6 +114,12 @@ def pixels(position, look_at, points, width=1400, height=900, fov_rad=VISER_FOV_
     return np.c_[width / 2 + f * x / z, height / 2 - f * y / z, z]
 
 
+def left_of_panel(position, look_at, points) -> bool:
+    """Whether every point is in front of the camera and on the 1400 x 900 page left of the panel (x < 980)."""
+    u, v, z = pixels(position, look_at, points).T
+    return bool((z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all())
+
+
 @pytest.mark.parametrize("size_m", CONTAINERS_M)
 def test_the_default_view_sees_the_floor_next_to_every_wall(size_m):
     """From the default view a low item (30 mm) within 10 cm of the front wall was hidden behind it: every
@@ -276,8 +282,7 @@ def test_the_shelf_lies_behind_the_crate_one_outline_and_label_per_slot():
     # row behind the first, out of it).
     position, look_at = scene.default_camera_pose(cfg)
     labels = [nodes[f"/shelf/slot_{n}_label"].position for n in (1, 2, 3)]
-    u, v, z = pixels(position, look_at, centres + labels).T
-    assert (z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all()
+    assert left_of_panel(position, look_at, centres + labels)
     # A short crate and wide slots: one slot to a row (at least one), each row behind the last.
     assert len({y for _, y in scene.shelf_slot_centres(with_shelf(3, (0.2, 0.2, 0.2), (0.8, 0.3)))}) == 3
 
@@ -291,15 +296,13 @@ def test_the_default_view_sees_every_shelf_slot_and_the_whole_crate(slots):
     points = [nodes[f"/shelf/slot_{n}{s}"].position for n in range(1, slots + 1) for s in ("", "_label")]
     corners = [(x, y, z) for x in (0, 0.6) for y in (0, 0.4) for z in (0, 0.3)]
     position, look_at = scene.default_camera_pose(cfg)
-    u, v, z = pixels(position, look_at, points + corners).T
-    assert (z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all()
+    assert left_of_panel(position, look_at, points + corners)
     plain = scene.default_camera_pose(with_shelf(0))
     if slots <= 3:  # one row: the crate's own view
         assert np.allclose(position, plain[0]) and np.allclose(look_at, plain[1])
     else:  # higher, and no higher than needed: one step (0.05 crate lengths) lower, a slot or label leaves the view
         assert position[2] > plain[0][2]
-        u, v, z = pixels(position - (0, 0, 0.05 * 0.6), look_at, points).T
-        assert not ((z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all())
+        assert not left_of_panel(position - (0, 0, 0.05 * 0.6), look_at, points)
     # Over the crate's front strip at any height, no wall hides the floor.
     assert not [p for p in floor_points_near_the_walls((0.6, 0.4, 0.3)) if wall_hides(position, p, (0.6, 0.4, 0.3))]
 
@@ -310,8 +313,7 @@ def test_a_shelf_no_height_shows_keeps_the_crates_own_view():
     for cfg in (with_shelf(20), with_shelf(3, slot_m=(0.8, 0.6))):
         position, look_at = scene.default_camera_pose(cfg)
         assert np.allclose(position, plain[0]) and np.allclose(look_at, plain[1])
-        u, v, z = pixels(position, look_at, [n.position for n in scene.shelf_nodes(cfg, ()).values()]).T
-        assert not ((z > 0).all() and (u > 0).all() and (u < 980).all() and (v > 0).all() and (v < 900).all())
+        assert not left_of_panel(position, look_at, [n.position for n in scene.shelf_nodes(cfg, ()).values()])
 
 
 def test_a_shelf_item_is_a_box_of_its_size_on_its_slot_and_the_instructed_slot_is_magenta():
