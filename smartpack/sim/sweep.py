@@ -247,8 +247,8 @@ def _run_on_ray(tasks: list[Task], address: str, on_result) -> list[dict]:
 
 
 def _median_of(values) -> float:
-    """Median of the values that are not nan; nan, without ``np.nanmedian``'s warning, when none is (results
-    stored before the field existed)."""
+    """Median of the values that are not nan; nan, without ``np.nanmedian``'s warning, when none is (a planner
+    that decided nothing, or results stored before the field existed)."""
     v = [x for x in values if not math.isnan(x)]
     return float(np.median(v)) if v else math.nan
 
@@ -271,8 +271,7 @@ def summarise(results: Sequence[dict], baseline: str) -> dict:
             per[p] = {"occupancy_mean": float(np.mean(occ)), "occupancy_std": float(np.std(occ, ddof=1))
                       if len(occ) > 1 else math.nan, "diff_mean": d.mean, "diff_low": d.low, "diff_high": d.high,
                       "items_placed_mean": float(np.mean([r["planners"][p]["items_placed"] for r in rows])),
-                      "decision_ms_median": float(np.nanmedian([r["planners"][p]["decision_ms_median"]
-                                                                for r in rows])),
+                      "decision_ms_median": _median_of(r["planners"][p]["decision_ms_median"] for r in rows),
                       "decision_cpu_ms_median": _median_of(r["planners"][p].get("decision_cpu_ms_median", math.nan)
                                                            for r in rows),
                       "unstable": int(sum(r["planners"][p]["unstable"] for r in rows)),
