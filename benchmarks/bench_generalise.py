@@ -15,6 +15,11 @@ or ``order`` (the items still to come, ``pack_container(knowledge="order")``).
     nice -n 10 .venv/bin/python benchmarks/bench_generalise.py --set tuning --planners smart,de,dbl,hm \
         --containers 20 --sensing ideal --json generalise.json
 
+``--baseline P`` takes the differences to planner ``P`` instead; ``--table RUN.json`` prints a stored
+run's tables again (against ``--baseline``, default the run's own) without packing anything:
+
+    .venv/bin/python benchmarks/bench_generalise.py --table generalise.json --baseline smart:none
+
 One task per (assortment, container) on every core (``--jobs``), or on a Ray cluster
 (``--ray-address ADDR`` or ``auto``; ``pip install -e '.[ray]'``).
 """
@@ -65,16 +70,41 @@ def markdown(summary: dict, workloads: dict, baseline: str) -> str:
     if len(summary) > 1 and len(planners) > 1:
         lines.append(f"Against {baseline}, over {len(summary)} workloads (95% CI of the paired difference):")
         lines.append("")
-        lines.append("| planner | mean of the workload means | above | overlapping zero | below |")
-        lines.append("|---|---|---|---|---|")
-        for p in planners[1:]:
+        lines.append("| planner | mean of the workload means | above | overlapping zero | below "
+                     "| mean 5+ points below |")
+        lines.append("|---|---|---|---|---|---|")
+        for p in (p for p in planners if p != baseline):
             rows = [s["planners"][p] for s in summary.values()]
             above = sum(r["diff_low"] > 0 for r in rows)
             below = sum(r["diff_high"] < 0 for r in rows)
             mean = sum(r["occupancy_mean"] for r in rows) / len(rows)
-            lines.append(f"| {p} | {100 * mean:.1f}% | {above} | {len(rows) - above - below} | {below} |")
+            five = sum(r["diff_mean"] <= -0.05 for r in rows)
+            lines.append(f"| {p} | {100 * mean:.1f}% | {above} | {len(rows) - above - below} | {below} | {five} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def print_stored(path: Path, baseline: str | None, bed_bpp: Path) -> int:
+    """Print the tables of the run stored at ``path`` against ``baseline`` (None: the run's own); ValueError
+    says what is wrong with the file."""
+    try:
+        run = json.loads(path.read_text())
+        results, planners, name = run["containers_raw"], run["planners"], run["set"]
+    except OSError as exc:
+        raise ValueError(f"--table: {path}: {exc.strerror or exc}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+        raise ValueError(f"--table: {path}: not a bench_generalise.py run") from None
+    baseline = run.get("baseline", planners[0]) if baseline is None else baseline
+    if baseline not in planners:
+        raise ValueError(f"--baseline: {baseline!r} is not in the run (it has: {', '.join(planners)})")
+    workloads = {w.name: w for w in workload_set(name, bed_bpp)}
+    summary = summarise(results, baseline)
+    missing = [w for w in summary if w not in workloads]
+    if missing:
+        raise ValueError(f"--table: {path}: workload {missing[0]!r} is not in set {name}")
+    print(f"{path}: {run.get('set')} set, {run.get('sensing')} sensing, seed {run.get('seed')}\n")
+    print(markdown(summary, workloads, baseline))
+    return 0
 
 
 def main(argv=None) -> int:
@@ -97,12 +127,22 @@ def main(argv=None) -> int:
     parser.add_argument("--bed-bpp", type=Path, default=ORDERS_JSON, help="the BED-BPP orders JSON (default: "
                         "the copy in benchmarks/data/bed-bpp/)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    parser.add_argument("--baseline", default=None, help="the planner the differences are taken to (default: "
+                        "the first of --planners)")
+    parser.add_argument("--table", type=Path, default=None, metavar="RUN.json",
+                        help="print this stored run's tables (against --baseline) instead of packing")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
 
     def fail(msg: str) -> int:
         print(f"bench_generalise: {msg}", file=sys.stderr)
         return 2
+
+    if args.table is not None:
+        try:
+            return print_stored(args.table, args.baseline, args.bed_bpp)
+        except ValueError as exc:
+            return fail(str(exc))
 
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     if not planners:
@@ -114,6 +154,9 @@ def main(argv=None) -> int:
         return fail(str(exc))
     if len(set(planners)) != len(planners):
         return fail(f"--planners: a planner is listed twice ({args.planners})")
+    baseline = planners[0] if args.baseline is None else args.baseline
+    if baseline not in planners:
+        return fail(f"--baseline: {baseline!r} is not one of --planners ({args.planners})")
     if args.containers < 1:
         return fail(f"--containers: expected at least 1, got {args.containers}")
     if args.jobs is not None and args.jobs < 1:
@@ -151,9 +194,9 @@ def main(argv=None) -> int:
     except RuntimeError as exc:  # ray missing
         return fail(str(exc))
     wall = time.perf_counter() - t0
-    summary = summarise(results, planners[0])
+    summary = summarise(results, baseline)
     out = {"machine": {"cpu": cpu_model(), "cores": default_jobs(), "python": platform.python_version()},
-           "set": args.set, "planners": planners, "baseline": planners[0], "knowledge": args.knowledge,
+           "set": args.set, "planners": planners, "baseline": baseline, "knowledge": args.knowledge,
            "sensing": args.sensing, "seed": args.seed, "containers": args.containers,
            "resolution_mm": args.resolution_mm, "jobs": None if args.ray_address else jobs,
            "ray_address": args.ray_address, "wall_s": wall,
@@ -163,7 +206,7 @@ def main(argv=None) -> int:
         args.json.write_text(json.dumps(out, indent=1))
     print(f"{args.set} set, {args.sensing} sensing, told {args.knowledge} (unless the planner says), "
           f"seed {args.seed}, {args.resolution_mm:g} mm cells\n")
-    print(markdown(summary, {w.name: w for w in workloads}, planners[0]))
+    print(markdown(summary, {w.name: w for w in workloads}, baseline))
     where = f"Ray at {args.ray_address}" if args.ray_address else f"{jobs} process{'es' if jobs > 1 else ''}"
     print(f"machine: {out['machine']['cpu']}, {out['machine']['cores']} cores, Python {out['machine']['python']}; "
           f"{where}; {wall / 60:.1f} min")

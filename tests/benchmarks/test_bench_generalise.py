@@ -79,8 +79,28 @@ def test_command_line_table_and_json(tmp_path, capsys):
     assert set(data["workloads"]["cut"]["planners"]) == {"dbl", "hm"}
 
 
+def test_a_stored_run_prints_again_against_another_baseline(tmp_path, capsys):
+    bench = load_bench("bench_generalise")
+    out = tmp_path / "g.json"
+    assert bench.main(["--set", "fixed", "--workloads", "cut", "--planners", "dbl,hm", "--containers", "2",
+                       "--resolution-mm", "4", "--jobs", "1", "--json", str(out), "--quiet"]) == 0
+    first = capsys.readouterr().out
+    assert bench.main(["--table", str(out)]) == 0
+    again = capsys.readouterr().out
+    assert again.split("\n", 2)[2] in first  # the same tables, after a line naming the file
+    assert bench.main(["--table", str(out), "--baseline", "hm"]) == 0
+    rebased = capsys.readouterr().out
+    data = json.loads(out.read_text())["workloads"]["cut"]["planners"]
+    flipped = summarise(json.loads(out.read_text())["containers_raw"], "hm")["cut"]["planners"]["dbl"]
+    assert flipped["diff_mean"] == pytest.approx(-data["hm"]["diff_mean"])
+    assert "- hm (points)" in rebased and f"| {100 * flipped['diff_mean']:+.1f} |" in rebased
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--planners", "smart,bogus"], "unknown planner 'bogus'"),
+    (["--planners", "dbl,hm", "--baseline", "de"], "--baseline: 'de' is not one of --planners"),
+    (["--table", "nosuch.json"], "--table: nosuch.json: No such file or directory"),
+    (["--table", __file__], "test_bench_generalise.py: not a bench_generalise.py run"),
     (["--containers", "0"], "--containers"),
     (["--workloads", "nosuch"], "no workload 'nosuch'"),
     (["--jobs", "0"], "--jobs"),
