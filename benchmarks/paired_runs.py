@@ -6,6 +6,10 @@ Both runs must hold the same workloads, containers and seed (``--set``, ``--cont
 and B minus A in points with its paired 95% t-interval (``smartpack.sim.compare.paired_difference``).
 
     .venv/bin/python benchmarks/paired_runs.py A.json B.json --planner smart:none
+
+``--across-sensing`` pairs an exact-map run with a rendered one of the same seed (the same items and
+placement-error draws; what the camera costs), ``--containers N`` the first N containers of each workload
+(runs of different lengths).
 """
 
 from __future__ import annotations
@@ -20,9 +24,12 @@ import numpy as np
 from smartpack.sim.compare import paired_difference
 
 
-def paired_table(a: dict, b: dict, planner: str) -> list[str]:
-    """Markdown rows: workload, containers, A %, B %, B - A points [95% CI]; the last row over all."""
-    same = a.get("seed") == b.get("seed") and a.get("sensing") == b.get("sensing")
+def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
+                 containers: int | None = None) -> list[str]:
+    """Markdown rows: workload, containers, A %, B %, B - A points [95% CI]; the last row over all.
+
+    ``across_sensing``: the runs may differ in sensing; ``containers``: only the first this many of each."""
+    same = a.get("seed") == b.get("seed") and (across_sensing or a.get("sensing") == b.get("sensing"))
     if not same or set(a["workloads"]) != set(b["workloads"]):
         raise ValueError("the two runs hold different containers (workloads, seed or sensing differ)")
     rows = ["| workload | containers | A | B | B - A, points [95% CI] |", "|---|---|---|---|---|"]
@@ -39,6 +46,10 @@ def paired_table(a: dict, b: dict, planner: str) -> list[str]:
             y = b["workloads"][w]["planners"][planner]["occupancy_per_container"]
         except KeyError:
             raise ValueError(f"{w}: planner {planner!r} is not in both runs") from None
+        if containers is not None:
+            if min(len(x), len(y)) < containers:
+                raise ValueError(f"{w}: --containers {containers}, but a run holds {min(len(x), len(y))}")
+            x, y = x[:containers], y[:containers]
         if len(x) != len(y):
             raise ValueError(f"{w}: {len(x)} containers against {len(y)}")
         rows.append(row(w, x, y))
@@ -52,10 +63,16 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs=2, type=Path, metavar=("A.json", "B.json"))
     parser.add_argument("--planner", default="smart:none")
+    parser.add_argument("--across-sensing", action="store_true",
+                        help="pair runs of the same seed whose sensing differs (exact map against rendered)")
+    parser.add_argument("--containers", type=int, default=None, help="pair the first N containers of each workload")
     args = parser.parse_args(argv)
+    if args.containers is not None and args.containers < 1:
+        print("paired_runs: --containers must be at least 1", file=sys.stderr)
+        return 2
     try:
         a, b = (json.loads(p.read_text()) for p in args.runs)
-        rows = paired_table(a, b, args.planner)
+        rows = paired_table(a, b, args.planner, args.across_sensing, args.containers)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         print(f"paired_runs: {exc}", file=sys.stderr)
         return 2

@@ -32,3 +32,18 @@ def test_runs_of_other_containers_are_refused(tmp_path, capsys):
     (tmp_path / "b.json").write_text("{}")
     assert pr.main([str(tmp_path / "a.json"), str(tmp_path / "b.json")]) == 2
     assert capsys.readouterr().err.startswith("paired_runs: ")
+
+
+def test_an_exact_run_pairs_with_a_rendered_one_only_when_asked():
+    pr = load_bench("paired_runs")
+    exact = {**run({"w1": [0.40, 0.50, 0.90]}), "sensing": "ideal"}
+    rendered = run({"w1": [0.38, 0.46]})
+    with pytest.raises(ValueError, match="different containers"):
+        pr.paired_table(exact, rendered, "smart:none")
+    with pytest.raises(ValueError, match="3 containers against 2"):
+        pr.paired_table(exact, rendered, "smart:none", across_sensing=True)
+    with pytest.raises(ValueError, match="--containers 3, but a run holds 2"):
+        pr.paired_table(exact, rendered, "smart:none", across_sensing=True, containers=3)
+    rows = pr.paired_table(exact, rendered, "smart:none", across_sensing=True, containers=2)
+    # differences -2 and -4 points: mean -3, sd sqrt(2), t(0.975, 1) = 12.706: half width 12.706.
+    assert rows[2] == "| w1 | 2 | 45.0 | 42.0 | -3.0 [-15.7, +9.7] |"
