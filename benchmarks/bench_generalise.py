@@ -97,8 +97,16 @@ def print_stored(path: Path, baseline: str | None, bed_bpp: Path) -> int:
     baseline = run.get("baseline", planners[0]) if baseline is None else baseline
     if baseline not in planners:
         raise ValueError(f"--baseline: {baseline!r} is not in the run (it has: {', '.join(planners)})")
-    workloads = {w.name: w for w in workload_set(name, bed_bpp)}
-    summary = summarise(results, baseline)
+    try:
+        workloads = {w.name: w for w in workload_set(name, bed_bpp)}
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"--table: {path}: {exc}") from None
+    try:
+        summary = summarise(results, baseline)
+    except (KeyError, TypeError, IndexError, ValueError):
+        raise ValueError(f"--table: {path}: its containers are not a bench_generalise.py run's") from None
+    if not summary:
+        raise ValueError(f"--table: {path}: the run holds no containers")
     missing = [w for w in summary if w not in workloads]
     if missing:
         raise ValueError(f"--table: {path}: workload {missing[0]!r} is not in set {name}")

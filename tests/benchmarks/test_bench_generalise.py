@@ -96,6 +96,21 @@ def test_a_stored_run_prints_again_against_another_baseline(tmp_path, capsys):
     assert "- hm (points)" in rebased and f"| {100 * flipped['diff_mean']:+.1f} |" in rebased
 
 
+@pytest.mark.parametrize("stored, message", [
+    ({"containers_raw": [1, 2], "planners": ["a"], "set": "test"}, "its containers are not a bench_generalise.py"),
+    ({"containers_raw": [], "planners": ["a"], "set": "test"}, "the run holds no containers"),
+    ({"containers_raw": [], "planners": ["a"], "set": "nosuch"}, "set must be one of"),
+    ({"containers_raw": [], "planners": ["a"], "set": "test", "baseline": "b"}, "--baseline: 'b' is not in the run"),
+])
+def test_a_damaged_stored_run_is_a_one_line_error(stored, message, tmp_path, capsys):
+    bench = load_bench("bench_generalise")
+    path = tmp_path / "run.json"
+    path.write_text(json.dumps(stored))
+    assert bench.main(["--table", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--planners", "smart,bogus"], "unknown planner 'bogus'"),
     (["--planners", "dbl,hm", "--baseline", "de"], "--baseline: 'de' is not one of --planners"),
