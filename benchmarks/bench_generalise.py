@@ -6,7 +6,7 @@ Sets (``smartpack/sim/assortments.py``, docs/benchmarks.md "Planning on unseen g
 (catalog, RS-like, cut sequences, BED-BPP cases) and
 ``all``. Every planner packs the same containers (same items, same error draws, same noise); the
 table gives each planner's occupancy mean and the 95% t-interval of its paired difference to the
-first planner listed (the baseline, default ``smart``).
+first planner listed (the baseline, default ``smart``; ``--baseline`` names another).
 
 ``--knowledge`` says what every planner is told unless its name says otherwise (``smart:order``,
 ``smart:none``, ``smart:blind`` = none): ``none``, ``assortment`` (the goods by frequency, ``Workload.knowledge``)
@@ -71,15 +71,16 @@ def markdown(summary: dict, workloads: dict, baseline: str) -> str:
         lines.append(f"Against {baseline}, over {len(summary)} workloads (95% CI of the paired difference):")
         lines.append("")
         lines.append("| planner | mean of the workload means | above | overlapping zero | below "
-                     "| mean 5+ points below |")
+                     "| 5+ points below (by the mean) |")
         lines.append("|---|---|---|---|---|---|")
         for p in (p for p in planners if p != baseline):
             rows = [s["planners"][p] for s in summary.values()]
             above = sum(r["diff_low"] > 0 for r in rows)
             below = sum(r["diff_high"] < 0 for r in rows)
             mean = sum(r["occupancy_mean"] for r in rows) / len(rows)
-            five = sum(r["diff_mean"] <= -0.05 for r in rows)
-            lines.append(f"| {p} | {100 * mean:.1f}% | {above} | {len(rows) - above - below} | {below} | {five} |")
+            five_below = sum(r["diff_mean"] <= -0.05 for r in rows)
+            lines.append(f"| {p} | {100 * mean:.1f}% | {above} | {len(rows) - above - below} | {below} "
+                         f"| {five_below} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -90,11 +91,13 @@ def print_stored(path: Path, baseline: str | None, bed_bpp: Path) -> int:
     try:
         run = json.loads(path.read_text())
         results, planners, name = run["containers_raw"], run["planners"], run["set"]
+        if not (isinstance(planners, list) and planners and all(isinstance(p, str) for p in planners)):
+            raise TypeError("planners")
+        baseline = run.get("baseline", planners[0]) if baseline is None else baseline
     except OSError as exc:
         raise ValueError(f"--table: {path}: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, AttributeError):
         raise ValueError(f"--table: {path}: not a bench_generalise.py run") from None
-    baseline = run.get("baseline", planners[0]) if baseline is None else baseline
     if baseline not in planners:
         raise ValueError(f"--baseline: {baseline!r} is not in the run (it has: {', '.join(planners)})")
     try:
@@ -110,17 +113,29 @@ def print_stored(path: Path, baseline: str | None, bed_bpp: Path) -> int:
     missing = [w for w in summary if w not in workloads]
     if missing:
         raise ValueError(f"--table: {path}: workload {missing[0]!r} is not in set {name}")
-    print(f"{path}: {run.get('set')} set, {run.get('sensing')} sensing, seed {run.get('seed')}\n")
+    print(f"{path}: {name} set, {run.get('sensing')} sensing, told {run.get('knowledge')} (unless the planner "
+          f"says), seed {run.get('seed')}, {run.get('resolution_mm')} mm cells\n")
     print(markdown(summary, workloads, baseline))
+    machine, wall = run.get("machine"), run.get("wall_s")
+    if isinstance(machine, dict) and isinstance(wall, (int, float)):
+        print(machine_line(machine, run.get("jobs"), run.get("ray_address"), wall))
     return 0
+
+
+def machine_line(machine: dict, jobs, ray_address, wall_s: float) -> str:
+    """The table's last line: the machine, where the tasks ran and the run's wall time."""
+    where = f"Ray at {ray_address}" if ray_address else f"{jobs} process{'es' if jobs != 1 else ''}"
+    return (f"machine: {machine.get('cpu')}, {machine.get('cores')} cores, Python {machine.get('python')}; "
+            f"{where}; {wall_s / 60:.1f} min")
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=SETS, default="tuning", help="which workloads (default tuning)")
     parser.add_argument("--planners", default="smart,de,dbl,hm",
-                        help="comma-separated, the first is the baseline; NAME:none|assortment|order overrides "
-                             "--knowledge (NAME:blind = none), NAME:literal, de:penalty as bench_plan.py")
+                        help="comma-separated, the first is the baseline unless --baseline; "
+                             "NAME:none|assortment|order overrides --knowledge (NAME:blind = none), NAME:literal, "
+                             "de:penalty as bench_plan.py")
     parser.add_argument("--knowledge", choices=KNOWLEDGE, default="assortment",
                         help="what the planners are told (default assortment, as bench_plan.py)")
     parser.add_argument("--containers", type=int, default=20, help="containers per workload (default 20)")
@@ -138,7 +153,8 @@ def main(argv=None) -> int:
     parser.add_argument("--baseline", default=None, help="the planner the differences are taken to (default: "
                         "the first of --planners)")
     parser.add_argument("--table", type=Path, default=None, metavar="RUN.json",
-                        help="print this stored run's tables (against --baseline) instead of packing")
+                        help="print this stored run's tables (against --baseline) instead of packing; "
+                             "takes no other option but --bed-bpp")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
 
@@ -147,6 +163,11 @@ def main(argv=None) -> int:
         return 2
 
     if args.table is not None:
+        packing = ("set", "planners", "knowledge", "containers", "sensing", "resolution_mm", "seed", "workloads",
+                   "jobs", "ray_address", "json", "quiet")
+        given = [f for f in packing if getattr(args, f) != parser.get_default(f)]
+        if given:
+            return fail(f"--table prints a stored run: --{given[0].replace('_', '-')} does not go with it")
         try:
             return print_stored(args.table, args.baseline, args.bed_bpp)
         except ValueError as exc:
@@ -215,9 +236,7 @@ def main(argv=None) -> int:
     print(f"{args.set} set, {args.sensing} sensing, told {args.knowledge} (unless the planner says), "
           f"seed {args.seed}, {args.resolution_mm:g} mm cells\n")
     print(markdown(summary, {w.name: w for w in workloads}, baseline))
-    where = f"Ray at {args.ray_address}" if args.ray_address else f"{jobs} process{'es' if jobs > 1 else ''}"
-    print(f"machine: {out['machine']['cpu']}, {out['machine']['cores']} cores, Python {out['machine']['python']}; "
-          f"{where}; {wall / 60:.1f} min")
+    print(machine_line(out["machine"], out["jobs"], args.ray_address, wall))
     return 0
 
 

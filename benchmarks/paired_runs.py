@@ -28,10 +28,15 @@ def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
                  containers: int | None = None) -> list[str]:
     """Markdown rows: workload, containers, A %, B %, B - A points [95% CI]; the last row over all.
 
-    ``across_sensing``: the runs may differ in sensing; ``containers``: only the first this many of each."""
-    same = a.get("seed") == b.get("seed") and (across_sensing or a.get("sensing") == b.get("sensing"))
-    if not same or set(a["workloads"]) != set(b["workloads"]):
-        raise ValueError("the two runs hold different containers (workloads, seed or sensing differ)")
+    ``across_sensing``: the runs may differ in sensing; ``containers``: only the first this many of each.
+    ValueError says why two runs do not pair."""
+    if not all(isinstance(r, dict) and isinstance(r.get("workloads"), dict) and r["workloads"] for r in (a, b)):
+        raise ValueError("not a bench_generalise.py run with containers (no workloads)")
+    if a.get("seed") != b.get("seed") or set(a["workloads"]) != set(b["workloads"]):
+        raise ValueError("the two runs hold different containers (workloads or seed differ)")
+    if not across_sensing and a.get("sensing") != b.get("sensing"):
+        raise ValueError(f"the runs' sensing differs ({a.get('sensing')} against {b.get('sensing')}): "
+                         "--across-sensing pairs them")
     rows = ["| workload | containers | A | B | B - A, points [95% CI] |", "|---|---|---|---|---|"]
     all_a, all_b = [], []
 
@@ -46,12 +51,16 @@ def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
             y = b["workloads"][w]["planners"][planner]["occupancy_per_container"]
         except KeyError:
             raise ValueError(f"{w}: planner {planner!r} is not in both runs") from None
+        except (TypeError, IndexError):
+            raise ValueError(f"{w}: not a bench_generalise.py workload") from None
+        if not (isinstance(x, list) and isinstance(y, list)) or not x or not y:
+            raise ValueError(f"{w}: no containers")
         if containers is not None:
             if min(len(x), len(y)) < containers:
                 raise ValueError(f"{w}: --containers {containers}, but a run holds {min(len(x), len(y))}")
             x, y = x[:containers], y[:containers]
         if len(x) != len(y):
-            raise ValueError(f"{w}: {len(x)} containers against {len(y)}")
+            raise ValueError(f"{w}: {len(x)} containers against {len(y)} (--containers N pairs the first N)")
         rows.append(row(w, x, y))
         all_a += x
         all_b += y

@@ -87,7 +87,11 @@ def test_a_stored_run_prints_again_against_another_baseline(tmp_path, capsys):
     first = capsys.readouterr().out
     assert bench.main(["--table", str(out)]) == 0
     again = capsys.readouterr().out
-    assert again.split("\n", 2)[2] in first  # the same tables, after a line naming the file
+    def tables(text):
+        return text[text.index("### "):text.index("machine: ")]
+
+    assert tables(again) == tables(first) and again.startswith(f"{out}: fixed set, ideal sensing")
+    assert again.splitlines()[-1] == first.splitlines()[-1]  # the machine and the run's time
     assert bench.main(["--table", str(out), "--baseline", "hm"]) == 0
     rebased = capsys.readouterr().out
     data = json.loads(out.read_text())["workloads"]["cut"]["planners"]
@@ -96,11 +100,49 @@ def test_a_stored_run_prints_again_against_another_baseline(tmp_path, capsys):
     assert "- hm (points)" in rebased and f"| {100 * flipped['diff_mean']:+.1f} |" in rebased
 
 
+def test_the_summary_counts_every_planner_but_the_baseline():
+    bench = load_bench("bench_generalise")
+
+    def container(w, c, occ):
+        return {"workload": w, "container": c, "sensing": "ideal", "planners": {
+            p: {"occupancy": o, "items_placed": 3, "unstable": 0, "decision_ms_median": 1.0, "knowledge": "none"}
+            for p, o in occ.items()}}
+
+    # w1: b is 10 points below a in both containers; w2: b is 2 below. c ties a everywhere.
+    results = [container("w1", 0, {"a": 0.50, "b": 0.40, "c": 0.50}),
+               container("w1", 1, {"a": 0.60, "b": 0.50, "c": 0.60}),
+               container("w2", 0, {"a": 0.50, "b": 0.48, "c": 0.50}),
+               container("w2", 1, {"a": 0.40, "b": 0.38, "c": 0.40})]
+    cut = fixed_workloads()[2]
+    text = bench.markdown(summarise(results, "c"), {"w1": cut, "w2": cut}, "c")
+    summary = text[text.index("Against c"):]
+    assert "| a | 50.0% | 0 | 2 | 0 | 0 |" in summary  # a is never below c
+    assert "| b | 44.0% | 0 | 0 | 2 | 1 |" in summary  # b below on both, 5+ points below on w1 only
+    assert "| c |" not in summary
+
+
+def test_a_run_against_another_baseline_stores_it(tmp_path, capsys):
+    bench = load_bench("bench_generalise")
+    out = tmp_path / "g.json"
+    assert bench.main(["--set", "fixed", "--workloads", "cut", "--planners", "dbl,hm", "--baseline", "hm",
+                       "--containers", "2", "--resolution-mm", "4", "--jobs", "1", "--json", str(out), "--quiet"]) == 0
+    data = json.loads(out.read_text())
+    assert data["baseline"] == "hm"
+    rows = data["workloads"]["cut"]["planners"]
+    assert rows["hm"]["diff_mean"] == 0.0
+    dbl, hm = (rows[p]["occupancy_per_container"] for p in ("dbl", "hm"))
+    assert rows["dbl"]["diff_mean"] == pytest.approx(sum(d - h for d, h in zip(dbl, hm)) / 2)
+    assert "- hm (points)" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("stored, message", [
     ({"containers_raw": [1, 2], "planners": ["a"], "set": "test"}, "its containers are not a bench_generalise.py"),
     ({"containers_raw": [], "planners": ["a"], "set": "test"}, "the run holds no containers"),
     ({"containers_raw": [], "planners": ["a"], "set": "nosuch"}, "set must be one of"),
     ({"containers_raw": [], "planners": ["a"], "set": "test", "baseline": "b"}, "--baseline: 'b' is not in the run"),
+    ({"containers_raw": [], "planners": [], "set": "test"}, "not a bench_generalise.py run"),
+    ({"containers_raw": [], "planners": "smart", "set": "test"}, "not a bench_generalise.py run"),
+    ([1], "not a bench_generalise.py run"),
 ])
 def test_a_damaged_stored_run_is_a_one_line_error(stored, message, tmp_path, capsys):
     bench = load_bench("bench_generalise")
@@ -116,6 +158,7 @@ def test_a_damaged_stored_run_is_a_one_line_error(stored, message, tmp_path, cap
     (["--planners", "dbl,hm", "--baseline", "de"], "--baseline: 'de' is not one of --planners"),
     (["--table", "nosuch.json"], "--table: nosuch.json: No such file or directory"),
     (["--table", __file__], "test_bench_generalise.py: not a bench_generalise.py run"),
+    (["--table", __file__, "--json", "out.json"], "--table prints a stored run: --json does not go with it"),
     (["--containers", "0"], "--containers"),
     (["--workloads", "nosuch"], "no workload 'nosuch'"),
     (["--jobs", "0"], "--jobs"),

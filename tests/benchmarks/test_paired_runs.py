@@ -38,12 +38,32 @@ def test_an_exact_run_pairs_with_a_rendered_one_only_when_asked():
     pr = load_bench("paired_runs")
     exact = {**run({"w1": [0.40, 0.50, 0.90]}), "sensing": "ideal"}
     rendered = run({"w1": [0.38, 0.46]})
-    with pytest.raises(ValueError, match="different containers"):
+    with pytest.raises(ValueError, match="sensing differs .* --across-sensing pairs them"):
         pr.paired_table(exact, rendered, "smart:none")
-    with pytest.raises(ValueError, match="3 containers against 2"):
+    with pytest.raises(ValueError, match="3 containers against 2 .--containers N"):
         pr.paired_table(exact, rendered, "smart:none", across_sensing=True)
     with pytest.raises(ValueError, match="--containers 3, but a run holds 2"):
         pr.paired_table(exact, rendered, "smart:none", across_sensing=True, containers=3)
     rows = pr.paired_table(exact, rendered, "smart:none", across_sensing=True, containers=2)
     # differences -2 and -4 points: mean -3, sd sqrt(2), t(0.975, 1) = 12.706: half width 12.706.
     assert rows[2] == "| w1 | 2 | 45.0 | 42.0 | -3.0 [-15.7, +9.7] |"
+
+
+def test_the_command_line_passes_its_flags_and_refuses_bad_files(tmp_path, capsys):
+    import json
+
+    pr = load_bench("paired_runs")
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({**run({"w1": [0.40, 0.50, 0.90]}), "sensing": "ideal"}))
+    b.write_text(json.dumps(run({"w1": [0.38, 0.46]})))
+    assert pr.main([str(a), str(b), "--across-sensing", "--containers", "2"]) == 0
+    assert "| w1 | 2 | 45.0 | 42.0 | -3.0 [-15.7, +9.7] |" in capsys.readouterr().out
+    assert pr.main([str(a), str(b), "--across-sensing", "--containers", "0"]) == 2
+    assert "--containers must be at least 1" in capsys.readouterr().err
+    for bad in ([1], {"workloads": [1]}, {"workloads": {}}, {"seed": 0, "workloads": {"w1": {"planners": {
+            "smart:none": {"occupancy_per_container": []}}}}}):
+        a.write_text(json.dumps(bad))
+        b.write_text(json.dumps(bad))
+        assert pr.main([str(a), str(b)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("paired_runs: ") and err.count("\n") == 1
