@@ -113,13 +113,20 @@ def print_stored(path: Path, baseline: str | None, bed_bpp: Path) -> int:
     missing = [w for w in summary if w not in workloads]
     if missing:
         raise ValueError(f"--table: {path}: workload {missing[0]!r} is not in set {name}")
-    print(f"{path}: {name} set, {run.get('sensing')} sensing, told {run.get('knowledge')} (unless the planner "
-          f"says), seed {run.get('seed')}, {run.get('resolution_mm')} mm cells\n")
+    header = header_line(name, run.get("sensing"), run.get("knowledge"), run.get("seed"), run.get("resolution_mm"))
+    print(f"{path}: {header}\n")
     print(markdown(summary, workloads, baseline))
     machine, wall = run.get("machine"), run.get("wall_s")
     if isinstance(machine, dict) and isinstance(wall, (int, float)):
         print(machine_line(machine, run.get("jobs"), run.get("ray_address"), wall))
     return 0
+
+
+def header_line(set_name: str, sensing, knowledge, seed, resolution_mm) -> str:
+    """The table's first line: which containers, how sensed, what the planners were told."""
+    cells = f"{resolution_mm:g}" if isinstance(resolution_mm, (int, float)) else f"{resolution_mm}"
+    return (f"{set_name} set, {sensing} sensing, told {knowledge} (unless the planner says), seed {seed}, "
+            f"{cells} mm cells")
 
 
 def machine_line(machine: dict, jobs, ray_address, wall_s: float) -> str:
@@ -233,8 +240,7 @@ def main(argv=None) -> int:
            "workloads": summary, "containers_raw": results}
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
-    print(f"{args.set} set, {args.sensing} sensing, told {args.knowledge} (unless the planner says), "
-          f"seed {args.seed}, {args.resolution_mm:g} mm cells\n")
+    print(header_line(args.set, args.sensing, args.knowledge, args.seed, args.resolution_mm) + "\n")
     print(markdown(summary, {w.name: w for w in workloads}, baseline))
     print(machine_line(out["machine"], out["jobs"], args.ray_address, wall))
     return 0
