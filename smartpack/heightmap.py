@@ -125,12 +125,20 @@ def filled_grid(
 ) -> np.ndarray:
     """(rows, cols) float32 metres: ``heightmap_from_points`` before its median and mean filters.
 
-    The highest point per cell (``highest_point_grid``); empty cells inside the wall band filled from
-    their neighbours (``fill_holes``), and the band takes the nearest cell across it.
+    The highest point per cell (``highest_point_grid``), its empty cells filled (``fill_grid``).
     """
-    rows, cols = grid_shape(container_size_m, resolution_m)
     band = max(wall_band_m, 0.0)
-    grid = highest_point_grid(points_container, container_size_m, resolution_m, band)
+    return fill_grid(highest_point_grid(points_container, container_size_m, resolution_m, band), resolution_m, band)
+
+
+def fill_grid(grid: np.ndarray, resolution_m: float, wall_band_m: float = 0.010) -> np.ndarray:
+    """(rows, cols) float32 metres: ``grid`` ((rows, cols) metres, -inf where no point fell) with every cell known.
+
+    Empty cells inside the wall band are filled from their neighbours (``fill_holes``), and the band
+    takes the nearest cell across it.
+    """
+    rows, cols = grid.shape
+    band = max(wall_band_m, 0.0)
     known = np.isfinite(grid)
     # The band has no points by construction. Filled like any other hole, it would take the mean
     # of both sides of every edge that meets a wall, and a box in a corner would grow a ramp of
@@ -140,6 +148,16 @@ def filled_grid(
         inner = fill_holes(grid[b:-b, b:-b].astype(np.float32), known[b:-b, b:-b])
         return cv2.copyMakeBorder(inner, b, b, b, b, cv2.BORDER_REPLICATE)
     return fill_holes(grid.astype(np.float32), known)
+
+
+def heightmap_from_grid(
+    grid: np.ndarray, container_size_m: tuple[float, float, float], resolution_m: float, wall_band_m: float = 0.010,
+) -> HeightMap:
+    """The height map of a grid of highest points ((rows, cols) metres, -inf where none fell): its empty
+    cells filled (``fill_grid``), then a 3x3 median and the paper's 3x3 mean (``heightmap_from_points``)."""
+    filled = cv2.medianBlur(fill_grid(grid, resolution_m, wall_band_m), 3)
+    filled = cv2.blur(filled, (3, 3), borderType=cv2.BORDER_REPLICATE)
+    return HeightMap(np.clip(filled, 0.0, None).astype(np.float32), resolution_m, tuple(container_size_m))
 
 
 def heightmap_from_points(
@@ -153,7 +171,7 @@ def heightmap_from_points(
     Each cell takes the highest point that falls in it (the surface an item would land on); points
     within ``wall_band_m`` of a wall are dropped (they are the walls' inner faces, which a camera
     near the middle sees); empty cells inside the band are filled from their neighbours, and the
-    band takes the nearest cell across it (``filled_grid``); a 3x3 median removes isolated hot
+    band takes the nearest cell across it (``fill_grid``); a 3x3 median removes isolated hot
     pixels and the paper's 3x3 mean filter smooths the rest.
 
     Args:
@@ -162,9 +180,9 @@ def heightmap_from_points(
         resolution_m: cell side, metres.
         wall_band_m: width of the band along each wall whose points are ignored.
     """
-    filled = cv2.medianBlur(filled_grid(points_container, container_size_m, resolution_m, wall_band_m), 3)
-    filled = cv2.blur(filled, (3, 3), borderType=cv2.BORDER_REPLICATE)
-    return HeightMap(np.clip(filled, 0.0, None).astype(np.float32), resolution_m, tuple(container_size_m))
+    band = max(wall_band_m, 0.0)
+    grid = highest_point_grid(points_container, container_size_m, resolution_m, band)
+    return heightmap_from_grid(grid, container_size_m, resolution_m, band)
 
 
 def build_heightmap(frame: DepthFrame, config, resolution_m: float | None = None) -> HeightMap:
