@@ -21,7 +21,8 @@ exact map contradicts.
 
 ``--paired-runs A.json B.json`` (two ``bench_shelf.py`` results of the same orders, e.g. the exact
 map and rendered frames) prints, per variant, B's closed-crate occupancy minus A's per order (95%
-t-interval), and the difference of those costs between the variants: what B's sensing costs each.
+t-interval), and the difference of those costs between the variants: what B's sensing costs each;
+with ``--orders N``, over the first N orders of both runs.
 ``--across A.json VA B.json VB`` pairs two variants of two runs of the same orders (e.g. a variant run
 alone against the stored run's ``0:none``): per order, VB's closed-crate occupancy minus VA's and
 its crates minus VA's. ``--summary A.json[,B.json...]`` prints the summary of one run, or of several runs
@@ -44,7 +45,7 @@ import numpy as np
 
 import smartpack.sim.orders as orders_mod
 from smartpack.geometry import depth_to_points, transform_points
-from smartpack.heightmap import HeightMap, highest_point_grid
+from smartpack.heightmap import HeightMap, heightmap_from_grid, highest_point_grid
 from smartpack.orders import ShelfConfig
 from smartpack.planning import get_planner
 from smartpack.planning.knowledge import Knowledge
@@ -57,16 +58,12 @@ from bench_shelf import cases  # noqa: E402
 
 def exact_fill_heightmap(world, camera, config, wall_band_m: float = 0.010) -> HeightMap:
     """``build_heightmap`` of a rendered frame, the cells with no depth point taking the exact height
-    (``heightmap_from_points`` otherwise: highest point per cell, wall band replicated, median, mean)."""
+    (``heightmap_from_grid`` otherwise: highest point per cell, wall band replicated, median, mean)."""
     r = config.planning.resolution_m
-    L, W, H = config.container.inner_size_m
+    size = tuple(config.container.inner_size_m)
     p = transform_points(config.container_camera.T, depth_to_points(camera.render(world.shapes())))
-    grid = highest_point_grid(p, (L, W, H), r, wall_band_m)
-    grid = np.where(np.isfinite(grid), grid, world.heightmap(r).heights_m).astype(np.float32)
-    b = int(math.ceil(wall_band_m / r - 1e-6))
-    filled = cv2.copyMakeBorder(grid[b:-b, b:-b], b, b, b, b, cv2.BORDER_REPLICATE)
-    filled = cv2.blur(cv2.medianBlur(filled, 3), (3, 3), borderType=cv2.BORDER_REPLICATE)
-    return HeightMap(np.clip(filled, 0.0, None).astype(np.float32), r, (L, W, H))
+    grid = highest_point_grid(p, size, r, wall_band_m)
+    return heightmap_from_grid(np.where(np.isfinite(grid), grid, world.heightmap(r).heights_m), size, r, wall_band_m)
 
 
 class Checker:
@@ -164,9 +161,10 @@ def load_orders(spec: str) -> list[dict]:
     return [row for path in spec.split(",") for row in json.loads(Path(path).read_text())["orders"]]
 
 
-def _same_orders(path_a: str, path_b: str, option: str) -> tuple[list, list]:
-    """The ``orders`` rows of two results (``load_orders``); ValueError unless they hold the same orders."""
-    rows_a, rows_b = load_orders(path_a), load_orders(path_b)
+def _same_orders(path_a: str, path_b: str, option: str, orders: int | None = None) -> tuple[list, list]:
+    """The ``orders`` rows of two results (``load_orders``), the first ``orders`` of each (None: all);
+    ValueError unless they hold the same orders."""
+    rows_a, rows_b = load_orders(path_a)[:orders], load_orders(path_b)[:orders]
     if [r["order"] for r in rows_a] != [r["order"] for r in rows_b]:
         raise ValueError(f"{option}: the two runs hold different orders")
     return rows_a, rows_b
@@ -178,9 +176,10 @@ def closed_points(variant: dict) -> float:
     return 100 * float(np.mean(occ[:-1])) if len(occ) > 1 else math.nan
 
 
-def paired_runs(path_a: str, path_b: str, variants=("0:none", "3:none")) -> dict:
-    """Per variant, B minus A in closed-crate occupancy per order, points (module docstring)."""
-    rows_a, rows_b = _same_orders(path_a, path_b, "--paired-runs")
+def paired_runs(path_a: str, path_b: str, variants=("0:none", "3:none"), orders: int | None = None) -> dict:
+    """Per variant, B minus A in closed-crate occupancy per order, points (module docstring); the first
+    ``orders`` of both runs (None: all)."""
+    rows_a, rows_b = _same_orders(path_a, path_b, "--paired-runs", orders)
     cost = {v: [closed_points(b["variants"][v]) - closed_points(a["variants"][v]) for a, b in zip(rows_a, rows_b)]
             for v in variants}
     out = {}
@@ -200,10 +199,11 @@ def paired_runs(path_a: str, path_b: str, variants=("0:none", "3:none")) -> dict
     return out
 
 
-def across_runs(path_a: str, variant_a: str, path_b: str, variant_b: str) -> dict:
+def across_runs(path_a: str, variant_a: str, path_b: str, variant_b: str, orders: int | None = None) -> dict:
     """Per order, ``variant_b`` of run B minus ``variant_a`` of run A: closed-crate occupancy in points and
-    crates, each as [mean, low, high, orders] (95% t-interval); orders with a closed crate in both."""
-    rows_a, rows_b = _same_orders(path_a, path_b, "--across")
+    crates, each as [mean, low, high, orders] (95% t-interval); orders with a closed crate in both, of the
+    first ``orders`` of both runs (None: all)."""
+    rows_a, rows_b = _same_orders(path_a, path_b, "--across", orders)
     va = [r["variants"][variant_a] for r in rows_a]
     vb = [r["variants"][variant_b] for r in rows_b]
     closed = [(closed_points(b), closed_points(a)) for a, b in zip(va, vb)]
@@ -216,14 +216,14 @@ def across_runs(path_a: str, variant_a: str, path_b: str, variant_b: str) -> dic
 def report_runs(args) -> None:
     """Print what ``--across``, ``--summary`` or ``--paired-runs`` reads from stored runs."""
     if args.across:
-        for k, (mean, low, high, n) in across_runs(*args.across).items():
+        for k, (mean, low, high, n) in across_runs(*args.across, orders=args.orders).items():
             print(f"{args.across[3]} - {args.across[1]}, {k.replace('_', ' ')}: {mean:+.2f} [{low:+.2f}, {high:+.2f}] "
                   f"({n} orders)")
     elif args.summary:
         rows = load_orders(args.summary)
         print(json.dumps(summarise(rows, sorted(int(k) for k in rows[0]["variants"])), indent=1))
     else:
-        out = paired_runs(*args.paired_runs)
+        out = paired_runs(*args.paired_runs, orders=args.orders)
         for k, v in out.pop("halves").items():
             print(f"{k}: first half of the orders {v[0]:+.1f}, second half {v[1]:+.1f} points")
         for k, (n, sd, low) in out.pop("spread").items():
@@ -237,7 +237,8 @@ def main(argv=None) -> int:
     parser.add_argument("--paired-runs", nargs=2, metavar=("A.json", "B.json"), default=None)
     parser.add_argument("--across", nargs=4, metavar=("A.json", "VA", "B.json", "VB"), default=None)
     parser.add_argument("--summary", metavar="A.json[,B.json...]", default=None)
-    parser.add_argument("--orders", type=int, default=4)
+    parser.add_argument("--orders", type=int, default=None,
+                        help="orders to pack (default 4); with --paired-runs or --across, the first N of both runs")
     parser.add_argument("--first", type=int, default=0, help="skip this many of the workload's orders")
     parser.add_argument("--slots", default="0,3", help="comma-separated slot counts, told nothing")
     parser.add_argument("--sensing", choices=SENSING, default="rendered")
@@ -246,6 +247,9 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
+    if args.orders is not None and args.orders < 1:
+        print(f"shelf_sensing: --orders: expected at least 1, got {args.orders}", file=sys.stderr)
+        return 2
     reading = next((opt for opt, given in (("--across", args.across), ("--summary", args.summary),
                                            ("--paired-runs", args.paired_runs)) if given), None)
     if reading:
@@ -263,7 +267,7 @@ def main(argv=None) -> int:
     slots = [int(s) for s in args.slots.split(",")]
     t0 = time.time()
     rows = []
-    for k, case in list(enumerate(cases("catalog", args.first + args.orders, args.seed)))[args.first:]:
+    for k, case in list(enumerate(cases("catalog", args.first + (args.orders or 4), args.seed)))[args.first:]:
         row = {"order": case["order"].name, "items": len(case["order"].items), "variants": {}}
         for s in slots:
             checker.log = []

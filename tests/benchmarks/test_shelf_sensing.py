@@ -94,6 +94,20 @@ def test_runs_of_consecutive_orders_are_read_as_one(tmp_path):
     assert out["closed_points"][0] == pytest.approx((10 + 0 - 30) / 3) and out["closed_points"][3] == 3
     with pytest.raises(ValueError, match="different orders"):
         bench.across_runs(whole, "3", parts.split(",")[0], "3")
+    # --orders N: the first N orders of both, so a shorter run pairs with a longer one's start
+    out = bench.across_runs(whole, "3", parts.split(",")[0], "3", orders=2)
+    assert out["closed_points"][0] == pytest.approx((10 + 0) / 2) and out["closed_points"][3] == 2
+
+
+def test_paired_runs_read_the_first_orders(tmp_path, capsys):
+    whole = write_run(tmp_path / "whole.json", "0:none", [[0.4, 0.1], [0.5, 0.1], [0.6, 0.1]])
+    start = write_run(tmp_path / "start.json", "0:none", [[0.5, 0.1], [0.5, 0.1]])
+    assert bench.main(["--paired-runs", whole, start]) == 2  # 3 orders against 2
+    assert "different orders" in capsys.readouterr().err
+    out = bench.paired_runs(whole, start, variants=("0:none",), orders=2)
+    assert out["0:none"][0] == pytest.approx(5.0) and out["0:none"][3] == 2
+    assert bench.main(["--paired-runs", whole, start, "--orders", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "shelf_sensing: --orders: expected at least 1, got 0"
 
 
 @pytest.mark.parametrize("option", [["--paired-runs", "{a}", "{missing}"], ["--summary", "{missing}"],
