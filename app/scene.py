@@ -46,13 +46,13 @@ def default_camera_pose(config: StationConfig) -> tuple[np.ndarray, np.ndarray]:
     however close to it (from the operator's side of the front wall, y = 0, an item 30 mm tall within
     about 10 cm of it was hidden). As low as holds the whole crate in view left of the panel, so the
     crate, where the operator places the item, fills most of it; turned 10 degrees toward +x to keep
-    the crate clear of the panel. With a staging shelf, higher where needed, until every slot's centre
+    the crate clear of the panel. With a staging shelf, higher where needed, until every slot's outline
     and its label's anchor are in view too (a second row of slots lies behind the first); where no
     height up to 4 crate lengths above the rim shows them all, the crate's own view. The held item is
     in the panel's picker image, and in the 3D scene beside the crate (zoom out).
     """
     L, W, H = config.container.inner_size_m
-    shelf = [node.position for node in shelf_nodes(config, ()).values()]  # each slot's centre and label
+    shelf = [point for node in shelf_nodes(config, ()).values() for point in _outline_points(node)]
 
     def pose(rise: float) -> tuple[np.ndarray, np.ndarray]:  # rise: height above the rim, in crate lengths
         position = np.array([0.78 * L, 0.1 * W, H + rise * max(L, W)])
@@ -60,6 +60,14 @@ def default_camera_pose(config: StationConfig) -> tuple[np.ndarray, np.ndarray]:
         return position, np.array([position[0] + ahead_m * math.tan(math.radians(10.0)), 0.6 * W, 0.0])
 
     return next((p for p in map(pose, np.arange(0.8, 4.0, 0.05)) if in_view(*p, shelf)), pose(0.8))
+
+
+def _outline_points(node) -> list[tuple[float, float, float]]:
+    """A slot's four footprint corners (its outline, on the floor); any other node's position."""
+    if node.kind != "slot":
+        return [node.position]
+    (x, y, z), (a, b) = node.position, node.size_m
+    return [(x + sx * a / 2, y + sy * b / 2, z) for sx in (-1, 1) for sy in (-1, 1)]
 
 
 def in_view(position: np.ndarray, look_at: np.ndarray, points) -> bool:

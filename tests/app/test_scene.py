@@ -290,17 +290,22 @@ def test_the_shelf_lies_behind_the_crate_one_outline_and_label_per_slot():
 @pytest.mark.parametrize("slots", [1, 2, 3, 4, 5, 8])
 def test_the_default_view_sees_every_shelf_slot_and_the_whole_crate(slots):
     """With 4 or more slots a second row lies behind the first, out of the crate's view: the view rises
-    until every slot's centre and label is in it, left of the panel, and the crate's corners with them."""
+    until every slot's outline and label is in it, left of the panel, and the crate's corners with them."""
     cfg = with_shelf(slots)
     nodes = scene.shelf_nodes(cfg, (None,) * slots)
-    points = [nodes[f"/shelf/slot_{n}{s}"].position for n in range(1, slots + 1) for s in ("", "_label")]
+    a, b = cfg.shelf.slot_m
+    points = [nodes[f"/shelf/slot_{n}_label"].position for n in range(1, slots + 1)]
+    points += [(x + sx * a / 2, y + sy * b / 2, 0.0) for x, y in scene.shelf_slot_centres(cfg) for sx in (-1, 1)
+               for sy in (-1, 1)]  # each slot's outline, not only its centre
     corners = [(x, y, z) for x in (0, 0.6) for y in (0, 0.4) for z in (0, 0.3)]
     position, look_at = scene.default_camera_pose(cfg)
     assert left_of_panel(position, look_at, points + corners)
     plain = scene.default_camera_pose(with_shelf(0))
-    if slots <= 3:  # one row: the crate's own view
+    if slots <= 2:  # the crate's own view shows them
+        assert left_of_panel(*plain, points)
         assert np.allclose(position, plain[0]) and np.allclose(look_at, plain[1])
-    else:  # higher, and no higher than needed: one step (0.05 crate lengths) lower, a slot or label leaves the view
+    else:  # 3: the third slot's far corners lie past the crate's own view; 4 or more: a second row.
+        # Higher, and no higher than needed: one step (0.05 crate lengths) lower, a slot or label leaves the view.
         assert position[2] > plain[0][2]
         assert not left_of_panel(position - (0, 0, 0.05 * 0.6), look_at, points)
     # Over the crate's front strip at any height, no wall hides the floor.
