@@ -6,7 +6,10 @@ Sets (``smartpack/sim/assortments.py``, docs/benchmarks.md "Planning on unseen g
 (catalog, RS-like, cut sequences, BED-BPP cases) and
 ``all``. Every planner packs the same containers (same items, same error draws, same noise); the
 table gives each planner's occupancy mean and the 95% t-interval of its paired difference to the
-first planner listed (the baseline, default ``smart``; ``--baseline`` names another).
+first planner listed (the baseline, default ``smart``; ``--baseline`` names another). "would tip"
+counts the placements whose centre is not over what they rest on; the simulated world keeps them
+where they were put, so the occupancy counts them. "standing" is the mean occupancy without them
+and without what rests on them (``World.standing``): the part of the packing that would hold.
 
 ``--knowledge`` says what every planner is told unless its name says otherwise (``smart:order``,
 ``smart:none``, ``smart:blind`` = none): ``none``, ``assortment`` (the goods by frequency, ``Workload.knowledge``)
@@ -47,6 +50,10 @@ def pct(v: float) -> str:
     return "n/a" if math.isnan(v) else f"{100 * v:+.1f}"
 
 
+def _percent(v: float) -> str:
+    return "n/a" if math.isnan(v) else f"{100 * v:.1f}%"
+
+
 def markdown(summary: dict, workloads: dict, baseline: str) -> str:
     lines = []
     for name, s in summary.items():
@@ -57,14 +64,15 @@ def markdown(summary: dict, workloads: dict, baseline: str) -> str:
                      + (f", {len(w.assortment.goods)} goods" if w.assortment is not None else ""))
         lines.append("")
         lines.append(f"| planner | told | occupancy mean | std | - {baseline} (points) | 95% CI | items/container |"
-                     " decision ms median, wall | CPU | would tip |")
-        lines.append("|---|---|---|---|---|---|---|---|---|---|")
+                     " decision ms median, wall | CPU | would tip | standing |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
         for p, r in s["planners"].items():
             ci = "" if p == baseline or math.isnan(r["diff_low"]) else f"[{pct(r['diff_low'])}, {pct(r['diff_high'])}]"
             lines.append(f"| {p} | {r['knowledge']} | {100 * r['occupancy_mean']:.1f}% | "
                          f"{100 * r['occupancy_std']:.1f} | {'' if p == baseline else pct(r['diff_mean'])} | {ci} | "
                          f"{r['items_placed_mean']:.1f} | {r['decision_ms_median']:.1f} | "
-                         f"{r.get('decision_cpu_ms_median', math.nan):.1f} | {r['unstable']} |")
+                         f"{r.get('decision_cpu_ms_median', math.nan):.1f} | {r['unstable']} | "
+                         f"{_percent(r.get('standing_mean', math.nan))} |")
         lines.append("")
     planners = list(next(iter(summary.values()))["planners"]) if summary else []
     if len(summary) > 1 and len(planners) > 1:

@@ -61,6 +61,8 @@ class ContainerResult:
     """CPU time of the calling thread for each decision (unaffected by other processes' load)."""
     set_aside: int = 0
     """Items set aside instead of closing the container (only with ``Analysis.set_aside``)."""
+    standing_occupancy: float = math.nan
+    """Occupancy of the boxes that stand (``World.standing``): without those that would tip and what rests on them."""
 
 
 def station_for(config: StationConfig, container_size_m=None, margin_m=None) -> StationConfig:
@@ -246,7 +248,7 @@ def pack_container(
         world.add(box)
     return ContainerResult(
         seq, world.occupancy(), len(world.boxes), tuple(decisions), tuple(hm_times), reason, tuple(world.boxes),
-        unstable, tuple(decisions_cpu), skipped,
+        unstable, tuple(decisions_cpu), skipped, world.standing().occupancy(),
     )
 
 

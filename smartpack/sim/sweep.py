@@ -92,8 +92,8 @@ class Task:
 
 def run_task(task: Task) -> dict:
     """Pack the task's container with each planner: ``{"workload", "container", "items", "planners": {spec:
-    {"occupancy", "items_placed", "unstable", "decision_ms_median", "decision_cpu_ms_median", "closed",
-    "knowledge"}}}``; the decision times in ms, wall and the decision thread's CPU."""
+    {"occupancy", "standing_occupancy", "items_placed", "unstable", "decision_ms_median", "decision_cpu_ms_median",
+    "closed", "knowledge"}}}``; the decision times in ms, wall and the decision thread's CPU."""
     import cv2
 
     cv2.setNumThreads(1)  # one core per task: the pool's processes do not compete inside a task
@@ -110,7 +110,8 @@ def run_task(task: Task) -> dict:
         r = pack_container(items, spec.config(base), spec.planner, operator=operator, sensing=w.sensing(task.sensing),
                            rng=np.random.default_rng([*task.entropy(), 1]), seq=f"{w.name}/{task.container}",
                            knowledge=told[knowledge])
-        out[spec.spec] = {"occupancy": r.occupancy, "items_placed": r.items_placed, "unstable": r.unstable,
+        out[spec.spec] = {"occupancy": r.occupancy, "standing_occupancy": r.standing_occupancy,
+                          "items_placed": r.items_placed, "unstable": r.unstable,
                           "decision_ms_median": float(np.median(r.decision_s) * 1e3) if r.decision_s else math.nan,
                           "decision_cpu_ms_median": float(np.median(r.decision_cpu_s) * 1e3) if r.decision_cpu_s
                           else math.nan,
@@ -275,6 +276,9 @@ def summarise(results: Sequence[dict], baseline: str) -> dict:
                       "decision_cpu_ms_median": _median_of(r["planners"][p].get("decision_cpu_ms_median", math.nan)
                                                            for r in rows),
                       "unstable": int(sum(r["planners"][p]["unstable"] for r in rows)),
+                      # runs stored before the standing occupancy was counted have none: NaN
+                      "standing_mean": float(np.mean([r["planners"][p].get("standing_occupancy", math.nan)
+                                                      for r in rows])),
                       "knowledge": rows[0]["planners"][p]["knowledge"],
                       "occupancy_per_container": occ}
         out[name] = {"containers": len(rows), "sensing": rows[0].get("sensing", ""), "planners": per}

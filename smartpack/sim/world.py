@@ -164,6 +164,17 @@ class World:
     def add(self, box: PlacedBox) -> None:
         self.boxes.append(box)
 
+    def standing(self, tol_m: float = 0.005) -> World:
+        """The container with only the boxes that stand once every box that would tip has fallen, and
+        taken along what rests on it: in placement order, a box stands when it is stable (``is_stable``)
+        on the floor and the boxes that stand. The world keeps a box where it was put even where it would
+        tip; this is the part of its packing that holds."""
+        kept = World(self.container_size_m)
+        for box in self.boxes:
+            if kept.is_stable(box, tol_m):
+                kept.add(box)
+        return kept
+
     @property
     def volume_m3(self) -> float:
         return sum(b.volume_m3 for b in self.boxes)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -55,6 +56,21 @@ def test_summary_pairs_the_containers():
     assert s["b"]["diff_mean"] == pytest.approx(-0.0625)
     assert s["b"]["diff_low"] == pytest.approx(-0.0625 - 3.182446 * (0.006875 / 3) ** 0.5 / 2, abs=1e-6)
     assert s["a"]["diff_mean"] == 0.0
+    assert all(math.isnan(s[p]["standing_mean"]) for p in "ab")  # stored before it was counted
+
+
+def test_the_table_shows_what_stands():
+    bench = load_bench("bench_generalise")
+    r = run_task(tiny_tasks(("smart", "dbl"))[0])
+    for v in r["planners"].values():
+        assert 0 < v["standing_occupancy"] <= v["occupancy"]
+        assert (v["standing_occupancy"] < v["occupancy"]) <= (v["unstable"] > 0)  # only what would tip falls
+    s = summarise([r], "smart")
+    table = bench.markdown(s, {w.name: w for w in [tiny_tasks()[0].workload]}, "smart")
+    assert "| would tip | standing |" in table
+    standing = 100 * r["planners"]["dbl"]["standing_occupancy"]
+    (row,) = [line for line in table.splitlines() if line.startswith("| dbl |")]
+    assert row.endswith(f"| {r['planners']['dbl']['unstable']} | {standing:.1f}% |")
 
 
 def test_planner_names_and_knowledge_variants():

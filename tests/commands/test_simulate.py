@@ -55,6 +55,18 @@ def test_world_stability_is_centre_over_support():
     assert not w.is_stable(PlacedBox(0.1, 0.1, 0.05, 0.15, 0.05, 0.3))  # nothing at that height
 
 
+def test_what_stands_leaves_out_a_box_that_would_tip_and_what_rests_on_it():
+    base = PlacedBox(0.1, 0.1, 0.1, 0.05, 0.05, 0.0)
+    tips = PlacedBox(0.2, 0.1, 0.05, 0.14, 0.05, 0.1)  # overhangs the base's edge: its centre is past it
+    on_it = PlacedBox(0.05, 0.05, 0.05, 0.16, 0.05, 0.15)  # stable on the box that tips
+    on_base = PlacedBox(0.08, 0.08, 0.05, 0.05, 0.05, 0.1)  # placed after: stable on the base
+    w = World(CRATE, [base, tips, on_it, on_base])
+    assert [w.is_stable(b) for b in w.boxes] == [True, False, True, True]  # each on what was put under it
+    assert w.standing().boxes == [base, on_base]
+    assert w.standing().occupancy() == pytest.approx((base.volume_m3 + on_base.volume_m3) / math.prod(CRATE))
+    assert World(CRATE, [base, on_base]).standing().boxes == [base, on_base]
+
+
 def test_operator_error_is_bounded_and_walls_push_back():
     op = SimulatedOperator(0.003, math.radians(3))
     rng = np.random.default_rng(0)
