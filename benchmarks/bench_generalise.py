@@ -54,14 +54,17 @@ def _percent(v: float) -> str:
     return "n/a" if math.isnan(v) else f"{100 * v:.1f}%"
 
 
-def markdown(summary: dict, workloads: dict, baseline: str) -> str:
+def markdown(summary: dict, workloads: dict, baseline: str, goods: dict | None = None) -> str:
+    """The run's tables; ``goods``: each assortment's number of goods where not the workload's own (a stored run's)."""
     lines = []
+    goods = goods or {}
     for name, s in summary.items():
         w = workloads[name]
         size = "x".join(f"{1e3 * v:.0f}" for v in w.container_size_m)
+        n_goods = goods.get(name, len(w.assortment.goods) if w.assortment is not None else None)
         lines.append(f"### {name}: {s['containers']} containers, {size} mm, margin {1e3 * w.margin_m:g} mm, "
                      f"error +-{1e3 * w.error_m:g} mm / +-{math.degrees(w.error_rad):g} deg, {s['sensing']} sensing"
-                     + (f", {len(w.assortment.goods)} goods" if w.assortment is not None else ""))
+                     + (f", {n_goods} goods" if n_goods is not None else ""))
         lines.append("")
         lines.append(f"| planner | told | occupancy mean | std | - {baseline} (points) | 95% CI | items/container |"
                      " decision ms median, wall | CPU | would tip | standing |")
@@ -121,9 +124,16 @@ def print_stored(path: Path, baseline: str | None, bed_bpp: Path) -> int:
     missing = [w for w in summary if w not in workloads]
     if missing:
         raise ValueError(f"--table: {path}: workload {missing[0]!r} is not in set {name}")
+    stored = run.get("assortments") if isinstance(run.get("assortments"), dict) else {}
+    goods = {w: len(a["goods"]) for w, a in stored.items() if isinstance(a, dict) and isinstance(a.get("goods"), list)}
     header = header_line(name, run.get("sensing"), run.get("knowledge"), run.get("seed"), run.get("resolution_mm"))
     print(f"{path}: {header}\n")
-    print(markdown(summary, workloads, baseline))
+    print(markdown(summary, workloads, baseline, goods))
+    drawn = [w for w in summary if w in stored and workloads[w].assortment is not None
+             and stored[w] != workloads[w].assortment.to_json()]
+    if drawn:
+        print(f"note: the goods of {', '.join(drawn)} are not the ones the generator draws today; the tables give "
+              "the run's own goods count, and today's container, margin and error\n")
     machine, wall = run.get("machine"), run.get("wall_s")
     if isinstance(machine, dict) and isinstance(wall, (int, float)):
         print(machine_line(machine, run.get("jobs"), run.get("ray_address"), wall))

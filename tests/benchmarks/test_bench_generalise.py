@@ -116,6 +116,25 @@ def test_a_stored_run_prints_again_against_another_baseline(tmp_path, capsys):
     assert "- hm (points)" in rebased and f"| {100 * flipped['diff_mean']:+.1f} |" in rebased
 
 
+def test_a_stored_run_gives_its_own_goods_count_and_says_when_the_generator_changed(tmp_path, capsys):
+    bench = load_bench("bench_generalise")
+    out = tmp_path / "g.json"
+    assert bench.main(["--set", "tuning", "--workloads", "tune-1000-grocery", "--planners", "dbl", "--containers",
+                       "1", "--resolution-mm", "4", "--jobs", "1", "--json", str(out), "--quiet"]) == 0
+    first = capsys.readouterr().out
+    n = len(tuning_set()[0].assortment.goods)
+    assert f"sensing, {n} goods" in first
+    assert bench.main(["--table", str(out)]) == 0
+    assert "note:" not in capsys.readouterr().out  # the same goods as today's generator draws
+    run = json.loads(out.read_text())
+    run["assortments"]["tune-1000-grocery"]["goods"].pop()
+    out.write_text(json.dumps(run))
+    assert bench.main(["--table", str(out)]) == 0
+    again = capsys.readouterr().out
+    assert f"sensing, {n - 1} goods" in again
+    assert "note: the goods of tune-1000-grocery are not the ones the generator draws today" in again
+
+
 def test_the_summary_counts_every_planner_but_the_baseline():
     bench = load_bench("bench_generalise")
 
