@@ -13,9 +13,10 @@ would know them (within the operator's error), and is for ``generalise`` only (o
 Not a station option.
 
 ``generalise`` packs ``bench_generalise.py``'s containers and ``shelf`` ``bench_shelf.py``'s orders
-with the memory map; the arguments after the mode (and ``--poses``) are theirs (``--sensing rendered``). The sensing is
-replaced in this process, so they run in one process (``--jobs 1``); their JSON pairs with a stored run
-of the same containers (``paired_runs.py``, ``shelf_sensing.py --paired-runs``).
+with the memory map; the arguments after the mode (and ``--poses``) are theirs (``--sensing
+rendered``). The sensing is replaced in this process, so they run in one process (``--jobs 1``);
+their JSON pairs with a stored run of the same containers (``paired_runs.py``, ``shelf_sensing.py
+--paired-runs``).
 
 ``closes`` packs the tuning set with ``smart`` told nothing on rendered frames (the station's own
 map) and, at every crate it closes, asks the planner again on the exact map of the crate: would the
@@ -56,7 +57,11 @@ WALL_BAND_M = 0.010  # heightmap_from_points' wall band (its default)
 
 
 def box_cover(shape: tuple[int, int], resolution_m: float, box, grow_m: float) -> np.ndarray:
-    """(rows, cols) bool: the cells whose square meets ``box``'s footprint (a ``PlacedBox``) grown by ``grow_m``."""
+    """(rows, cols) bool: the cells whose square meets ``box``'s footprint (a ``PlacedBox``) grown by ``grow_m``.
+
+    The rotated footprint against each cell's square projected on the box's axes. ``World.heightmap``
+    also tests the box's axis-aligned extent and so leaves out a few cells at a turned box's corners;
+    this test is kept so that the stored runs reproduce."""
     rows, cols = shape
     c, s = math.cos(box.yaw_rad), math.sin(box.yaw_rad)
     centres_x, centres_y = (np.arange(cols) + 0.5) * resolution_m, (np.arange(rows) + 0.5) * resolution_m
