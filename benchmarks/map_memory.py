@@ -13,10 +13,10 @@ would know them (within the operator's error), and is for ``generalise`` only (o
 Not a station option.
 
 ``generalise`` packs ``bench_generalise.py``'s containers and ``shelf`` ``bench_shelf.py``'s orders
-with the memory map; the arguments after the mode (and ``--poses``) are theirs (``--sensing
-rendered``). The sensing is replaced in this process, so they run in one process (``--jobs 1``);
-their JSON pairs with a stored run of the same containers (``paired_runs.py``, ``shelf_sensing.py
---paired-runs``).
+with the memory map; the arguments after the mode (but ``--poses``) are theirs, with ``--sensing
+rendered``. The sensing is replaced in this process, so they run in one process (``--jobs 1``, no
+Ray); their JSON, marked ``"map": "memory"``, pairs with a stored run of the same containers
+(``paired_runs.py``, ``shelf_sensing.py --paired-runs``).
 
 ``closes`` packs the tuning set with ``smart`` told nothing on rendered frames (the station's own
 map) and, at every crate it closes, asks the planner again on the exact map of the crate: would the
@@ -33,6 +33,7 @@ map reads more than 5 mm above its rest height, and of them those no depth point
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from contextlib import contextmanager
@@ -46,7 +47,6 @@ from smartpack.geometry import depth_to_points, transform_points
 from smartpack.heightmap import HeightMap, heightmap_from_grid, highest_point_grid
 from smartpack.planning import PLANNERS
 from smartpack.planning.cost import footprint_cells
-from smartpack.planning.knowledge import Knowledge
 from smartpack.sim.assortments import workload_set
 from smartpack.sim.sweep import Task, run_task
 from smartpack.sim.world import PlacedBox
@@ -59,9 +59,9 @@ WALL_BAND_M = 0.010  # heightmap_from_points' wall band (its default)
 def box_cover(shape: tuple[int, int], resolution_m: float, box, grow_m: float) -> np.ndarray:
     """(rows, cols) bool: the cells whose square meets ``box``'s footprint (a ``PlacedBox``) grown by ``grow_m``.
 
-    The rotated footprint against each cell's square projected on the box's axes. ``World.heightmap``
-    also tests the box's axis-aligned extent and so leaves out a few cells at a turned box's corners;
-    this test is kept so that the stored runs reproduce."""
+    The rotated footprint against each cell's square projected on the box's axes: at a turned box's
+    corners it covers a few cells more than ``World.heightmap``, which also tests the box's
+    axis-aligned extent."""
     rows, cols = shape
     c, s = math.cos(box.yaw_rad), math.sin(box.yaw_rad)
     centres_x, centres_y = (np.arange(cols) + 0.5) * resolution_m, (np.arange(rows) + 0.5) * resolution_m
@@ -124,6 +124,7 @@ class MemorySensing:
         return [] if p is None else [PlacedBox(p.w_m, p.h_m, p.d_m, p.x_m, p.y_m, p.h_thres_m, p.yaw_rad)]
 
     def sense(self, world, camera, config) -> HeightMap:
+        """The memory map of ``world`` seen by ``camera`` (the simulation's own map without a camera)."""
         if camera is None:
             return self._sense(world, camera, config)
         r = config.planning.resolution_m
@@ -138,21 +139,41 @@ class MemorySensing:
 
 
 def run_with_memory(module: str, argv: list[str]) -> int:
-    """``module``'s ``main(argv)`` (``bench_generalise`` or ``bench_shelf``) with the memory map, one process;
-    ``argv`` may start with ``--poses placed|planned``."""
-    poses = "placed"
-    if argv[:1] == ["--poses"]:
-        poses, argv = (argv[1] if len(argv) > 1 else ""), argv[2:]
-    if poses not in ("placed", "planned") or poses == "planned" and module != "bench_generalise":
-        print(f"map_memory.py: --poses: expected placed, or planned for generalise, got {poses!r}", file=sys.stderr)
-        return 2
-    if any(a == "--jobs" or a.startswith("--jobs=") for a in argv):
-        print("map_memory.py: --jobs: the memory map replaces the sensing in this process only; "
-              "the run takes one process", file=sys.stderr)
-        return 2
+    """``module``'s ``main(argv)`` (``bench_generalise`` or ``bench_shelf``) with the memory map, one process.
+
+    ``argv`` may hold ``--poses placed|planned``; it must say ``--sensing rendered`` (with the exact map
+    there is no frame to remember) and must not name ``--jobs`` or ``--ray-address`` (other processes
+    would sense without the memory). The JSON written (``--json``) records ``"map": "memory"`` and the poses.
+    """
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--poses", default="placed")
+    pre.add_argument("--sensing", default=None)
+    pre.add_argument("--json", default=None)
+    pre.add_argument("--jobs", default=None)
+    pre.add_argument("--ray-address", default=None)
+    known, _ = pre.parse_known_args(argv)
+    if known.poses not in ("placed", "planned") or known.poses == "planned" and module != "bench_generalise":
+        return _fail(f"--poses: expected placed, or planned for generalise, got {known.poses!r}")
+    if known.sensing != "rendered":
+        return _fail("--sensing: the memory map needs rendered frames: say --sensing rendered")
+    for option, given in (("--jobs", known.jobs), ("--ray-address", known.ray_address)):
+        if given is not None:
+            return _fail(f"{option}: the memory map replaces the sensing in this process only; the run takes one")
+    rest = [a for k, a in enumerate(argv) if not (a.startswith("--poses") or k and argv[k - 1] == "--poses")]
     bench = __import__(module)
-    with MemorySensing(planned=poses == "planned").installed():
-        return bench.main([*argv, "--jobs", "1"])
+    with MemorySensing(planned=known.poses == "planned").installed():
+        rc = bench.main([*rest, "--jobs", "1"])
+    if rc == 0 and known.json:
+        path = Path(known.json)
+        run = json.loads(path.read_text())
+        run.update(map="memory", poses=known.poses)
+        path.write_text(json.dumps(run, indent=1))
+    return rc
+
+
+def _fail(message: str) -> int:
+    print(f"map_memory.py: {message}", file=sys.stderr)
+    return 2
 
 
 class CloseCheck:
@@ -166,6 +187,7 @@ class CloseCheck:
 
     @contextmanager
     def installed(self):
+        """``pack_container`` senses and plans ``smart`` through this object inside the block."""
         packing_mod.sense, PLANNERS["smart"] = self.sense, self.wrapped
         try:
             yield self
@@ -173,6 +195,7 @@ class CloseCheck:
             packing_mod.sense, PLANNERS["smart"] = self._sense, self.plan
 
     def sense(self, world, camera, config) -> HeightMap:
+        """The station's map of the rendered frame (``heightmap_from_grid``), keeping the frame's grid."""
         r = config.planning.resolution_m
         size = tuple(config.container.inner_size_m)
         points = transform_points(config.container_camera.T, depth_to_points(camera.render(world.shapes())))
@@ -180,10 +203,11 @@ class CloseCheck:
         return heightmap_from_grid(self.seen, size, r, WALL_BAND_M)
 
     def wrapped(self, hm, item, config, rng=None, goods=()):
+        """``smart``'s plan; when it finds none, the same call on the exact map, logged in ``rows``."""
         p = self.plan(hm, item, config, rng, goods)
         if not p:
             exact = self.world.heightmap(hm.resolution_m)
-            q = self.plan(exact, item, config, rng, Knowledge())
+            q = self.plan(exact, item, config, rng, goods)
             row = {"item": item.name, "occupancy": self.world.occupancy(), "fits_exact": bool(q)}
             if q:
                 row.update(self.blocking(hm, exact, item, q, config.margin_m))
