@@ -70,7 +70,7 @@ def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs=2, type=Path, metavar=("A.json", "B.json"))
+    parser.add_argument("runs", nargs=2, type=Path, metavar="RUN.json", help="A.json and B.json: B - A is reported")
     parser.add_argument("--planner", default="smart:none")
     parser.add_argument("--across-sensing", action="store_true",
                         help="pair runs of the same seed whose sensing differs (exact map against rendered)")

@@ -22,7 +22,7 @@ exact map contradicts.
 ``--paired-runs A.json B.json`` (two ``bench_shelf.py`` results of the same orders, e.g. the exact
 map and rendered frames) prints, per variant, B's closed-crate occupancy minus A's per order (95%
 t-interval), and the difference of those costs between the variants: what B's sensing costs each;
-with ``--orders N``, over the first N orders of both runs.
+with ``--orders N`` (here at least 2), over the first N orders of both runs.
 ``--across A.json VA B.json VB`` pairs two variants of two runs of the same orders (e.g. a variant run
 alone against the stored run's ``0:none``): per order, VB's closed-crate occupancy minus VA's and
 its crates minus VA's. ``--summary A.json[,B.json...]`` prints the summary of one run, or of several runs
@@ -164,7 +164,12 @@ def load_orders(spec: str) -> list[dict]:
 def _same_orders(path_a: str, path_b: str, option: str, orders: int | None = None) -> tuple[list, list]:
     """The ``orders`` rows of two results (``load_orders``), the first ``orders`` of each (None: all);
     ValueError unless they hold the same orders."""
-    rows_a, rows_b = load_orders(path_a)[:orders], load_orders(path_b)[:orders]
+    rows_a, rows_b = load_orders(path_a), load_orders(path_b)
+    if orders is not None:
+        short = min(len(rows_a), len(rows_b))
+        if orders > short:
+            raise ValueError(f"--orders {orders}, but a run holds {short}")
+        rows_a, rows_b = rows_a[:orders], rows_b[:orders]
     if [r["order"] for r in rows_a] != [r["order"] for r in rows_b]:
         raise ValueError(f"{option}: the two runs hold different orders")
     return rows_a, rows_b
@@ -220,7 +225,7 @@ def report_runs(args) -> None:
             print(f"{args.across[3]} - {args.across[1]}, {k.replace('_', ' ')}: {mean:+.2f} [{low:+.2f}, {high:+.2f}] "
                   f"({n} orders)")
     elif args.summary:
-        rows = load_orders(args.summary)
+        rows = load_orders(args.summary)[:args.orders]
         print(json.dumps(summarise(rows, sorted(int(k) for k in rows[0]["variants"])), indent=1))
     else:
         out = paired_runs(*args.paired_runs, orders=args.orders)
@@ -238,7 +243,7 @@ def main(argv=None) -> int:
     parser.add_argument("--across", nargs=4, metavar=("A.json", "VA", "B.json", "VB"), default=None)
     parser.add_argument("--summary", metavar="A.json[,B.json...]", default=None)
     parser.add_argument("--orders", type=int, default=None,
-                        help="orders to pack (default 4); with --paired-runs or --across, the first N of both runs")
+                        help="orders to pack (default 4); with --paired-runs, --across or --summary, the first N")
     parser.add_argument("--first", type=int, default=0, help="skip this many of the workload's orders")
     parser.add_argument("--slots", default="0,3", help="comma-separated slot counts, told nothing")
     parser.add_argument("--sensing", choices=SENSING, default="rendered")
@@ -247,11 +252,17 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
-    if args.orders is not None and args.orders < 1:
-        print(f"shelf_sensing: --orders: expected at least 1, got {args.orders}", file=sys.stderr)
-        return 2
     reading = next((opt for opt, given in (("--across", args.across), ("--summary", args.summary),
                                            ("--paired-runs", args.paired_runs)) if given), None)
+    least = 2 if reading else 1  # a paired interval needs two orders
+    if args.orders is not None and args.orders < least:
+        print(f"shelf_sensing: --orders: expected at least {least}, got {args.orders}", file=sys.stderr)
+        return 2
+    try:
+        slots = [int(s) for s in args.slots.split(",")]
+    except ValueError:
+        print(f"shelf_sensing: --slots: expected comma-separated slot counts, got {args.slots!r}", file=sys.stderr)
+        return 2
     if reading:
         try:
             report_runs(args)
@@ -264,7 +275,6 @@ def main(argv=None) -> int:
 
     model = D435Model().ideal if args.camera == "noisefree" else None
     checker = Checker(args.fill)
-    slots = [int(s) for s in args.slots.split(",")]
     t0 = time.time()
     rows = []
     for k, case in list(enumerate(cases("catalog", args.first + (args.orders or 4), args.seed)))[args.first:]:

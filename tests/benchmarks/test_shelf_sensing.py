@@ -106,8 +106,15 @@ def test_paired_runs_read_the_first_orders(tmp_path, capsys):
     assert "different orders" in capsys.readouterr().err
     out = bench.paired_runs(whole, start, variants=("0:none",), orders=2)
     assert out["0:none"][0] == pytest.approx(5.0) and out["0:none"][3] == 2
-    assert bench.main(["--paired-runs", whole, start, "--orders", "0"]) == 2
-    assert capsys.readouterr().err.strip() == "shelf_sensing: --orders: expected at least 1, got 0"
+    assert bench.main(["--paired-runs", whole, start, "--orders", "1"]) == 2  # no interval from one order
+    assert capsys.readouterr().err.strip() == "shelf_sensing: --orders: expected at least 2, got 1"
+    assert bench.main(["--paired-runs", whole, start, "--orders", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "shelf_sensing: --paired-runs: ValueError: --orders 3, but a run holds 2"
+    assert bench.main(["--orders", "0"]) == 2 and "expected at least 1, got 0" in capsys.readouterr().err
+    assert bench.main(["--slots", "0,three"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "shelf_sensing: --slots: expected comma-separated slot counts, got '0,three'"
 
 
 @pytest.mark.parametrize("option", [["--paired-runs", "{a}", "{missing}"], ["--summary", "{missing}"],
