@@ -45,12 +45,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling benchmar
 from bench_orders import ORDERS_JSON  # noqa: E402
 from bench_plan import cpu_model  # noqa: E402
 
+MEASURES = {"occupancy": "occupancy", "standing": "standing_occupancy"}
+"""``--measure``: the per-container figure the tables give."""
+
 
 def pct(v: float) -> str:
     return "n/a" if math.isnan(v) else f"{100 * v:+.1f}"
 
 
-def _percent(v: float) -> str:
+def _mean_percent(v: float) -> str:
     return "n/a" if math.isnan(v) else f"{100 * v:.1f}%"
 
 
@@ -75,7 +78,7 @@ def markdown(summary: dict, workloads: dict, baseline: str, goods: dict | None =
                          f"{100 * r['occupancy_std']:.1f} | {'' if p == baseline else pct(r['diff_mean'])} | {ci} | "
                          f"{r['items_placed_mean']:.1f} | {r['decision_ms_median']:.1f} | "
                          f"{r.get('decision_cpu_ms_median', math.nan):.1f} | {r['unstable']} | "
-                         f"{_percent(r.get('standing_mean', math.nan))} |")
+                         f"{_mean_percent(r.get('standing_mean', math.nan))} |")
         lines.append("")
     planners = list(next(iter(summary.values()))["planners"]) if summary else []
     if len(summary) > 1 and len(planners) > 1:
@@ -96,9 +99,9 @@ def markdown(summary: dict, workloads: dict, baseline: str, goods: dict | None =
     return "\n".join(lines)
 
 
-def print_stored(path: Path, baseline: str | None, bed_bpp: Path) -> int:
-    """Print the tables of the run stored at ``path`` against ``baseline`` (None: the run's own); ValueError
-    says what is wrong with the file."""
+def print_stored(path: Path, baseline: str | None, bed_bpp: Path, measure: str = "occupancy") -> int:
+    """Print the tables of the run stored at ``path`` against ``baseline`` (None: the run's own), of
+    ``measure`` (``MEASURES``); ValueError says what is wrong with the file."""
     try:
         run = json.loads(path.read_text())
         results, planners, name = run["containers_raw"], run["planners"], run["set"]
@@ -115,9 +118,13 @@ def print_stored(path: Path, baseline: str | None, bed_bpp: Path) -> int:
         workloads = {w.name: w for w in workload_set(name, bed_bpp)}
     except (ValueError, TypeError) as exc:
         raise ValueError(f"--table: {path}: {exc}") from None
+    key = MEASURES[measure]
+    if measure != "occupancy" and not all(isinstance(r, dict) and isinstance(r.get("planners"), dict) and all(
+            isinstance(v, dict) and key in v for v in r["planners"].values()) for r in results):
+        raise ValueError(f"--measure {measure}: {path}: its containers hold no {key}")
     try:
-        summary = summarise(results, baseline)
-    except (KeyError, TypeError, IndexError, ValueError):
+        summary = summarise(results, baseline, key)
+    except (KeyError, TypeError, IndexError, ValueError, AttributeError):
         raise ValueError(f"--table: {path}: its containers are not a bench_generalise.py run's") from None
     if not summary:
         raise ValueError(f"--table: {path}: the run holds no containers")
@@ -127,7 +134,7 @@ def print_stored(path: Path, baseline: str | None, bed_bpp: Path) -> int:
     stored = run.get("assortments") if isinstance(run.get("assortments"), dict) else {}
     goods = {w: len(a["goods"]) for w, a in stored.items() if isinstance(a, dict) and isinstance(a.get("goods"), list)}
     header = header_line(name, run.get("sensing"), run.get("knowledge"), run.get("seed"), run.get("resolution_mm"))
-    print(f"{path}: {header}\n")
+    print(f"{path}: {header}" + (f"; the tables give the {measure} occupancy" if measure != "occupancy" else "") + "\n")
     print(markdown(summary, workloads, baseline, goods))
     drawn = [w for w in summary if w in stored and workloads[w].assortment is not None
              and stored[w] != workloads[w].assortment.to_json()]
@@ -179,7 +186,9 @@ def main(argv=None) -> int:
                         "the first of --planners)")
     parser.add_argument("--table", type=Path, default=None, metavar="RUN.json",
                         help="print this stored run's tables (against --baseline) instead of packing; "
-                             "takes no other option but --bed-bpp")
+                             "takes no other option but --bed-bpp and --measure")
+    parser.add_argument("--measure", choices=MEASURES, default="occupancy",
+                        help="with --table: the tables of the occupancy (default) or of the standing occupancy")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
 
@@ -194,10 +203,12 @@ def main(argv=None) -> int:
         if given:
             return fail(f"--table prints a stored run: --{given[0].replace('_', '-')} does not go with it")
         try:
-            return print_stored(args.table, args.baseline, args.bed_bpp)
+            return print_stored(args.table, args.baseline, args.bed_bpp, args.measure)
         except ValueError as exc:
             return fail(str(exc))
 
+    if args.measure != "occupancy":
+        return fail("--measure: goes with --table (a run's tables give the occupancy, with a standing column)")
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     if not planners:
         return fail("--planners: expected at least one planner")

@@ -254,9 +254,10 @@ def _median_of(values) -> float:
     return float(np.median(v)) if v else math.nan
 
 
-def summarise(results: Sequence[dict], baseline: str) -> dict:
+def summarise(results: Sequence[dict], baseline: str, measure: str = "occupancy") -> dict:
     """Per workload (in first-seen order), per planner: occupancy mean / std and the paired difference to
-    ``baseline`` over the workload's containers (``diff_mean``, ``diff_low``, ``diff_high``: 95% t-interval)."""
+    ``baseline`` over the workload's containers (``diff_mean``, ``diff_low``, ``diff_high``: 95% t-interval),
+    of each container's ``measure`` (``"occupancy"``, or ``"standing_occupancy"``)."""
     by_workload: dict[str, list[dict]] = {}
     for r in results:
         by_workload.setdefault(r["workload"], []).append(r)
@@ -264,10 +265,10 @@ def summarise(results: Sequence[dict], baseline: str) -> dict:
     for name, rows in by_workload.items():
         rows = sorted(rows, key=lambda r: r["container"])
         planners = list(rows[0]["planners"])
-        base = [r["planners"][baseline]["occupancy"] for r in rows]
+        base = [r["planners"][baseline][measure] for r in rows]
         per = {}
         for p in planners:
-            occ = [r["planners"][p]["occupancy"] for r in rows]
+            occ = [r["planners"][p][measure] for r in rows]
             d = paired_difference(occ, base)
             per[p] = {"occupancy_mean": float(np.mean(occ)), "occupancy_std": float(np.std(occ, ddof=1))
                       if len(occ) > 1 else math.nan, "diff_mean": d.mean, "diff_low": d.low, "diff_high": d.high,
@@ -276,7 +277,7 @@ def summarise(results: Sequence[dict], baseline: str) -> dict:
                       "decision_cpu_ms_median": _median_of(r["planners"][p].get("decision_cpu_ms_median", math.nan)
                                                            for r in rows),
                       "unstable": int(sum(r["planners"][p]["unstable"] for r in rows)),
-                      # runs stored before the standing occupancy was counted have none: NaN
+                      # NaN for a stored run without standing_occupancy
                       "standing_mean": float(np.mean([r["planners"][p].get("standing_occupancy", math.nan)
                                                       for r in rows])),
                       "knowledge": rows[0]["planners"][p]["knowledge"],

@@ -296,7 +296,7 @@ def test_the_default_view_sees_every_shelf_slot_and_the_whole_crate(slots):
     a, b = cfg.shelf.slot_m
     points = [nodes[f"/shelf/slot_{n}_label"].position for n in range(1, slots + 1)]
     points += [(x + sx * a / 2, y + sy * b / 2, 0.0) for x, y in scene.shelf_slot_centres(cfg) for sx in (-1, 1)
-               for sy in (-1, 1)]  # each slot's outline, not only its centre
+               for sy in (-1, 1)]  # the four corners of each slot's outline
     corners = [(x, y, z) for x in (0, 0.6) for y in (0, 0.4) for z in (0, 0.3)]
     position, look_at = scene.default_camera_pose(cfg)
     assert left_of_panel(position, look_at, points + corners)

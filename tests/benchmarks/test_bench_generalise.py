@@ -56,7 +56,7 @@ def test_summary_pairs_the_containers():
     assert s["b"]["diff_mean"] == pytest.approx(-0.0625)
     assert s["b"]["diff_low"] == pytest.approx(-0.0625 - 3.182446 * (0.006875 / 3) ** 0.5 / 2, abs=1e-6)
     assert s["a"]["diff_mean"] == 0.0
-    assert all(math.isnan(s[p]["standing_mean"]) for p in "ab")  # stored before it was counted
+    assert all(math.isnan(s[p]["standing_mean"]) for p in "ab")  # containers without standing_occupancy
 
 
 def test_the_table_shows_what_stands():
@@ -133,6 +133,30 @@ def test_a_stored_run_gives_its_own_goods_count_and_says_when_the_generator_chan
     again = capsys.readouterr().out
     assert f"sensing, {n - 1} goods" in again
     assert "note: the goods of tune-1000-grocery are not the ones the generator draws today" in again
+
+
+def test_a_stored_run_prints_its_standing_occupancy(tmp_path, capsys):
+    bench = load_bench("bench_generalise")
+    out = tmp_path / "g.json"
+    assert bench.main(["--set", "tuning", "--workloads", "tune-1002-few-large", "--planners", "dbl,hm",
+                       "--containers", "2", "--resolution-mm", "4", "--jobs", "1", "--json", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    assert bench.main(["--table", str(out), "--measure", "standing"]) == 0
+    text = capsys.readouterr().out
+    assert "; the tables give the standing occupancy" in text.splitlines()[0]
+    rows = json.loads(out.read_text())["containers_raw"]
+    standing = summarise(rows, "dbl", "standing_occupancy")["tune-1002-few-large"]["planners"]["hm"]
+    assert standing["occupancy_mean"] == pytest.approx(
+        sum(r["planners"]["hm"]["standing_occupancy"] for r in rows) / 2)
+    assert f"| hm | assortment | {100 * standing['occupancy_mean']:.1f}% |" in text
+    for r in rows:  # a run stored without the standing occupancy cannot give its table
+        for v in r["planners"].values():
+            del v["standing_occupancy"]
+    out.write_text(json.dumps({**json.loads(out.read_text()), "containers_raw": rows}))
+    assert bench.main(["--table", str(out), "--measure", "standing"]) == 2
+    assert capsys.readouterr().err.strip().endswith("its containers hold no standing_occupancy")
+    assert bench.main(["--measure", "standing"]) == 2  # a live run's tables give both
+    assert "--measure: goes with --table" in capsys.readouterr().err
 
 
 def test_the_summary_counts_every_planner_but_the_baseline():
