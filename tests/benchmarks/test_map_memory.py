@@ -54,6 +54,7 @@ def test_memory_grid_keeps_unseen_cells_and_raises_them_under_new_boxes():
     assert np.all(bench.memory_grid(seen, np.full((4, 8), 0.5), [], R, 0.0)[:, :3] == 0.01)
 
 
+@pytest.mark.rendering  # the simulated D435, through the library's container_camera
 def test_memory_map_reads_the_floor_a_tall_box_hides(config):
     camera = container_camera(config, "rendered", np.random.default_rng(3))
     sensing = bench.MemorySensing()
