@@ -43,8 +43,7 @@ import numpy as np
 
 import smartpack.sim.orders as orders_mod
 import smartpack.sim.packing as packing_mod
-from smartpack.geometry import depth_to_points, transform_points
-from smartpack.heightmap import HeightMap, heightmap_from_grid, highest_point_grid
+from smartpack.heightmap import HeightMap, frame_grid, heightmap_from_grid
 from smartpack.planning import PLANNERS
 from smartpack.planning.cost import footprint_cells
 from smartpack.sim.assortments import workload_set
@@ -52,9 +51,6 @@ from smartpack.sim.sweep import Task, run_task
 from smartpack.sim.world import PlacedBox
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-WALL_BAND_M = 0.010  # heightmap_from_points' wall band (its default)
-
 
 def box_cover(shape: tuple[int, int], resolution_m: float, box, grow_m: float) -> np.ndarray:
     """(rows, cols) bool: the cells whose square meets ``box``'s footprint (a ``PlacedBox``) grown by ``grow_m``.
@@ -129,13 +125,12 @@ class MemorySensing:
             return self._sense(world, camera, config)
         r = config.planning.resolution_m
         size = tuple(config.container.inner_size_m)
-        points = transform_points(config.container_camera.T, depth_to_points(camera.render(world.shapes())))
-        seen = highest_point_grid(points, size, r, WALL_BAND_M)
+        seen = frame_grid(camera.render(world.shapes()), config)
         if world is not self.world:
             self.world, self.memory, self.boxes = world, np.full_like(seen, -np.inf), 0
         self.memory = memory_grid(seen, self.memory, self.placed_since(world), r, config.planning.margin_m)
         self.boxes, self.plan = len(world.boxes), None
-        return heightmap_from_grid(self.memory, size, r, WALL_BAND_M)
+        return heightmap_from_grid(self.memory, size, r)
 
 
 def run_with_memory(module: str, argv: list[str]) -> int:
@@ -196,11 +191,8 @@ class CloseCheck:
 
     def sense(self, world, camera, config) -> HeightMap:
         """The station's map of the rendered frame (``heightmap_from_grid``), keeping the frame's grid."""
-        r = config.planning.resolution_m
-        size = tuple(config.container.inner_size_m)
-        points = transform_points(config.container_camera.T, depth_to_points(camera.render(world.shapes())))
-        self.world, self.seen = world, highest_point_grid(points, size, r, WALL_BAND_M)
-        return heightmap_from_grid(self.seen, size, r, WALL_BAND_M)
+        self.world, self.seen = world, frame_grid(camera.render(world.shapes()), config)
+        return heightmap_from_grid(self.seen, tuple(config.container.inner_size_m), config.planning.resolution_m)
 
     def wrapped(self, hm, item, config, rng=None, goods=()):
         """``smart``'s plan; when it finds none, the same call on the exact map, logged in ``rows``."""

@@ -44,8 +44,7 @@ import cv2
 import numpy as np
 
 import smartpack.sim.orders as orders_mod
-from smartpack.geometry import depth_to_points, transform_points
-from smartpack.heightmap import HeightMap, heightmap_from_grid, highest_point_grid
+from smartpack.heightmap import HeightMap, frame_grid, heightmap_from_grid
 from smartpack.orders import ShelfConfig
 from smartpack.planning import get_planner
 from smartpack.planning.knowledge import Knowledge
@@ -60,10 +59,9 @@ def exact_fill_heightmap(world, camera, config, wall_band_m: float = 0.010) -> H
     """``build_heightmap`` of a rendered frame, the cells with no depth point taking the exact height
     (``heightmap_from_grid`` otherwise: highest point per cell, wall band replicated, median, mean)."""
     r = config.planning.resolution_m
-    size = tuple(config.container.inner_size_m)
-    p = transform_points(config.container_camera.T, depth_to_points(camera.render(world.shapes())))
-    grid = highest_point_grid(p, size, r, wall_band_m)
-    return heightmap_from_grid(np.where(np.isfinite(grid), grid, world.heightmap(r).heights_m), size, r, wall_band_m)
+    grid = frame_grid(camera.render(world.shapes()), config, r, wall_band_m)
+    exact = np.where(np.isfinite(grid), grid, world.heightmap(r).heights_m)
+    return heightmap_from_grid(exact, tuple(config.container.inner_size_m), r, wall_band_m)
 
 
 class Checker:

@@ -127,8 +127,8 @@ def filled_grid(
 
     The highest point per cell (``highest_point_grid``), its empty cells filled (``fill_grid``).
     """
-    band = max(wall_band_m, 0.0)
-    return fill_grid(highest_point_grid(points_container, container_size_m, resolution_m, band), resolution_m, band)
+    grid = highest_point_grid(points_container, container_size_m, resolution_m, wall_band_m)
+    return fill_grid(grid, resolution_m, wall_band_m)
 
 
 def fill_grid(grid: np.ndarray, resolution_m: float, wall_band_m: float = 0.010) -> np.ndarray:
@@ -180,9 +180,22 @@ def heightmap_from_points(
         resolution_m: cell side, metres.
         wall_band_m: width of the band along each wall whose points are ignored.
     """
-    band = max(wall_band_m, 0.0)
-    grid = highest_point_grid(points_container, container_size_m, resolution_m, band)
-    return heightmap_from_grid(grid, container_size_m, resolution_m, band)
+    grid = highest_point_grid(points_container, container_size_m, resolution_m, wall_band_m)
+    return heightmap_from_grid(grid, container_size_m, resolution_m, wall_band_m)
+
+
+def frame_grid(frame: DepthFrame, config, resolution_m: float | None = None, wall_band_m: float = 0.010) -> np.ndarray:
+    """(rows, cols) float64 metres, container frame: the highest point of a container-camera frame in each
+    cell, -inf where none falls (``highest_point_grid``); ValueError for a frame with no valid pixel.
+
+    ``config`` and ``resolution_m`` as for ``build_heightmap``.
+    """
+    points_camera = depth_to_points(frame)
+    if len(points_camera) == 0:
+        raise ValueError("height map: the depth frame has no valid pixels")
+    points_container = transform_points(config.container_camera.T, points_camera)
+    res = config.planning.resolution_m if resolution_m is None else resolution_m
+    return highest_point_grid(points_container, tuple(config.container.inner_size_m), res, wall_band_m)
 
 
 def build_heightmap(frame: DepthFrame, config, resolution_m: float | None = None) -> HeightMap:
@@ -194,9 +207,5 @@ def build_heightmap(frame: DepthFrame, config, resolution_m: float | None = None
             ``container.inner_size_m`` and ``planning.resolution_m``.
         resolution_m: overrides ``config.planning.resolution_m``.
     """
-    points_camera = depth_to_points(frame)
-    if len(points_camera) == 0:
-        raise ValueError("height map: the depth frame has no valid pixels")
-    points_container = transform_points(config.container_camera.T, points_camera)
     res = config.planning.resolution_m if resolution_m is None else resolution_m
-    return heightmap_from_points(points_container, tuple(config.container.inner_size_m), res)
+    return heightmap_from_grid(frame_grid(frame, config, res), tuple(config.container.inner_size_m), res)
