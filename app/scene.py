@@ -62,12 +62,11 @@ def default_camera_pose(config: StationConfig) -> tuple[np.ndarray, np.ndarray]:
     return next((p for p in map(pose, np.arange(0.8, 4.0, 0.05)) if in_view(*p, shelf)), pose(0.8))
 
 
-def _outline_points(node) -> list[tuple[float, float, float]]:
-    """A slot's four footprint corners (its outline, on the floor); any other node's position."""
+def _outline_points(node) -> np.ndarray:
+    """(N, 3): a slot's four outline corners as drawn (``shelf_slot_segments``); any other node's position."""
     if node.kind != "slot":
-        return [node.position]
-    (x, y, z), (a, b) = node.position, node.size_m
-    return [(x + sx * a / 2, y + sy * b / 2, z) for sx in (-1, 1) for sy in (-1, 1)]
+        return np.asarray([node.position], float)
+    return np.asarray(node.position, float) + shelf_slot_segments(node.size_m)[:, 0]
 
 
 def in_view(position: np.ndarray, look_at: np.ndarray, points) -> bool:
