@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 from scipy.stats import binomtest
 
+from smartpack.cli import run_script
 from smartpack.domain import Item
 from smartpack.heightmap import build_heightmap
 from smartpack.items import catalog_goods, catalog_stream
@@ -184,4 +185,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

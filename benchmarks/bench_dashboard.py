@@ -22,6 +22,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import threading
 import time
 from pathlib import Path
@@ -34,6 +35,7 @@ from viser._messages import ViewerCameraMessage
 
 from app import scene
 from app.dashboard import STREAM_HZ, Dashboard
+from smartpack.cli import run_script
 from smartpack.session import PLANNED, Station
 from smartpack.sources.sim import SimSource
 from smartpack.station import StationConfig
@@ -243,4 +245,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

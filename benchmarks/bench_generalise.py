@@ -37,6 +37,7 @@ import sys
 import time
 from pathlib import Path
 
+from smartpack.cli import run_script
 from smartpack.sim.assortments import SETS, workload_set
 from smartpack.sim.packing import SENSING
 from smartpack.sim.sweep import KNOWLEDGE, PlannerSpec, Task, default_jobs, run_tasks, summarise
@@ -276,4 +277,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

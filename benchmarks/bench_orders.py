@@ -26,6 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from smartpack.cli import run_script
 from smartpack.domain import Item
 from smartpack.planning import PLANNERS
 from smartpack.planning.knowledge import Knowledge
@@ -127,4 +128,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(run_script(main))

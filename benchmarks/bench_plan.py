@@ -38,6 +38,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from smartpack.cli import run_script
 from smartpack.items import catalog_goods, catalog_stream, cube_assortment, random_cube_items
 from smartpack.planning import PLANNERS
 from smartpack.planning.knowledge import Knowledge
@@ -305,4 +306,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from smartpack.cli import run_script
 from smartpack.recording import DepthRecorder, SessionRecorder
 from smartpack.replay import replay_session
 from smartpack.session import MISPLACED, NO_PLACEMENT, PLANNED, Station
@@ -127,4 +128,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

@@ -42,6 +42,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from smartpack.cli import run_script
 from smartpack.orders import Order, ShelfConfig, write_orders_csv
 from smartpack.planning.knowledge import Knowledge
 from smartpack.planning.shelf import ShelfRule
@@ -291,4 +292,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(run_script(main))

@@ -21,6 +21,7 @@ import sys
 import numpy as np
 
 import smartpack.planning.de as de
+from smartpack.cli import run_script
 from smartpack.items import catalog_stream
 from smartpack.planning import PLANNERS
 from smartpack.planning.exact import plan_exact
@@ -92,4 +93,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

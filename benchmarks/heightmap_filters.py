@@ -21,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from smartpack.cli import run_script
 from smartpack.geometry import depth_to_points, transform_points
 from smartpack.heightmap import filled_grid, heightmap_from_points
 from smartpack.sim.packing import container_camera
@@ -79,4 +80,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(run_script(main))

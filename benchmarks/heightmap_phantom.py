@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from smartpack.cli import run_script
 from smartpack.geometry import DepthFrame, depth_to_points, transform_points
 from smartpack.heightmap import build_heightmap
 from smartpack.orders import ShelfConfig
@@ -115,4 +116,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(run_script(main))

@@ -18,6 +18,7 @@ from collections import Counter
 
 import numpy as np
 
+from smartpack.cli import run_script
 from smartpack.planning import lookahead
 from smartpack.sim.assortments import SETS, workload_set
 from smartpack.sim.sweep import KNOWLEDGE, PlannerSpec, Task, run_task
@@ -86,4 +87,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

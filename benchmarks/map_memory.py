@@ -43,6 +43,7 @@ import numpy as np
 
 import smartpack.sim.orders as orders_mod
 import smartpack.sim.packing as packing_mod
+from smartpack.cli import run_script
 from smartpack.heightmap import HeightMap, frame_grid, heightmap_from_grid
 from smartpack.planning import PLANNERS
 from smartpack.planning.cost import footprint_cells
@@ -251,4 +252,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

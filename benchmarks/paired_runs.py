@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from smartpack.cli import run_script
 from smartpack.sim.compare import paired_difference
 
 
@@ -90,4 +91,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(run_script(main))

@@ -21,6 +21,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from smartpack.cli import run_script
+
 SAMPLE = Path(__file__).resolve().parents[1] / "recordings" / "sample"
 CHILD = """
 import sys
@@ -88,4 +90,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 
+from smartpack.cli import run_script
 from smartpack.planning import PLANNERS
 from smartpack.planning.smart import SmartParams, plan_smart
 from smartpack.sim.assortments import SETS, workload_set
@@ -185,4 +186,4 @@ def _main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

@@ -44,6 +44,7 @@ import cv2
 import numpy as np
 
 import smartpack.sim.orders as orders_mod
+from smartpack.cli import run_script
 from smartpack.heightmap import HeightMap, frame_grid, heightmap_from_grid
 from smartpack.orders import ShelfConfig
 from smartpack.planning import get_planner
@@ -300,4 +301,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(run_script(main))

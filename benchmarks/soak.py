@@ -44,6 +44,8 @@ import threading
 import time
 from pathlib import Path
 
+from smartpack.cli import run_script
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # run as a script: the repository's packages
 
@@ -702,5 +704,4 @@ def main(argv=None) -> dict | int:
 
 
 if __name__ == "__main__":
-    out = main()
-    sys.exit(out if isinstance(out, int) else 0)
+    sys.exit(run_script(main))

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
+from collections.abc import Callable
 from importlib.metadata import entry_points
 
 from smartpack.realsense_sdk import RealSenseUnavailable
@@ -56,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)  # importing the commands takes a second: Ctrl-C may come here
         command = f"smartpack {args.command}"
         return int(args.handler(args) or 0)
+    except BrokenPipeError:  # before OSError: the reader of stdout has gone (`smartpack demo | head`)
+        return stdout_gone()
     except (CliError, ValueError, SourceError, RealSenseUnavailable) as exc:
         print(f"{command}: error: {exc}", file=sys.stderr)
         return 2
@@ -65,6 +70,27 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{command}: interrupted", file=sys.stderr)
         return 130
+
+
+def stdout_gone() -> int:
+    """Stop quietly when the reader of stdout has gone: exit 141, as a process killed by SIGPIPE does.
+
+    stdout is pointed at /dev/null first, so that the interpreter's last flush does not fail again.
+    """
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 128 + signal.SIGPIPE
+
+
+def run_script(main: Callable[[], object]) -> int:
+    """``main()``'s exit code (0 when it returns no int, as a benchmark returning its results does), or
+    ``stdout_gone()``'s when its output is piped into a reader that stops early (``| head``): for the
+    benchmark scripts, which print long tables."""
+    try:
+        code = main()
+        sys.stdout.flush()  # a broken pipe shows here, not at exit, when the last lines were buffered
+    except BrokenPipeError:
+        return stdout_gone()
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":

@@ -5,6 +5,8 @@ ran forever or left an empty session behind.
 """
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -137,3 +139,25 @@ def test_serve_refuses_a_bad_orders_file_before_the_session(tmp_path, capsys):
     assert main([*argv, "--orders", str(tmp_path / "none.csv")]) == 2
     assert "no such orders file" in _one_line(capsys.readouterr().err)
     assert not (tmp_path / "rec").exists()
+
+
+def _paired_run(path: Path) -> str:
+    occ = [0.4, 0.5, 0.6]
+    path.write_text(json.dumps({"seed": 0, "sensing": "ideal", "workloads": {
+        f"w{k}": {"planners": {"smart:none": {"occupancy_per_container": occ}}} for k in range(200)}}))
+    return str(path)
+
+
+@pytest.mark.parametrize("what", ["smartpack demo", "a benchmark's table"])
+def test_output_piped_into_a_reader_that_stops_ends_quietly(tmp_path, what):
+    """`smartpack demo | head -1`: no traceback and no error line, exit 141 as after SIGPIPE."""
+    if what == "smartpack demo":
+        argv = ["-m", "smartpack.cli", "demo"]
+    else:  # every benchmark script ends through smartpack.cli.run_script
+        argv = [str(REPO / "benchmarks" / "paired_runs.py"), _paired_run(tmp_path / "a.json"),
+                _paired_run(tmp_path / "b.json")]
+    with subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO) as proc:
+        proc.stdout.close()  # the reader is gone before the first line: every write fails
+        err = proc.stderr.read().decode()
+        assert proc.wait(timeout=120) == 141, err
+    assert err == ""
