@@ -58,17 +58,23 @@ def _mean_percent(v: float) -> str:
     return "n/a" if math.isnan(v) else f"{100 * v:.1f}%"
 
 
-def markdown(summary: dict, workloads: dict, baseline: str, goods: dict | None = None) -> str:
-    """The run's tables; ``goods``: each assortment's number of goods where not the workload's own (a stored run's)."""
+def setting(w) -> dict:
+    """What a table's heading says of workload ``w``, as a run stores it: the crate's sides, the margin
+    and the placement error (mm, deg), and the number of goods (None: no assortment)."""
+    return {"container_mm": [round(1e3 * v, 3) for v in w.container_size_m], "margin_mm": round(1e3 * w.margin_m, 3),
+            "error_mm": round(1e3 * w.error_m, 3), "error_deg": round(math.degrees(w.error_rad), 6),
+            "goods": len(w.assortment.goods) if w.assortment is not None else None}
+
+
+def markdown(summary: dict, settings: dict, baseline: str) -> str:
+    """The run's tables; ``settings``: each workload's ``setting``."""
     lines = []
-    goods = goods or {}
     for name, s in summary.items():
-        w = workloads[name]
-        size = "x".join(f"{1e3 * v:.0f}" for v in w.container_size_m)
-        n_goods = goods.get(name, len(w.assortment.goods) if w.assortment is not None else None)
-        lines.append(f"### {name}: {s['containers']} containers, {size} mm, margin {1e3 * w.margin_m:g} mm, "
-                     f"error +-{1e3 * w.error_m:g} mm / +-{math.degrees(w.error_rad):g} deg, {s['sensing']} sensing"
-                     + (f", {n_goods} goods" if n_goods is not None else ""))
+        st = settings[name]
+        size = "x".join(f"{v:.0f}" for v in st["container_mm"])
+        lines.append(f"### {name}: {s['containers']} containers, {size} mm, margin {st['margin_mm']:g} mm, "
+                     f"error +-{st['error_mm']:g} mm / +-{st['error_deg']:g} deg, {s['sensing']} sensing"
+                     + (f", {st['goods']} goods" if st["goods"] is not None else ""))
         lines.append("")
         lines.append(f"| planner | told | occupancy mean | std | - {baseline} (points) | 95% CI | items/container |"
                      " decision ms median, wall | CPU | would tip | standing |")
@@ -98,6 +104,15 @@ def markdown(summary: dict, workloads: dict, baseline: str, goods: dict | None =
                          f"| {five_below} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _is_setting(v) -> bool:
+    """True when ``v`` is a ``setting`` as a run stores it."""
+    num = (int, float)
+    return (isinstance(v, dict) and isinstance(v.get("container_mm"), list) and len(v["container_mm"]) == 3
+            and all(isinstance(x, num) for x in v["container_mm"])
+            and all(isinstance(v.get(k), num) for k in ("margin_mm", "error_mm", "error_deg"))
+            and (v.get("goods") is None or isinstance(v.get("goods"), int)))
 
 
 def print_stored(path: Path, baseline: str | None, bed_bpp: Path, measure: str = "occupancy") -> int:
@@ -133,15 +148,26 @@ def print_stored(path: Path, baseline: str | None, bed_bpp: Path, measure: str =
     if missing:
         raise ValueError(f"--table: {path}: workload {missing[0]!r} is not in set {name}")
     stored = run.get("assortments") if isinstance(run.get("assortments"), dict) else {}
-    goods = {w: len(a["goods"]) for w, a in stored.items() if isinstance(a, dict) and isinstance(a.get("goods"), list)}
+    settings, unstored = {}, []
+    for w in summary:
+        own = run["settings"].get(w) if isinstance(run.get("settings"), dict) else None
+        if not _is_setting(own):  # a run from before runs stored their settings: today's
+            unstored.append(w)
+            own = setting(workloads[w])
+        a = stored.get(w)  # the goods count of the run's own assortment
+        goods = len(a["goods"]) if isinstance(a, dict) and isinstance(a.get("goods"), list) else own["goods"]
+        settings[w] = {**own, "goods": goods}
     header = header_line(name, run.get("sensing"), run.get("knowledge"), run.get("seed"), run.get("resolution_mm"))
     print(f"{path}: {header}" + (f"; the tables give the {measure} occupancy" if measure != "occupancy" else "") + "\n")
-    print(markdown(summary, workloads, baseline, goods))
+    print(markdown(summary, settings, baseline))
     drawn = [w for w in summary if w in stored and workloads[w].assortment is not None
              and stored[w] != workloads[w].assortment.to_json()]
     if drawn:
         print(f"note: the goods of {', '.join(drawn)} are not the ones the generator draws today; the tables give "
-              "the run's own goods count, and today's container, margin and error\n")
+              "the run's own\n")
+    if unstored:
+        which = "its workloads'" if len(unstored) == len(summary) else f"{', '.join(unstored)}'s"
+        print(f"note: the run does not store {which} container, margin and error; the tables give today's\n")
     machine, wall = run.get("machine"), run.get("wall_s")
     if isinstance(machine, dict) and isinstance(wall, (int, float)):
         print(machine_line(machine, run.get("jobs"), run.get("ray_address"), wall))
@@ -261,17 +287,19 @@ def main(argv=None) -> int:
         return fail(str(exc))
     wall = time.perf_counter() - t0
     summary = summarise(results, baseline)
+    settings = {w.name: setting(w) for w in workloads}
     out = {"machine": {"cpu": cpu_model(), "cores": default_jobs(), "python": platform.python_version()},
            "set": args.set, "planners": planners, "baseline": baseline, "knowledge": args.knowledge,
            "sensing": args.sensing, "seed": args.seed, "containers": args.containers,
            "resolution_mm": args.resolution_mm, "jobs": None if args.ray_address else jobs,
            "ray_address": args.ray_address, "wall_s": wall,
            "assortments": {w.name: w.assortment.to_json() for w in workloads if w.assortment is not None},
+           "settings": settings,
            "workloads": summary, "containers_raw": results}
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
     print(header_line(args.set, args.sensing, args.knowledge, args.seed, args.resolution_mm) + "\n")
-    print(markdown(summary, {w.name: w for w in workloads}, baseline))
+    print(markdown(summary, settings, baseline))
     print(machine_line(out["machine"], out["jobs"], args.ray_address, wall))
     return 0
 

@@ -66,7 +66,8 @@ def test_the_table_shows_what_stands():
         assert 0 < v["standing_occupancy"] <= v["occupancy"]
         assert (v["standing_occupancy"] < v["occupancy"]) <= (v["unstable"] > 0)  # only what would tip falls
     s = summarise([r], "smart")
-    table = bench.markdown(s, {w.name: w for w in [tiny_tasks()[0].workload]}, "smart")
+    w = tiny_tasks()[0].workload
+    table = bench.markdown(s, {w.name: bench.setting(w)}, "smart")
     assert "| would tip | standing |" in table
     standing = 100 * r["planners"]["dbl"]["standing_occupancy"]
     (row,) = [line for line in table.splitlines() if line.startswith("| dbl |")]
@@ -135,6 +136,29 @@ def test_a_stored_run_gives_its_own_goods_count_and_says_when_the_generator_chan
     assert "note: the goods of tune-1000-grocery are not the ones the generator draws today" in again
 
 
+def test_a_stored_run_gives_its_own_container_margin_and_error(tmp_path, capsys):
+    bench = load_bench("bench_generalise")
+    out = tmp_path / "g.json"
+    assert bench.main(["--set", "fixed", "--workloads", "cut", "--planners", "dbl", "--containers", "1",
+                       "--resolution-mm", "4", "--jobs", "1", "--json", str(out), "--quiet"]) == 0
+    assert "### cut: 1 containers, 600x400x300 mm, margin 0 mm, error +-0 mm / +-0 deg" in capsys.readouterr().out
+    run = json.loads(out.read_text())
+    assert run["settings"]["cut"] == {"container_mm": [600, 400, 300], "margin_mm": 0, "error_mm": 0,
+                                      "error_deg": 0, "goods": None}
+    run["settings"]["cut"].update(container_mm=[500, 400, 250], margin_mm=2, error_mm=1.5, error_deg=2)
+    out.write_text(json.dumps(run))
+    assert bench.main(["--table", str(out)]) == 0
+    again = capsys.readouterr().out
+    assert "### cut: 1 containers, 500x400x250 mm, margin 2 mm, error +-1.5 mm / +-2 deg" in again
+    assert "note:" not in again
+    del run["settings"]  # a run from before runs stored them: today's, and a note that says so
+    out.write_text(json.dumps(run))
+    assert bench.main(["--table", str(out)]) == 0
+    old = capsys.readouterr().out
+    assert "### cut: 1 containers, 600x400x300 mm, margin 0 mm" in old
+    assert "note: the run does not store its workloads' container, margin and error; the tables give today's" in old
+
+
 def test_a_stored_run_prints_its_standing_occupancy(tmp_path, capsys):
     bench = load_bench("bench_generalise")
     out = tmp_path / "g.json"
@@ -173,7 +197,7 @@ def test_the_summary_counts_every_planner_but_the_baseline():
                container("w2", 0, {"a": 0.50, "b": 0.48, "c": 0.50}),
                container("w2", 1, {"a": 0.40, "b": 0.38, "c": 0.40})]
     cut = fixed_workloads()[2]
-    text = bench.markdown(summarise(results, "c"), {"w1": cut, "w2": cut}, "c")
+    text = bench.markdown(summarise(results, "c"), {"w1": bench.setting(cut), "w2": bench.setting(cut)}, "c")
     summary = text[text.index("Against c"):]
     assert "| a | 50.0% | 0 | 2 | 0 | 0 |" in summary  # a is never below c
     assert "| b | 44.0% | 0 | 0 | 2 | 1 |" in summary  # b below on both, 5+ points below on w1 only
