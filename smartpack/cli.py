@@ -41,8 +41,16 @@ class CliError(Exception):
     """A user-facing error: printed as one line, exit code 2."""
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, ``prog: error: message (see prog --help)``, exit 2:
+    argparse's own would print the whole usage first. Subcommands' parsers are of the same class."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="smartpack", description="Smart Pack: an online object-packing station on two RealSense D435s (README.md)."
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

@@ -161,3 +161,13 @@ def test_output_piped_into_a_reader_that_stops_ends_quietly(tmp_path, what):
         err = proc.stderr.read().decode()
         assert proc.wait(timeout=120) == 141, err
     assert err == ""
+
+
+@pytest.mark.parametrize("argv", [["serve", "--port", "notaport"], ["nosuch"], ["bench"], ["simulate", "--bogus"]])
+def test_a_malformed_command_line_gives_one_line(argv, capsys):
+    """argparse's own errors print the whole usage first; the command's are one line that points to --help."""
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("smartpack") and ": error: " in line and line.endswith("--help)")
