@@ -194,7 +194,7 @@ def main(argv=None) -> int:
     parser.add_argument("--planners", default="smart,de,dbl,hm",
                         help="comma-separated, the first is the baseline unless --baseline; "
                              "NAME:none|assortment|order overrides --knowledge (NAME:blind = none), NAME:literal, "
-                             "de:penalty as bench_plan.py")
+                             "de:penalty as bench_plan.py; smart+k=v+k=v: smart with those SmartParams fields")
     parser.add_argument("--knowledge", choices=KNOWLEDGE, default="assortment",
                         help="what the planners are told (default assortment, as bench_plan.py)")
     parser.add_argument("--containers", type=int, default=20, help="containers per workload (default 20)")

@@ -23,7 +23,6 @@ roll container, a tall target to tune on without tuning on BED-BPP's orders).
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import sys
 import time
@@ -31,8 +30,6 @@ import time
 import numpy as np
 
 from smartpack.cli import run_script
-from smartpack.planning import PLANNERS
-from smartpack.planning.smart import SmartParams, plan_smart
 from smartpack.sim.assortments import SETS, workload_set
 from smartpack.sim.compare import paired_difference
 from smartpack.sim.packing import NOTHING, pack_container, station_for
@@ -55,37 +52,10 @@ def room(result, size_m) -> tuple[float, float, float]:
     return (below_surface - placed) / (L * W * H), 1.0 - below_surface / (L * W * H), float((h < 0.005).mean())
 
 
-def parse_params(text: str) -> SmartParams:
-    """``k=v,...`` as ``SmartParams`` fields (numbers); raises ValueError naming a bad one."""
-    fields = {f.name for f in dataclasses.fields(SmartParams)}
-    out = {}
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        key, sep, value = part.partition("=")
-        if not sep or key not in fields:
-            raise ValueError(f"--params: expected k=v with k a SmartParams field, got {part!r}")
-        try:
-            out[key] = float(ast.literal_eval(value))
-        except (ValueError, SyntaxError):
-            raise ValueError(f"--params: {key}: expected a number, got {value!r}") from None
-    return SmartParams(**out)
-
-
 def _diff(occ, base) -> str:
     """The paired difference of two planners' occupancies in points with its 95% interval ("" when alike)."""
     d = paired_difference(occ, base)
     return "" if np.isnan(d.low) else f"{100 * d.mean:+.1f} [{100 * d.low:+.1f}, {100 * d.high:+.1f}]"
-
-
-def main(argv=None) -> int:
-    try:
-        return _main(argv)
-    finally:  # smart+params* are this run's planners only: pack_container finds planners by name
-        for name in [p for p in PLANNERS if p.startswith("smart+params")]:
-            PLANNERS.pop(name)
-
-
-def _with_params(params: SmartParams):
-    return lambda hm, item, config, rng=None, goods=(): plan_smart(hm, item, config, rng, goods, params)
 
 
 def parse_container(text: str) -> tuple[float, float, float]:
@@ -99,7 +69,7 @@ def parse_container(text: str) -> tuple[float, float, float]:
     return tuple(v / 1e3 for v in size_mm)
 
 
-def _main(argv=None) -> int:
+def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=SETS, default="tuning")
     parser.add_argument("--workloads", default=None, help="comma-separated names: only these of the set")
@@ -120,11 +90,15 @@ def _main(argv=None) -> int:
 
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     try:
-        for p in planners:
-            PlannerSpec.parse(p)
+        specs = {p: PlannerSpec.parse(p) for p in planners}
         names = ["smart+params"] if len(args.params) == 1 else [f"smart+params{i + 1}" for i in range(len(args.params))]
         for name, text in zip(names, args.params):
-            PLANNERS[name] = _with_params(parse_params(text))
+            changes = [c for c in (c.strip() for c in text.split(",")) if c]
+            try:
+                spec = PlannerSpec.parse("+".join(["smart", *changes]))
+            except ValueError as exc:
+                raise ValueError(f"--params: {str(exc).partition(': ')[2]}") from None
+            specs[name] = dataclasses.replace(spec, spec=name)
             planners.append(name)
         workloads = workload_set(args.set)
         if args.container is not None:
@@ -156,8 +130,8 @@ def _main(argv=None) -> int:
             task = Task(w, c, ("smart",), args.knowledge, "ideal", args.seed)  # the sweep's seeds
             items = w.container_items(np.random.default_rng([*task.entropy(), 0]))
             for p in planners:
-                spec = PlannerSpec(p, p) if p.startswith("smart+params") else PlannerSpec.parse(p)
-                r = pack_container(items, spec.config(config), spec.planner, operator=operator, sensing="ideal",
+                spec = specs[p]
+                r = pack_container(items, spec.config(config), spec.plan(), operator=operator, sensing="ideal",
                                    rng=np.random.default_rng([*task.entropy(), 1]),
                                    knowledge=told[spec.knowledge(args.knowledge)])
                 occ[p].append(r.occupancy)

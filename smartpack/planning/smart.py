@@ -19,9 +19,10 @@ wins. Told nothing, it is the greedy planner.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -58,6 +59,27 @@ class SmartParams:
     top_k: int = 8  # stable positions kept per orientation
     support: SupportRule = SupportRule()  # when the item rests stably (support.py)
     lookahead: LookaheadParams = field(default_factory=LookaheadParams)  # told what may come (lookahead.py)
+
+    @classmethod
+    def changed(cls, changes: Sequence[str]) -> SmartParams:
+        """The defaults with ``changes`` applied, each ``"k=v"``: a number for one of the fields above that
+        hold one (a benchmark's variant of the planner); raises ValueError naming a bad one."""
+        numeric = {f.name: type(f.default) for f in fields(cls) if type(f.default) in (int, float)}
+        out: dict[str, float | int] = {}
+        for change in changes:
+            key, sep, value = change.strip().partition("=")
+            if not sep or key not in numeric:
+                raise ValueError(f"expected k=v with k a SmartParams field ({', '.join(numeric)}), got {change!r}")
+            try:
+                number = float(value)
+            except ValueError:
+                raise ValueError(f"{key}: expected a number, got {value!r}") from None
+            if numeric[key] is int and not (math.isfinite(number) and number == int(number) and number >= 1):
+                raise ValueError(f"{key}: expected a whole number of at least 1, got {value!r}")
+            if not math.isfinite(number):
+                raise ValueError(f"{key}: expected a finite number, got {value!r}")
+            out[key] = numeric[key](number)
+        return replace(cls(), **out)
 
 
 class Position(NamedTuple):

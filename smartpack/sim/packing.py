@@ -157,7 +157,7 @@ def operator_put(
 def pack_container(
     items: Iterable[Item],
     config: StationConfig,
-    planner: str | None = None,
+    planner: str | Callable[..., Placement] | None = None,
     *,
     operator: SimulatedOperator | None = None,
     sensing: str = "rendered",
@@ -178,7 +178,8 @@ def pack_container(
     Args:
         items: the arrival sequence (an iterable may be longer than what fits).
         config: the station; ``container.inner_size_m``, ``planning`` and the container camera.
-        planner: a name from ``smartpack.planning.PLANNERS``; default ``config.planning.planner``.
+        planner: a name from ``smartpack.planning.PLANNERS``, or a planner function (called as they are);
+            default ``config.planning.planner``.
         operator: placement error model; default no error.
         sensing: ``"rendered"`` (the D435 simulator renders the container and the planner sees the
             height map built from that frame) or ``"ideal"`` (the exact height map).
@@ -196,7 +197,7 @@ def pack_container(
         raise ValueError(f"knowledge must be a Knowledge or 'order', got {knowledge!r}")
     set_aside, top_rule, faces = analysis.set_aside, analysis.top_rule, analysis.faces
     lays_down = analysis.lays_down or (lambda item: True)
-    plan = get_planner(planner or config.planning.planner)
+    plan = planner if callable(planner) else get_planner(planner or config.planning.planner)
     operator = operator or SimulatedOperator(0.0, 0.0)
     op_rng, cam_rng, plan_rng = np.random.default_rng(rng).spawn(3)
     size = tuple(config.container.inner_size_m)

@@ -15,6 +15,7 @@ task order whichever way they ran.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import zlib
@@ -26,6 +27,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from smartpack.planning import PLANNERS
+from smartpack.planning.smart import SmartParams, plan_smart
 from smartpack.sim.assortments import Workload
 from smartpack.sim.compare import paired_difference
 from smartpack.sim.packing import NOTHING, SENSING, pack_container, station_for
@@ -39,22 +41,38 @@ RAY_HINT = "ray is not installed: pip install -e '.[ray]'"
 
 @dataclass(frozen=True)
 class PlannerSpec:
-    """``NAME[:VARIANT]`` as bench_plan.py takes it, plus a knowledge override (``smart:order``)."""
+    """``NAME[:VARIANT]`` as bench_plan.py takes it, plus a knowledge override (``smart:order``), and for
+    ``smart`` changed weights: ``smart+k=v+k=v[:VARIANT]`` (``SmartParams.changed``)."""
 
     spec: str
     planner: str
     variant: str = ""
+    params: tuple[str, ...] = ()
+    """``smart``'s changed ``SmartParams`` fields, each ``"k=v"``."""
 
     @classmethod
     def parse(cls, spec: str) -> PlannerSpec:
-        """Raises ValueError for an unknown planner or variant."""
-        name, _, variant = spec.strip().partition(":")
+        """Raises ValueError for an unknown planner, variant or weight."""
+        head, _, variant = spec.strip().partition(":")
+        name, *params = head.split("+")
         if name not in PLANNERS:
             raise ValueError(f"unknown planner {spec!r} (expected one of: {', '.join(PLANNERS)})")
         if variant and variant not in VARIANTS or variant == "penalty" and name != "de":
             raise ValueError(f"unknown planner variant {spec!r} (expected NAME:{', NAME:'.join(VARIANTS)}; "
                              "penalty for de only)")
-        return cls(spec.strip(), name, variant)
+        if params and name != "smart":
+            raise ValueError(f"planner {spec!r}: only smart takes changed weights (smart+k=v)")
+        try:
+            SmartParams.changed(params)
+        except ValueError as exc:
+            raise ValueError(f"planner {spec!r}: {exc}") from None
+        return cls(spec.strip(), name, variant, tuple(params))
+
+    def plan(self) -> Callable:
+        """The planner function: ``PLANNERS[planner]``, or ``smart`` with the changed weights."""
+        if not self.params:
+            return PLANNERS[self.planner]
+        return functools.partial(plan_smart, params=SmartParams.changed(self.params))
 
     def knowledge(self, default: str) -> str:
         """What this planner is told: its variant's knowledge, else the sweep's ``default``."""
@@ -107,7 +125,7 @@ def run_task(task: Task) -> dict:
     for text in task.planners:
         spec = PlannerSpec.parse(text)
         knowledge = spec.knowledge(task.knowledge)
-        r = pack_container(items, spec.config(base), spec.planner, operator=operator, sensing=w.sensing(task.sensing),
+        r = pack_container(items, spec.config(base), spec.plan(), operator=operator, sensing=w.sensing(task.sensing),
                            rng=np.random.default_rng([*task.entropy(), 1]), seq=f"{w.name}/{task.container}",
                            knowledge=told[knowledge])
         out[spec.spec] = {"occupancy": r.occupancy, "standing_occupancy": r.standing_occupancy,

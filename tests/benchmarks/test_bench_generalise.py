@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import math
 
+import numpy as np
 import pytest
 
+from smartpack.planning.smart import SmartParams, plan_smart
 from smartpack.sim.assortments import Assortment, Good, Workload, fixed_workloads, tuning_set
+from smartpack.sim.packing import pack_container, station_for
 from smartpack.sim.sweep import PlannerSpec, Task, run_task, run_tasks, summarise
+from smartpack.sim.world import SimulatedOperator
+from smartpack.station import StationConfig
 from tests.helpers import load_bench
 
 
@@ -72,6 +79,36 @@ def test_the_table_shows_what_stands():
     standing = 100 * r["planners"]["dbl"]["standing_occupancy"]
     (row,) = [line for line in table.splitlines() if line.startswith("| dbl |")]
     assert row.endswith(f"| {r['planners']['dbl']['unstable']} | {standing:.1f}% |")
+
+
+def test_smart_with_changed_weights_packs_as_smart_with_those_params():
+    t = tiny_tasks()[0]
+    r = run_task(Task(t.workload, t.container, ("smart:none", "smart+w_top=0.3:none", "smart+w_top=0+top_k=2:none"),
+                      resolution_m=t.resolution_m))["planners"]
+    assert r["smart+w_top=0.3:none"]["occupancy"] == r["smart:none"]["occupancy"]  # the default value: the same
+    base = station_for(StationConfig(), t.workload.container_size_m, margin_m=t.workload.margin_m)
+    base = dataclasses.replace(base, planning=dataclasses.replace(base.planning, resolution_m=t.resolution_m))
+    items = t.workload.container_items(np.random.default_rng([*t.entropy(), 0]))
+    by_hand = pack_container(items, base, functools.partial(plan_smart, params=SmartParams(w_top=0.0, top_k=2)),
+                             operator=SimulatedOperator(t.workload.error_m, t.workload.error_rad), sensing="ideal",
+                             rng=np.random.default_rng([*t.entropy(), 1]))
+    assert r["smart+w_top=0+top_k=2:none"]["occupancy"] == by_hand.occupancy
+    assert by_hand.occupancy != r["smart:none"]["occupancy"]  # the changed weights pack this container otherwise
+    assert SmartParams.changed(["w_top=0", "top_k=2"]) == SmartParams(w_top=0.0, top_k=2)
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("dbl+w_top=0", "only smart takes changed weights"),
+    ("smart+w_nothing=1", "expected k=v with k a SmartParams field"),
+    ("smart+support=1", "expected k=v with k a SmartParams field"),
+    ("smart+w_top=high", "w_top: expected a number, got 'high'"),
+    ("smart+w_top=inf", "w_top: expected a finite number"),
+    ("smart+top_k=2.5", "top_k: expected a whole number of at least 1"),
+    ("smart+batch=0", "batch: expected a whole number of at least 1"),
+])
+def test_changed_weights_that_are_refused(spec, message):
+    with pytest.raises(ValueError, match=message):
+        PlannerSpec.parse(spec)
 
 
 def test_planner_names_and_knowledge_variants():
