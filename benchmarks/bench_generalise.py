@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 
 from smartpack.cli import run_script
-from smartpack.sim.assortments import SETS, workload_set
+from smartpack.sim.assortments import SETS, Workload, workload_set
 from smartpack.sim.packing import SENSING
 from smartpack.sim.sweep import KNOWLEDGE, PlannerSpec, Task, default_jobs, run_tasks, summarise
 
@@ -58,7 +58,7 @@ def _mean_percent(v: float) -> str:
     return "n/a" if math.isnan(v) else f"{100 * v:.1f}%"
 
 
-def setting(w) -> dict:
+def setting(w: Workload) -> dict:
     """What a table's heading says of workload ``w``, as a run stores it: the crate's sides, the margin
     and the placement error (mm, deg), and the number of goods (None: no assortment)."""
     return {"container_mm": [round(1e3 * v, 3) for v in w.container_size_m], "margin_mm": round(1e3 * w.margin_m, 3),
@@ -112,7 +112,7 @@ def _is_setting(v) -> bool:
     return (isinstance(v, dict) and isinstance(v.get("container_mm"), list) and len(v["container_mm"]) == 3
             and all(isinstance(x, num) for x in v["container_mm"])
             and all(isinstance(v.get(k), num) for k in ("margin_mm", "error_mm", "error_deg"))
-            and (v.get("goods") is None or isinstance(v.get("goods"), int)))
+            and "goods" in v and (v["goods"] is None or isinstance(v["goods"], int)))
 
 
 def print_stored(path: Path, baseline: str | None, bed_bpp: Path, measure: str = "occupancy") -> int:
@@ -164,10 +164,10 @@ def print_stored(path: Path, baseline: str | None, bed_bpp: Path, measure: str =
              and stored[w] != workloads[w].assortment.to_json()]
     if drawn:
         print(f"note: the goods of {', '.join(drawn)} are not the ones the generator draws today; the tables give "
-              "the run's own\n")
+              "the run's own goods count\n")
     if unstored:
-        which = "its workloads'" if len(unstored) == len(summary) else f"{', '.join(unstored)}'s"
-        print(f"note: the run does not store {which} container, margin and error; the tables give today's\n")
+        which = "its workloads" if len(unstored) == len(summary) else ", ".join(unstored)
+        print(f"note: the run stores no usable container, margin and error for {which}; the tables give today's\n")
     machine, wall = run.get("machine"), run.get("wall_s")
     if isinstance(machine, dict) and isinstance(wall, (int, float)):
         print(machine_line(machine, run.get("jobs"), run.get("ray_address"), wall))

@@ -30,6 +30,7 @@ import time
 import numpy as np
 
 from smartpack.cli import run_script
+from smartpack.planning.smart import SmartParams
 from smartpack.sim.assortments import SETS, workload_set
 from smartpack.sim.compare import paired_difference
 from smartpack.sim.packing import NOTHING, pack_container, station_for
@@ -94,11 +95,13 @@ def main(argv=None) -> int:
         names = ["smart+params"] if len(args.params) == 1 else [f"smart+params{i + 1}" for i in range(len(args.params))]
         for name, text in zip(names, args.params):
             changes = [c for c in (c.strip() for c in text.split(",")) if c]
+            if not changes:
+                raise ValueError(f"--params: expected k=v,..., got {text!r}")
             try:
-                spec = PlannerSpec.parse("+".join(["smart", *changes]))
+                SmartParams.changed(changes)
             except ValueError as exc:
-                raise ValueError(f"--params: {str(exc).partition(': ')[2]}") from None
-            specs[name] = dataclasses.replace(spec, spec=name)
+                raise ValueError(f"--params: {exc}") from None
+            specs[name] = PlannerSpec(name, "smart", params=tuple(changes))
             planners.append(name)
         workloads = workload_set(args.set)
         if args.container is not None:

@@ -44,10 +44,10 @@ import threading
 import time
 from pathlib import Path
 
-from smartpack.cli import run_script
-
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # run as a script: the repository's packages
+
+from smartpack.cli import run_script  # noqa: E402  (after the path: this checkout's smartpack, not the venv's)
 
 CAMERA_HELLO = {
     "type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.0, -1.0, 1.0], "fov": 1.0,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import select
 import signal
 import sys
 from collections.abc import Callable
@@ -66,9 +67,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)  # importing the commands takes a second: Ctrl-C may come here
         command = f"smartpack {args.command}"
-        return int(args.handler(args) or 0)
-    except BrokenPipeError:  # before OSError: the reader of stdout has gone (`smartpack demo | head`)
-        return stdout_gone()
+        code = int(args.handler(args) or 0)
+        sys.stdout.flush()  # a broken pipe shows here, not at exit, when the last lines were buffered
+        return code
+    except BrokenPipeError as exc:  # before OSError: the reader of stdout has gone (`smartpack demo | head`)
+        if stdout_closed():
+            return stdout_gone()
+        print(f"{command}: error: {exc.strerror or exc}", file=sys.stderr)  # another pipe: a child's, a socket
+        return 2
     except (CliError, ValueError, SourceError, RealSenseUnavailable) as exc:
         print(f"{command}: error: {exc}", file=sys.stderr)
         return 2
@@ -78,6 +84,20 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{command}: interrupted", file=sys.stderr)
         return 130
+
+
+def stdout_closed() -> bool:
+    """True when stdout is a pipe or socket whose reader has gone (poll reports an error or hang-up on it);
+    False for a file, a terminal, or a stdout with no file descriptor (pytest's capture, a notebook)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, ValueError, OSError):  # io.UnsupportedOperation is both ValueError and OSError
+        return False
+    if not hasattr(select, "poll"):  # Windows: no way to ask; take the broken pipe as stdout's
+        return True
+    poller = select.poll()
+    poller.register(fd, select.POLLOUT)
+    return any(events & (select.POLLERR | select.POLLHUP) for _, events in poller.poll(0))
 
 
 def stdout_gone() -> int:
@@ -97,6 +117,8 @@ def run_script(main: Callable[[], object]) -> int:
         code = main()
         sys.stdout.flush()  # a broken pipe shows here, not at exit, when the last lines were buffered
     except BrokenPipeError:
+        if not stdout_closed():  # another pipe broke (a child's stdin, a socket): its traceback says which
+            raise
         return stdout_gone()
     return code if isinstance(code, int) else 0
 

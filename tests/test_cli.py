@@ -5,6 +5,7 @@ ran forever or left an empty session behind.
 """
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -156,7 +157,9 @@ def test_output_piped_into_a_reader_that_stops_ends_quietly(tmp_path, what):
     else:  # every benchmark script ends through smartpack.cli.run_script
         argv = [str(REPO / "benchmarks" / "paired_runs.py"), _paired_run(tmp_path / "a.json"),
                 _paired_run(tmp_path / "b.json")]
-    with subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO) as proc:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # as a shell runs it: stdout buffered
+    with subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO,
+                          env=env) as proc:
         proc.stdout.close()  # the reader is gone before the first line: every write fails
         err = proc.stderr.read().decode()
         assert proc.wait(timeout=120) == 141, err
@@ -171,3 +174,24 @@ def test_a_malformed_command_line_gives_one_line(argv, capsys):
     assert stop.value.code == 2
     line = _one_line(capsys.readouterr().err)
     assert line.startswith("smartpack") and ": error: " in line and line.endswith("--help)")
+
+
+def test_help_is_still_the_whole_help(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["simulate", "--help"])
+    assert stop.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: smartpack simulate") and "--planner NAME" in out
+
+
+def test_a_broken_pipe_that_is_not_stdouts_is_an_error(capsys, monkeypatch):
+    """stdout is fine (here pytest's capture, no file descriptor): the broken pipe is another's, so it is
+    reported, not taken for `| head`."""
+    import smartpack.commands.devices as devices
+
+    def broken(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(devices, "run", broken)
+    assert main(["devices"]) == 2
+    assert "smartpack devices: error: Broken pipe" in _one_line(capsys.readouterr().err)

@@ -70,12 +70,15 @@ class SmartParams:
             key, sep, value = change.strip().partition("=")
             if not sep or key not in numeric:
                 raise ValueError(f"expected k=v with k a SmartParams field ({', '.join(numeric)}), got {change!r}")
+            if key in out:
+                raise ValueError(f"{key} is given twice")
             try:
                 number = float(value)
             except ValueError:
                 raise ValueError(f"{key}: expected a number, got {value!r}") from None
-            if numeric[key] is int and not (math.isfinite(number) and number == int(number) and number >= 1):
-                raise ValueError(f"{key}: expected a whole number of at least 1, got {value!r}")
+            least = 0 if key == "hull_tests" else 1  # no hull test: the quadrant tests alone; no batch: nothing
+            if numeric[key] is int and not (math.isfinite(number) and number == int(number) and number >= least):
+                raise ValueError(f"{key}: expected a whole number of at least {least}, got {value!r}")
             if not math.isfinite(number):
                 raise ValueError(f"{key}: expected a finite number, got {value!r}")
             out[key] = numeric[key](number)

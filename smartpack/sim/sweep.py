@@ -18,6 +18,7 @@ import dataclasses
 import functools
 import math
 import os
+import re
 import zlib
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -26,6 +27,7 @@ from multiprocessing import get_context
 
 import numpy as np
 
+from smartpack.domain import Placement
 from smartpack.planning import PLANNERS
 from smartpack.planning.smart import SmartParams, plan_smart
 from smartpack.sim.assortments import Workload
@@ -53,8 +55,10 @@ class PlannerSpec:
     @classmethod
     def parse(cls, spec: str) -> PlannerSpec:
         """Raises ValueError for an unknown planner, variant or weight."""
+        if any(c.isspace() for c in spec.strip()):  # the name is the run's JSON key: one spelling only
+            raise ValueError(f"planner {spec!r}: no spaces inside a planner's name")
         head, _, variant = spec.strip().partition(":")
-        name, *params = head.split("+")
+        name, *params = re.split(r"\+(?![\d.])", head)  # not a sign: smart+w_top=+1e+3
         if name not in PLANNERS:
             raise ValueError(f"unknown planner {spec!r} (expected one of: {', '.join(PLANNERS)})")
         if variant and variant not in VARIANTS or variant == "penalty" and name != "de":
@@ -68,7 +72,7 @@ class PlannerSpec:
             raise ValueError(f"planner {spec!r}: {exc}") from None
         return cls(spec.strip(), name, variant, tuple(params))
 
-    def plan(self) -> Callable:
+    def plan(self) -> Callable[..., Placement]:
         """The planner function: ``PLANNERS[planner]``, or ``smart`` with the changed weights."""
         if not self.params:
             return PLANNERS[self.planner]

@@ -105,10 +105,18 @@ def test_smart_with_changed_weights_packs_as_smart_with_those_params():
     ("smart+w_top=inf", "w_top: expected a finite number"),
     ("smart+top_k=2.5", "top_k: expected a whole number of at least 1"),
     ("smart+batch=0", "batch: expected a whole number of at least 1"),
+    ("smart++w_top=0", "expected k=v with k a SmartParams field"),
+    ("smart+w_top=0+w_top=1", "w_top is given twice"),
+    ("smart+ w_top=0", "no spaces"),
 ])
 def test_changed_weights_that_are_refused(spec, message):
     with pytest.raises(ValueError, match=message):
         PlannerSpec.parse(spec)
+
+
+def test_signed_numbers_in_changed_weights():
+    assert PlannerSpec.parse("smart+w_top=1e+3+top_k=+2:order").params == ("w_top=1e+3", "top_k=+2")
+    assert SmartParams.changed(["hull_tests=0"]).hull_tests == 0  # the quadrant tests alone
 
 
 def test_planner_names_and_knowledge_variants():
@@ -188,12 +196,17 @@ def test_a_stored_run_gives_its_own_container_margin_and_error(tmp_path, capsys)
     again = capsys.readouterr().out
     assert "### cut: 1 containers, 500x400x250 mm, margin 2 mm, error +-1.5 mm / +-2 deg" in again
     assert "note:" not in again
+    del run["settings"]["cut"]["goods"]  # a setting short of a key: today's, not a traceback
+    out.write_text(json.dumps(run))
+    assert bench.main(["--table", str(out)]) == 0
+    assert "note: the run stores no usable container, margin and error for its workloads" in capsys.readouterr().out
     del run["settings"]  # a run from before runs stored them: today's, and a note that says so
     out.write_text(json.dumps(run))
     assert bench.main(["--table", str(out)]) == 0
     old = capsys.readouterr().out
     assert "### cut: 1 containers, 600x400x300 mm, margin 0 mm" in old
-    assert "note: the run does not store its workloads' container, margin and error; the tables give today's" in old
+    note = "note: the run stores no usable container, margin and error for its workloads; the tables give today's"
+    assert note in old
 
 
 def test_a_stored_run_prints_its_standing_occupancy(tmp_path, capsys):

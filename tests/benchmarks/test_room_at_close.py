@@ -13,9 +13,6 @@ def test_the_table_splits_the_crate_and_adds_smart_with_other_weights(capsys):
                        "--params", "w_top=0.0"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| cut |")]
     assert [r.split(" | ")[1] for r in rows] == ["smart:none", "dbl", "smart+params"]
-    from smartpack.planning import PLANNERS
-
-    assert "smart+params" not in PLANNERS  # registered for the run only
     for r in rows:  # occupancy + trapped + open above = the crate
         occ, trapped, above = (float(r.split(" | ")[k].rstrip("%")) for k in (2, 4, 5))
         assert occ + trapped + above == pytest.approx(100.0, abs=0.3)
@@ -39,6 +36,8 @@ def test_another_container_and_several_weight_sets(capsys):
     (["--first", "-1"], "--first"),
     (["--params", "w_nothing=1"], "SmartParams field"),
     (["--params", "w_top=high"], "expected a number"),
+    (["--params", ","], "expected k=v"),
+    (["--params", "w_top=0:penalty"], "w_top: expected a number, got '0:penalty'"),
     (["--workloads", "nowhere"], "none of"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
