@@ -40,7 +40,9 @@ def error_line(proc: subprocess.CompletedProcess) -> str:
 def test_a_port_out_of_range_is_refused(args):
     proc = smartpack(*args)
     assert proc.returncode == 2
-    assert error_line(proc).endswith(f"argument --port: expected a port number 0-65535, got '{args[-1]}'")
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr  # no usage block before it
+    assert error_line(proc).endswith(f"argument --port: expected a port number 0-65535, got '{args[-1]}' "
+                                     f"(see smartpack {args[0]} --help)")
 
 
 @pytest.mark.parametrize("args, reason", [
