@@ -64,21 +64,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     command = "smartpack"
-    try:
+
+    def run() -> int | None:
+        nonlocal command
         args = build_parser().parse_args(argv)  # importing the commands takes a second: Ctrl-C may come here
         command = f"smartpack {args.command}"
-        code = int(args.handler(args) or 0)
-        sys.stdout.flush()  # a broken pipe shows here, not at exit, when the last lines were buffered
-        return code
-    except BrokenPipeError as exc:  # before OSError: the reader of stdout has gone (`smartpack demo | head`)
-        if stdout_closed():
-            return stdout_gone()
-        print(f"{command}: error: {exc.strerror or exc}", file=sys.stderr)  # another pipe: a child's, a socket
-        return 2
+        return args.handler(args)
+
+    try:
+        return run_script(run)  # stdout's reader gone (`smartpack demo | head`): quietly, 141
     except (CliError, ValueError, SourceError, RealSenseUnavailable) as exc:
         print(f"{command}: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:  # a path that cannot be read or written: a file for a folder, no permission, full disk
+    # A path that cannot be read or written (a file for a folder, no permission, full disk), or a broken
+    # pipe that is not stdout's (a child's stdin, a socket: run_script passes it on).
+    except OSError as exc:
         print(f"{command}: error: {exc.strerror or exc}{f': {exc.filename}' if exc.filename else ''}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -111,13 +111,13 @@ def stdout_gone() -> int:
 
 def run_script(main: Callable[[], object]) -> int:
     """``main()``'s exit code (0 when it returns no int, as a benchmark returning its results does), or
-    ``stdout_gone()``'s when its output is piped into a reader that stops early (``| head``): for the
-    benchmark scripts, which print long tables."""
+    ``stdout_gone()``'s when its output is piped into a reader that stops early (``| head``): for
+    ``main`` and the benchmark scripts, which print long tables."""
     try:
         code = main()
         sys.stdout.flush()  # a broken pipe shows here, not at exit, when the last lines were buffered
     except BrokenPipeError:
-        if not stdout_closed():  # another pipe broke (a child's stdin, a socket): its traceback says which
+        if not stdout_closed():  # another pipe broke (a child's stdin, a socket): the caller's to report
             raise
         return stdout_gone()
     return code if isinstance(code, int) else 0
