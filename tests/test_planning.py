@@ -283,6 +283,28 @@ def test_the_rollouts_base_planner_places_only_where_a_good_fits_and_is_supporte
     assert placed > 0
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_the_base_planners_ranked_positions_start_with_its_choice_and_each_fits(seed):
+    """``positions(n)`` lists the base planner's own choice first, then worse scores, each under H_max."""
+    hm = HeightMap(random_scene(seed), R, CRATE)
+    P = LookaheadParams()
+    cm = CoarseMap(hm, P.cell_m)
+    base = _BasePlanner(cm, 0.005, "axis", P, SmartParams())
+    good = Item(0.12, 0.08, 0.06)
+    ranked = base.positions(cm.heights, good, 10)
+    assert len(ranked) > 1
+    assert ranked[0] == base.positions(cm.heights, good, 1)[0]
+    scores = [r[0] for r in ranked]
+    assert scores == sorted(scores)
+    assert all(top <= CRATE[2] + 1e-6 for *_, top in ranked)
+    h = cm.heights.copy()
+    assert base.place(h, good)
+    _, x, y, sx, sy, top = ranked[0]
+    expected = cm.heights.copy()
+    cm.cover(expected, x, y, sx, sy, top)
+    np.testing.assert_array_equal(h, expected)  # place() puts it at the first of the ranking
+
+
 def test_knowledge_samples_the_rest_of_an_order_or_goods_by_frequency():
     a, b, c = Item(0.1, 0.1, 0.1, name="a"), Item(0.2, 0.1, 0.1, name="b"), Item(0.3, 0.1, 0.1, name="c")
     order = Knowledge.order([a, b, b, c])

@@ -101,13 +101,16 @@ class _BasePlanner:
             self._centres[key] = (np.arange(cols - kx + 1) * c + kx * c / 2, np.arange(rows - ky + 1) * c + ky * c / 2)
         return self._centres[key]
 
-    def place(self, heights: np.ndarray, good: Item) -> bool:
-        """Put ``good`` at its best position on ``heights`` (changed in place); False when it fits nowhere."""
+    def positions(self, heights: np.ndarray, good: Item, n: int = 1) -> list[tuple[float, ...]]:
+        """Up to ``n`` positions of ``good`` on ``heights``, best first: (score, x_m, y_m, sx_m, sy_m, top_m).
+
+        ``n`` = 1 is the base planner's choice; more give each footprint's ``n`` best, merged by score
+        (a search over the base planner's own positions, ``benchmarks/cut_bound.py``)."""
         cm, P, W = self.cm, self.P, self.W
         d = good.d_m
         rows, cols = heights.shape
         S = padded = None
-        best = None
+        found: list[tuple[float, float, float, float, float, float]] = []
         for _, sx, sy, kx, ky in self.footprints(good):
             if kx > cols or ky > rows:
                 continue
@@ -135,14 +138,19 @@ class _BasePlanner:
             top = np.argsort(cheap, kind="stable")[: P.scored]
             contact, level = side_terms(padded, ii[top] + 1, jj[top] + 1, kx, ky, rest[top], d, W.level_tol_m)
             score = cheap[top] - W.w_contact * contact - W.w_level * level
-            k = int(np.argmin(score))
-            if best is None or score[k] < best[0]:
-                n = top[k]
-                best = (float(score[k]), float(x[jj[n]]), float(y[ii[n]]), sx, sy, float(rest[n]) + d)
-        if best is None:
+            for k in [int(np.argmin(score))] if n == 1 else np.argsort(score, kind="stable")[:n]:
+                t = top[k]
+                found.append((float(score[k]), float(x[jj[t]]), float(y[ii[t]]), sx, sy, float(rest[t]) + d))
+        found.sort(key=lambda f: f[0])  # stable: on a tie the earlier footprint, as the single best
+        return found[:n]
+
+    def place(self, heights: np.ndarray, good: Item) -> bool:
+        """Put ``good`` at its best position on ``heights`` (changed in place); False when it fits nowhere."""
+        best = self.positions(heights, good, 1)
+        if not best:
             return False
-        _, x, y, sx, sy, top_m = best
-        cm.cover(heights, x, y, sx, sy, top_m)
+        _, x, y, sx, sy, top_m = best[0]
+        self.cm.cover(heights, x, y, sx, sy, top_m)
         return True
 
     def rollout(self, heights: np.ndarray, future: list[Item]) -> float:
