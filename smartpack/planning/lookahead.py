@@ -115,7 +115,7 @@ class _BasePlanner:
             if kx > cols or ky > rows:
                 continue
             M = window_max(heights, kx, ky)
-            ok = M <= np.float32(cm.H - d + 1e-9)
+            ok = M <= np.float32(cm.H - d + 1e-6)  # 1 um: float32 tops drift by an ulp per good stacked
             if not ok.any():
                 continue
             qx, qy = (kx + 1) // 2, (ky + 1) // 2  # quadrants (overlapping on odd sides)
