@@ -1,0 +1,256 @@
+"""What knowing the whole arrival sequence gives on cut sequences (an analysis, not the benchmark).
+
+The cut workload (``smartpack.sim.assortments.cut_items``) is the crate guillotine-cut into 10-30
+pieces, shuffled: a packing of 100% exists, but the pieces come in random order and the crate
+closes at the first one that fits nowhere. How much of it can any planner that places one piece at
+a time, in arrival order, reach? This script searches with the whole sequence known, in order
+(more than any station is told: told the order, it knows the pieces, not their order):
+
+- a beam of ``--beam`` states; each piece in turn goes to each state's ``--branch`` best positions
+  of the lookahead's base planner (``lookahead._BasePlanner.positions``: ``smart``'s terms, windows
+  blocked on an x side and a y side, every footprint quadrant supported, on the 10 mm grid of the
+  pieces' sides, margin 0);
+- a child is valued by its volume plus what the base planner packs of the rest of the sequence
+  after it (a rollout, itself a complete packing); the ``--beam`` best children go on;
+- the result is the fullest packing met: a state where the next piece fits nowhere, or a rollout.
+
+Every reported packing is replayed into ``smartpack.sim.world.World`` as boxes: its occupancy is the
+world's, and the replay counts the boxes that would tip by ``World.is_stable`` (the check of
+``pack_container``). ``--beam 1 --branch 1`` is the base planner alone. The containers are those of
+``bench_generalise.py --set fixed --workloads cut --seed S`` (the same pieces in the same order), so
+its stored runs pair per container (``--paired``).
+
+``--rollouts R`` also packs each container told the order: each piece at the best of its
+``--branch`` positions by the mean volume the base planner packs after it in ``R`` shuffles of the
+pieces still to come (the lookahead of ``smart:order``, with no guard and as many positions and
+rollouts as asked).
+
+    .venv/bin/python benchmarks/cut_bound.py --containers 12 --beam 16 --branch 6
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from smartpack.cli import OneLineParser, run_script
+from smartpack.domain import Item
+from smartpack.planning.lookahead import CoarseMap, LookaheadParams, _BasePlanner
+from smartpack.planning.smart import SmartParams
+from smartpack.sim.assortments import fixed_workloads
+from smartpack.sim.compare import paired_difference
+from smartpack.sim.sweep import Task
+from smartpack.sim.world import PlacedBox, World
+from smartpack.station import StationConfig
+
+CELL_M = 0.010  # the cut's grid: every piece's side and the crate's are multiples of it
+DISTINCT_M = 0.02  # a position this close to a kept one of the same footprint is not another branch
+
+
+@dataclass(frozen=True)
+class Put:
+    """One piece's position: footprint ``sx x sy`` centred at (x, y), top at ``top_m``; metres, crate frame."""
+
+    x_m: float
+    y_m: float
+    sx_m: float
+    sy_m: float
+    top_m: float
+    d_m: float
+
+
+def distinct(found: list, n: int) -> list:
+    """Up to ``n`` of ``found`` (best first), skipping any within ``DISTINCT_M`` of a kept one of the same footprint."""
+    kept: list = []
+    for f in found:
+        if len(kept) >= n:
+            break
+        if all(f[3:5] != k[3:5] or math.hypot(f[1] - k[1], f[2] - k[2]) >= DISTINCT_M for k in kept):
+            kept.append(f)
+    return kept
+
+
+def rollout(base: _BasePlanner, heights: np.ndarray, rest: list[Item]) -> list[Put]:
+    """The base planner's positions for ``rest`` in order on a copy of ``heights``, until one fits nowhere."""
+    h = heights.copy()
+    out = []
+    for item in rest:
+        best = base.positions(h, item, 1)
+        if not best:
+            break
+        _, x, y, sx, sy, top = best[0]
+        base.cm.cover(h, x, y, sx, sy, top)
+        out.append(Put(x, y, sx, sy, top, item.d_m))
+    return out
+
+
+def volume(puts: list[Put]) -> float:
+    return sum(p.sx_m * p.sy_m * p.d_m for p in puts)
+
+
+def base_planner(size_m) -> _BasePlanner:
+    """The lookahead's base planner on the empty crate of ``size_m`` at ``CELL_M``, margin 0 (the cut's)."""
+    config = StationConfig().planning
+    cm = CoarseMap(World(tuple(size_m)).heightmap(config.resolution_m), CELL_M)
+    return _BasePlanner(cm, 0.0, config.yaws, LookaheadParams(), SmartParams())
+
+
+def search(items: list[Item], base: _BasePlanner, beam: int, branch: int) -> tuple[list[Put], int]:
+    """(the fullest packing found, states expanded) for ``items`` in arrival order, from ``base``'s empty crate."""
+    cm = base.cm
+    best = rollout(base, cm.heights, items)
+    states: list[tuple[np.ndarray, list[Put]]] = [(cm.heights, [])]
+    expanded = 0
+    for t, item in enumerate(items):
+        children = []
+        for heights, puts in states:
+            expanded += 1
+            for _, x, y, sx, sy, top in distinct(base.positions(heights, item, 4 * branch), branch):
+                h = heights.copy()
+                cm.cover(h, x, y, sx, sy, top)
+                path = [*puts, Put(x, y, sx, sy, top, item.d_m)]
+                full = path + rollout(base, h, items[t + 1 :])
+                if volume(full) > volume(best):
+                    best = full
+                children.append((volume(full), len(children), h, path))
+        if not children:  # the piece fits in no state: every state ended here
+            break
+        children.sort(key=lambda c: (-c[0], c[1]))  # ties: the earlier state's, the better position first
+        states = [(h, path) for _, _, h, path in children[:beam]]
+    return best, expanded
+
+
+def told_the_order(items: list[Item], base: _BasePlanner, branch: int, rollouts: int,
+                   rng: np.random.Generator) -> list[Put]:
+    """Each piece in arrival order at the best of its ``branch`` positions by the mean volume the base planner
+    packs after it in ``rollouts`` shuffles of the pieces still to come (the same shuffles for each position),
+    until a piece fits nowhere: the lookahead told the order, with no guard and as many positions and rollouts
+    as asked."""
+    h = base.cm.heights.copy()
+    out: list[Put] = []
+    for t, item in enumerate(items):
+        found = distinct(base.positions(h, item, 4 * branch), branch)
+        if not found:
+            break
+        rest = items[t + 1 :]
+        futures = [[rest[k] for k in rng.permutation(len(rest))] for _ in range(rollouts)] if rest else []
+        values = []
+        for _, x, y, sx, sy, top in found:
+            child = h.copy()
+            base.cm.cover(child, x, y, sx, sy, top)
+            values.append(np.mean([volume(rollout(base, child, f)) for f in futures]) if futures else 0.0)
+        _, x, y, sx, sy, top = found[int(np.argmax(values))]  # the first on a tie: the base planner's choice
+        base.cm.cover(h, x, y, sx, sy, top)
+        out.append(Put(x, y, sx, sy, top, item.d_m))
+    return out
+
+
+def replay(puts: list[Put], size_m) -> tuple[float, int]:
+    """(occupancy, boxes that would tip) of ``puts`` put as boxes, in order, into an empty ``World`` of ``size_m``."""
+    world = World(tuple(size_m))
+    unstable = 0
+    for p in puts:
+        box = PlacedBox(p.sx_m, p.sy_m, p.d_m, p.x_m, p.y_m, 0.0)
+        box = PlacedBox(p.sx_m, p.sy_m, p.d_m, p.x_m, p.y_m, world.rest_height(box))
+        if abs(box.z_top_m - p.top_m) > 1e-6:
+            raise AssertionError(f"the coarse map put a top at {p.top_m:.3f} m, the world at {box.z_top_m:.3f} m")
+        unstable += not world.is_stable(box)
+        world.add(box)
+    return world.occupancy(), unstable
+
+
+def stored_occupancy(path: Path, planner: str) -> dict[int, float]:
+    """Per cut container, ``planner``'s occupancy in a stored ``bench_generalise.py`` run."""
+    d = json.loads(path.read_text())
+    try:
+        out = {r["container"]: r["planners"][planner]["occupancy"] for r in d["containers_raw"]
+               if r["workload"] == "cut" and planner in r["planners"]}
+    except (KeyError, TypeError, AttributeError):
+        raise ValueError(f"{path}: not a bench_generalise.py run (no containers_raw of planners)") from None
+    if not out:
+        raise ValueError(f"{path}: no cut container packed by {planner!r}")
+    return out
+
+
+def main(argv=None) -> int:
+    ap = OneLineParser(prog="cut_bound.py", description=__doc__.split("\n")[0])
+    ap.add_argument("--containers", type=int, default=12)
+    ap.add_argument("--first", type=int, default=0, help="index of the first container")
+    ap.add_argument("--seed", type=int, default=0, help="bench_generalise.py's --seed")
+    ap.add_argument("--beam", type=int, default=16)
+    ap.add_argument("--branch", type=int, default=6, help="positions tried per state and piece")
+    ap.add_argument("--rollouts", type=int, default=0,
+                    help="also the lookahead told the order: this many shuffles per position, --branch positions")
+    ap.add_argument("--paired", type=Path, help="a stored bench_generalise.py run to pair with, per container")
+    ap.add_argument("--planners", default="smart:none,smart:order", help="the stored run's planners to pair with")
+    ap.add_argument("--json", type=Path)
+    a = ap.parse_args(argv)
+    if a.containers < 1 or a.first < 0 or a.beam < 1 or a.branch < 1 or a.rollouts < 0:
+        ap.error("--containers, --beam and --branch must be at least 1, --first and --rollouts at least 0")
+    if a.json and not a.json.parent.is_dir():  # before the search, not after it
+        ap.error(f"--json: no folder {a.json.parent}")
+    stored = {}
+    if a.paired:
+        try:
+            stored = {p: stored_occupancy(a.paired, p) for p in a.planners.split(",")}
+        except (OSError, ValueError) as e:
+            ap.error(f"--paired: {e}")
+    cut = next(w for w in fixed_workloads() if w.name == "cut")
+    rows = []
+    t0 = time.perf_counter()
+    for c in range(a.first, a.first + a.containers):
+        task = Task(cut, c, (), seed=a.seed)
+        items = cut.container_items(np.random.default_rng([*task.entropy(), 0]))
+        t = time.perf_counter()
+        base = base_planner(cut.container_size_m)
+        puts, expanded = search(items, base, a.beam, a.branch)
+        occ, unstable = replay(puts, cut.container_size_m)
+        greedy, _ = replay(rollout(base, base.cm.heights, items), cut.container_size_m)
+        row = {"container": c, "pieces": len(items), "placed": len(puts), "occupancy": occ, "unstable": unstable,
+               "base_occupancy": greedy, "expanded": expanded, "s": time.perf_counter() - t}
+        if a.rollouts:
+            told, row["told_unstable"] = replay(
+                told_the_order(items, base, a.branch, a.rollouts, np.random.default_rng([*task.entropy(), 2])),
+                cut.container_size_m)
+            row["told_order"] = told
+        row.update({p: s[c] for p, s in stored.items() if c in s})
+        rows.append(row)
+        print(f"container {c}: {len(items)} pieces, searched {100 * occ:.1f}% ({len(puts)} placed, {unstable} would"
+              f" tip), base planner {100 * greedy:.1f}%, {row['s']:.1f} s", file=sys.stderr)
+    print(f"cut sequences, seed {a.seed}, containers {a.first}-{a.first + a.containers - 1}, beam {a.beam} x branch"
+          f" {a.branch}, {time.perf_counter() - t0:.0f} s")
+    print("| packing | occupancy | - searched, points [95% CI] |\n|---|---|---|")
+    searched = np.array([r["occupancy"] for r in rows])
+    told = [(f"told the order: {a.branch} positions x {a.rollouts} rollouts", "told_order")] if a.rollouts else []
+    for label, key in [("searched, the sequence known", "occupancy"), ("base planner alone", "base_occupancy"), *told,
+                       *[(f"stored `{p}`", p) for p in stored]]:
+        v = np.array([r.get(key, np.nan) for r in rows])
+        if np.isnan(v).any():
+            print(f"| {label} | not in every container | |")
+            continue
+        diff = "" if key == "occupancy" else _interval(v, searched)
+        print(f"| {label} | {100 * v.mean():.1f}% | {diff} |")
+    if a.json:
+        try:
+            a.json.write_text(json.dumps({"argv": sys.argv[1:] if argv is None else argv, "seed": a.seed,
+                                          "beam": a.beam, "branch": a.branch, "rollouts": a.rollouts,
+                                          "containers": rows}, indent=1))
+        except OSError as e:
+            print(f"cut_bound.py: cannot write {a.json}: {e.strerror}", file=sys.stderr)
+            return 1
+    return 0
+
+
+def _interval(a: np.ndarray, b: np.ndarray) -> str:
+    d = paired_difference(a, b)
+    return f"{100 * d.mean:+.1f} [{100 * d.low:+.1f}, {100 * d.high:+.1f}]"
+
+
+if __name__ == "__main__":
+    sys.exit(run_script(main))

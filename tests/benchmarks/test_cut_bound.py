@@ -1,0 +1,72 @@
+"""The cut sequences' search: its packings are real (replayed as boxes) and never below the base planner's."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from smartpack.domain import Item
+from smartpack.sim.assortments import cut_items
+from tests.helpers import load_bench
+
+CRATE = (0.6, 0.4, 0.3)
+
+
+def test_the_search_packs_at_least_the_base_planner_and_its_packing_replays():
+    bench = load_bench("cut_bound")
+    items = cut_items(CRATE, 3)
+    base = bench.base_planner(CRATE)
+    alone = bench.rollout(base, base.cm.heights, items)
+    searched, expanded = bench.search(items, base, beam=3, branch=3)
+    assert expanded > len(alone)  # it did branch
+    assert bench.volume(searched) >= bench.volume(alone) - 1e-12
+    occupancy, unstable = bench.replay(searched, CRATE)
+    assert occupancy == pytest.approx(bench.volume(searched) / np.prod(CRATE))
+    assert unstable == 0
+    assert bench.search(items, base, beam=1, branch=1)[0] == alone  # no branching: the base planner alone
+
+
+def test_a_sequence_in_a_buildable_order_is_packed_whole():
+    """Four slabs of the crate's floor, each on the one before: the search and the base planner pack 100%."""
+    bench = load_bench("cut_bound")
+    slabs = [Item(0.6, 0.4, 0.075, 0.0, "cut")] * 4
+    base = bench.base_planner(CRATE)
+    for puts in (bench.rollout(base, base.cm.heights, slabs), bench.search(slabs, base, 2, 2)[0]):
+        assert len(puts) == 4
+        assert bench.replay(puts, CRATE) == (pytest.approx(1.0), 0)
+
+
+def test_told_the_order_places_each_piece_at_a_position_that_replays():
+    bench = load_bench("cut_bound")
+    items = cut_items(CRATE, 5)
+    base = bench.base_planner(CRATE)
+    puts = bench.told_the_order(items, base, branch=3, rollouts=2, rng=np.random.default_rng(0))
+    assert 0 < len(puts) <= len(items)
+    assert bench.replay(puts, CRATE)[1] == 0
+    assert np.array_equal(base.cm.heights, bench.base_planner(CRATE).cm.heights)  # the empty crate is untouched
+
+
+def test_a_run_writes_its_containers_and_pairs_with_a_stored_run(tmp_path, capsys):
+    bench = load_bench("cut_bound")
+    stored = tmp_path / "stored.json"
+    stored.write_text(json.dumps({"containers_raw": [
+        {"workload": "cut", "container": 0, "planners": {"smart:none": {"occupancy": 0.5}}}]}))
+    out = tmp_path / "run.json"
+    assert bench.main(["--containers", "1", "--beam", "2", "--branch", "2", "--paired", str(stored),
+                       "--planners", "smart:none", "--json", str(out)]) == 0
+    row = json.loads(out.read_text())["containers"][0]
+    assert row["smart:none"] == 0.5 and row["occupancy"] >= row["base_occupancy"]
+    assert "| stored `smart:none` | 50.0% |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args", [["--beam", "0"], ["--containers", "0"], ["--rollouts", "-1"],
+                                  ["--paired", "/nonexistent.json"], ["--json", "/nonexistent/run.json"]])
+def test_bad_input_is_one_line_and_exit_2(args, capsys):
+    bench = load_bench("cut_bound")
+    with pytest.raises(SystemExit) as e:
+        bench.main(args)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("cut_bound.py: error: ")
