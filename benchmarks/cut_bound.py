@@ -25,6 +25,11 @@ its stored runs pair per container (``--paired``).
 pieces still to come (the lookahead of ``smart:order``, with no guard and as many positions and
 rollouts as asked).
 
+``--shelf-slots K,K`` also packs each container's pieces as one order at a station with a staging
+shelf of K slots (``smartpack.sim.orders.pack_order``, ``smart`` told nothing and told the order,
+the exact map): a piece that fits nowhere waits on the shelf instead of closing the crate, and the
+crate's occupancy as it goes out is reported (the pieces left over go into further crates).
+
     .venv/bin/python benchmarks/cut_bound.py --containers 12 --beam 16 --branch 6
 """
 
@@ -41,10 +46,13 @@ import numpy as np
 
 from smartpack.cli import OneLineParser, run_script
 from smartpack.domain import Item
+from smartpack.orders import Order, ShelfConfig
 from smartpack.planning.lookahead import CoarseMap, LookaheadParams, _BasePlanner
 from smartpack.planning.smart import SmartParams
 from smartpack.sim.assortments import fixed_workloads
 from smartpack.sim.compare import paired_difference
+from smartpack.sim.orders import pack_order
+from smartpack.sim.packing import NOTHING, station_for
 from smartpack.sim.sweep import Task
 from smartpack.sim.world import PlacedBox, World
 from smartpack.station import StationConfig
@@ -151,6 +159,18 @@ def told_the_order(items: list[Item], base: _BasePlanner, branch: int, rollouts:
     return out
 
 
+def with_shelf(items: list[Item], size_m, slots: int, slot_m: tuple[float, float], told: str,
+               rng: np.random.Generator) -> dict:
+    """The pieces as one order at a station with a staging shelf of ``slots`` (``pack_order``, ``smart``,
+    the exact map, margin 0): {"occupancy" (the first crate's, as it went out), "crates", "shelf_moves",
+    "unstable"}. ``told``: "none" or "order"."""
+    config = station_for(StationConfig(), size_m, margin_m=0.0)
+    r = pack_order(Order("cut", tuple(items)), config, "smart", shelf=ShelfConfig(slots, slot_m), sensing="ideal",
+                   rng=rng, knowledge="order" if told == "order" else NOTHING)
+    return {"occupancy": r.crate_occupancy[0], "crates": r.crates, "shelf_moves": r.shelf_moves,
+            "unstable": r.unstable}
+
+
 def replay(puts: list[Put], size_m) -> tuple[float, int]:
     """(occupancy, boxes that would tip) of ``puts`` put as boxes, in order, into an empty ``World`` of ``size_m``."""
     world = World(tuple(size_m))
@@ -187,12 +207,22 @@ def main(argv=None) -> int:
     ap.add_argument("--branch", type=int, default=6, help="positions tried per state and piece")
     ap.add_argument("--rollouts", type=int, default=0,
                     help="also the lookahead told the order: this many shuffles per position, --branch positions")
+    ap.add_argument("--shelf-slots", default="", help="comma-separated slot counts: also the pieces as one order at a"
+                    " station with a staging shelf, told nothing and told the order (the first crate's occupancy)")
+    ap.add_argument("--slot-mm", default="400,300", help="a shelf slot's footprint, mm (default the station's)")
     ap.add_argument("--paired", type=Path, help="a stored bench_generalise.py run to pair with, per container")
     ap.add_argument("--planners", default="smart:none,smart:order", help="the stored run's planners to pair with")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args(argv)
     if a.containers < 1 or a.first < 0 or a.beam < 1 or a.branch < 1 or a.rollouts < 0:
         ap.error("--containers, --beam and --branch must be at least 1, --first and --rollouts at least 0")
+    try:
+        slot_counts = [int(k) for k in a.shelf_slots.split(",")] if a.shelf_slots else []
+        slot_m = tuple(float(v) / 1e3 for v in a.slot_mm.split(","))
+        shelves = [ShelfConfig(k, slot_m) for k in slot_counts]
+        ShelfConfig(0, slot_m)  # the footprint checked with no slot count given too
+    except ValueError as e:
+        ap.error(f"--shelf-slots / --slot-mm: {e}")
     if a.json and not a.json.parent.is_dir():  # before the search, not after it
         ap.error(f"--json: no folder {a.json.parent}")
     stored = {}
@@ -219,6 +249,11 @@ def main(argv=None) -> int:
                 told_the_order(items, base, a.branch, a.rollouts, np.random.default_rng([*task.entropy(), 2])),
                 cut.container_size_m)
             row["told_order"] = told
+        for shelf in shelves:
+            for told_what in ("none", "order"):
+                row[f"shelf{shelf.slots}:{told_what}"] = with_shelf(
+                    items, cut.container_size_m, shelf.slots, shelf.slot_m, told_what,
+                    np.random.default_rng([*task.entropy(), 1]))
         row.update({p: s[c] for p, s in stored.items() if c in s})
         rows.append(row)
         print(f"container {c}: {len(items)} pieces, searched {100 * occ:.1f}% ({len(puts)} placed, {unstable} would"
@@ -228,9 +263,12 @@ def main(argv=None) -> int:
     print("| packing | occupancy | - searched, points [95% CI] |\n|---|---|---|")
     searched = np.array([r["occupancy"] for r in rows])
     told = [(f"told the order: {a.branch} positions x {a.rollouts} rollouts", "told_order")] if a.rollouts else []
+    shelved = [(f"{k} shelf slots, told {t} (the first crate)", f"shelf{k}:{t}") for k in slot_counts
+               for t in ("none", "order")]
     for label, key in [("searched, the sequence known", "occupancy"), ("base planner alone", "base_occupancy"), *told,
+                       *shelved,
                        *[(f"stored `{p}`", p) for p in stored]]:
-        v = np.array([r.get(key, np.nan) for r in rows])
+        v = np.array([r[key]["occupancy"] if isinstance(r.get(key), dict) else r.get(key, np.nan) for r in rows])
         if np.isnan(v).any():
             print(f"| {label} | not in every container | |")
             continue

@@ -9,6 +9,8 @@ import pytest
 
 from smartpack.domain import Item
 from smartpack.sim.assortments import cut_items
+from smartpack.sim.packing import pack_container, station_for
+from smartpack.station import StationConfig
 from tests.helpers import load_bench
 
 CRATE = (0.6, 0.4, 0.3)
@@ -48,6 +50,18 @@ def test_told_the_order_places_each_piece_at_a_position_that_replays():
     assert np.array_equal(base.cm.heights, bench.base_planner(CRATE).cm.heights)  # the empty crate is untouched
 
 
+def test_with_no_shelf_the_first_crate_is_the_planners_container_and_a_shelf_keeps_every_piece():
+    bench = load_bench("cut_bound")
+    items = cut_items(CRATE, 3)
+    config = station_for(StationConfig(), CRATE, margin_m=0.0)
+    alone = pack_container(items, config, "smart", sensing="ideal", rng=0)
+    none = bench.with_shelf(items, CRATE, 0, (0.4, 0.3), "none", np.random.default_rng(0))
+    assert none["occupancy"] == pytest.approx(alone.occupancy) and none["shelf_moves"] == 0
+    shelved = bench.with_shelf(items, CRATE, 3, (0.6, 0.4), "none", np.random.default_rng(0))
+    assert shelved["crates"] >= 1 and shelved["unstable"] == 0
+    assert 0 < shelved["occupancy"] <= 1
+
+
 def test_a_run_writes_its_containers_and_pairs_with_a_stored_run(tmp_path, capsys):
     bench = load_bench("cut_bound")
     stored = tmp_path / "stored.json"
@@ -62,7 +76,8 @@ def test_a_run_writes_its_containers_and_pairs_with_a_stored_run(tmp_path, capsy
 
 
 @pytest.mark.parametrize("args", [["--beam", "0"], ["--containers", "0"], ["--rollouts", "-1"],
-                                  ["--paired", "/nonexistent.json"], ["--json", "/nonexistent/run.json"]])
+                                  ["--paired", "/nonexistent.json"], ["--json", "/nonexistent/run.json"],
+                                  ["--shelf-slots", "x"], ["--shelf-slots", "99"], ["--slot-mm", "400"]])
 def test_bad_input_is_one_line_and_exit_2(args, capsys):
     bench = load_bench("cut_bound")
     with pytest.raises(SystemExit) as e:
