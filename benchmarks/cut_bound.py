@@ -213,6 +213,7 @@ def main(argv=None) -> int:
     ap.add_argument("--paired", type=Path, help="a stored bench_generalise.py run to pair with, per container")
     ap.add_argument("--planners", default="smart:none,smart:order", help="the stored run's planners to pair with")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--table", nargs="+", type=Path, help="runs of this script (--json): their table, with --paired")
     a = ap.parse_args(argv)
     if a.containers < 1 or a.first < 0 or a.beam < 1 or a.branch < 1 or a.rollouts < 0:
         ap.error("--containers, --beam and --branch must be at least 1, --first and --rollouts at least 0")
@@ -231,6 +232,15 @@ def main(argv=None) -> int:
             stored = {p: stored_occupancy(a.paired, p) for p in a.planners.split(",")}
         except (OSError, ValueError) as e:
             ap.error(f"--paired: {e}")
+    if a.table:
+        try:
+            runs = [json.loads(f.read_text()) for f in a.table]
+            print_table(runs, stored)
+        except OSError as e:
+            ap.error(f"--table: {e}")
+        except (ValueError, KeyError, TypeError, IndexError, AttributeError) as e:
+            ap.error(f"--table: not runs of cut_bound.py --json ({type(e).__name__}: {e})")
+        return 0
     cut = next(w for w in fixed_workloads() if w.name == "cut")
     rows = []
     t0 = time.perf_counter()
@@ -258,35 +268,62 @@ def main(argv=None) -> int:
         rows.append(row)
         print(f"container {c}: {len(items)} pieces, searched {100 * occ:.1f}% ({len(puts)} placed, {unstable} would"
               f" tip), base planner {100 * greedy:.1f}%, {row['s']:.1f} s", file=sys.stderr)
-    print(f"cut sequences, seed {a.seed}, containers {a.first}-{a.first + a.containers - 1}, beam {a.beam} x branch"
-          f" {a.branch}, {time.perf_counter() - t0:.0f} s")
-    print("| packing | occupancy | - searched, points [95% CI] |\n|---|---|---|")
-    searched = np.array([r["occupancy"] for r in rows])
-    told = [(f"told the order: {a.branch} positions x {a.rollouts} rollouts", "told_order")] if a.rollouts else []
-    shelved = [(f"{k} shelf slots, told {t} (the first crate)", f"shelf{k}:{t}") for k in slot_counts
-               for t in ("none", "order")]
-    for label, key in [("searched, the sequence known", "occupancy"), ("base planner alone", "base_occupancy"), *told,
-                       *shelved,
-                       *[(f"stored `{p}`", p) for p in stored]]:
-        v = np.array([r[key]["occupancy"] if isinstance(r.get(key), dict) else r.get(key, np.nan) for r in rows])
-        if np.isnan(v).any():
-            print(f"| {label} | not in every container | |")
-            continue
-        diff = "" if key == "occupancy" else _interval(v, searched)
-        print(f"| {label} | {100 * v.mean():.1f}% | {diff} |")
+    run = {"argv": sys.argv[1:] if argv is None else argv, "seed": a.seed, "beam": a.beam, "branch": a.branch,
+           "rollouts": a.rollouts, "slot_mm": a.slot_mm, "wall_s": time.perf_counter() - t0, "containers": rows}
+    print(f"cut sequences, seed {a.seed}, containers {a.first}-{a.first + a.containers - 1}, {run['wall_s']:.0f} s")
+    print_table([run], stored)
     if a.json:
         try:
-            a.json.write_text(json.dumps({"argv": sys.argv[1:] if argv is None else argv, "seed": a.seed,
-                                          "beam": a.beam, "branch": a.branch, "rollouts": a.rollouts,
-                                          "containers": rows}, indent=1))
+            a.json.write_text(json.dumps(run, indent=1))
         except OSError as e:
             print(f"cut_bound.py: cannot write {a.json}: {e.strerror}", file=sys.stderr)
             return 1
     return 0
 
 
+def packings(run: dict) -> list[tuple[str, dict[int, float]]]:
+    """(label, occupancy per container) of each packing in a run of this script."""
+    rows = run["containers"]
+    out = []
+    if run["beam"] > 1 or run["branch"] > 1:
+        out.append((f"searched, the sequence known: beam {run['beam']} x {run['branch']} positions", "occupancy"))
+    out.append(("base planner alone (10 mm)", "base_occupancy"))
+    if run["rollouts"]:
+        out.append((f"told the order: {run['branch']} positions x {run['rollouts']} rollouts, no guard", "told_order"))
+    shelved = {k for r in rows for k in r if k.startswith("shelf")}  # "shelfK:told"
+    for key in sorted(shelved, key=lambda k: (int(k[5:].split(":")[0]), k)):
+        slots, told = key[5:].split(":")
+        told = "nothing" if told == "none" else "the order"
+        out.append((f"{slots} shelf slots of {run.get('slot_mm', '400,300').replace(',', ' x ')} mm, told {told}", key))
+    return [(label, {r["container"]: r[key]["occupancy"] if isinstance(r[key], dict) else r[key] for r in rows})
+            for label, key in out]
+
+
+def print_table(runs: list[dict], stored: dict[str, dict[int, float]]) -> None:
+    """Every packing of ``runs`` and the ``stored`` planners, over the containers of the first run, each paired
+    with the first stored planner (or, with none stored, the base planner alone)."""
+    rows = []
+    for p in [p for run in runs for p in packings(run)] + [(f"stored `{p}`", s) for p, s in stored.items()]:
+        if p not in rows:  # the base planner alone is in every run
+            rows.append(p)
+    containers = sorted(rows[0][1])
+    base_label, base = (next(iter(stored.items())) if stored else ("base planner alone", rows[0][1]))
+    if stored:
+        base_label = f"`{base_label}`"
+    print(f"| packing | containers | occupancy | - {base_label}, points [95% CI] |\n|---|---|---|---|")
+    for label, values in rows:
+        if any(c not in values for c in containers):
+            print(f"| {label} | not every container of the first run | | |")
+            continue
+        v = np.array([values[c] for c in containers])
+        b = np.array([base[c] for c in containers])
+        print(f"| {label} | {len(v)} | {100 * v.mean():.1f}% | {_interval(v, b)} |")
+
+
 def _interval(a: np.ndarray, b: np.ndarray) -> str:
     d = paired_difference(a, b)
+    if math.isnan(d.low):  # one container: no interval
+        return f"{100 * d.mean:+.1f}"
     return f"{100 * d.mean:+.1f} [{100 * d.low:+.1f}, {100 * d.high:+.1f}]"
 
 

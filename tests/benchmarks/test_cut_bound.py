@@ -72,12 +72,20 @@ def test_a_run_writes_its_containers_and_pairs_with_a_stored_run(tmp_path, capsy
                        "--planners", "smart:none", "--json", str(out)]) == 0
     row = json.loads(out.read_text())["containers"][0]
     assert row["smart:none"] == 0.5 and row["occupancy"] >= row["base_occupancy"]
-    assert "| stored `smart:none` | 50.0% |" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "| stored `smart:none` | 1 | 50.0% | +0.0 |" in printed
+    searched = f"| searched, the sequence known: beam 2 x 2 positions | 1 | {100 * row['occupancy']:.1f}% |"
+    assert searched in printed
+    assert bench.main(["--table", str(out), str(out), "--paired", str(stored), "--planners", "smart:none"]) == 0
+    again = capsys.readouterr().out
+    assert again.count("searched, the sequence known") == 1  # a packing met twice is printed once
+    assert searched in again
 
 
 @pytest.mark.parametrize("args", [["--beam", "0"], ["--containers", "0"], ["--rollouts", "-1"],
                                   ["--paired", "/nonexistent.json"], ["--json", "/nonexistent/run.json"],
-                                  ["--shelf-slots", "x"], ["--shelf-slots", "99"], ["--slot-mm", "400"]])
+                                  ["--shelf-slots", "x"], ["--shelf-slots", "99"], ["--slot-mm", "400"],
+                                  ["--table", "/nonexistent.json"], ["--table", "tests/benchmarks/__init__.py"]])
 def test_bad_input_is_one_line_and_exit_2(args, capsys):
     bench = load_bench("cut_bound")
     with pytest.raises(SystemExit) as e:
