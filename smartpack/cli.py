@@ -113,13 +113,19 @@ def run_script(main: Callable[[], object]) -> int:
     """``main()``'s exit code (0 when it returns no int, as a benchmark returning its results does), or
     ``stdout_gone()``'s when its output is piped into a reader that stops early (``| head``): for
     ``main`` and the benchmark scripts, which print long tables."""
+    stop = None
     try:
-        code = main()
+        try:
+            code = main()
+        except SystemExit as e:  # argparse's --help and errors exit from inside main, their output buffered too
+            code, stop = e.code, e
         sys.stdout.flush()  # a broken pipe shows here, not at exit, when the last lines were buffered
     except BrokenPipeError:
         if not stdout_closed():  # another pipe broke (a child's stdin, a socket): the caller's to report
             raise
         return stdout_gone()
+    if stop is not None:
+        raise stop
     return code if isinstance(code, int) else 0
 
 

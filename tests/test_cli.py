@@ -149,11 +149,12 @@ def _paired_run(path: Path) -> str:
     return str(path)
 
 
-@pytest.mark.parametrize("what", ["smartpack demo", "a benchmark's table"])
+@pytest.mark.parametrize("what", ["smartpack demo", "smartpack --help", "a benchmark's table"])
 def test_output_piped_into_a_reader_that_stops_ends_quietly(tmp_path, what):
-    """`smartpack demo | head -1`: no traceback and no error line, exit 141 as after SIGPIPE."""
-    if what == "smartpack demo":
-        argv = ["-m", "smartpack.cli", "demo"]
+    """`smartpack demo | head -1`: no traceback and no error line, exit 141 as after SIGPIPE; the same for
+    argparse's help, which exits from inside the command."""
+    if what.startswith("smartpack"):
+        argv = ["-m", "smartpack.cli", *what.split()[1:]]
     else:  # every benchmark script ends through smartpack.cli.run_script
         argv = [str(REPO / "benchmarks" / "paired_runs.py"), _paired_run(tmp_path / "a.json"),
                 _paired_run(tmp_path / "b.json")]
