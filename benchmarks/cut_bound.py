@@ -294,7 +294,9 @@ def packings(run: dict) -> list[tuple[str, dict[int, float]]]:
     for key in sorted(shelved, key=lambda k: (int(k[5:].split(":")[0]), k)):
         slots, told = key[5:].split(":")
         told = "nothing" if told == "none" else "the order"
-        out.append((f"{slots} shelf slots of {run.get('slot_mm', '400,300').replace(',', ' x ')} mm, told {told}", key))
+        slot = run.get("slot_mm", "400,300").replace(",", " x ")
+        out.append((f"{slots} shelf slot{'' if slots == '1' else 's'} of {slot} mm, told {told}" if slots != "0" else
+                    f"no shelf (`pack_order`), told {told}", key))
     return [(label, {r["container"]: r[key]["occupancy"] if isinstance(r[key], dict) else r[key] for r in rows})
             for label, key in out]
 
