@@ -30,6 +30,7 @@ One task per (assortment, container) on every core (``--jobs``), or on a Ray clu
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import platform
@@ -41,6 +42,7 @@ from smartpack.cli import run_script
 from smartpack.sim.assortments import SETS, Workload, workload_set
 from smartpack.sim.packing import SENSING
 from smartpack.sim.sweep import KNOWLEDGE, PlannerSpec, Task, default_jobs, run_tasks, summarise
+from smartpack.station import StationConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling benchmark scripts
 from bench_orders import ORDERS_JSON  # noqa: E402
@@ -295,6 +297,9 @@ def main(argv=None) -> int:
            "ray_address": args.ray_address, "wall_s": wall,
            "assortments": {w.name: w.assortment.to_json() for w in workloads if w.assortment is not None},
            "settings": settings,
+           # what each smart spec and the station meant on the day: a default changed later changes what a spec is
+           "smart_params": {p: dataclasses.asdict(q) for p in planners if (q := PlannerSpec.parse(p).smart_params())},
+           "planning": dataclasses.asdict(StationConfig().planning),
            "workloads": summary, "containers_raw": results}
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))

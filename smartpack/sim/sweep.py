@@ -76,7 +76,11 @@ class PlannerSpec:
         """The planner function: ``PLANNERS[planner]``, or ``smart`` with the changed weights."""
         if not self.params:
             return PLANNERS[self.planner]
-        return functools.partial(plan_smart, params=SmartParams.changed(self.params))
+        return functools.partial(plan_smart, params=self.smart_params())
+
+    def smart_params(self) -> SmartParams | None:
+        """The ``SmartParams`` this spec packs with (today's defaults with its changes); None for another planner."""
+        return SmartParams.changed(self.params) if self.planner == "smart" else None
 
     def knowledge(self, default: str) -> str:
         """What this planner is told: its variant's knowledge, else the sweep's ``default``."""

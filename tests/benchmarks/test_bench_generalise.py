@@ -139,6 +139,20 @@ def test_command_line_table_and_json(tmp_path, capsys):
     data = json.loads(out.read_text())
     assert data["baseline"] == "dbl" and len(data["containers_raw"]) == 2
     assert set(data["workloads"]["cut"]["planners"]) == {"dbl", "hm"}
+    assert data["smart_params"] == {} and data["planning"]["rollouts"] == StationConfig().planning.rollouts
+
+
+def test_a_run_stores_the_params_each_smart_spec_packed_with(tmp_path, capsys):
+    bench = load_bench("bench_generalise")
+    out = tmp_path / "g.json"
+    planners = "smart:none,smart+w_top=0+top_k=2:none,dbl"
+    assert bench.main(["--set", "fixed", "--workloads", "cut", "--planners", planners, "--containers", "1",
+                       "--resolution-mm", "4", "--jobs", "1", "--json", str(out), "--quiet"]) == 0
+    stored = json.loads(out.read_text())["smart_params"]
+    assert set(stored) == {"smart:none", "smart+w_top=0+top_k=2:none"}
+    assert stored["smart:none"] == dataclasses.asdict(SmartParams())
+    assert stored["smart+w_top=0+top_k=2:none"]["w_top"] == 0 and stored["smart+w_top=0+top_k=2:none"]["top_k"] == 2
+    assert stored["smart:none"]["lookahead"]["candidates"] == SmartParams().lookahead.candidates
 
 
 def test_a_stored_run_prints_again_against_another_baseline(tmp_path, capsys):
