@@ -298,8 +298,11 @@ def main(argv=None) -> int:
            "assortments": {w.name: w.assortment.to_json() for w in workloads if w.assortment is not None},
            "settings": settings,
            # what each smart spec and the station meant on the day: a default changed later changes what a spec is
-           "smart_params": {p: dataclasses.asdict(q) for p in planners if (q := PlannerSpec.parse(p).smart_params())},
-           "planning": dataclasses.asdict(StationConfig().planning),
+           "smart_params": {p: dataclasses.asdict(q) for p in planners
+                            if (q := PlannerSpec.parse(p).smart_params()) is not None},
+           # the station's planning defaults; each workload's crate and margin are in "settings", the grid in
+           # "resolution_mm"
+           "planning_defaults": dataclasses.asdict(StationConfig().planning),
            "workloads": summary, "containers_raw": results}
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))

@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import platform
 import sys
 import time
 from dataclasses import dataclass
@@ -57,6 +59,9 @@ from smartpack.sim.sweep import Task
 from smartpack.sim.world import PlacedBox, World
 from smartpack.station import StationConfig
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling benchmark scripts
+from bench_plan import cpu_model  # noqa: E402
+
 CELL_M = 0.010  # the cut's grid: every piece's side and the crate's are multiples of it
 DISTINCT_M = 0.02  # a position this close to a kept one of the same footprint is not another branch
 
@@ -71,10 +76,13 @@ class Put:
     sy_m: float
     top_m: float
     d_m: float
+    """The piece's height, metres: it rests at ``top_m - d_m``."""
 
 
 def distinct(found: list, n: int) -> list:
-    """Up to ``n`` of ``found`` (best first), skipping any within ``DISTINCT_M`` of a kept one of the same footprint."""
+    """Up to ``n`` of ``found`` (best first), skipping any within ``DISTINCT_M`` of a kept one of the same footprint.
+
+    ``lookahead.distinct_candidates`` for the base planner's positions, which carry footprints, not yaws."""
     kept: list = []
     for f in found:
         if len(kept) >= n:
@@ -98,7 +106,8 @@ def rollout(base: _BasePlanner, heights: np.ndarray, rest: list[Item]) -> list[P
     return out
 
 
-def volume(puts: list[Put]) -> float:
+def volume_m3(puts: list[Put]) -> float:
+    """The pieces' volume, m^3."""
     return sum(p.sx_m * p.sy_m * p.d_m for p in puts)
 
 
@@ -124,9 +133,9 @@ def search(items: list[Item], base: _BasePlanner, beam: int, branch: int) -> tup
                 cm.cover(h, x, y, sx, sy, top)
                 path = [*puts, Put(x, y, sx, sy, top, item.d_m)]
                 full = path + rollout(base, h, items[t + 1 :])
-                if volume(full) > volume(best):
+                if volume_m3(full) > volume_m3(best):
                     best = full
-                children.append((volume(full), len(children), h, path))
+                children.append((volume_m3(full), len(children), h, path))
         if not children:  # the piece fits in no state: every state ended here
             break
         children.sort(key=lambda c: (-c[0], c[1]))  # ties: the earlier state's, the better position first
@@ -152,7 +161,7 @@ def told_the_order(items: list[Item], base: _BasePlanner, branch: int, rollouts:
         for _, x, y, sx, sy, top in found:
             child = h.copy()
             base.cm.cover(child, x, y, sx, sy, top)
-            values.append(np.mean([volume(rollout(base, child, f)) for f in futures]) if futures else 0.0)
+            values.append(np.mean([volume_m3(rollout(base, child, f)) for f in futures]) if futures else 0.0)
         _, x, y, sx, sy, top = found[int(np.argmax(values))]  # the first on a tie: the base planner's choice
         base.cm.cover(h, x, y, sx, sy, top)
         out.append(Put(x, y, sx, sy, top, item.d_m))
@@ -162,24 +171,32 @@ def told_the_order(items: list[Item], base: _BasePlanner, branch: int, rollouts:
 def with_shelf(items: list[Item], size_m, slots: int, slot_m: tuple[float, float], told: str,
                rng: np.random.Generator) -> dict:
     """The pieces as one order at a station with a staging shelf of ``slots`` (``pack_order``, ``smart``,
-    the exact map, margin 0): {"occupancy" (the first crate's, as it went out), "crates", "shelf_moves",
-    "unstable"}. ``told``: "none" or "order"."""
+    the exact map, margin 0): {"occupancy" (the first crate's, as it went out), "crates", "items_placed"
+    (over all its crates), "shelf_moves", "unstable"}. ``told``: "none" or "order"."""
     config = station_for(StationConfig(), size_m, margin_m=0.0)
     r = pack_order(Order("cut", tuple(items)), config, "smart", shelf=ShelfConfig(slots, slot_m), sensing="ideal",
                    rng=rng, knowledge="order" if told == "order" else NOTHING)
-    return {"occupancy": r.crate_occupancy[0], "crates": r.crates, "shelf_moves": r.shelf_moves,
-            "unstable": r.unstable}
+    return {"occupancy": r.crate_occupancy[0], "crates": r.crates, "items_placed": r.items_placed,
+            "shelf_moves": r.shelf_moves, "unstable": r.unstable}
 
 
 def replay(puts: list[Put], size_m) -> tuple[float, int]:
-    """(occupancy, boxes that would tip) of ``puts`` put as boxes, in order, into an empty ``World`` of ``size_m``."""
+    """(occupancy, boxes that would tip) of ``puts`` put as boxes, in order, into an empty ``World`` of ``size_m``.
+
+    Raises AssertionError for a box outside the crate or not resting where the coarse map put it: a
+    packing the search must never report."""
+    L, W, H = size_m
     world = World(tuple(size_m))
     unstable = 0
     for p in puts:
+        inside_x = p.sx_m / 2 - 1e-6 <= p.x_m <= L - p.sx_m / 2 + 1e-6
+        if not (inside_x and p.sy_m / 2 - 1e-6 <= p.y_m <= W - p.sy_m / 2 + 1e-6):
+            raise AssertionError(f"a piece at ({p.x_m:.3f}, {p.y_m:.3f}) m reaches through a wall")
         box = PlacedBox(p.sx_m, p.sy_m, p.d_m, p.x_m, p.y_m, 0.0)
-        box = PlacedBox(p.sx_m, p.sy_m, p.d_m, p.x_m, p.y_m, world.rest_height(box))
-        if abs(box.z_top_m - p.top_m) > 1e-6:
-            raise AssertionError(f"the coarse map put a top at {p.top_m:.3f} m, the world at {box.z_top_m:.3f} m")
+        box = PlacedBox(p.sx_m, p.sy_m, p.d_m, p.x_m, p.y_m, world.rest_height(box))  # dropped onto what is there
+        if abs(box.z_top_m - p.top_m) > 1e-6 or box.z_top_m > H + 1e-6:
+            raise AssertionError(f"the coarse map put a top at {p.top_m:.3f} m, the world at {box.z_top_m:.3f} m"
+                                 f" (H_max {H:.3f} m)")
         unstable += not world.is_stable(box)
         world.add(box)
     return world.occupancy(), unstable
@@ -212,11 +229,12 @@ def main(argv=None) -> int:
     ap.add_argument("--slot-mm", default="400,300", help="a shelf slot's footprint, mm (default the station's)")
     ap.add_argument("--paired", type=Path, help="a stored bench_generalise.py run to pair with, per container")
     ap.add_argument("--planners", default="smart:none,smart:order", help="the stored run's planners to pair with")
+    ap.add_argument("--baseline", help="the stored planner every difference is paired with (default the first)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--table", nargs="+", type=Path, help="runs of this script (--json): their table, with --paired")
     a = ap.parse_args(argv)
-    if a.containers < 1 or a.first < 0 or a.beam < 1 or a.branch < 1 or a.rollouts < 0:
-        ap.error("--containers, --beam and --branch must be at least 1, --first and --rollouts at least 0")
+    if a.containers < 1 or a.first < 0 or a.beam < 1 or a.branch < 1 or a.rollouts < 0 or a.seed < 0:
+        ap.error("--containers, --beam and --branch must be at least 1, --first, --rollouts and --seed at least 0")
     try:
         slot_counts = [int(k) for k in a.shelf_slots.split(",")] if a.shelf_slots else []
         slot_m = tuple(float(v) / 1e3 for v in a.slot_mm.split(","))
@@ -224,27 +242,41 @@ def main(argv=None) -> int:
         ShelfConfig(0, slot_m)  # the footprint checked with no slot count given too
     except ValueError as e:
         ap.error(f"--shelf-slots / --slot-mm: {e}")
-    if a.json and not a.json.parent.is_dir():  # before the search, not after it
-        ap.error(f"--json: no folder {a.json.parent}")
+    if a.json and (a.json.is_dir() or not a.json.parent.is_dir() or not os.access(a.json.parent, os.W_OK)):
+        ap.error(f"--json: cannot write {a.json}")  # said before the search, not after it
     stored = {}
     if a.paired:
         try:
-            stored = {p: stored_occupancy(a.paired, p) for p in a.planners.split(",")}
+            planners = a.planners.split(",")
+            if a.baseline:  # the baseline first: print_table pairs with the first
+                planners = [a.baseline, *(p for p in planners if p != a.baseline)]
+            stored = {p: stored_occupancy(a.paired, p) for p in planners}
         except (OSError, ValueError) as e:
             ap.error(f"--paired: {e}")
+    elif a.baseline:
+        ap.error("--baseline: a stored planner, with --paired")
     if a.table:
         try:
             runs = [json.loads(f.read_text()) for f in a.table]
-            print_table(runs, stored)
+            containers = sorted(packings(runs[0])[0][1])
+            for run in runs[1:]:
+                packings(run)
         except OSError as e:
             ap.error(f"--table: {e}")
         except (ValueError, KeyError, TypeError, IndexError, AttributeError) as e:
             ap.error(f"--table: not runs of cut_bound.py --json ({type(e).__name__}: {e})")
+    else:
+        containers = list(range(a.first, a.first + a.containers))
+    for p, s in stored.items():
+        if missing := [c for c in containers if c not in s]:
+            ap.error(f"--paired: {p} did not pack cut container {', '.join(map(str, missing))}")
+    if a.table:
+        print_table(runs, stored)
         return 0
     cut = next(w for w in fixed_workloads() if w.name == "cut")
     rows = []
     t0 = time.perf_counter()
-    for c in range(a.first, a.first + a.containers):
+    for c in containers:
         task = Task(cut, c, (), seed=a.seed)
         items = cut.container_items(np.random.default_rng([*task.entropy(), 0]))
         t = time.perf_counter()
@@ -253,7 +285,7 @@ def main(argv=None) -> int:
         occ, unstable = replay(puts, cut.container_size_m)
         greedy, _ = replay(rollout(base, base.cm.heights, items), cut.container_size_m)
         row = {"container": c, "pieces": len(items), "placed": len(puts), "occupancy": occ, "unstable": unstable,
-               "base_occupancy": greedy, "expanded": expanded, "s": time.perf_counter() - t}
+               "base_occupancy": greedy, "expanded": expanded, "search_s": time.perf_counter() - t}
         if a.rollouts:
             told, row["told_unstable"] = replay(
                 told_the_order(items, base, a.branch, a.rollouts, np.random.default_rng([*task.entropy(), 2])),
@@ -267,17 +299,20 @@ def main(argv=None) -> int:
         row.update({p: s[c] for p, s in stored.items() if c in s})
         rows.append(row)
         print(f"container {c}: {len(items)} pieces, searched {100 * occ:.1f}% ({len(puts)} placed, {unstable} would"
-              f" tip), base planner {100 * greedy:.1f}%, {row['s']:.1f} s", file=sys.stderr)
-    run = {"argv": sys.argv[1:] if argv is None else argv, "seed": a.seed, "beam": a.beam, "branch": a.branch,
-           "rollouts": a.rollouts, "slot_mm": a.slot_mm, "wall_s": time.perf_counter() - t0, "containers": rows}
-    print(f"cut sequences, seed {a.seed}, containers {a.first}-{a.first + a.containers - 1}, {run['wall_s']:.0f} s")
-    print_table([run], stored)
-    if a.json:
+              f" tip), base planner {100 * greedy:.1f}%, search {row['search_s']:.1f} s", file=sys.stderr)
+    run = {"argv": sys.argv[1:] if argv is None else argv,
+           "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version()},
+           "finished_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime()), "paired": str(a.paired or ""),
+           "seed": a.seed, "beam": a.beam, "branch": a.branch, "rollouts": a.rollouts, "slot_mm": a.slot_mm,
+           "wall_s": time.perf_counter() - t0, "containers": rows}
+    if a.json:  # before the table: a run is never lost to its printing
         try:
             a.json.write_text(json.dumps(run, indent=1))
         except OSError as e:
             print(f"cut_bound.py: cannot write {a.json}: {e.strerror}", file=sys.stderr)
             return 1
+    print(f"cut sequences, seed {a.seed}, containers {containers[0]}-{containers[-1]}, {run['wall_s']:.0f} s")
+    print_table([run], stored)
     return 0
 
 

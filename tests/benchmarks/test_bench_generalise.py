@@ -139,7 +139,7 @@ def test_command_line_table_and_json(tmp_path, capsys):
     data = json.loads(out.read_text())
     assert data["baseline"] == "dbl" and len(data["containers_raw"]) == 2
     assert set(data["workloads"]["cut"]["planners"]) == {"dbl", "hm"}
-    assert data["smart_params"] == {} and data["planning"]["rollouts"] == StationConfig().planning.rollouts
+    assert data["smart_params"] == {} and data["planning_defaults"]["rollouts"] == StationConfig().planning.rollouts
 
 
 def test_a_run_stores_the_params_each_smart_spec_packed_with(tmp_path, capsys):
