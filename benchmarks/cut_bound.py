@@ -344,9 +344,11 @@ def print_table(runs: list[dict], stored: dict[str, dict[int, float]]) -> None:
         if p not in rows:  # the base planner alone is in every run
             rows.append(p)
     containers = sorted(rows[0][1])
-    base_label, base = (next(iter(stored.items())) if stored else ("base planner alone", rows[0][1]))
     if stored:
+        base_label, base = next(iter(stored.items()))
         base_label = f"`{base_label}`"
+    else:
+        base_label, base = next((label, v) for label, v in rows if label.startswith("base planner alone"))
     print(f"| packing | containers | occupancy | - {base_label}, points [95% CI] |\n|---|---|---|---|")
     for label, values in rows:
         if any(c not in values for c in containers):

@@ -94,6 +94,10 @@ def test_a_run_writes_its_containers_and_pairs_with_a_stored_run(tmp_path, capsy
     again = capsys.readouterr().out
     assert again.count("searched, the sequence known") == 1  # a packing met twice is printed once
     assert searched in again
+    assert bench.main(["--table", str(out)]) == 0  # nothing stored: paired with the base planner alone
+    alone = capsys.readouterr().out
+    assert "- base planner alone (10 mm), points" in alone
+    assert "| base planner alone (10 mm) | 1 | {:.1f}% | +0.0 |".format(100 * row["base_occupancy"]) in alone
 
 
 def test_a_stored_run_without_every_container_is_refused_before_the_search(tmp_path, capsys):
