@@ -122,6 +122,7 @@ def search(items: list[Item], base: _BasePlanner, beam: int, branch: int) -> tup
     """(the fullest packing found, states expanded) for ``items`` in arrival order, from ``base``'s empty crate."""
     cm = base.cm
     best = rollout(base, cm.heights, items)
+    best_m3 = volume_m3(best)
     states: list[tuple[np.ndarray, list[Put]]] = [(cm.heights, [])]
     expanded = 0
     for t, item in enumerate(items):
@@ -133,9 +134,10 @@ def search(items: list[Item], base: _BasePlanner, beam: int, branch: int) -> tup
                 cm.cover(h, x, y, sx, sy, top)
                 path = [*puts, Put(x, y, sx, sy, top, item.d_m)]
                 full = path + rollout(base, h, items[t + 1 :])
-                if volume_m3(full) > volume_m3(best):
-                    best = full
-                children.append((volume_m3(full), len(children), h, path))
+                full_m3 = volume_m3(full)
+                if full_m3 > best_m3:
+                    best, best_m3 = full, full_m3
+                children.append((full_m3, len(children), h, path))
         if not children:  # the piece fits in no state: every state ended here
             break
         children.sort(key=lambda c: (-c[0], c[1]))  # ties: the earlier state's, the better position first
@@ -161,7 +163,7 @@ def told_the_order(items: list[Item], base: _BasePlanner, branch: int, rollouts:
         for _, x, y, sx, sy, top in found:
             child = h.copy()
             base.cm.cover(child, x, y, sx, sy, top)
-            values.append(np.mean([volume_m3(rollout(base, child, f)) for f in futures]) if futures else 0.0)
+            values.append(np.mean([base.rollout(child, f) for f in futures]) if futures else 0.0)
         _, x, y, sx, sy, top = found[int(np.argmax(values))]  # the first on a tie: the base planner's choice
         base.cm.cover(h, x, y, sx, sy, top)
         out.append(Put(x, y, sx, sy, top, item.d_m))
