@@ -32,6 +32,7 @@ from smartpack.heightmap import HeightMap
 from smartpack.planning.cost import integral, orientations, rect_sum
 from smartpack.planning.knowledge import Knowledge
 from smartpack.planning.lookahead import LookaheadParams, choose_by_rollouts
+from smartpack.planning.space import coarse_max, covered, largest_free_m3
 from smartpack.planning.support import (
     SupportRule,
     inner_offsets,
@@ -52,6 +53,10 @@ class SmartParams:
     w_contact: float = 0.5  # share of side area against walls or neighbours (planning notes)
     w_level: float = 0.25  # share of the border whose height matches the item's top (planning notes)
     w_corner: float = 0.3  # (x + y) / (L + W): a preference for the origin corner (planning notes)
+    # The largest empty box a position leaves / the container's volume (space.py), among the kept
+    # positions; chosen on the tuning set (docs/benchmarks.md, "The free space a placement leaves").
+    w_space: float = 2.0
+    space_cell_m: float = 0.02  # the coarse grid that box is measured on
     justify_tol_m: float = 0.003  # a side is blocked when the neighbour window is this much higher
     level_tol_m: float = 0.005  # a neighbour cell is level with the item's top within this
     batch: int = 128  # candidates scored in full at a time, best cheap score first
@@ -134,8 +139,22 @@ def ranked_positions(hm: HeightMap, item: Item, config, P: SmartParams) -> list[
                         ranked.append(Position(float(score[k]), o.yaw_rad, float(x[sel][k]), float(y[sel][k]),
                                                float(ell[sel][k]), o.sx_m, o.sy_m))
                 break
+    if P.w_space > 0 and ranked:
+        ranked = _with_space(hm, ranked, item, P)
     ranked.sort(key=lambda c: c.score)  # stable: on a tie the first yaw's position first
     return ranked
+
+
+def _with_space(hm: HeightMap, ranked: list[Position], item: Item, P: SmartParams) -> list[Position]:
+    """``ranked`` with ``w_space`` times the share of the container's volume its largest empty box would
+    keep after each position taken off its score (``space.py``)."""
+    f = max(int(round(P.space_cell_m / hm.resolution_m)), 1)
+    cell = f * hm.resolution_m
+    coarse = coarse_max(hm.heights_m, f)
+    L, W, H = hm.container_size_m
+    maps = np.stack([covered(coarse, cell, p.x_m, p.y_m, p.sx_m, p.sy_m, p.rest_m + item.d_m) for p in ranked])
+    share = largest_free_m3(maps, cell, H) / (L * W * H)
+    return [p._replace(score=p.score - P.w_space * float(s)) for p, s in zip(ranked, share)]
 
 
 def plan_smart(
