@@ -9,7 +9,8 @@ and B minus A in points with its paired 95% t-interval (``smartpack.sim.compare.
 
 ``--across-sensing`` pairs an exact-map run with a rendered one of the same seed (the same items and
 placement-error draws; what the camera costs), ``--containers N`` the first N containers of each workload
-(runs of different lengths).
+(runs of different lengths). ``--planner-b`` takes B's planner under another name: a planner of a new
+run against a stored run's baseline on the same containers (``--planner de --planner-b smart:none``).
 """
 
 from __future__ import annotations
@@ -26,11 +27,12 @@ from smartpack.sim.compare import paired_difference
 
 
 def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
-                 containers: int | None = None) -> list[str]:
+                 containers: int | None = None, planner_b: str | None = None) -> list[str]:
     """Markdown rows: workload, containers, A %, B %, B - A points [95% CI]; the last row over all.
 
-    ``across_sensing``: the runs may differ in sensing; ``containers``: only the first this many of each.
-    ValueError says why two runs do not pair."""
+    ``across_sensing``: the runs may differ in sensing; ``containers``: only the first this many of each;
+    ``planner_b``: B's planner, if not ``planner``. ValueError says why two runs do not pair."""
+    planner_b = planner_b or planner
     if not all(isinstance(r, dict) and isinstance(r.get("workloads"), dict) and r["workloads"] for r in (a, b)):
         raise ValueError("not a bench_generalise.py run with containers (no workloads)")
     if a.get("seed") != b.get("seed") or set(a["workloads"]) != set(b["workloads"]):
@@ -49,9 +51,10 @@ def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
     for w in a["workloads"]:
         try:
             x = a["workloads"][w]["planners"][planner]["occupancy_per_container"]
-            y = b["workloads"][w]["planners"][planner]["occupancy_per_container"]
+            y = b["workloads"][w]["planners"][planner_b]["occupancy_per_container"]
         except KeyError:
-            raise ValueError(f"{w}: planner {planner!r} is not in both runs") from None
+            which = repr(planner) if planner_b == planner else f"{planner!r} in A or {planner_b!r} in B"
+            raise ValueError(f"{w}: planner {which} is not in both runs") from None
         except (TypeError, IndexError):
             raise ValueError(f"{w}: not a bench_generalise.py workload") from None
         if not (isinstance(x, list) and isinstance(y, list)) or not x or not y:
@@ -73,6 +76,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs=2, type=Path, metavar="RUN.json", help="A.json and B.json: B - A is reported")
     parser.add_argument("--planner", default="smart:none")
+    parser.add_argument("--planner-b", help="B's planner, if not --planner's")
     parser.add_argument("--across-sensing", action="store_true",
                         help="pair runs of the same seed whose sensing differs (exact map against rendered)")
     parser.add_argument("--containers", type=int, default=None, help="pair the first N containers of each workload")
@@ -82,7 +86,7 @@ def main(argv=None) -> int:
         return 2
     try:
         a, b = (json.loads(p.read_text()) for p in args.runs)
-        rows = paired_table(a, b, args.planner, args.across_sensing, args.containers)
+        rows = paired_table(a, b, args.planner, args.across_sensing, args.containers, args.planner_b)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         print(f"paired_runs: {exc}", file=sys.stderr)
         return 2

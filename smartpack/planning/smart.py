@@ -8,8 +8,9 @@ are scored. The score (lower is better) prefers, in order of weight: a low top, 
 volume trapped under the item, a large share of the item's side area against walls or
 neighbours, tops level with the neighbours, and one corner of the container. A position is kept
 only when the item rests stably (``support.py``, the check ``dbl`` and ``hm`` share): its centre
-lies inside the convex hull of the cells that support it, tested best score first. This greedy
-decision takes a few milliseconds at 2 mm cells on a 600 x 400 crate.
+lies inside the convex hull of the cells that support it, tested best score first. Of the kept
+positions, the one that leaves the larger empty box for what may come is preferred
+(``space.py``). This greedy decision takes a few milliseconds at 2 mm cells on a 600 x 400 crate.
 
 Told what may come (``goods``: the assortment or the rest of the order, ``knowledge.py``), the
 planner looks ahead: the best few stable positions are compared by rollouts that pack sampled

@@ -67,3 +67,22 @@ def test_the_command_line_passes_its_flags_and_refuses_bad_files(tmp_path, capsy
         assert pr.main([str(a), str(b)]) == 2
         err = capsys.readouterr().err
         assert err.startswith("paired_runs: ") and err.count("\n") == 1
+
+
+def test_a_planner_of_one_run_pairs_with_another_planner_of_a_stored_run(tmp_path, capsys):
+    import json
+
+    pr = load_bench("paired_runs")
+    stored = {"seed": 0, "sensing": "rendered", "workloads": {"w1": {"planners": {
+        "de": {"occupancy_per_container": [0.30, 0.40]}, "smart:none": {"occupancy_per_container": [0.5, 0.5]}}}}}
+    new = run({"w1": [0.34, 0.42]})
+    rows = pr.paired_table(stored, new, "de", planner_b="smart:none")
+    # differences 4 and 2 points: mean 3, sd sqrt(2), half width 12.706.
+    assert rows[2] == "| w1 | 2 | 35.0 | 38.0 | +3.0 [-9.7, +15.7] |"
+    with pytest.raises(ValueError, match="planner 'dbl' in A or 'smart:none' in B is not in both runs"):
+        pr.paired_table(stored, new, "dbl", planner_b="smart:none")
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(stored))
+    b.write_text(json.dumps(new))
+    assert pr.main([str(a), str(b), "--planner", "de", "--planner-b", "smart:none"]) == 0
+    assert "| w1 | 2 | 35.0 | 38.0 | +3.0 [-9.7, +15.7] |" in capsys.readouterr().out
