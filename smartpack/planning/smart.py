@@ -8,9 +8,10 @@ are scored. The score (lower is better) prefers, in order of weight: a low top, 
 volume trapped under the item, a large share of the item's side area against walls or
 neighbours, tops level with the neighbours, and one corner of the container. A position is kept
 only when the item rests stably (``support.py``, the check ``dbl`` and ``hm`` share): its centre
-lies inside the convex hull of the cells that support it, tested best score first. Of the kept
-positions, the one that leaves the larger empty box for what may come is preferred
-(``space.py``). This greedy decision takes a few milliseconds at 2 mm cells on a 600 x 400 crate.
+lies inside the convex hull of the cells that support it, tested best score first (with
+``w_space`` > 0, an analysis option, the kept positions are also weighed by the largest empty box
+they leave: ``space.py``). This greedy decision takes a few milliseconds at 2 mm cells on a 600 x 400
+crate.
 
 Told what may come (``goods``: the assortment or the rest of the order, ``knowledge.py``), the
 planner looks ahead: the best few stable positions are compared by rollouts that pack sampled
@@ -55,8 +56,9 @@ class SmartParams:
     w_level: float = 0.25  # share of the border whose height matches the item's top (planning notes)
     w_corner: float = 0.3  # (x + y) / (L + W): a preference for the origin corner (planning notes)
     # The largest empty box a position leaves / the container's volume (space.py), among the kept
-    # positions; chosen on the tuning set (docs/benchmarks.md, "The free space a placement leaves").
-    w_space: float = 2.0
+    # positions. Off: 2.0 gained on the tuning set and lost on large parcels elsewhere
+    # (docs/benchmarks.md, "The free space a placement leaves, tried").
+    w_space: float = 0.0
     space_cell_m: float = 0.02  # the coarse grid that box is measured on
     justify_tol_m: float = 0.003  # a side is blocked when the neighbour window is this much higher
     level_tol_m: float = 0.005  # a neighbour cell is level with the item's top within this

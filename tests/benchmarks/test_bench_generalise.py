@@ -83,18 +83,18 @@ def test_the_table_shows_what_stands():
 
 def test_smart_with_changed_weights_packs_as_smart_with_those_params():
     t = tiny_tasks()[0]
-    r = run_task(Task(t.workload, t.container, ("smart:none", "smart+w_top=0.3:none", "smart+w_space=0+top_k=2:none"),
+    r = run_task(Task(t.workload, t.container, ("smart:none", "smart+w_top=0.3:none", "smart+w_top=0+top_k=2:none"),
                       resolution_m=t.resolution_m))["planners"]
     assert r["smart+w_top=0.3:none"]["occupancy"] == r["smart:none"]["occupancy"]  # the default value: the same
     base = station_for(StationConfig(), t.workload.container_size_m, margin_m=t.workload.margin_m)
     base = dataclasses.replace(base, planning=dataclasses.replace(base.planning, resolution_m=t.resolution_m))
     items = t.workload.container_items(np.random.default_rng([*t.entropy(), 0]))
-    by_hand = pack_container(items, base, functools.partial(plan_smart, params=SmartParams(w_space=0.0, top_k=2)),
+    by_hand = pack_container(items, base, functools.partial(plan_smart, params=SmartParams(w_top=0.0, top_k=2)),
                              operator=SimulatedOperator(t.workload.error_m, t.workload.error_rad), sensing="ideal",
                              rng=np.random.default_rng([*t.entropy(), 1]))
-    assert r["smart+w_space=0+top_k=2:none"]["occupancy"] == by_hand.occupancy
+    assert r["smart+w_top=0+top_k=2:none"]["occupancy"] == by_hand.occupancy
     assert by_hand.occupancy != r["smart:none"]["occupancy"]  # the changed weights pack this container otherwise
-    assert SmartParams.changed(["w_space=0", "top_k=2"]) == SmartParams(w_space=0.0, top_k=2)
+    assert SmartParams.changed(["w_top=0", "top_k=2"]) == SmartParams(w_top=0.0, top_k=2)
 
 
 @pytest.mark.parametrize("spec, message", [
