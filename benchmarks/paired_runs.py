@@ -11,6 +11,8 @@ and B minus A in points with its paired 95% t-interval (``smartpack.sim.compare.
 placement-error draws; what the camera costs), ``--containers N`` the first N containers of each workload
 (runs of different lengths). ``--planner-b`` takes B's planner under another name: a planner of a new
 run against a stored run's baseline on the same containers (``--planner de --planner-b smart:none``).
+``--families`` adds a row per family of generated assortments (``tune-1002-few-large``: few-large),
+their containers pooled.
 """
 
 from __future__ import annotations
@@ -27,11 +29,12 @@ from smartpack.sim.compare import paired_difference
 
 
 def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
-                 containers: int | None = None, planner_b: str | None = None) -> list[str]:
+                 containers: int | None = None, planner_b: str | None = None, families: bool = False) -> list[str]:
     """Markdown rows: workload, containers, A %, B %, B - A points [95% CI]; the last row over all.
 
     ``across_sensing``: the runs may differ in sensing; ``containers``: only the first this many of each;
-    ``planner_b``: B's planner, if not ``planner``. ValueError says why two runs do not pair."""
+    ``planner_b``: B's planner, if not ``planner``; ``families``: before the last row, one per family of
+    generated assortments (the name's part after ``set-seed-``), pooled. ValueError says why two runs do not pair."""
     planner_b = planner_b or planner
     if not all(isinstance(r, dict) and isinstance(r.get("workloads"), dict) and r["workloads"] for r in (a, b)):
         raise ValueError("not a bench_generalise.py run with containers (no workloads)")
@@ -42,6 +45,7 @@ def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
                          "--across-sensing pairs them")
     rows = ["| workload | containers | A | B | B - A, points [95% CI] |", "|---|---|---|---|---|"]
     all_a, all_b = [], []
+    by_family: dict[str, tuple[list[float], list[float]]] = {}
 
     def row(name: str, x: list[float], y: list[float]) -> str:
         d = paired_difference(100 * np.asarray(y), 100 * np.asarray(x))
@@ -68,6 +72,13 @@ def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
         rows.append(row(w, x, y))
         all_a += x
         all_b += y
+        parts = w.split("-", 2)
+        if len(parts) == 3 and parts[1].isdigit():
+            fa, fb = by_family.setdefault(parts[2], ([], []))
+            fa += x
+            fb += y
+    if families:
+        rows += [row(f"family {f}", fa, fb) for f, (fa, fb) in by_family.items()]
     rows.append(row("all", all_a, all_b))
     return rows
 
@@ -77,6 +88,7 @@ def main(argv=None) -> int:
     parser.add_argument("runs", nargs=2, type=Path, metavar="RUN.json", help="A.json and B.json: B - A is reported")
     parser.add_argument("--planner", default="smart:none")
     parser.add_argument("--planner-b", help="B's planner, if not --planner's")
+    parser.add_argument("--families", action="store_true", help="a row per family of generated assortments, pooled")
     parser.add_argument("--across-sensing", action="store_true",
                         help="pair runs of the same seed whose sensing differs (exact map against rendered)")
     parser.add_argument("--containers", type=int, default=None, help="pair the first N containers of each workload")
@@ -86,7 +98,8 @@ def main(argv=None) -> int:
         return 2
     try:
         a, b = (json.loads(p.read_text()) for p in args.runs)
-        rows = paired_table(a, b, args.planner, args.across_sensing, args.containers, args.planner_b)
+        rows = paired_table(a, b, args.planner, args.across_sensing, args.containers, args.planner_b,
+                            args.families)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         print(f"paired_runs: {exc}", file=sys.stderr)
         return 2

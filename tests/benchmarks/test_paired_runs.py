@@ -86,3 +86,15 @@ def test_a_planner_of_one_run_pairs_with_another_planner_of_a_stored_run(tmp_pat
     b.write_text(json.dumps(new))
     assert pr.main([str(a), str(b), "--planner", "de", "--planner-b", "smart:none"]) == 0
     assert "| w1 | 2 | 35.0 | 38.0 | +3.0 [-9.7, +15.7] |" in capsys.readouterr().out
+
+
+def test_families_pool_the_generated_assortments_of_a_family():
+    pr = load_bench("paired_runs")
+    a = run({"tune-1002-few-large": [0.40], "tune-1006-few-large": [0.50], "tune-1001-parcel": [0.3, 0.3], "rs": [0.7]})
+    b = run({"tune-1002-few-large": [0.42], "tune-1006-few-large": [0.54], "tune-1001-parcel": [0.3, 0.3], "rs": [0.7]})
+    rows = pr.paired_table(a, b, "smart:none", families=True)
+    # few-large: differences 2 and 4 points, as in the first test; rs is no family; all: as in the first test.
+    assert rows[-3:] == ["| family few-large | 2 | 45.0 | 48.0 | +3.0 [-9.7, +15.7] |",
+                         "| family parcel | 2 | 30.0 | 30.0 | +0.0 [+0.0, +0.0] |",
+                         "| all | 5 | 44.0 | 45.2 | +1.2 [-1.0, +3.4] |"]
+    assert not any(r.startswith("| family") for r in pr.paired_table(a, b, "smart:none"))
