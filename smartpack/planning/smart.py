@@ -9,7 +9,7 @@ volume trapped under the item, a large share of the item's side area against wal
 neighbours, tops level with the neighbours, and one corner of the container. A position is kept
 only when the item rests stably (``support.py``, the check ``dbl`` and ``hm`` share): its centre
 lies inside the convex hull of the cells that support it, tested best score first (with
-``w_space`` > 0, an analysis option, the kept positions are also weighed by the largest empty box
+``w_space`` not 0, an analysis option, the kept positions are also weighed by the largest empty box
 they leave: ``space.py``). This greedy decision takes a few milliseconds at 2 mm cells on a 600 x 400
 crate.
 
@@ -142,7 +142,7 @@ def ranked_positions(hm: HeightMap, item: Item, config, P: SmartParams) -> list[
                         ranked.append(Position(float(score[k]), o.yaw_rad, float(x[sel][k]), float(y[sel][k]),
                                                float(ell[sel][k]), o.sx_m, o.sy_m))
                 break
-    if P.w_space > 0 and ranked:
+    if P.w_space and ranked:
         ranked = _with_space(hm, ranked, item, P)
     ranked.sort(key=lambda c: c.score)  # stable: on a tie the first yaw's position first
     return ranked

@@ -6,7 +6,7 @@ other terms, the one that leaves the larger empty box keeps more of what may com
 ``largest_free_m3`` measures that box on a coarse copy of the height map (cells the maximum of the
 fine cells they cover): for each of ``levels`` free heights ``f`` (``f = H k / levels``), the
 largest rectangle of cells with at least ``f`` free above them, times ``f``. ``smart`` weighs its kept
-positions by it when ``SmartParams.w_space`` > 0, an analysis option that is off by default: it packed
+positions by it when ``SmartParams.w_space`` is not 0, an analysis option that is off by default: it packed
 grocery and few-large goods fuller and large parcels emptier (docs/benchmarks.md).
 """
 
