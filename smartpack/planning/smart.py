@@ -33,8 +33,8 @@ from smartpack.domain import Item, Placement
 from smartpack.heightmap import HeightMap
 from smartpack.planning.cost import integral, orientations, rect_sum
 from smartpack.planning.knowledge import Knowledge
-from smartpack.planning.lookahead import LookaheadParams, choose_by_rollouts
-from smartpack.planning.space import coarse_max, covered, largest_free_m3
+from smartpack.planning.lookahead import CoarseMap, LookaheadParams, choose_by_rollouts
+from smartpack.planning.space import covered, largest_free_m3
 from smartpack.planning.support import (
     SupportRule,
     inner_offsets,
@@ -151,12 +151,9 @@ def ranked_positions(hm: HeightMap, item: Item, config, P: SmartParams) -> list[
 def _with_space(hm: HeightMap, ranked: list[Position], item: Item, P: SmartParams) -> list[Position]:
     """``ranked`` with ``w_space`` times the share of the container's volume its largest empty box would
     keep after each position taken off its score (``space.py``)."""
-    f = max(int(round(P.space_cell_m / hm.resolution_m)), 1)
-    cell = f * hm.resolution_m
-    coarse = coarse_max(hm.heights_m, f)
-    L, W, H = hm.container_size_m
-    maps = np.stack([covered(coarse, cell, p.x_m, p.y_m, p.sx_m, p.sy_m, p.rest_m + item.d_m) for p in ranked])
-    share = largest_free_m3(maps, cell, H) / (L * W * H)
+    cm = CoarseMap(hm, P.space_cell_m)
+    maps = np.stack([covered(cm.heights, cm.cell_m, p.x_m, p.y_m, p.sx_m, p.sy_m, p.rest_m + item.d_m) for p in ranked])
+    share = largest_free_m3(maps, cm.cell_m, cm.H) / (cm.L * cm.W * cm.H)
     return [p._replace(score=p.score - P.w_space * float(s)) for p, s in zip(ranked, share)]
 
 

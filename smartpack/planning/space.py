@@ -3,11 +3,12 @@
 Told nothing of what comes, the next item is any size; it fits only where some empty box holds it,
 and the container closes at the first item that fits nowhere. So of two positions alike by the
 other terms, the one that leaves the larger empty box keeps more of what may come placeable.
-``largest_free_m3`` measures that box on a coarse copy of the height map (cells the maximum of the
-fine cells they cover): for each of ``levels`` free heights ``f`` (``f = H k / levels``), the
-largest rectangle of cells with at least ``f`` free above them, times ``f``. ``smart`` weighs its kept
-positions by it when ``SmartParams.w_space`` is not 0, an analysis option that is off by default: it packed
-grocery and few-large goods fuller and large parcels emptier (docs/benchmarks.md).
+``largest_free_m3`` measures that box on a coarse copy of the height map (``lookahead.CoarseMap``:
+cells the maximum of the fine cells they cover): for each of ``levels`` free heights
+``f = H k / levels``, the largest rectangle of cells with at least ``f`` free above them, times
+``f``. ``smart`` weighs its kept positions by it when ``SmartParams.w_space`` is not 0, an analysis
+option that is off by default: it packed grocery and few-large goods fuller and large parcels
+emptier (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -15,13 +16,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-
-def coarse_max(heights_m: np.ndarray, factor: int) -> np.ndarray:
-    """(rows // factor, cols // factor) heights, each the maximum of the ``factor x factor`` cells it covers;
-    a part cell at the far walls is dropped (it could hold no box of the coarse grid)."""
-    rows, cols = heights_m.shape[0] // factor, heights_m.shape[1] // factor
-    return heights_m[: rows * factor, : cols * factor].reshape(rows, factor, cols, factor).max(axis=(1, 3))
 
 
 def covered(coarse: np.ndarray, cell_m: float, x_m: float, y_m: float, sx_m: float, sy_m: float,

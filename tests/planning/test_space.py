@@ -10,7 +10,7 @@ import pytest
 from smartpack.domain import Item
 from smartpack.heightmap import HeightMap
 from smartpack.planning.smart import SmartParams, _with_space, plan_smart, ranked_positions
-from smartpack.planning.space import coarse_max, covered, largest_free_m3
+from smartpack.planning.space import covered, largest_free_m3
 from smartpack.station import PlanningConfig
 
 CRATE = (0.6, 0.4, 0.3)
@@ -72,7 +72,6 @@ def test_a_footprint_raises_every_cell_it_touches_and_no_other():
     out = covered(coarse, 0.02, 0.05, 0.03, 0.04, 0.02, 0.1)  # x 30-70 mm, y 20-40 mm
     assert coarse.max() == 0.0  # a copy
     assert np.argwhere(out > 0).tolist() == [[1, 1], [1, 2], [1, 3]]
-    assert coarse_max(np.arange(20.0).reshape(4, 5), 2).tolist() == [[6.0, 8.0], [16.0, 18.0]]
 
 
 @pytest.mark.parametrize("seed", range(6))
