@@ -56,10 +56,10 @@ class SmartParams:
     w_level: float = 0.25  # share of the border whose height matches the item's top (planning notes)
     w_corner: float = 0.3  # (x + y) / (L + W): a preference for the origin corner (planning notes)
     # The largest empty box a position leaves / the container's volume (space.py), among the kept
-    # positions. Off: 2.0 gained on the tuning set and lost on large parcels elsewhere
-    # (docs/benchmarks.md, "The free space a placement leaves, tried").
+    # positions. Off by default: at 2.0 it gains on the tuning set and loses on large parcels of the
+    # held-out sets (docs/benchmarks.md, "The free space a placement leaves, tried").
     w_space: float = 0.0
-    space_cell_m: float = 0.02  # the coarse grid that box is measured on
+    space_cell_m: float = 0.02  # the coarse grid that box is measured on (above 0)
     justify_tol_m: float = 0.003  # a side is blocked when the neighbour window is this much higher
     level_tol_m: float = 0.005  # a neighbour cell is level with the item's top within this
     batch: int = 128  # candidates scored in full at a time, best cheap score first
@@ -89,6 +89,8 @@ class SmartParams:
                 raise ValueError(f"{key}: expected a whole number of at least {least}, got {value!r}")
             if not math.isfinite(number):
                 raise ValueError(f"{key}: expected a finite number, got {value!r}")
+            if key == "space_cell_m" and number <= 0:
+                raise ValueError(f"{key}: expected a cell size above 0 m, got {value!r}")
             out[key] = numeric[key](number)
         return replace(cls(), **out)
 

@@ -117,18 +117,18 @@ def test_rs_like_cubes_pack_perfectly_without_error():
 
 
 def test_set_aside_goes_on_past_an_item_that_does_not_fit_for_analysis_only():
-    # Four 200 mm cubes stand in the 400 mm cube, so the fifth item, as wide as the cube and 250 mm
-    # high, cannot fit. By default it closes the container (the contract); set aside, it is skipped and
-    # not counted, four more cubes fill the cube, and then ten cubes in a row that do not fit close it.
+    # Four 200 mm cubes cover the 400 mm cube's floor, so the 400 mm tall fifth item cannot fit. By
+    # default it closes the container (the contract); set aside, it is skipped and not counted, four
+    # more cubes fill the top layer, and then ten cubes in a row that do not fit close it.
     config = station_for(station_for_default(), (0.4, 0.4, 0.4), margin_m=0.0)
-    items = [Item(0.2, 0.2, 0.2)] * 4 + [Item(0.4, 0.4, 0.25)] + [Item(0.2, 0.2, 0.2)] * 20
+    items = [Item(0.2, 0.2, 0.2)] * 4 + [Item(0.2, 0.2, 0.4)] + [Item(0.2, 0.2, 0.2)] * 20
     closed = pack_container(items, config, "smart", sensing="ideal")
     assert closed.items_placed == 4 and closed.set_aside == 0 and "item 5" in closed.closed_reason
-    wide = pack_container(items, config, "smart", sensing="ideal",
-                          analysis=Analysis(set_aside=lambda item: item.w_m > 0.3))
-    assert wide.items_placed == 8 and wide.set_aside == 1 and "item 10" in wide.closed_reason
+    tall = pack_container(items, config, "smart", sensing="ideal",
+                          analysis=Analysis(set_aside=lambda item: item.d_m > 0.3))
+    assert tall.items_placed == 8 and tall.set_aside == 1 and "item 10" in tall.closed_reason
     every = pack_container(items, config, "smart", sensing="ideal", analysis=Analysis(set_aside=lambda item: True))
-    assert every.items_placed == 8 and every.set_aside == 1 + (SET_ASIDE_IN_A_ROW - 1)  # the wide one, then 9
+    assert every.items_placed == 8 and every.set_aside == 1 + (SET_ASIDE_IN_A_ROW - 1)  # the tall one, then 9
     assert f"item {5 + 4 + SET_ASIDE_IN_A_ROW}" in every.closed_reason
     assert every.occupancy == pytest.approx(1.0)
 

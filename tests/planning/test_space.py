@@ -45,7 +45,7 @@ def brute_force_m3(heights: np.ndarray, cell_m: float, H_m: float, levels: int) 
 @pytest.mark.parametrize("seed", range(12))
 def test_the_largest_free_box_is_the_brute_force_one(seed):
     rng = np.random.default_rng(seed)
-    rows, cols = rng.integers(1, 7, 2)
+    rows, cols = rng.integers(1, 10, 2)
     maps = rng.choice([0.0, 0.05, 0.1, 0.2, 0.3], size=(3, rows, cols), p=[0.4, 0.2, 0.2, 0.1, 0.1])
     got = largest_free_m3(maps, 0.02, 0.3, levels=6)
     assert got == pytest.approx([brute_force_m3(m, 0.02, 0.3, 6) for m in maps])
@@ -65,6 +65,10 @@ def test_a_box_in_the_middle_leaves_the_larger_side_and_the_room_above_it():
     # 100 mm high instead: the whole crate above its top (200 mm free) beats either side.
     low = covered(coarse, 0.02, 0.35, 0.2, 0.2, 0.4, 0.1)
     assert largest_free_m3(low[None], 0.02, 0.3, levels=3) == pytest.approx([0.6 * 0.4 * 0.2])
+    # The same in float32, as the coarse map holds it: 0.3 - 0.1 falls an ulp short of the 0.2 level.
+    low32 = covered(coarse.astype(np.float32), 0.02, 0.35, 0.2, 0.2, 0.4, 0.1)
+    assert largest_free_m3(low32[None], 0.02, 0.3, levels=3) == pytest.approx([0.6 * 0.4 * 0.2])
+    assert largest_free_m3(np.zeros((2, 0, 5)), 0.02, 0.3).tolist() == [0.0, 0.0]  # no whole cell: no box
 
 
 def test_a_footprint_raises_every_cell_it_touches_and_no_other():
@@ -72,6 +76,29 @@ def test_a_footprint_raises_every_cell_it_touches_and_no_other():
     out = covered(coarse, 0.02, 0.05, 0.03, 0.04, 0.02, 0.1)  # x 30-70 mm, y 20-40 mm
     assert coarse.max() == 0.0  # a copy
     assert np.argwhere(out > 0).tolist() == [[1, 1], [1, 2], [1, 3]]
+    # Past the walls: only the cells inside are raised.
+    corner = covered(coarse, 0.02, 0.0, 0.0, 0.05, 0.05, 0.1)  # x, y -25..25 mm
+    assert np.argwhere(corner > 0).tolist() == [[0, 0], [0, 1], [1, 0], [1, 1]]
+
+
+def test_the_space_term_takes_the_share_of_the_crate_its_box_keeps_off_the_score():
+    # An empty crate: the item in the corner (5 mm margin: x 5-205, y 5-105 mm) leaves the whole crate
+    # above its 50 mm top free, 600 x 400 x 250 mm, 5/6 of the crate (larger than either side of it).
+    hm, item = HeightMap(np.zeros((200, 300), np.float32), R, CRATE), Item(0.2, 0.1, 0.05)
+    plain = ranked_positions(hm, item, PlanningConfig(), SmartParams(w_space=0.0))[0]
+    spaced = {(p.yaw_rad, p.x_m, p.y_m): p.score
+              for p in ranked_positions(hm, item, PlanningConfig(), SmartParams(w_space=1.0))}
+    assert (plain.x_m, plain.y_m) == (pytest.approx(0.105), pytest.approx(0.055))
+    assert spaced[(plain.yaw_rad, plain.x_m, plain.y_m)] == pytest.approx(plain.score - 5 / 6)
+
+
+def test_the_space_term_reorders_positions_on_some_scenes():
+    orders = []
+    for seed in range(6):
+        hm, item = HeightMap(random_scene(seed), R, CRATE), Item(0.15, 0.1, 0.08)
+        orders.append([[(p.yaw_rad, p.x_m, p.y_m) for p in ranked_positions(hm, item, PlanningConfig(), SmartParams(
+            w_space=w))] for w in (0.0, 2.0)])
+    assert any(plain != spaced for plain, spaced in orders)
 
 
 @pytest.mark.parametrize("seed", range(6))
