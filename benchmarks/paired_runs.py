@@ -35,7 +35,7 @@ def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
     ``across_sensing``: the runs may differ in sensing; ``containers``: only the first this many of each;
     ``planner_b``: B's planner, if not ``planner``; ``families``: before the last row, one per family of
     generated assortments (the name's part after ``set-seed-``), pooled. ValueError says why two runs do not pair."""
-    planner_b = planner_b or planner
+    planner_b = planner if planner_b is None else planner_b
     if not all(isinstance(r, dict) and isinstance(r.get("workloads"), dict) and r["workloads"] for r in (a, b)):
         raise ValueError("not a bench_generalise.py run with containers (no workloads)")
     if a.get("seed") != b.get("seed") or set(a["workloads"]) != set(b["workloads"]):
@@ -78,6 +78,8 @@ def paired_table(a: dict, b: dict, planner: str, across_sensing: bool = False,
             fa += x
             fb += y
     if families:
+        if not by_family:
+            raise ValueError("--families: the runs hold no generated assortments (set-seed-family)")
         rows += [row(f"family {f}", fa, fb) for f, (fa, fb) in by_family.items()]
     rows.append(row("all", all_a, all_b))
     return rows

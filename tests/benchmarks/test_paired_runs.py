@@ -98,3 +98,7 @@ def test_families_pool_the_generated_assortments_of_a_family():
                          "| family parcel | 2 | 30.0 | 30.0 | +0.0 [+0.0, +0.0] |",
                          "| all | 5 | 44.0 | 45.2 | +1.2 [-1.0, +3.4] |"]
     assert not any(r.startswith("| family") for r in pr.paired_table(a, b, "smart:none"))
+    with pytest.raises(ValueError, match="--families: the runs hold no generated assortments"):
+        pr.paired_table(run({"rs": [0.7]}), run({"rs": [0.7]}), "smart:none", families=True)
+    with pytest.raises(ValueError, match="planner 'smart:none' in A or '' in B is not in both runs"):
+        pr.paired_table(a, b, "smart:none", planner_b="")
