@@ -359,7 +359,11 @@ def check_fold_against_recorded_fields(records: list[dict], config: StationConfi
 def test_every_recorded_session_folds_as_its_station_held_it(session):
     records, warnings = read_journal(session / "journal.jsonl")
     assert not warnings
-    assert check_fold_against_recorded_fields(records, load_config(session / "station.toml")) > 10
+    checked = check_fold_against_recorded_fields(records, load_config(session / "station.toml"))
+    # The committed sample must exercise the check; a session recorded here by `make run` may be
+    # a few clicks long (the folder's other sessions are ignored by git, but folded all the same).
+    assert checked > 10 or session.name != "sample"
+    assert REPO / "recordings" / "sample" in RECORDINGS
 
 
 def test_sessions_the_tests_record_fold_as_their_station_held_them(live, tmp_path):
