@@ -363,6 +363,9 @@ def test_every_recorded_session_folds_as_its_station_held_it(session):
     # The committed sample must exercise the check; a session recorded here by `make run` may be
     # a few clicks long (the folder's other sessions are ignored by git, but folded all the same).
     assert checked > 10 or session.name != "sample"
+
+
+def test_the_committed_sample_is_among_the_recorded_sessions():
     assert REPO / "recordings" / "sample" in RECORDINGS
 
 
