@@ -41,7 +41,7 @@ from smartpack.planning.support import (
     padded_heights,
     rests_stably,
 )
-from smartpack.planning.terms import cheap_score, footprint_growth, justified, side_terms
+from smartpack.planning.terms import cheap_score, justified, side_terms
 
 
 @dataclass(frozen=True)
@@ -60,11 +60,6 @@ class SmartParams:
     # held-out sets (docs/benchmarks.md, "The free space a placement leaves, tried").
     w_space: float = 0.0
     space_cell_m: float = 0.02  # the coarse grid that box is measured on (above 0)
-    # How much the bounding rectangle of what the map shows packed grows / the floor's area (terms.py,
-    # ``footprint_growth``): keeps the packing compact. Off by default (docs/benchmarks.md, "A compact
-    # packing, tried").
-    w_compact: float = 0.0
-    packed_above_m: float = 0.01  # a cell this high above the floor counts as packed for w_compact
     justify_tol_m: float = 0.003  # a side is blocked when the neighbour window is this much higher
     level_tol_m: float = 0.005  # a neighbour cell is level with the item's top within this
     batch: int = 128  # candidates scored in full at a time, best cheap score first
@@ -139,8 +134,6 @@ def ranked_positions(hm: HeightMap, item: Item, config, P: SmartParams) -> list[
         ax, ay = o.kx - 2 * mx, o.ky - 2 * my
         gap = ell - rect_sum(S, ii + my, jj + mx, ax, ay) / (ax * ay)
         cheap = cheap_score(P, ell, gap, x, y, item.d_m, (L, W, H))
-        if P.w_compact:
-            cheap = cheap + P.w_compact * footprint_growth(heights > P.packed_above_m, ii + my, jj + mx, ay, ax)
         order = np.argsort(cheap, kind="stable")
         for start in range(0, len(order), P.batch):
             sel = order[start : start + P.batch]

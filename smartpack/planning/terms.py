@@ -37,19 +37,6 @@ def cheap_score(P, rest_m, gap_m, x_m, y_m, d_m: float, size_m) -> np.ndarray:
     return P.w_top * (rest_m + d_m) / H + P.w_waste * gap_m / H + P.w_corner * ((x_m + y_m) / (L + W))
 
 
-def footprint_growth(packed: np.ndarray, i0, j0, rows: int, cols: int) -> np.ndarray:
-    """(n,) in [0, 1]: how much the bounding rectangle of the ``packed`` cells (bool, the map's grid) grows
-    when the ``rows x cols`` footprints starting at cells ``(i0, j0)`` join them, as a share of the grid's
-    cells (0 for every footprint when nothing is packed yet)."""
-    i0, j0 = np.asarray(i0), np.asarray(j0)
-    r, c = np.flatnonzero(packed.any(axis=1)), np.flatnonzero(packed.any(axis=0))
-    if r.size == 0:
-        return np.zeros(i0.shape)
-    r0, r1, c0, c1 = r[0], r[-1] + 1, c[0], c[-1] + 1
-    grown = ((np.maximum(r1, i0 + rows) - np.minimum(r0, i0)) * (np.maximum(c1, j0 + cols) - np.minimum(c0, j0)))
-    return (grown - (r1 - r0) * (c1 - c0)) / packed.size
-
-
 def side_terms(padded: np.ndarray, I0, J0, kx: int, ky: int, rest_m, d_m: float,
                level_tol_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(contact, level), each (n,) in [0, 1], of the windows starting at padded cells ``(I0, J0)``.
