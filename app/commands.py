@@ -140,6 +140,7 @@ def run_serve(args: argparse.Namespace) -> int:
     from smartpack.orders import read_orders_csv
     from smartpack.planning import get_planner
     from smartpack.session import Station
+    from smartpack.sim.orders import check_fits_empty_crate
     from smartpack.station import load_config
 
     if args.seed is not None and args.seed < 0:
@@ -148,6 +149,11 @@ def run_serve(args: argparse.Namespace) -> int:
     # Bad input fails before the cameras open and the session folder exists ("" is no planner either).
     get_planner(config.planning.planner if args.planner is None else args.planner)
     orders = None if args.orders is None else tuple(read_orders_csv(args.orders, config.container.inner_size_m))
+    for order in orders or ():  # a good no empty crate takes with the margin would stop the order at its turn
+        try:
+            check_fits_empty_crate(order.items, config)
+        except ValueError as exc:
+            raise ValueError(f"{args.orders}: order {order.name}: {exc}") from None
     check_listen(args.host, args.port)
     _warn_remote(args)
     source = open_source_from_args(args, config)

@@ -7,6 +7,7 @@ arrival order.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Iterator
 from importlib import resources
@@ -67,36 +68,47 @@ def read_grouped_csv(
         raise ValueError(f"{path}: cannot read ({exc})") from None
     if not text.strip():
         raise ValueError(f"{path}: empty {what} file (expected a header {','.join(columns)})")
-    reader = csv.DictReader(text.splitlines())
-    header = [c.strip() for c in (reader.fieldnames or [])]
-    twice = [c for c in columns if header.count(c) > 1]
-    if twice:
-        raise ValueError(f"{path}: column {twice[0]} appears twice in the header")
-    missing = [c for c in columns if c not in header]
-    if missing:
-        raise ValueError(
-            f"{path}: missing column {missing[0]} (expected header {','.join(columns)}, got {','.join(header)})"
-        )
-    reader.fieldnames = header
+    # A StringIO with newline="": the csv module splits the rows itself (quoted line breaks stay in their
+    # field, and a name holding U+2028 is not two rows, as with str.splitlines()).
+    reader = csv.DictReader(io.StringIO(text, newline=""))
     groups: dict[str, list[Item]] = {}
-    for n, row in enumerate(reader, start=2):
-        where = f"{path}: row {n}"
-        if None in row:
-            raise ValueError(f"{where}: more fields than the header has")
-        key = (row[group] or "").strip()
-        if not key:
-            raise ValueError(f"{where}: {group} is empty")
-        if key.lstrip("+-").isdigit():
-            key = str(int(key))  # "01" and "1" are one group
-        w, h, d = (_size(row, k, where) / 1000.0 for k in ("w_mm", "h_mm", "d_mm"))
-        name = (row["name"] or "").strip()
-        if container_size_m is not None and not fits_container(w, h, d, container_size_m):
-            L, W, H = (v * 1000 for v in container_size_m)
+    first_unread = 1  # the line the csv module reads next: where a row it cannot read starts
+    try:
+        header = [c.strip() for c in (reader.fieldnames or [])]
+        twice = [c for c in columns if header.count(c) > 1]
+        if twice:
+            raise ValueError(f"{path}: column {twice[0]} appears twice in the header")
+        missing = [c for c in columns if c not in header]
+        if missing:
             raise ValueError(
-                f"{where}: item {name!r} ({w * 1e3:g} x {h * 1e3:g} x {d * 1e3:g} mm) is larger than the "
-                f"container ({L:g} x {W:g} x {H:g} mm)"
+                f"{path}: missing column {missing[0]} (expected header {','.join(columns)}, got {','.join(header)})"
             )
-        groups.setdefault(key, []).append(Item(max(w, h), min(w, h), d, 0.0, name))
+        reader.fieldnames = header
+        first_unread = reader.line_num + 1
+        for row in reader:
+            # The file's lines, as an editor numbers them (blank lines too); a row that a quoted line break (or
+            # a quote left open) runs over several lines lies somewhere in the range.
+            last = reader.line_num
+            where = f"{path}: row {last}" if last == first_unread else f"{path}: rows {first_unread}-{last}"
+            if None in row:
+                raise ValueError(f"{where}: more fields than the header has")
+            key = (row[group] or "").strip()
+            if not key:
+                raise ValueError(f"{where}: {group} is empty")
+            if key.lstrip("+-").isdecimal():  # isdecimal, not isdigit: int() takes every decimal digit, not "²"
+                key = str(int(key))  # "01" and "1" are one group
+            w, h, d = (_size(row, k, where) / 1000.0 for k in ("w_mm", "h_mm", "d_mm"))
+            name = (row["name"] or "").strip()
+            if container_size_m is not None and not fits_container(w, h, d, container_size_m):
+                L, W, H = (v * 1000 for v in container_size_m)
+                raise ValueError(
+                    f"{where}: item {name!r} ({w * 1e3:g} x {h * 1e3:g} x {d * 1e3:g} mm) is larger than the "
+                    f"container ({L:g} x {W:g} x {H:g} mm)"
+                )
+            groups.setdefault(key, []).append(Item(max(w, h), min(w, h), d, 0.0, name))
+            first_unread = reader.line_num + 1
+    except csv.Error as exc:  # e.g. a quote never closed: the rest of the file runs into one field
+        raise ValueError(f"{path}: row {first_unread}: not a readable CSV row ({exc}; a quote left open?)") from None
     if not groups:
         raise ValueError(f"{path}: no items (only a header)")
     return list(groups.items())

@@ -74,7 +74,7 @@ def lower_bound_crates(items: Sequence[Item], container_size_m) -> int:
     """The fewest crates that could hold ``items``: their volume over the crate's, rounded up (0 for none)."""
     L, W, H = container_size_m
     volume = sum(it.w_m * it.h_m * it.d_m for it in items)
-    return math.ceil(volume / (L * W * H) - 1e-9) if items else 0
+    return max(math.ceil(volume / (L * W * H) - 1e-9), 1) if items else 0  # goods take a crate, however small
 
 
 @dataclass(frozen=True)

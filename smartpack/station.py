@@ -29,6 +29,7 @@ import tomlkit.exceptions
 from smartpack.depth_noise import D435_BASELINE_M, D435_SUBPIXEL_RMS_PX
 from smartpack.domain import Item
 from smartpack.geometry import Intrinsics, check_transform, make_T
+from smartpack.items import fits_container
 from smartpack.orders import ShelfConfig
 from smartpack.placement_check import PlacementCheck
 from smartpack.planner_names import check_planner_name
@@ -237,6 +238,12 @@ def _validate(cfg: StationConfig) -> None:
             f"station config: container.inner_size_m must be at most {MAX_CONTAINER_SIDE_M:g} m a side, "
             f"got {list(size)}"
         )
+    for n, (w, h, d) in enumerate(cfg.planning.order_m):  # every good of an order must go into some crate
+        if not fits_container(w, h, d, size):
+            raise ValueError(
+                f"station config: planning.order_m[{n}] ({w * 1e3:g} x {h * 1e3:g} x {d * 1e3:g} mm) does not fit "
+                f"the container ({' x '.join(f'{v * 1e3:g}' for v in size)} mm)"
+            )
     # A_min rejects every contour of that area or less. The largest item the station can pack has the
     # container's floor as its footprint, and no contour is larger than the picker camera's whole image
     # at Z_picker (an object's bottom face is nearer): at either bound every frame is "no object".

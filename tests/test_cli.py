@@ -139,6 +139,9 @@ def test_serve_refuses_a_bad_orders_file_before_the_session(tmp_path, capsys):
     assert "missing column h_mm" in _one_line(capsys.readouterr().err)
     assert main([*argv, "--orders", str(tmp_path / "none.csv")]) == 2
     assert "no such orders file" in _one_line(capsys.readouterr().err)
+    bad.write_text("order,name,w_mm,h_mm,d_mm\nA,milk,70,70,200\nA,tray,595,100,100\n")  # fits, not with the margin
+    assert main([*argv, "--orders", str(bad)]) == 2
+    assert "order A: item 2 (tray, 595 x 100 x 100 mm) does not fit an empty" in _one_line(capsys.readouterr().err)
     assert not (tmp_path / "rec").exists()
 
 

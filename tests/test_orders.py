@@ -57,6 +57,29 @@ def test_orders_csv_errors_name_the_file_and_row(tmp_path, text, match):
     assert str(p) in str(exc.value) and "\n" not in str(exc.value)
 
 
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        (HEADER + "\n\nA,b,100,100,100\nA,c,abc,100,100\n", "row 5: w_mm must be a number"),  # blank lines count
+        (HEADER + 'A,"two\nlines",100,100,100\nA,c,abc,100,100\n', "row 4: w_mm must be a number"),
+        (HEADER + 'A,"open,100,100,100\n' + "A,x,100,100,100\n" * 10000,
+         r"row 2: not a readable CSV row \(field larger than field limit"),
+    ],
+    ids=["blank-lines", "quoted-line-break", "quote-left-open"],
+)
+def test_orders_csv_rows_are_the_files_lines(tmp_path, text, match):
+    with pytest.raises(ValueError, match=match) as exc:
+        read_orders_csv(write(tmp_path, text), CRATE)
+    assert "\n" not in str(exc.value)
+
+
+def test_orders_csv_names_that_look_numeric_or_hold_a_line_separator(tmp_path):
+    p = write(tmp_path, HEADER + "\u00b2,milk\u2028carton,100,100,100\n01,a,100,100,100\n1,b,100,100,100\n")
+    orders = read_orders_csv(p, CRATE)
+    assert [o.name for o in orders] == ["\u00b2", "1"] and orders[0].items[0].name == "milk\u2028carton"
+    assert len(orders[1].items) == 2
+
+
 def test_orders_csv_missing_file():
     with pytest.raises(ValueError, match="no such orders file"):
         read_orders_csv("/nonexistent/orders.csv")
@@ -67,6 +90,7 @@ def test_lower_bound_is_volume_over_crate_rounded_up():
     assert lower_bound_crates([box] * 4, CRATE) == 1
     assert lower_bound_crates([box] * 5, CRATE) == 2
     assert lower_bound_crates([], CRATE) == 0
+    assert lower_bound_crates([Item(1e-6, 1e-6, 1e-6)], CRATE) == 1  # a good takes a crate, however small
 
 
 def test_shelf_config_and_fits_shelf():

@@ -50,6 +50,8 @@ def test_defaults_match_the_paper_and_architecture():
         ("goods_m = []", "goods_m = [[0.07, nan, 0.2]]", r"planning.goods_m\[0\] must be .*positive"),
         ("goods_m = []", "goods_m = [[0.07, 0.07, 0.2, 0]]", r"planning.goods_m\[0\] must be .*positive"),
         ("order_m = []", "order_m = [[0.07, 0.07, 0.2, 1]]", r"planning.order_m\[0\] must be \[w, h, d\], positive"),
+        ("order_m = []", "order_m = [[0.1, 0.1, 0.1], [1.0, 1.0, 1.0]]",
+         r"planning.order_m\[1\] \(1000 x 1000 x 1000 mm\) does not fit the container \(600 x 400 x 300 mm\)"),
         ("rollouts = 8", "rollouts = -1", r"planning.rollouts must be 0-1000"),
         ("rollouts = 8", "rollouts = 1.5", r"planning.rollouts must be an integer"),
         ("goods_m = []", "goods_m = 0.07", "planning.goods_m must be an array"),

@@ -14,7 +14,7 @@ from smartpack.items import catalog_goods, catalog_stream, fits_container, load_
 from smartpack.orders import MAX_SHELF_SLOTS, read_orders_csv
 from smartpack.planning import PLANNERS
 from smartpack.planning.knowledge import KNOWLEDGE, Knowledge
-from smartpack.sim.orders import check_fits_empty_crate, pack_order, summarise_orders
+from smartpack.sim.orders import check_fits_empty_crate, empty_crate_map, pack_order, summarise_orders
 from smartpack.sim.packing import (
     CATALOG_ORDER_ITEMS,
     SENSING,
@@ -146,7 +146,7 @@ def run(args) -> int:
     root = np.random.SeedSequence(seed)
     if args.items:
         rows = read_items_csv(args.items, size)
-        seqs = [int(s) if s.lstrip("-").isdigit() else s for s, _ in rows]
+        seqs = [int(s) if s.lstrip("-").isdecimal() else s for s, _ in rows]
         containers = [items for _, items in rows]
         if args.containers is not None:
             n = _integer(args.containers, "--containers", 1)
@@ -232,9 +232,10 @@ def _run_orders(args, config, planner: str, knowledge: str, seed: int, error_m: 
     shelf = dataclasses.replace(config.shelf, slots=slots)
     size = tuple(config.container.inner_size_m)
     orders = read_orders_csv(args.orders, size)
+    empty = empty_crate_map(config, args.sensing)
     for order in orders:  # before any packing: a bad file fails at once
         try:
-            check_fits_empty_crate(order.items, config)
+            check_fits_empty_crate(order.items, config, empty)
         except ValueError as exc:
             raise CliError(f"{args.orders}: order {order.name}: {exc}") from None
     share = _number(args.gross_error_share, "--gross-error-share")

@@ -21,9 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from smartpack.domain import Item
+from smartpack.heightmap import HeightMap
 from smartpack.items import catalog_stream, fits_container
 from smartpack.orders import Order, OrderProgress, ShelfConfig, lower_bound_crates
 from smartpack.planning import get_planner
+from smartpack.planning.cost import orientations
 from smartpack.planning.knowledge import Knowledge
 from smartpack.planning.shelf import ShelfRule, decide_held, decide_take
 from smartpack.sim.packing import NOT_PUT_IN, container_camera, operator_put, pack_container, sense
@@ -89,17 +91,35 @@ def order_volume_m3(items: Sequence[Item]) -> float:
     return sum(it.w_m * it.h_m * it.d_m for it in items)
 
 
-def check_fits_empty_crate(items: Sequence[Item], config: StationConfig) -> None:
-    """ValueError naming the first item that fits no empty crate with the planning margin on every side."""
+def empty_crate_map(config: StationConfig, sensing: str, camera_model=None) -> HeightMap | None:
+    """The empty crate's height map as ``sensing`` builds it (one frame of a camera with its own fixed seed,
+    so no run's draws change); None for ``"ideal"``, whose floor is exactly 0."""
+    if sensing == "ideal":
+        return None
+    return sense(World(tuple(config.container.inner_size_m)),
+                 container_camera(config, sensing, np.random.default_rng(0), camera_model), config)
+
+
+def check_fits_empty_crate(items: Sequence[Item], config: StationConfig, empty_map: HeightMap | None = None) -> None:
+    """ValueError naming the first item that fits no empty crate with the planning margin on every side, or
+    (given ``empty_map``, ``empty_crate_map``'s) whose top would pass H_max wherever it rests on the floor as
+    the camera reads it: the floor reads a few mm high, so a good within those mm of H_max fits nowhere."""
     L, W, H = config.container.inner_size_m
     m = config.planning.margin_m
+    crate = f"an empty {L * 1e3:g} x {W * 1e3:g} x {H * 1e3:g} mm crate"
+    seen: set[tuple[float, float, float]] = set()
     for n, it in enumerate(items):
+        what = f"item {n + 1} ({it.name or 'unnamed'}, {it.w_m * 1e3:g} x {it.h_m * 1e3:g} x {it.d_m * 1e3:g} mm)"
         if not fits_container(it.w_m + 2 * m, it.h_m + 2 * m, it.d_m, (L, W, H)):
-            raise ValueError(
-                f"item {n + 1} ({it.name or 'unnamed'}, {it.w_m * 1e3:g} x {it.h_m * 1e3:g} x {it.d_m * 1e3:g} mm) "
-                f"does not fit an empty {L * 1e3:g} x {W * 1e3:g} x {H * 1e3:g} mm crate with a "
-                f"{m * 1e3:g} mm margin on every side"
-            )
+            raise ValueError(f"{what} does not fit {crate} with a {m * 1e3:g} mm margin on every side")
+        if empty_map is None or (it.w_m, it.h_m, it.d_m) in seen:
+            continue
+        seen.add((it.w_m, it.h_m, it.d_m))
+        lowest = min((float(o.M.min()) for o in orientations(empty_map, it, m, config.planning.yaws) if o.M.size),
+                     default=math.inf)
+        if lowest + it.d_m > H + 1e-9:
+            raise ValueError(f"{what} fits nowhere in {crate} as its camera sees it: the floor reads at least "
+                             f"{lowest * 1e3:.1f} mm under its footprint, so its top would pass H_max")
 
 
 def pack_order(
@@ -138,7 +158,7 @@ def pack_order(
     told_order = knowledge == "order"
     if not told_order and not isinstance(knowledge, Knowledge):
         raise ValueError(f"knowledge must be a Knowledge or 'order', got {knowledge!r}")
-    check_fits_empty_crate(order.items, config)
+    check_fits_empty_crate(order.items, config, empty_crate_map(config, sensing, camera_model))
     shelf = shelf or ShelfConfig()
     rule = rule or ShelfRule()
     plan = get_planner(planner or config.planning.planner)
@@ -270,7 +290,7 @@ class _Packing:
         self.op_rng, self.plan_rng, self.camera = op, plan, self.make_camera(cam)
 
     def close_crate(self, reason: str) -> None:
-        if not self.world.boxes:  # check_fits_empty_crate makes this unreachable; never loop on it
+        if not self.world.boxes:  # check_fits_empty_crate leaves only a frame whose floor reads higher than its own
             raise ValueError(f"order {self.progress.order!r}: an empty crate cannot take the next item ({reason})")
         self.progress = self.progress.crate_closed()
         self.closed.append(self.world)
@@ -288,13 +308,13 @@ def pack_crate_at_a_time(
     A gross error "not put in" loses the item here (as ``pack_container`` does); use no gross errors
     to compare with ``pack_order``.
     """
-    check_fits_empty_crate(order.items, config)
+    check_fits_empty_crate(order.items, config, empty_crate_map(config, sensing))
     streams = np.random.default_rng(rng).spawn(len(order.items))
     out, start = [], 0
     while start < len(order.items):
         r = pack_container(order.items[start:], config, planner, operator=operator, sensing=sensing,
                            rng=streams[len(out)], seq=f"{order.name}/{len(out) + 1}", knowledge=knowledge)
-        if not r.items_placed:  # check_fits_empty_crate makes this unreachable; never loop on it
+        if not r.items_placed:  # check_fits_empty_crate leaves only a frame whose floor reads higher than its own
             raise ValueError(f"order {order.name!r}: an empty crate cannot take item {start + 1} ({r.closed_reason})")
         out.append(r)
         start += r.items_placed

@@ -17,6 +17,8 @@ from smartpack.sim.assortments import tuning_set
 from smartpack.sim.orders import (
     assortment_orders,
     catalog_orders,
+    check_fits_empty_crate,
+    empty_crate_map,
     pack_crate_at_a_time,
     pack_order,
     summarise_orders,
@@ -117,6 +119,22 @@ def test_an_item_too_large_for_an_empty_crate_with_its_margin_is_bad_input():
     order = Order("o", (Item(0.598, 0.3, 0.1, 0.0, "tray"),))
     with pytest.raises(ValueError, match="tray.*does not fit an empty 600 x 400 x 300 mm crate with a 5 mm margin"):
         pack_order(order, CONFIG, sensing="ideal")
+
+
+@pytest.mark.rendering  # empty_crate_map renders the empty crate inside the library
+def test_a_good_within_the_floor_reading_of_h_max_is_bad_input_when_rendered():
+    # The rendered floor reads a few mm high, so a 298 mm good under a 300 mm H_max fits nowhere: refused before
+    # packing, not found by an empty crate that cannot take it halfway through a run.
+    empty = empty_crate_map(CONFIG, "rendered")
+    assert 0 < float(empty.heights_m.max()) < 0.01
+    tall = Item(0.1, 0.1, 0.298, 0.0, "juice")
+    with pytest.raises(ValueError, match=r"item 2 \(juice, .*\) fits nowhere in an empty .* as its camera sees it"):
+        check_fits_empty_crate([Item(0.1, 0.1, 0.1), tall], CONFIG, empty)
+    check_fits_empty_crate([tall], CONFIG, None)  # the exact map's floor is 0: it fits
+    check_fits_empty_crate([Item(0.1, 0.1, 0.285)], CONFIG, empty)
+    with pytest.raises(ValueError, match="fits nowhere"):
+        pack_order(Order("o", (tall,)), CONFIG, sensing="rendered")
+    assert empty_crate_map(CONFIG, "ideal") is None
 
 
 def test_summary_keys():
