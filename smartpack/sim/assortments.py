@@ -25,11 +25,13 @@ drawn in whole millimetres.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -431,11 +433,29 @@ def fixed_workloads(bed_bpp: str | Path | None = None) -> list[Workload]:
     return out
 
 
-SETS = ("tuning", "test", "fresh", "fixed", "all")
+def check_set() -> list[Workload]:
+    """Workloads that only check: no weight, threshold or rule was chosen with them in view.
+
+    - check-chilled: 40 chilled goods with the sizes of real products (``check_chilled.csv``, made up
+      after the planners' rules were chosen), popularity Zipf-like (exponent 0.8, a random rank), all
+      upright; the crate, margin 5 mm, error +-3 mm / +-3 deg (the setting of the issue's chilled-goods
+      report).
+    """
+    text = resources.files("smartpack.sim").joinpath("check_chilled.csv").read_text()
+    rows = list(csv.DictReader(text.splitlines()))
+    total = sum(float(r["frequency"]) for r in rows)  # written to 4 decimals: normalised here
+    goods = []
+    for r in rows:
+        w, h, d = (float(r[k]) / 1000.0 for k in ("w_mm", "h_mm", "d_mm"))
+        goods.append(Good(r["name"], max(w, h), min(w, h), d, float(r["frequency"]) / total))
+    return [Workload("check-chilled", Assortment("check-chilled", tuple(goods), family="chilled"))]
+
+
+SETS = ("tuning", "test", "fresh", "fixed", "check", "all")
 
 
 def workload_set(name: str, bed_bpp: str | Path | None = None) -> list[Workload]:
-    """``tuning``, ``test``, ``fresh``, ``fixed`` or ``all`` (fixed, then tuning, test and fresh)."""
+    """``tuning``, ``test``, ``fresh``, ``fixed``, ``check`` or ``all`` (fixed, then tuning, test and fresh)."""
     if name == "tuning":
         return tuning_set()
     if name == "test":
@@ -444,6 +464,8 @@ def workload_set(name: str, bed_bpp: str | Path | None = None) -> list[Workload]
         return fresh_set()
     if name == "fixed":
         return fixed_workloads(bed_bpp)
+    if name == "check":
+        return check_set()
     if name == "all":
         return fixed_workloads(bed_bpp) + tuning_set() + held_out_set() + fresh_set()
     raise ValueError(f"set must be one of {', '.join(SETS)}, got {name!r}")

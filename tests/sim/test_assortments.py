@@ -16,6 +16,7 @@ from smartpack.sim.assortments import (
     FRESH_SEEDS,
     TEST_SEEDS,
     TUNING_SEEDS,
+    check_set,
     cut_items,
     fixed_workloads,
     fresh_set,
@@ -101,8 +102,19 @@ def test_the_sets_are_fixed_named_and_disjoint():
     assert names[:3] == ["catalog", "rs", "cut"]
 
 
+def test_the_check_set_holds_chilled_goods_none_of_the_catalogs():
+    (w,) = check_set()
+    goods = w.assortment.goods
+    assert w.name == "check-chilled" and len(goods) == 40 and (w.margin_m, w.error_m) == (0.005, 0.003)
+    assert math.isclose(sum(g.frequency for g in goods), 1.0) and all(g.upright and g.w_m >= g.h_m for g in goods)
+    assert all(g.fits(CRATE_M) for g in goods)
+    catalog = {(round(g.w_m, 3), round(g.h_m, 3), round(g.d_m, 3)) for g in fixed_workloads()[0].assortment.goods}
+    assert not catalog & {(round(g.w_m, 3), round(g.h_m, 3), round(g.d_m, 3)) for g in goods}
+    assert check_set() == [w]
+
+
 def test_a_container_holds_more_than_fits():
-    for w in tuning_set()[:4] + fixed_workloads()[:2]:
+    for w in tuning_set()[:4] + fixed_workloads()[:2] + check_set():
         items = w.container_items(0)
         assert sum(i.w_m * i.h_m * i.d_m for i in items) > math.prod(w.container_size_m)
         assert w.container_items(0) == items
