@@ -66,9 +66,10 @@ def order_text(st: StationState) -> str:
 
 
 def planner_text(planner: str, goods: int | None, live: bool = True, rollouts: int = 1) -> str:
-    """The Plan panel's planner line: which planner, and whether ``smart`` knows the assortment.
+    """The Plan panel's planner line: which planner, and what ``smart`` is configured to know. What each
+    decision was told (the order, the assortment or nothing) and its rollouts are said with its plan.
 
-    ``goods``: how many goods it was told (0: none, it plans blind); None: not recorded.
+    ``goods``: how many goods ``planning.goods_m`` lists (0: none); None: not recorded.
     ``live``: a running station (the line says how to set the assortment), not a review.
     ``rollouts``: ``planning.rollouts``; 0 keeps ``smart`` greedy whatever it was told.
     """
@@ -76,12 +77,11 @@ def planner_text(planner: str, goods: int | None, live: bool = True, rollouts: i
         return f"planner **{planner}**" if planner else ""
     if goods is None:
         return "planner **smart** (whether it knew the assortment was not recorded)"
-    known = f"{goods} known good{'s' * (goods != 1)}"
-    if goods and not rollouts:
-        return f"planner **smart**, greedy: {known}, no lookahead (`planning.rollouts` 0)"
+    look = (f"looks ahead with {rollouts} rollouts when told what may come" if rollouts
+            else "greedy, no lookahead (`planning.rollouts` 0)")
     if goods:
-        return f"planner **smart**, looking ahead with {known}"
-    text = "planner **smart**, blind: no assortment known"
+        return f"planner **smart** · assortment of {goods} known good{'s' * (goods != 1)} · {look}"
+    text = f"planner **smart** · no assortment known · {look}"
     if live:
         text += " (`smartpack assortment ITEMS.csv --config station.toml --write` sets one; then restart)"
     return text

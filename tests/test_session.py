@@ -30,7 +30,8 @@ def test_cycle_confirm_skip_undo_new_container(station):
     assert st.step == 3 and st.phase == PLANNED and "skipped" in st.message and item_before in st.message
     st = station.undo()
     assert st.placed == () and station.source.world.boxes == [] and st.history == ()
-    assert station.undo().message == "nothing to undo in this container"
+    st = station.undo()
+    assert st.message.startswith("nothing to undo in this container. ") and st.item_name in st.message
     station.confirm(station.state().step)
     st = station.new_container()
     assert st.container == 2 and st.placed == () and station.source.world.boxes == [] and st.phase == PLANNED

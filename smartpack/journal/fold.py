@@ -568,7 +568,8 @@ def _undo(state: SessionState, rec: dict) -> SessionState:
 
 @folds(ev.NOTHING_TO_UNDO)
 def _nothing_to_undo(state: SessionState, rec: dict) -> SessionState:
-    return replace(state, done="", status="nothing to undo in this container", settled=False)
+    # Said before the instruction that stands (the held item's proposal is still shown).
+    return replace(state, done="nothing to undo in this container", settled=False)
 
 
 @folds(ev.NEW_CONTAINER)

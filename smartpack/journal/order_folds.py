@@ -167,8 +167,11 @@ def _take_cancelled(state: SessionState, rec: dict) -> SessionState:
     if o.taking is None:
         raise Damaged(f"{_where(rec)} with no take proposed")
     state = _last_attempt(state, outcome="left on the shelf")
+    item = o.progress.shelf[o.taking]
     return replace(state, order=replace(o, taking=None, decision=""), attempt_open=False, need_item=True,
-                   placement=None, phase=AWAIT_ITEM, settled=False)
+                   placement=None, phase=AWAIT_ITEM, settled=False, status="",
+                   done=f"left the {item.name if item is not None and item.name else 'item'} on shelf slot "
+                        f"{o.taking + 1}")
 
 
 @folds(ev.ORDER_ENDING)
@@ -214,6 +217,8 @@ def _order_complete(state: SessionState, rec: dict) -> SessionState:
     crates = progress.crates_used
     order = OrderState.start(o.number + 1, o.slots, container, done=(*o.done, progress))
     short = f", {short_text(len(progress.short))}" if progress.short else ""
+    if progress.skipped:  # set aside by the operator: the order goes out without them too
+        short += f", {progress.skipped} skipped, not packed"
     return _after_command(state, f"order {o.number} complete: {progress.items_placed} item"
                                  f"{'s' * (progress.items_placed != 1)} in {crates} crate{'s' * (crates != 1)}"
                                  f"{short}",

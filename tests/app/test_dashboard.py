@@ -39,8 +39,8 @@ def test_page_shows_the_station_and_confirm_advances_the_step(browser, dashboard
     wait_for(lambda: dash._shown is not None and dash._shown.phase == PLANNED, what="a planned step")
     page = open_page(browser, dash)
     page.get_by_text("Step 1").first.wait_for()
-    # The simulated station knows its catalog: smart looks ahead with it, and says so.
-    page.get_by_text(f"looking ahead with {len(dash.station.goods)} known goods").first.wait_for()
+    # The simulated station knows its catalog: the planner line says so, and the plan what it was told.
+    page.get_by_text(f"assortment of {len(dash.station.goods)} known goods").first.wait_for()
     # The scene holds both clouds, the height map, the fitted rectangle and the proposed box.
     for key in ("picker_cloud", "container_cloud", "heightmap", "rectangle", "proposal", "outline"):
         assert key in dash.nodes, key

@@ -85,7 +85,7 @@ def test_apply_that_cannot_save_says_why_and_changes_nothing(tmp_path):
 def test_the_plan_panel_says_whether_smart_knows_the_assortment(tmp_path):
     cfg = StationConfig()
     told = dataclasses.replace(cfg, planning=dataclasses.replace(cfg.planning, goods_m=((0.2, 0.1, 0.1),)))
-    for config, expected in ((cfg, "blind: no assortment known"), (told, "looking ahead with 1 known good")):
+    for config, expected in ((cfg, "no assortment known"), (told, "assortment of 1 known good · looks ahead")):
         source = SimSource(config, rng=2)
         source.goods = ()  # as live cameras: they do not know the assortment, station.toml may
         dash = Dashboard(Station(config, source), port=free_port())

@@ -75,7 +75,7 @@ def test_review_steps_through_a_session(browser, recorded, artifacts):
         page.get_by_role("button", name="Next").click()
         page.get_by_text(f"decision 2 of {n}").first.wait_for()
         page.get_by_text("step 1 confirmed").first.wait_for()
-        page.get_by_text("looking ahead with", exact=False).first.wait_for()
+        page.get_by_text("· looks ahead with", exact=False).first.wait_for()
         assert "proposal" in review.view.nodes and "container_cloud" in review.view.nodes
         # Read-only: none of the operator's buttons exist in review mode.
         assert page.get_by_role("button", name="Confirm placed").count() == 0

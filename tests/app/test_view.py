@@ -112,14 +112,16 @@ def test_a_press_says_planning_at_once_and_an_observed_footprint_shows_beside_th
 
 
 def test_the_planner_line_says_greedy_when_rollouts_are_off_though_goods_are_known():
-    """With ``planning.rollouts`` 0 the station plans greedily whatever it was told; the line said "looking
-    ahead with 45 known goods" all the same."""
+    """With ``planning.rollouts`` 0 the station plans greedily whatever it was told. The line says what is
+    configured; what each decision was told (with orders the order, on a shelf take nothing) is on its plan."""
     from app.view import planner_text
 
-    assert planner_text("smart", 45) == "planner **smart**, looking ahead with 45 known goods"
+    on = planner_text("smart", 45, rollouts=8)
+    assert on == ("planner **smart** · assortment of 45 known goods · looks ahead with 8 rollouts when told what "
+                  "may come")
     off = planner_text("smart", 45, rollouts=0)
-    assert "looking ahead" not in off and off.startswith("planner **smart**, greedy: 45 known goods")
-    assert planner_text("smart", 0, rollouts=0).startswith("planner **smart**, blind")
+    assert "looks ahead" not in off and off.endswith("45 known goods · greedy, no lookahead (`planning.rollouts` 0)")
+    assert planner_text("smart", 0, rollouts=0).startswith("planner **smart** · no assortment known · greedy")
     assert planner_text("dbl", 45, rollouts=0) == "planner **dbl**"
 
 

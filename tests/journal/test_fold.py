@@ -80,7 +80,9 @@ def test_undo_across_a_new_container_finds_nothing_to_take_out():
     assert [(c.container, c.items, [p.name for p in c.placed]) for c in s.closed] == [(1, 1, ["tea"])]
     assert s.message == "container 2 started. place rice as shown, then confirm"
     # The Station journals the press as nothing_to_undo; an undo event here is damage, and changes nothing.
-    assert j.add(ev.NOTHING_TO_UNDO, step=1, container=2).state().message == "nothing to undo in this container"
+    # The notice comes before the instruction that stands: the proposal is still shown.
+    assert (j.add(ev.NOTHING_TO_UNDO, step=1, container=2).state().message
+            == "nothing to undo in this container. place rice as shown, then confirm")
     before = j.state()
     after = j.add(ev.UNDO, step=0, name="tea").state()
     assert after.notes[-1].damage and "with nothing placed" in after.notes[-1].text

@@ -89,6 +89,7 @@ def test_a_cancelled_take_leaves_the_item_on_its_slot_and_order_ending_returns_t
     j.add(ev.TAKE_FROM_SHELF, step=0, slot=0, name="rice")
     s = j.add(ev.TAKE_CANCELLED, step=0, slot=0).state(SHELF)
     assert s.order.taking is None and s.need_item and s.order.progress.shelf[0].name == "rice"
+    assert s.message == "left the rice on shelf slot 1"  # Skip item on a take: the operator is told
     j.item(0, "tea")
     s = j.add(ev.ORDER_ENDING, order=1, by="operator", returned="tea").state(SHELF)
     assert s.order.ending and s.need_item and s.attempts[-1].outcome == "returned" and s.phase == AWAIT_ITEM
@@ -96,6 +97,16 @@ def test_a_cancelled_take_leaves_the_item_on_its_slot_and_order_ending_returns_t
     # The shelf is not empty: the order cannot complete yet.
     after = j.add(ev.ORDER_COMPLETE, order=1, crates=0, occupancy=0.0, items=0).state(SHELF)
     assert after.notes[-1].damage and "still hold" in after.notes[-1].text and after.order.number == 1
+
+
+def test_an_order_complete_says_the_goods_the_operator_skipped():
+    j = Journal().add(ev.ORDER_STARTED, order="A", goods=GOODS).capture(0)
+    placed(j, 0, "tea", 0.2)
+    j.item(1, "rice", w_m=0.3).add(ev.SKIP, step=1, name="rice").capture(2)
+    placed(j, 2, "kimbap", 0.25)
+    s = j.add(ev.ORDER_COMPLETE, order=1, crates=1, occupancy=0.02, items=2).state(SHELF)
+    assert s.order.done[0].skipped == 1
+    assert "order 1 complete: 2 items in 1 crate, 1 skipped, not packed" in s.message
 
 
 def test_a_known_order_ended_early_lists_its_goods_short_and_the_held_one_is_short_too():
