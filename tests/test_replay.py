@@ -377,6 +377,16 @@ def test_torn_last_journal_line_replays_the_rest(session_copy):
     assert report.complete  # the line a kill cut short was never a logged event: --check passes
 
 
+@pytest.mark.parametrize("content", [b'{"seq": 0, "event": "sess', bytes(range(256)), b'[1, 2]\n'],
+                         ids=["torn-first-line", "random-bytes", "not-a-record"])
+def test_a_journal_with_no_readable_record_is_refused_as_an_empty_one(tmp_path, content):
+    # Nothing to replay, review or export: a check that compared nothing must not pass.
+    journal = tmp_path / "journal.jsonl"
+    journal.write_bytes(content)
+    with pytest.raises(ValueError, match=r"journal.jsonl: no readable record \(line 1: "):
+        read_journal(journal)
+
+
 def test_damaged_journal_line_ends_the_replay_there(session_copy):
     journal = session_copy / "journal.jsonl"
     lines = journal.read_text().splitlines()

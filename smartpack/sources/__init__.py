@@ -39,7 +39,10 @@ def _session_goods(picker_recording: Path, container_recording: Path) -> tuple:
     journal = folder / "journal.jsonl"
     if container_recording.parent != folder or not journal.is_file():
         return ()
-    return journal_goods(read_journal(journal)[0])
+    try:
+        return journal_goods(read_journal(journal)[0])
+    except ValueError:  # a journal with no readable record (killed at its first line): the recordings still play
+        return ()
 
 
 def open_source_from_args(args, config):
