@@ -18,6 +18,7 @@ import numpy as np
 from smartpack.domain import Item
 
 ITEMS_COLUMNS = ("seq", "name", "w_mm", "h_mm", "d_mm")
+MIN_SIDE_MM = 1.0  # a good's side in an items or orders CSV, at least
 
 
 def _size(row: dict, key: str, where: str) -> float:
@@ -28,6 +29,8 @@ def _size(row: dict, key: str, where: str) -> float:
         raise ValueError(f"{where}: {key} must be a number in mm, got {text!r}") from None
     if not (math.isfinite(v) and v > 0):
         raise ValueError(f"{where}: {key} must be positive, got {text!r}")
+    if v < MIN_SIDE_MM:  # no good the picker camera measures is this thin: most likely metres, not mm
+        raise ValueError(f"{where}: {key} must be at least {MIN_SIDE_MM:g} mm (sizes are in mm), got {text!r}")
     return v
 
 

@@ -44,11 +44,13 @@ def test_orders_csv_keeps_orders_and_arrival_order(tmp_path):
         ("seq,name,w_mm,h_mm,d_mm\n1,a,10,10,10\n", "missing column order"),
         (HEADER + "A,a,100,abc,50\n", "row 2: h_mm must be a number in mm, got 'abc'"),
         (HEADER + "A,a,100,80,-5\n", "row 2: d_mm must be positive"),
+        (HEADER + "A,a,0.1,0.08,0.05\n", r"row 2: w_mm must be at least 1 mm \(sizes are in mm\), got '0.1'"),
         (HEADER + "A,big,700,100,50\n", "row 2: item 'big' .* is larger than the container"),
         (HEADER + ",a,100,80,50\n", "row 2: order is empty"),
         (HEADER + "A,a,100,80,50,7\n", "row 2: more fields"),
     ],
-    ids=["empty", "header-only", "wrong-header", "non-numeric", "negative", "too-large", "no-order", "extra-field"],
+    ids=["empty", "header-only", "wrong-header", "non-numeric", "negative", "metres", "too-large", "no-order",
+         "extra-field"],
 )
 def test_orders_csv_errors_name_the_file_and_row(tmp_path, text, match):
     p = write(tmp_path, text)
