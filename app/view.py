@@ -69,7 +69,8 @@ def planner_text(planner: str, goods: int | None, live: bool = True, rollouts: i
     """The Plan panel's planner line: which planner, and what ``smart`` is configured to know. What each
     decision was told (the order, the assortment or nothing) and its rollouts are said with its plan.
 
-    ``goods``: how many goods ``planning.goods_m`` lists (0: none); None: not recorded.
+    ``goods``: how many goods the station knows (its source's, else ``planning.goods_m``; in review, the
+    session's); 0: none; None: not recorded.
     ``live``: a running station (the line says how to set the assortment), not a review.
     ``rollouts``: ``planning.rollouts``; 0 keeps ``smart`` greedy whatever it was told.
     """

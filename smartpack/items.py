@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
@@ -19,6 +20,7 @@ from smartpack.domain import Item
 
 ITEMS_COLUMNS = ("seq", "name", "w_mm", "h_mm", "d_mm")
 MIN_SIDE_MM = 1.0  # a good's side in an items or orders CSV, at least
+NUMBER_GROUP = re.compile(r"[+-]?\d{1,18}")  # a group name read as a number (longer: a name, under int()'s digit limit)
 
 
 def _size(row: dict, key: str, where: str) -> float:
@@ -71,13 +73,15 @@ def read_grouped_csv(
         raise ValueError(f"{path}: cannot read ({exc})") from None
     if not text.strip():
         raise ValueError(f"{path}: empty {what} file (expected a header {','.join(columns)})")
-    # A StringIO with newline="": the csv module splits the rows itself (quoted line breaks stay in their
-    # field, and a name holding U+2028 is not two rows, as with str.splitlines()).
+    # The csv module splits the lines itself (a StringIO with newline=""): a quoted line break stays in its
+    # field, and only \n, \r and \r\n end a line (a name may hold U+2028). ``lines`` are the same lines, so
+    # a message can name the line a row starts on.
+    lines = io.StringIO(text, newline="").readlines()
     reader = csv.DictReader(io.StringIO(text, newline=""))
     groups: dict[str, list[Item]] = {}
     first_unread = 1  # the line the csv module reads next: where a row it cannot read starts
     try:
-        header = [c.strip() for c in (reader.fieldnames or [])]
+        header = [c.strip().replace("\r", "\\r").replace("\n", "\\n") for c in (reader.fieldnames or [])]
         twice = [c for c in columns if header.count(c) > 1]
         if twice:
             raise ValueError(f"{path}: column {twice[0]} appears twice in the header")
@@ -89,16 +93,17 @@ def read_grouped_csv(
         reader.fieldnames = header
         first_unread = reader.line_num + 1
         for row in reader:
-            # The file's lines, as an editor numbers them (blank lines too); a row that a quoted line break (or
-            # a quote left open) runs over several lines lies somewhere in the range.
+            # The file's lines, as an editor numbers them (blank lines too, which the csv module skips).
             last = reader.line_num
-            where = f"{path}: row {last}" if last == first_unread else f"{path}: rows {first_unread}-{last}"
+            start = next((k for k in range(first_unread, last) if lines[k - 1].strip()), last)
+            where = f"{path}: row {last}" if start == last else (
+                f"{path}: rows {start}-{last} (one row: a quoted line break, or a quote left open)")
             if None in row:
                 raise ValueError(f"{where}: more fields than the header has")
             key = (row[group] or "").strip()
             if not key:
                 raise ValueError(f"{where}: {group} is empty")
-            if key.lstrip("+-").isdecimal():  # isdecimal, not isdigit: int() takes every decimal digit, not "²"
+            if NUMBER_GROUP.fullmatch(key):  # \d: the decimal digits int() takes ("²" is a digit, not decimal)
                 key = str(int(key))  # "01" and "1" are one group
             w, h, d = (_size(row, k, where) / 1000.0 for k in ("w_mm", "h_mm", "d_mm"))
             name = (row["name"] or "").strip()

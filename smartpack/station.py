@@ -238,11 +238,12 @@ def _validate(cfg: StationConfig) -> None:
             f"station config: container.inner_size_m must be at most {MAX_CONTAINER_SIDE_M:g} m a side, "
             f"got {list(size)}"
         )
+    m = cfg.planning.margin_m
     for n, (w, h, d) in enumerate(cfg.planning.order_m):  # every good of an order must go into some crate
-        if not fits_container(w, h, d, size):
+        if not fits_container(w + 2 * m, h + 2 * m, d, size):
             raise ValueError(
                 f"station config: planning.order_m[{n}] ({w * 1e3:g} x {h * 1e3:g} x {d * 1e3:g} mm) does not fit "
-                f"the container ({' x '.join(f'{v * 1e3:g}' for v in size)} mm)"
+                f"the container ({' x '.join(f'{v * 1e3:g}' for v in size)} mm) with planning.margin_m on every side"
             )
     # A_min rejects every contour of that area or less. The largest item the station can pack has the
     # container's floor as its footprint, and no contour is larger than the picker camera's whole image

@@ -62,12 +62,17 @@ def test_orders_csv_errors_name_the_file_and_row(tmp_path, text, match):
 @pytest.mark.parametrize(
     "text, match",
     [
-        (HEADER + "\n\nA,b,100,100,100\nA,c,abc,100,100\n", "row 5: w_mm must be a number"),  # blank lines count
-        (HEADER + 'A,"two\nlines",100,100,100\nA,c,abc,100,100\n', "row 4: w_mm must be a number"),
+        (HEADER + "A,b,100,100,100\n\n\nA,c,abc,100,100\n", r"row 5: w_mm must be a number"),  # blanks count
+        (HEADER + "\nA,c,abc,100,100\n", r"row 3: w_mm must be a number"),
+        (HEADER + 'A,"two\nlines",100,100,100\nA,c,abc,100,100\n', r"row 4: w_mm must be a number"),
+        (HEADER + 'A,"two\nlines",abc,100,100\n', r"rows 2-3 \(one row: a quoted line break, or a quote left open\)"),
+        (HEADER + 'A,"open,100,100,100\nA,x,100,100,100\n', r"rows 2-3 \(one row: .* a quote left open\): w_mm"),
         (HEADER + 'A,"open,100,100,100\n' + "A,x,100,100,100\n" * 10000,
          r"row 2: not a readable CSV row \(field larger than field limit"),
+        ('"or\nder",name,w_mm,h_mm,d_mm\nA,a,100,100,100\n', r"missing column order .*got or\\nder,name"),
     ],
-    ids=["blank-lines", "quoted-line-break", "quote-left-open"],
+    ids=["blank-lines", "blank-after-header", "quoted-line-break", "multi-line-row", "quote-open-short",
+         "quote-open-long", "header-line-break"],
 )
 def test_orders_csv_rows_are_the_files_lines(tmp_path, text, match):
     with pytest.raises(ValueError, match=match) as exc:
@@ -76,9 +81,11 @@ def test_orders_csv_rows_are_the_files_lines(tmp_path, text, match):
 
 
 def test_orders_csv_names_that_look_numeric_or_hold_a_line_separator(tmp_path):
-    p = write(tmp_path, HEADER + "\u00b2,milk\u2028carton,100,100,100\n01,a,100,100,100\n1,b,100,100,100\n")
+    long = "9" * 5000  # past int()'s digit limit: a name
+    p = write(tmp_path, HEADER + "\u00b2,milk\u2028carton,100,100,100\n01,a,100,100,100\n1,b,100,100,100\n"
+              + f"+-1,c,100,100,100\n{long},d,100,100,100\n")
     orders = read_orders_csv(p, CRATE)
-    assert [o.name for o in orders] == ["\u00b2", "1"] and orders[0].items[0].name == "milk\u2028carton"
+    assert [o.name for o in orders] == ["\u00b2", "1", "+-1", long] and orders[0].items[0].name == "milk\u2028carton"
     assert len(orders[1].items) == 2
 
 

@@ -52,6 +52,7 @@ def test_defaults_match_the_paper_and_architecture():
         ("order_m = []", "order_m = [[0.07, 0.07, 0.2, 1]]", r"planning.order_m\[0\] must be \[w, h, d\], positive"),
         ("order_m = []", "order_m = [[0.1, 0.1, 0.1], [1.0, 1.0, 1.0]]",
          r"planning.order_m\[1\] \(1000 x 1000 x 1000 mm\) does not fit the container \(600 x 400 x 300 mm\)"),
+        ("order_m = []", "order_m = [[0.595, 0.1, 0.1]]", r"planning.order_m\[0\] .* with planning.margin_m on every"),
         ("rollouts = 8", "rollouts = -1", r"planning.rollouts must be 0-1000"),
         ("rollouts = 8", "rollouts = 1.5", r"planning.rollouts must be an integer"),
         ("goods_m = []", "goods_m = 0.07", "planning.goods_m must be an array"),

@@ -10,7 +10,7 @@ from itertools import islice
 import numpy as np
 
 from smartpack.cli import CliError
-from smartpack.items import catalog_goods, catalog_stream, fits_container, load_catalog, read_items_csv
+from smartpack.items import NUMBER_GROUP, catalog_goods, catalog_stream, fits_container, load_catalog, read_items_csv
 from smartpack.orders import MAX_SHELF_SLOTS, read_orders_csv
 from smartpack.planning import PLANNERS
 from smartpack.planning.knowledge import KNOWLEDGE, Knowledge
@@ -146,7 +146,7 @@ def run(args) -> int:
     root = np.random.SeedSequence(seed)
     if args.items:
         rows = read_items_csv(args.items, size)
-        seqs = [int(s) if s.lstrip("-").isdecimal() else s for s, _ in rows]
+        seqs = [int(s) if NUMBER_GROUP.fullmatch(s) else s for s, _ in rows]  # as read_items_csv normalised them
         containers = [items for _, items in rows]
         if args.containers is not None:
             n = _integer(args.containers, "--containers", 1)
@@ -246,7 +246,7 @@ def _run_orders(args, config, planner: str, knowledge: str, seed: int, error_m: 
     results = []
     for k, (order, ss) in enumerate(zip(orders, np.random.SeedSequence(seed).spawn(len(orders)))):
         r = pack_order(order, config, planner, shelf=shelf, operator=operator, sensing=args.sensing,
-                       rng=np.random.default_rng(ss), knowledge=told)
+                       rng=np.random.default_rng(ss), knowledge=told, empty_map=empty)
         results.append(r)
         if not args.quiet:
             print(f"simulate: order {k + 1}/{len(orders)} ({order.name}): {r.items_placed}/{r.items} items in "

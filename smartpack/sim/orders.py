@@ -13,6 +13,7 @@ in exactly one crate.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -91,19 +92,27 @@ def order_volume_m3(items: Sequence[Item]) -> float:
     return sum(it.w_m * it.h_m * it.d_m for it in items)
 
 
-def empty_crate_map(config: StationConfig, sensing: str, camera_model=None) -> HeightMap | None:
-    """The empty crate's height map as ``sensing`` builds it (one frame of a camera with its own fixed seed,
-    so no run's draws change); None for ``"ideal"``, whose floor is exactly 0."""
+EMPTY_FRAMES = 3  # rendered frames of the empty crate whose highest reading per cell check_fits_empty_crate uses
+
+
+def empty_crate_map(config: StationConfig, sensing: str, camera_model=None) -> HeightMap:
+    """The empty crate's height map as ``sensing`` builds it: for ``"rendered"`` the highest reading per
+    cell of ``EMPTY_FRAMES`` frames of a camera with its own fixed seed (so no run's draws change);
+    for ``"ideal"`` the exact map, 0 everywhere."""
+    world = World(tuple(config.container.inner_size_m))
     if sensing == "ideal":
-        return None
-    return sense(World(tuple(config.container.inner_size_m)),
-                 container_camera(config, sensing, np.random.default_rng(0), camera_model), config)
+        return sense(world, None, config)
+    camera = container_camera(config, sensing, np.random.default_rng(0), camera_model)
+    maps = [sense(world, camera, config) for _ in range(EMPTY_FRAMES)]
+    return dataclasses.replace(maps[0], heights_m=np.max([m.heights_m for m in maps], axis=0))
 
 
 def check_fits_empty_crate(items: Sequence[Item], config: StationConfig, empty_map: HeightMap | None = None) -> None:
     """ValueError naming the first item that fits no empty crate with the planning margin on every side, or
-    (given ``empty_map``, ``empty_crate_map``'s) whose top would pass H_max wherever it rests on the floor as
-    the camera reads it: the floor reads a few mm high, so a good within those mm of H_max fits nowhere."""
+    (given ``empty_map``, ``empty_crate_map``'s) no window of that map: its footprint with the margin
+    needs more cells than the grid has, or its top would pass H_max wherever it rests on the floor as
+    the map reads it (a rendered floor reads a few mm high). A frame that reads the floor higher still
+    than the frames checked can stop a run at such a good, with the same kind of message."""
     L, W, H = config.container.inner_size_m
     m = config.planning.margin_m
     crate = f"an empty {L * 1e3:g} x {W * 1e3:g} x {H * 1e3:g} mm crate"
@@ -115,8 +124,11 @@ def check_fits_empty_crate(items: Sequence[Item], config: StationConfig, empty_m
         if empty_map is None or (it.w_m, it.h_m, it.d_m) in seen:
             continue
         seen.add((it.w_m, it.h_m, it.d_m))
-        lowest = min((float(o.M.min()) for o in orientations(empty_map, it, m, config.planning.yaws) if o.M.size),
-                     default=math.inf)
+        windows = [o.M for o in orientations(empty_map, it, m, config.planning.yaws) if o.M.size]
+        if not windows:
+            raise ValueError(f"{what} with its {m * 1e3:g} mm margin needs more cells than the height map's "
+                             f"{empty_map.resolution_m * 1e3:g} mm grid of {crate} has")
+        lowest = min(float(w.min()) for w in windows)
         if lowest + it.d_m > H + 1e-9:
             raise ValueError(f"{what} fits nowhere in {crate} as its camera sees it: the floor reads at least "
                              f"{lowest * 1e3:.1f} mm under its footprint, so its top would pass H_max")
@@ -135,6 +147,7 @@ def pack_order(
     rule: ShelfRule | None = None,
     camera_model=None,
     swap: bool = True,
+    empty_map: HeightMap | None = None,
 ) -> OrderResult:
     """Pack every item of ``order`` (module docstring).
 
@@ -151,6 +164,7 @@ def pack_order(
         rule: when a placement is poor enough to wait on the shelf (default ``ShelfRule()``).
         swap: when the held item fits nowhere and the shelf is full, a shelf item that fits goes in
             first (``decide_held(swap=True)``); False: the crate closes then.
+        empty_map: ``empty_crate_map(config, sensing, camera_model)``, when the caller has it already.
 
     Raises:
         ValueError: an item fits no empty crate (``check_fits_empty_crate``), or bad arguments.
@@ -158,7 +172,9 @@ def pack_order(
     told_order = knowledge == "order"
     if not told_order and not isinstance(knowledge, Knowledge):
         raise ValueError(f"knowledge must be a Knowledge or 'order', got {knowledge!r}")
-    check_fits_empty_crate(order.items, config, empty_crate_map(config, sensing, camera_model))
+    if empty_map is None:
+        empty_map = empty_crate_map(config, sensing, camera_model)
+    check_fits_empty_crate(order.items, config, empty_map)
     shelf = shelf or ShelfConfig()
     rule = rule or ShelfRule()
     plan = get_planner(planner or config.planning.planner)
@@ -290,7 +306,7 @@ class _Packing:
         self.op_rng, self.plan_rng, self.camera = op, plan, self.make_camera(cam)
 
     def close_crate(self, reason: str) -> None:
-        if not self.world.boxes:  # check_fits_empty_crate leaves only a frame whose floor reads higher than its own
+        if not self.world.boxes:  # check_fits_empty_crate leaves a frame that reads the floor higher than it did
             raise ValueError(f"order {self.progress.order!r}: an empty crate cannot take the next item ({reason})")
         self.progress = self.progress.crate_closed()
         self.closed.append(self.world)
@@ -314,7 +330,7 @@ def pack_crate_at_a_time(
     while start < len(order.items):
         r = pack_container(order.items[start:], config, planner, operator=operator, sensing=sensing,
                            rng=streams[len(out)], seq=f"{order.name}/{len(out) + 1}", knowledge=knowledge)
-        if not r.items_placed:  # check_fits_empty_crate leaves only a frame whose floor reads higher than its own
+        if not r.items_placed:  # check_fits_empty_crate leaves a frame that reads the floor higher than it did
             raise ValueError(f"order {order.name!r}: an empty crate cannot take item {start + 1} ({r.closed_reason})")
         out.append(r)
         start += r.items_placed

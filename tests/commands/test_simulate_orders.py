@@ -73,9 +73,10 @@ def test_no_closed_crate_reports_null(tmp_path, capsys):
         (HEADER + ROWS, ["--shelf-slots", "99"], "--shelf-slots expects at most 20"),
         (HEADER + ROWS, ["--knowledge", "assortment"], "--knowledge with --orders expects order or none"),
         (HEADER + ROWS, ["--containers", "2"], "--containers does not apply to --orders"),
+        (HEADER + "A,slab,589.9,389.9,100\n", ["--resolution-mm", "3"], "needs more cells than the height map's 3 mm"),
     ],
     ids=["missing-file", "bad-header", "negative", "too-large", "too-large-with-margin", "slots-negative",
-         "slots-many", "knowledge", "containers"],
+         "slots-many", "knowledge", "containers", "grid"],
 )
 def test_orders_bad_input_is_one_line_exit_2(tmp_path, capsys, text, args, match):
     import re
@@ -89,3 +90,12 @@ def test_orders_bad_input_is_one_line_exit_2(tmp_path, capsys, text, args, match
 def test_shelf_slots_needs_orders(capsys):
     rc, _, err = run(capsys, "--shelf-slots", "2")
     assert rc == 2 and "--shelf-slots needs --orders" in err
+
+
+@pytest.mark.rendering  # simulate renders the empty crate inside the library
+def test_orders_a_good_the_rendered_floor_leaves_no_room_for_is_refused_before_packing(tmp_path, capsys):
+    orders = write(tmp_path, HEADER + ROWS.replace("B,box,300,200,200\n", "B,juice,100,100,298\n"))
+    rc = main(["simulate", "--orders", str(orders), "--sensing", "rendered", "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and err.count("\n") == 1  # no order packed first, then lost
+    assert "order B: item 1 (juice, 100 x 100 x 298 mm) fits nowhere in an empty" in err

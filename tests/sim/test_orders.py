@@ -130,11 +130,11 @@ def test_a_good_within_the_floor_reading_of_h_max_is_bad_input_when_rendered():
     tall = Item(0.1, 0.1, 0.298, 0.0, "juice")
     with pytest.raises(ValueError, match=r"item 2 \(juice, .*\) fits nowhere in an empty .* as its camera sees it"):
         check_fits_empty_crate([Item(0.1, 0.1, 0.1), tall], CONFIG, empty)
-    check_fits_empty_crate([tall], CONFIG, None)  # the exact map's floor is 0: it fits
+    check_fits_empty_crate([tall], CONFIG, empty_crate_map(CONFIG, "ideal"))  # the exact floor is 0: it fits
     check_fits_empty_crate([Item(0.1, 0.1, 0.285)], CONFIG, empty)
     with pytest.raises(ValueError, match="fits nowhere"):
         pack_order(Order("o", (tall,)), CONFIG, sensing="rendered")
-    assert empty_crate_map(CONFIG, "ideal") is None
+    assert float(empty_crate_map(CONFIG, "ideal").heights_m.max()) == 0.0
 
 
 def test_summary_keys():
