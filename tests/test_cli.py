@@ -145,6 +145,16 @@ def test_serve_refuses_a_bad_orders_file_before_the_session(tmp_path, capsys):
     assert not (tmp_path / "rec").exists()
 
 
+@pytest.mark.rendering  # the simulated station's empty crate is rendered inside serve
+def test_serve_on_the_simulated_station_refuses_a_good_its_camera_leaves_no_room_for(tmp_path, capsys):
+    orders = tmp_path / "orders.csv"
+    orders.write_text("order,name,w_mm,h_mm,d_mm\nA,milk,70,70,200\nA,juice,100,100,298\n")
+    argv = ["serve", "--recordings", str(tmp_path / "rec"), "--port", "0", "--orders", str(orders)]
+    assert main(argv) == 2
+    assert "order A: item 2 (juice, 100 x 100 x 298 mm) fits nowhere in an empty" in _one_line(capsys.readouterr().err)
+    assert not (tmp_path / "rec").exists()
+
+
 def _paired_run(path: Path) -> str:
     occ = [0.4, 0.5, 0.6]
     path.write_text(json.dumps({"seed": 0, "sensing": "ideal", "workloads": {
