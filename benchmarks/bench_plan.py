@@ -17,8 +17,10 @@ items in a row close it (``pack_container(set_aside=...)``). ``--top-rule paper`
 out of the top, as the paper's section 5.2 does; ``--faces any`` lets the operator lay each item on
 any face (the planner plans each and keeps its lowest cost). ``--order height|volume`` packs each
 catalog container offline: a whole order of ``ORDER_ITEMS`` items, known in advance and sorted
-(tallest or largest first), every item tried and those that do not fit set aside. These are
-analyses too: they bound what an online planner could pack, not what the station does.
+(tallest or largest first), every item tried and those that do not fit set aside. ``--fallback
+exact`` asks ``exact`` (eq. (1), no support test, as the paper's feasible area has none) for an item the
+planner finds no feasible placement for, before the container closes. These are analyses too: they
+bound what an online planner could pack, not what the station does.
 
     .venv/bin/python benchmarks/bench_plan.py --catalog-containers 10 --rs-sequences 100 --out bench_plan.json
 """
@@ -40,7 +42,7 @@ import numpy as np
 
 from smartpack.cli import run_script
 from smartpack.items import catalog_goods, catalog_stream, cube_assortment, random_cube_items
-from smartpack.planning import PLANNERS
+from smartpack.planning import PLANNERS, get_planner
 from smartpack.planning.knowledge import Knowledge
 from smartpack.sim.d435 import D435Model
 from smartpack.sim.packing import CATALOG_ORDER_ITEMS, FACES, TOP_RULES, Analysis, pack_container, station_for
@@ -95,9 +97,23 @@ def with_depth_mode(config: StationConfig, mode: str) -> StationConfig:
     return dataclasses.replace(config, container_camera=cam)
 
 
+def with_fallback(first, second, used: list):
+    """A planner function: ``first``'s placement, or where it finds none ``second``'s (each use appended to
+    ``used``); ``--fallback``."""
+    def plan(hm, item, config, rng=None, goods=()):
+        p = first(hm, item, config, rng=rng, goods=goods)
+        if p:
+            return p
+        q = second(hm, item, config, rng=rng, goods=goods)
+        if q:
+            used.append(item.name)
+        return q if q else p
+    return plan
+
+
 def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m: float, progress: bool,
                  depth_mode: str = "1280x720", catalog_sensing: str = "rendered", set_aside: str = "none",
-                 top_rule: str = "item", faces: str = "held", order: str = "arrival") -> dict:
+                 top_rule: str = "item", faces: str = "held", order: str = "arrival", fallback: str = "") -> dict:
     cv2.setNumThreads(1)  # one core per workload: decision times comparable, CPU time = the decision's
     camera_model = None
     base = with_depth_mode(StationConfig(), depth_mode)
@@ -130,6 +146,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
                                                                                    de_constraint="penalty"))
         t0 = time.perf_counter()
         occ, inside, dec, cpu, hmt, placed, reasons, unstable, aside = [], [], [], [], [], [], [], 0, 0
+        fell_back: list[str] = []  # --fallback: the items the fallback planner placed
         for c, ss in enumerate(streams):
             items_ss, run_ss = ss.spawn(2)
             offline = {}
@@ -147,7 +164,8 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
             if offline and variant != "blind":
                 told = "order"  # offline: told the order (unless blind)
             analysis = Analysis(**({"set_aside": SET_ASIDE[set_aside]} | offline), top_rule=top_rule, faces=faces)
-            r = pack_container(items, run_config, planner, operator=operator, sensing=sensing, knowledge=told,
+            plan = with_fallback(get_planner(planner), get_planner(fallback), fell_back) if fallback else planner
+            r = pack_container(items, run_config, plan, operator=operator, sensing=sensing, knowledge=told,
                                rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model,
                                analysis=analysis)
             occ.append(r.occupancy)
@@ -176,6 +194,8 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
             "occupancy_per_container": occ,
             "closed": reasons,
         }
+        if fallback:
+            out[spec]["fallback"] = {"planner": fallback, "placements": len(fell_back)}
     if camera_model is not None:
         sensing = "rendered (artefact-free camera)"
     return {"containers": n, "sensing": sensing, "depth_mode": depth_mode, "set_aside": set_aside, "top_rule": top_rule,
@@ -261,6 +281,10 @@ def main(argv=None) -> int:
                         help=f"analysis: pack each catalog container offline from a known order of {ORDER_ITEMS} "
                              "items sorted tallest (height) or largest (volume) first, setting aside what does not "
                              "fit (default arrival: online, the benchmark)")
+    parser.add_argument("--fallback", default="", metavar="NAME",
+                        help="analysis: where a planner finds no feasible placement, NAME plans the item before "
+                             "the container closes (exact: eq. (1) with no support test; what the support check "
+                             "costs under a rule)")
     parser.add_argument("--resolution-mm", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write all results as JSON here")
@@ -279,12 +303,16 @@ def main(argv=None) -> int:
     if args.faces == "any" and args.top_rule == "paper":
         print("bench_plan: --faces any and --top-rule paper cannot be combined", file=sys.stderr)
         return 2
+    if args.fallback and args.fallback not in PLANNERS:
+        print(f"bench_plan: --fallback: unknown planner {args.fallback!r} (expected: {', '.join(PLANNERS)})",
+              file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     results = {"machine": {"cpu": cpu_model(), "cores": __import__("os").cpu_count(),
                            "python": platform.python_version()},
                "seed": args.seed, "workloads": {}}
     jobs = [(name, pl, n, args.seed, args.resolution_mm / 1e3, not args.quiet, args.depth_mode, args.catalog_sensing,
-             args.set_aside, args.top_rule, args.faces, args.order)
+             args.set_aside, args.top_rule, args.faces, args.order, args.fallback)
             for name, pl, n in (("catalog", planners, args.catalog_containers), ("rs", rs_planners, args.rs_sequences))
             if n > 0]
     if args.jobs > 1 and len(jobs) > 1:

@@ -27,6 +27,19 @@ def test_an_offline_order_tries_every_item_of_it_largest_first():
     assert r["closed"] == ["no more items"]
 
 
+def test_the_fallback_plans_only_where_the_planner_finds_nothing_and_is_counted():
+    bench = load_bench()
+    kw = dict(seed=0, resolution_m=0.004, progress=False, catalog_sensing="ideal", top_rule="paper")
+    plain = bench.run_workload("catalog", ["smart:blind"], 3, **kw)["planners"]["smart:blind"]
+    fb = bench.run_workload("catalog", ["smart:blind"], 3, fallback="exact", **kw)["planners"]["smart:blind"]
+    assert "fallback" not in plain and fb["fallback"]["planner"] == "exact"
+    # Each container packs as before up to the item smart finds no place for, which exact then plans: the
+    # container goes on from there, so it holds all it held, and more where the fallback was used.
+    a, b = plain["occupancy_per_container"], fb["occupancy_per_container"]
+    assert fb["fallback"]["placements"] > 0 and all(y >= x for x, y in zip(a, b)) and sum(b) > sum(a)
+    assert bench.main(["--fallback", "bogus", "--rs-sequences", "0"]) == 2
+
+
 def test_bed_bpp_orders_are_packed_in_their_recorded_order(tmp_path):
     """The BED-BPP format: cases keyed by position, each with its ``sequence``; the JSON's key order
     is not the arrival order."""
