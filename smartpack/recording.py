@@ -522,7 +522,7 @@ def read_journal(path: str | Path) -> tuple[list[dict], list[str]]:
     A torn last line (a kill in the middle of a write) or any later damage ends the readable part;
     nothing after the first bad line is trusted. A NaN or infinite number is damage too: the
     recorder writes null for those, and what is read here goes on into strict JSON (export).
-    Raises ValueError for a missing or empty journal, or one whose first line is damaged already.
+    Raises ValueError for a missing or empty journal.
     """
     path = Path(path)
     try:
@@ -547,10 +547,10 @@ def read_journal(path: str | Path) -> tuple[list[dict], list[str]]:
         except _NonFinite as exc:
             problem = f"non-finite number {exc} (not strict JSON; the recorder writes null)"
         except (UnicodeDecodeError, json.JSONDecodeError):
-            problem = TORN_LINE if torn_tail and n == len(lines) else "not valid JSON"
+            # A torn first line leaves nothing to replay: it is damage as any unreadable first line is, so that
+            # a file of random bytes does not pass for a session that ended at once.
+            problem = TORN_LINE if torn_tail and n == len(lines) and n > 1 else "not valid JSON"
         if problem:
-            if not records:  # nothing to replay, review or export: as an empty journal
-                raise ValueError(f"{path}: no readable record (line 1: {problem})")
             rest = len(lines) - n
             more = f"; {rest} later line(s) ignored" if rest else ""
             warnings.append(f"{path}: line {n}: {problem}; using the {len(records)} records before it{more}")

@@ -377,14 +377,15 @@ def test_torn_last_journal_line_replays_the_rest(session_copy):
     assert report.complete  # the line a kill cut short was never a logged event: --check passes
 
 
-@pytest.mark.parametrize("content", [b'{"seq": 0, "event": "sess', bytes(range(256)), b'[1, 2]\n'],
-                         ids=["torn-first-line", "random-bytes", "not-a-record"])
-def test_a_journal_with_no_readable_record_is_refused_as_an_empty_one(tmp_path, content):
-    # Nothing to replay, review or export: a check that compared nothing must not pass.
-    journal = tmp_path / "journal.jsonl"
-    journal.write_bytes(content)
-    with pytest.raises(ValueError, match=r"journal.jsonl: no readable record \(line 1: "):
-        read_journal(journal)
+@pytest.mark.parametrize("content", [b'{"seq": 0, "event": "sess', bytes(range(256))],
+                         ids=["torn-first-line", "random-bytes"])
+def test_a_first_line_cut_short_is_damage_not_a_kill(session_copy, content):
+    # A torn last line is a kill's, and the records before it replay; a torn first line leaves none, and a
+    # check that compared nothing must not pass (random bytes without a newline read as one torn line).
+    (session_copy / "journal.jsonl").write_bytes(content)
+    report = replay_session(session_copy)
+    assert report.stopped_at_seq == 0 and not report.complete
+    assert any("line 1: not valid JSON" in w for w in report.warnings), report.warnings
 
 
 def test_damaged_journal_line_ends_the_replay_there(session_copy):

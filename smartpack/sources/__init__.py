@@ -41,7 +41,7 @@ def _session_goods(picker_recording: Path, container_recording: Path) -> tuple:
         return ()
     try:
         return journal_goods(read_journal(journal)[0])
-    except ValueError:  # a journal with no readable record (killed at its first line): the recordings still play
+    except ValueError:  # an empty journal (killed before its first line): the recordings still play
         return ()
 
 
