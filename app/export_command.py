@@ -29,6 +29,8 @@ def run(args: argparse.Namespace) -> int:
     session = resolve_session(args.session, args.recordings)
     config = load_session_config(session)
     journal = read_journal(session / "journal.jsonl")
+    if not journal[0]:  # its first line is damaged: a summary of nothing would pass for an empty session
+        raise ValueError(f"{session}: nothing to export: {journal[1][0]}")
     summary = session_summary(session, journal)
     # The summary comes from the journal alone; a recording that lacks the frames it names is damage to say.
     # The same read of container.db3 gives the page its last point cloud.

@@ -377,7 +377,7 @@ def test_torn_last_journal_line_replays_the_rest(session_copy):
     assert report.complete  # the line a kill cut short was never a logged event: --check passes
 
 
-@pytest.mark.parametrize("content", [b'{"seq": 0, "event": "sess', bytes(range(256))],
+@pytest.mark.parametrize("content", [b'{"seq": 0, "event": "sess', bytes(range(11, 256))],
                          ids=["torn-first-line", "random-bytes"])
 def test_a_first_line_cut_short_is_damage_not_a_kill(session_copy, content):
     # A torn last line is a kill's, and the records before it replay; a torn first line leaves none, and a

@@ -107,6 +107,18 @@ def test_export_writes_strict_json_for_a_nan_in_the_journal(tmp_path, capsys):
     assert "non-finite number NaN" in err and "warning" not in out  # warnings go to stderr, as replay's do
 
 
+def test_export_refuses_a_journal_whose_first_line_is_damaged(tmp_path, capsys):
+    from smartpack.cli import main
+
+    session = tmp_path / "torn"
+    shutil.copytree(SAMPLE, session)
+    (session / "journal.jsonl").write_bytes(b'{"seq": 0, "event": "jou')
+    assert main(["export", str(session), "--out", str(tmp_path / "out"), "--no-html"]) == 2
+    err = capsys.readouterr().err
+    assert "nothing to export" in err and "line 1: not valid JSON" in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("camera", ["picker", "container"])
 @pytest.mark.parametrize(("damage", "match"), [("missing", "missing"), ("empty", "empty file"),
                                                ("text", "not a readable RealSense recording"),
