@@ -146,6 +146,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
                                                                                    de_constraint="penalty"))
         t0 = time.perf_counter()
         occ, inside, dec, cpu, hmt, placed, reasons, unstable, aside = [], [], [], [], [], [], [], 0, 0
+        standing: list[float] = []  # the occupancy without what would tip and what rests on it (World.standing)
         fell_back: list[str] = []  # --fallback: the items the fallback planner placed
         for c, ss in enumerate(streams):
             items_ss, run_ss = ss.spawn(2)
@@ -169,6 +170,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
                                rng=np.random.default_rng(run_ss), seq=str(c), camera_model=camera_model,
                                analysis=analysis)
             occ.append(r.occupancy)
+            standing.append(r.standing_occupancy)
             inside.append(volume_inside(r.boxes, size) / (size[0] * size[1] * size[2]))
             dec.extend(r.decision_s)
             cpu.extend(r.decision_cpu_s)
@@ -183,6 +185,7 @@ def run_workload(name: str, planners: list[str], n: int, seed: int, resolution_m
         out[spec] = {
             "occupancy": stats(occ),
             "occupancy_inside": stats(inside),
+            "occupancy_standing": stats(standing),
             "decision_ms": stats(np.asarray(dec) * 1e3),
             "decision_cpu_ms": stats(np.asarray(cpu) * 1e3),
             "heightmap_ms": stats(np.asarray(hmt) * 1e3),
