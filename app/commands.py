@@ -140,7 +140,7 @@ def run_serve(args: argparse.Namespace) -> int:
     from smartpack.orders import read_orders_csv
     from smartpack.planning import get_planner
     from smartpack.session import Station
-    from smartpack.sim.orders import check_fits_empty_crate, empty_crate_map
+    from smartpack.sim.orders import check_orders_fit_empty_crate, empty_crate_map
     from smartpack.station import load_config
 
     if args.seed is not None and args.seed < 0:
@@ -150,14 +150,13 @@ def run_serve(args: argparse.Namespace) -> int:
     get_planner(config.planning.planner if args.planner is None else args.planner)
     orders = None if args.orders is None else tuple(read_orders_csv(args.orders, config.container.inner_size_m))
     # A good no empty crate takes would stop its order at its turn. With the margin on every side for any
-    # station; on the simulated one also on its camera's empty floor (real cameras are not open yet).
-    for floor in (False, True) if orders and args.source == "sim" else (False,):
-        empty = empty_crate_map(config, "rendered") if floor else None  # rendered only once the margin passed
-        for order in orders or ():
-            try:
-                check_fits_empty_crate(order.items, config, empty)
-            except ValueError as exc:
-                raise ValueError(f"{args.orders}: order {order.name}: {exc}") from None
+    # station; on the simulated one then also on its camera's empty floor (real cameras are not open yet).
+    try:
+        check_orders_fit_empty_crate(orders or (), config)
+        if orders and args.source == "sim":
+            check_orders_fit_empty_crate(orders, config, empty_crate_map(config, "rendered"))
+    except ValueError as exc:
+        raise ValueError(f"{args.orders}: {exc}") from None
     check_listen(args.host, args.port)
     _warn_remote(args)
     source = open_source_from_args(args, config)

@@ -14,7 +14,7 @@ from smartpack.items import NUMBER_GROUP, catalog_goods, catalog_stream, fits_co
 from smartpack.orders import MAX_SHELF_SLOTS, read_orders_csv
 from smartpack.planning import PLANNERS
 from smartpack.planning.knowledge import KNOWLEDGE, Knowledge
-from smartpack.sim.orders import check_fits_empty_crate, empty_crate_map, pack_order, summarise_orders
+from smartpack.sim.orders import check_orders_fit_empty_crate, empty_crate_map, pack_order, summarise_orders
 from smartpack.sim.packing import (
     CATALOG_ORDER_ITEMS,
     SENSING,
@@ -233,11 +233,10 @@ def _run_orders(args, config, planner: str, knowledge: str, seed: int, error_m: 
     size = tuple(config.container.inner_size_m)
     orders = read_orders_csv(args.orders, size)
     empty = empty_crate_map(config, args.sensing)
-    for order in orders:  # before any packing: a bad file fails at once
-        try:
-            check_fits_empty_crate(order.items, config, empty)
-        except ValueError as exc:
-            raise CliError(f"{args.orders}: order {order.name}: {exc}") from None
+    try:  # before any packing: a bad file fails at once
+        check_orders_fit_empty_crate(orders, config, empty)
+    except ValueError as exc:
+        raise CliError(f"{args.orders}: {exc}") from None
     share = _number(args.gross_error_share, "--gross-error-share")
     if share > 1:
         raise CliError(f"--gross-error-share expects a share from 0 to 1, got {args.gross_error_share!r}")

@@ -134,6 +134,16 @@ def check_fits_empty_crate(items: Sequence[Item], config: StationConfig, empty_m
                              f"{lowest * 1e3:.1f} mm under its footprint, so its top would pass H_max")
 
 
+def check_orders_fit_empty_crate(orders: Sequence[Order], config: StationConfig,
+                                 empty_map: HeightMap | None = None) -> None:
+    """``check_fits_empty_crate`` for every order, before any is packed; the ValueError names the order."""
+    for order in orders:
+        try:
+            check_fits_empty_crate(order.items, config, empty_map)
+        except ValueError as exc:
+            raise ValueError(f"order {order.name}: {exc}") from None
+
+
 def pack_order(
     order: Order,
     config: StationConfig,
