@@ -453,7 +453,7 @@ def journal_counts(session: str) -> dict:
     records, warnings = read_journal(Path(session) / "journal.jsonl")
     names = [r["event"] for r in records]
     return {"events": len(records), "confirms": names.count("confirm"), "errors": names.count("error"),
-            "undos": names.count("undo"), "warnings": warnings, "ended": names[-1] == "session_end"}
+            "undos": names.count("undo"), "warnings": warnings, "ended": bool(names) and names[-1] == "session_end"}
 
 
 def long_run(args) -> dict:
