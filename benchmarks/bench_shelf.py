@@ -6,6 +6,8 @@ variant, from the same arrival sequence with the same placement-error draws (pai
 - ``K:none`` / ``K:order``: ``K`` shelf slots (``ShelfConfig(K)``, slots of 400 x 300 mm), the
   planner told nothing or the order's goods still to come (and the shelf's items).
 - ``K:none@W``: the same with the shelf rule's waste share ``W`` (``ShelfRule``; tuning only).
+- ``K:none+keepN`` (or ``K:order+keepN``): ``N`` goods kept on the shelf to choose from
+  (``ShelfConfig.keep``; each placement the largest that fits of up to ``N + 1``).
 - ``K:none/noswap``: no shelf item goes in first when the held item fits nowhere and the shelf is
   full (``decide_held`` without ``swap``, as the live station asks): the crate closes.
 - ``crate-at-a-time``: as before the shelf, ``pack_container`` crate after crate, told nothing
@@ -71,22 +73,26 @@ class Variant(NamedTuple):
     waste_share: float | None = None
     kind: str = "shelf"  # "shelf", "crate-at-a-time" or "offline"
     swap: bool = True
+    keep: int = 0
 
     @classmethod
     def parse(cls, text: str) -> Variant:
         if text in ("crate-at-a-time", "offline", "offline:none"):
             return cls(text, 0, "order" if text == "offline" else "none", None, text.partition(":")[0])
+        expected = f"variant {text!r}: expected K:none|order[@W][+keepN][/noswap], crate-at-a-time or offline"
         spec, noswap = (text[: -len("/noswap")], True) if text.endswith("/noswap") else (text, False)
+        spec, plus, keep = spec.partition("+keep")
         spec, _, waste = spec.partition("@")
         slots, _, told = spec.partition(":")
         try:
             k = int(slots)
             w = float(waste) if waste else None
+            n = int(keep) if plus else 0
         except ValueError:
-            raise ValueError(f"variant {text!r}: expected K:none|order[@W], crate-at-a-time or offline") from None
-        if told not in ("none", "order") or k < 0 or (w is not None and not w >= 0):
-            raise ValueError(f"variant {text!r}: expected K:none|order[@W], crate-at-a-time or offline")
-        return cls(text, k, told, w, "shelf", not noswap)
+            raise ValueError(expected) from None
+        if told not in ("none", "order") or k < 0 or (w is not None and not w >= 0) or not 0 <= n < max(k, 1):
+            raise ValueError(expected + (" (keep N: 0 <= N < K)" if plus else ""))
+        return cls(text, k, told, w, "shelf", not noswap, n)
 
 
 
@@ -133,8 +139,8 @@ def run_case(case: dict, variants: list[Variant], planner: str, sensing: str, se
             o = order
             if v.kind == "offline":
                 o = Order(order.name, tuple(sorted(order.items, key=lambda it: -(it.w_m * it.h_m * it.d_m))))
-            res = pack_order(o, config, planner, shelf=ShelfConfig(v.slots), operator=case["operator"], sensing=sense,
-                             rng=rng, knowledge="order" if v.told == "order" else Knowledge(),
+            res = pack_order(o, config, planner, shelf=ShelfConfig(v.slots, keep=v.keep), operator=case["operator"],
+                             sensing=sense, rng=rng, knowledge="order" if v.told == "order" else Knowledge(),
                              rule=ShelfRule() if v.waste_share is None else ShelfRule(v.waste_share), swap=v.swap)
             dec, cpu = list(res.decision_s), list(res.decision_cpu_s)
             if trace:

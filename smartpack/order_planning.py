@@ -49,4 +49,4 @@ def plan_take(state: SessionState, hm: HeightMap, plan: Callable[..., Placement]
     if not o.progress.on_shelf():
         return None
     return decide_take(hm, o.progress.shelf, plan, cfg.planning, told(state, session_knowledge), o.closing, rng=rng,
-                       told_order=o.known or None)
+                       told_order=o.known or None, keep=cfg.shelf.keep)

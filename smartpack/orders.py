@@ -85,10 +85,18 @@ class ShelfConfig:
     """Slots on the shelf; 0: no shelf (an item that does not fit opens the next crate)."""
     slot_m: tuple[float, float] = (0.4, 0.3)
     """A slot's footprint, metres: it holds one item whose footprint fits it in some orientation."""
+    keep: int = 0
+    """Goods kept on the shelf to choose from, at most ``slots - 1`` (``smartpack.planning.shelf``); 0: an
+    item waits only when it fits nowhere."""
 
     def __post_init__(self) -> None:
         if isinstance(self.slots, bool) or not isinstance(self.slots, int) or not 0 <= self.slots <= MAX_SHELF_SLOTS:
             raise ValueError(f"shelf: slots must be an integer 0-{MAX_SHELF_SLOTS}, got {self.slots!r}")
+        if isinstance(self.keep, bool) or not isinstance(self.keep, int) or self.keep < 0:
+            raise ValueError(f"shelf: keep must be a whole number of 0 or more, got {self.keep!r}")
+        if self.keep and self.keep >= self.slots:
+            raise ValueError(f"shelf: keep must be below slots (one slot stays free for the item in the picker), "
+                             f"got keep {self.keep} with {self.slots} slots")
         if len(self.slot_m) != 2 or not all(
             isinstance(v, int | float) and math.isfinite(v) and 0 < v <= MAX_SLOT_SIDE_M for v in self.slot_m
         ):

@@ -38,10 +38,10 @@ class CrateLog(SimSource):
         super().new_container()
 
 
-def shelf_config(slots: int = 2) -> StationConfig:
+def shelf_config(slots: int = 2, keep: int = 0) -> StationConfig:
     cfg = StationConfig()
-    return dataclasses.replace(cfg, shelf=ShelfConfig(slots=slots), planning=dataclasses.replace(cfg.planning,
-                                                                                                  rollouts=0))
+    return dataclasses.replace(cfg, shelf=ShelfConfig(slots=slots, keep=keep),
+                               planning=dataclasses.replace(cfg.planning, rollouts=0))
 
 
 def an_order(cfg: StationConfig, n: int, seed: int, name: str = "A") -> Order:
@@ -215,6 +215,42 @@ def end_order_a_early(tmp_path, first: Order, rng: int, until, undo: bool = Fals
     return station, recorder, short
 
 
+def test_goods_kept_to_choose_from_are_shelved_taken_undone_and_replayed(tmp_path):
+    cfg = shelf_config(3, keep=2)
+    source = CrateLog(cfg, rng=5)
+    recorder = SessionRecorder(tmp_path, "keep", cfg)
+    order = an_order(cfg, 16, seed=2)
+    station = Station(cfg, source, recorder, orders=(order,))
+    station.start()
+    kept = undone = False
+    held_with_kept = 0  # the most goods on the shelf while the held item is proposed a place in the crate
+    for _ in range(80):
+        before = station.state()
+        if before.phase == PLANNED and before.order.taking is None:
+            held_with_kept = max(held_with_kept, len(before.order.progress.on_shelf()))
+        if before.phase == SHELVE:
+            kept = kept or "to choose from" in before.message
+            assert "then Confirm on shelf (" in before.message  # the operator is told why it waits
+        s = step(station)
+        check_against_the_simulator(station, source)
+        if before.phase == SHELVE and not undone:
+            s = station.undo()  # off the shelf again, and it comes again
+            check_against_the_simulator(station, source)
+            undone = True
+        if s.order.number > 1:
+            break
+    assert kept and undone and held_with_kept == 2  # two wait on the shelf while others go in
+    done = station.state().order.done[0]
+    assert not done.on_shelf() and done.items_placed == len(order.items)
+    assert done.shelf_moves >= 4  # at least two goods kept, each shelved and taken
+    station.close()
+    records, _ = read_journal(recorder.path / "journal.jsonl")
+    assert repr(fold(records, cfg).order) == repr(station.journal.state.order)
+    report = replay_session(recorder.path)
+    assert report.complete and report.plans > 0
+    assert report.differences == [], [str(d) for d in report.differences]
+
+
 def test_order_complete_pressed_early_on_a_known_order_leaves_its_rest_short(tmp_path):
     first = an_order(shelf_config(2), 6, seed=11)
     _, _, short = end_order_a_early(tmp_path, first, 5, lambda s: s.order.progress.items_arrived == 2)
@@ -255,11 +291,12 @@ COMMANDS = ("confirm", "shelve", "undo", "skip", "new_container", "order_complet
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow],
           phases=(Phase.explicit, Phase.generate))  # shrinking re-runs whole rendered sessions: minutes
 @given(commands=st.lists(st.sampled_from(COMMANDS), min_size=4, max_size=14), slots=st.integers(0, 3),
-       seed=st.integers(0, 2**16), known=st.booleans())
+       seed=st.integers(0, 2**16), known=st.booleans(), kept=st.booleans())
 @example(commands=["new_container", "order_complete", "new_container", "undo", "confirm", "undo", "confirm", "skip",
-                   "shelve"], slots=0, seed=191, known=False)  # an undone item stayed in the simulator's crate
-def test_no_good_is_lost_or_packed_twice_and_the_journal_folds_to_the_station(commands, slots, seed, known):
-    cfg = shelf_config(slots)
+                   "shelve"], slots=0, seed=191, known=False, kept=False)  # an undone item stayed in the simulator's
+# crate
+def test_no_good_is_lost_or_packed_twice_and_the_journal_folds_to_the_station(commands, slots, seed, known, kept):
+    cfg = shelf_config(slots, keep=slots - 1 if kept and slots > 1 else 0)
     source = CrateLog(cfg, rng=seed)
     order = an_order(cfg, 6, seed) if known else None
     station = Station(cfg, source, orders=(order,) if known else ())

@@ -46,6 +46,9 @@ def register(subparsers) -> None:
     add("--shelf-slots", metavar="K", default=None,
         help="with --orders: staging shelf slots (default: the config's shelf.slots; 0: an item that does not "
              "fit opens the next crate)")
+    add("--shelf-keep", metavar="N", default=None,
+        help="with --orders: goods kept on the shelf to choose from, below the slots (default: the config's "
+             "shelf.keep; 0: an item waits only when it fits nowhere)")
     add("--containers", metavar="N", default=None, help="containers to pack (default 10; with --items: all)")
     add("--seed", metavar="S", default="0", help="seed of items, placement errors and sensor noise (default 0)")
     add("--planner", metavar="NAME", default=None, help=f"one of {', '.join(PLANNERS)} (default: the config's)")
@@ -141,8 +144,9 @@ def run(args) -> int:
 
     if args.orders:
         return _run_orders(args, config, planner, knowledge, seed, error_m, error_rad)
-    if args.shelf_slots is not None:
-        raise CliError("--shelf-slots needs --orders")
+    for flag, value in (("--shelf-slots", args.shelf_slots), ("--shelf-keep", args.shelf_keep)):
+        if value is not None:
+            raise CliError(f"{flag} needs --orders")
     root = np.random.SeedSequence(seed)
     if args.items:
         rows = read_items_csv(args.items, size)
@@ -229,7 +233,12 @@ def _run_orders(args, config, planner: str, knowledge: str, seed: int, error_m: 
     slots = config.shelf.slots if args.shelf_slots is None else _integer(args.shelf_slots, "--shelf-slots", 0)
     if slots > MAX_SHELF_SLOTS:
         raise CliError(f"--shelf-slots expects at most {MAX_SHELF_SLOTS}, got {args.shelf_slots!r}")
-    shelf = dataclasses.replace(config.shelf, slots=slots)
+    keep = config.shelf.keep if args.shelf_keep is None else _integer(args.shelf_keep, "--shelf-keep", 0)
+    if keep and keep >= slots:
+        given = "--shelf-keep" if args.shelf_keep is not None else "the config's shelf.keep"
+        raise CliError(f"{given} {keep} needs more shelf slots than that (one stays free for the item in the "
+                       f"picker), got {slots}")
+    shelf = dataclasses.replace(config.shelf, slots=slots, keep=keep)
     size = tuple(config.container.inner_size_m)
     orders = read_orders_csv(args.orders, size)
     empty = empty_crate_map(config, args.sensing)
@@ -272,6 +281,7 @@ def _run_orders(args, config, planner: str, knowledge: str, seed: int, error_m: 
         s = summary
         closed = ("no crate closed before its order's last" if math.isnan(s["occupancy_closed_mean"])
                   else f"closed crates {100 * s['occupancy_closed_mean']:.1f}% full")
-        print(f"{planner}, {slots} shelf slots: {s['crates_mean']:.2f} crates per order (lower bound "
+        kept = f" ({keep} kept to choose from)" if keep else ""
+        print(f"{planner}, {slots} shelf slots{kept}: {s['crates_mean']:.2f} crates per order (lower bound "
               f"{s['lower_bound_mean']:.2f}), {closed}; decision {s['decision_ms_median']:.1f} ms median per item")
     return 0

@@ -102,8 +102,9 @@ def _shelf_decision(state: SessionState, rec: dict) -> SessionState:
     name = state.item_name or "item"
     o = replace(state.order, decision=action, decision_slot=slot, decision_seq=rec["seq"])
     if action == "shelve":
-        return _settle(replace(state, order=o), phase=SHELVE, placement=None,
-                       status=f"put the {name} on shelf slot {slot + 1}, then Confirm on shelf")
+        why = _text(rec, "reason")  # the operator is asked to shelve a good that may fit: say why
+        status = f"put the {name} on shelf slot {slot + 1}, then Confirm on shelf" + (f" ({why})" if why else "")
+        return _settle(replace(state, order=o), phase=SHELVE, placement=None, status=status)
     if action == "new_crate":
         reason = _text(rec, "reason") or "it fits nowhere in this crate"
         return _settle(replace(state, order=o), phase=NO_PLACEMENT,

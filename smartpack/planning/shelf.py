@@ -18,6 +18,13 @@ first); at the order's end every shelf item is taken wherever it fits, the large
 default share is infinite: an item waits only when it fits nowhere, and goes in as soon as it fits
 (on the tuning assortments, finite shares took as many crates with more shelf moves).
 
+Goods kept to choose from (``ShelfConfig.keep`` = K, at most the slots less one): while fewer than K
+items are on the shelf, a held item that fits a slot waits there even when it fits the crate. Then
+a held item goes in only when no shelf item that fits the crate is larger; else it waits on the
+free slot and the largest shelf item that fits goes in (``decide_take`` takes one whenever more
+than K are on the shelf). So each placement is the largest that fits of up to K + 1 goods, and the
+smallest wait for the gaps the crate keeps at its end (largest first, as a packer sorts by hand).
+
 What the planner is told: ``knowledge`` is what is known of the order's goods that have not yet
 arrived; told the order, the planner is also told the other shelf items (they are still to come
 for the crate).
@@ -143,6 +150,15 @@ def decide_held(
         why = "the shelf is full" if free == [] and shelf else "it does not fit the shelf" if shelf else "no shelf"
         return ShelfDecision("new_crate", None, None, f"fits nowhere in this crate ({p.reason}) and {why}")
     share = waste_share(hm, held, p)
+    keep = shelf_config.keep
+    if keep and can_wait:
+        if len(on_shelf) < keep:
+            return ShelfDecision("shelve", free[0], None,
+                                 f"kept on the shelf to choose from ({len(on_shelf) + 1} of {keep})")
+        larger = _best_take(hm, shelf, plan, planning, rng, lambda share: True)
+        if larger is not None and _volume(shelf[larger[0]]) > _volume(held) + 1e-12:
+            return ShelfDecision("shelve", free[0], None,
+                                 f"slot {larger[0] + 1}'s item is larger and fits: it goes in first")
     if share > rule.waste_share and can_wait:
         return ShelfDecision("shelve", free[0], None,
                              f"its best placement leaves {100 * share:.0f}% of its volume empty under it")
@@ -152,7 +168,7 @@ def decide_held(
 def decide_take(
     hm: HeightMap, shelf: Sequence[Item | None], plan: Callable[..., Placement], planning,
     knowledge: Knowledge = NOTHING, order_ending: bool = False, rng=None, rule: ShelfRule = ShelfRule(),
-    *, told_order: bool | None = None,
+    *, told_order: bool | None = None, keep: int = 0,
 ) -> ShelfDecision | None:
     """The shelf item to take next and where it goes, a new crate, or None (module docstring).
 
@@ -161,11 +177,13 @@ def decide_take(
 
     Args:
         order_ending: every good of the order has arrived: the shelf must be emptied.
+        keep: ``ShelfConfig.keep``: until the order ends, no item is taken while at most this many are
+            on the shelf.
         (the others as ``decide_held``)
     """
     known = told_order if told_order is not None else knowledge.kind == "order"
     slots = [k for k, it in enumerate(shelf) if it is not None]
-    if not slots:
+    if not slots or (len(slots) <= keep and not order_ending):
         return None
     best = _best_take(hm, shelf, plan, planning, rng, lambda share: order_ending or share <= rule.waste_share)
     if best is None:
@@ -195,7 +213,11 @@ def _best_take(hm, shelf, plan, planning, rng, good) -> tuple[int, Placement, fl
         if not p:
             continue
         share = waste_share(hm, it, p)
-        volume = it.w_m * it.h_m * it.d_m
+        volume = _volume(it)
         if good(share) and (best is None or volume > best[0] + 1e-12):
             best = (volume, k, p, share)
     return None if best is None else best[1:]
+
+
+def _volume(item: Item) -> float:
+    return item.w_m * item.h_m * item.d_m

@@ -236,7 +236,7 @@ def pack_order(
         while state.progress.on_shelf():  # an empty shelf needs no frame (and draws no camera noise)
             hm = sensed()
             d = decide_take(hm, state.progress.shelf, plan, planning, told(), ending, state.plan_rng, rule,
-                            told_order=told_order)
+                            told_order=told_order, keep=shelf.keep)
             if d is None:
                 return
             log(d.action, "" if d.action == "new_crate" else state.progress.shelf[d.slot].name, d.slot, d.reason)
@@ -264,6 +264,8 @@ def pack_order(
                 log(d.action, state.progress.shelf[d.slot].name if d.action == "take" else item.name, d.slot, d.reason)
             if d.action == "shelve":
                 state.progress = state.progress.shelved(item, d.slot)
+                if shelf.keep:  # a kept shelf item may go in now (the live station asks after every shelve too)
+                    empty_shelf_moves(False)
                 break
             if d.action == "new_crate":
                 state.close_crate(d.reason)

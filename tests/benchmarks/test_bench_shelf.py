@@ -17,7 +17,9 @@ def test_variants_parse():
     assert V("1:none@0.5").waste_share == 0.5 and V("1:none@inf").waste_share == math.inf
     assert V("offline").told == "order" and V("offline:none").kind == "offline"
     assert V("3:none/noswap").swap is False and V("3:none/noswap").slots == 3 and V("3:none").swap
-    for bad in ("x", "3:all", "-1:none", "2:none@-1"):
+    assert V("3:none+keep2").keep == 2 and V("3:none+keep2").slots == 3 and V("3:none").keep == 0
+    assert V("3:order+keep1/noswap") == bench.Variant("3:order+keep1/noswap", 3, "order", swap=False, keep=1)
+    for bad in ("x", "3:all", "-1:none", "2:none@-1", "2:none+keep2", "2:none+keepx", "1:none+keep-1"):
         with pytest.raises(ValueError, match="expected K:none"):
             V(bad)
 

@@ -74,9 +74,12 @@ def test_no_closed_crate_reports_null(tmp_path, capsys):
         (HEADER + ROWS, ["--knowledge", "assortment"], "--knowledge with --orders expects order or none"),
         (HEADER + ROWS, ["--containers", "2"], "--containers does not apply to --orders"),
         (HEADER + "A,slab,589.9,389.9,100\n", ["--resolution-mm", "3"], "needs more cells than the height map's 3 mm"),
+        (HEADER + ROWS, ["--shelf-slots", "2", "--shelf-keep", "2"], "--shelf-keep 2 needs more shelf slots .* got 2"),
+        (HEADER + ROWS, ["--shelf-keep", "1"], "--shelf-keep 1 needs more shelf slots .* got 0"),
+        (HEADER + ROWS, ["--shelf-slots", "3", "--shelf-keep", "two"], "--shelf-keep expects an integer"),
     ],
     ids=["missing-file", "bad-header", "negative", "too-large", "too-large-with-margin", "slots-negative",
-         "slots-many", "knowledge", "containers", "grid"],
+         "slots-many", "knowledge", "containers", "grid", "keep-all-slots", "keep-no-shelf", "keep-text"],
 )
 def test_orders_bad_input_is_one_line_exit_2(tmp_path, capsys, text, args, match):
     import re
@@ -90,6 +93,18 @@ def test_orders_bad_input_is_one_line_exit_2(tmp_path, capsys, text, args, match
 def test_shelf_slots_needs_orders(capsys):
     rc, _, err = run(capsys, "--shelf-slots", "2")
     assert rc == 2 and "--shelf-slots needs --orders" in err
+    rc, _, err = run(capsys, "--shelf-keep", "1")
+    assert rc == 2 and "--shelf-keep needs --orders" in err
+
+
+def test_orders_with_goods_kept_to_choose_from(tmp_path, capsys):
+    orders = str(write(tmp_path, HEADER + ROWS))
+    rc, out, err = run(capsys, "--orders", orders, "--shelf-slots", "3", "--shelf-keep", "2")
+    assert rc == 0 and "3 shelf slots (2 kept to choose from)" in out
+    rc, out, _ = run(capsys, "--orders", orders, "--shelf-slots", "3", "--shelf-keep", "2", "--json")
+    data = json.loads(out)
+    assert rc == 0 and set(data) == {"planner", "shelf_slots", "orders", "summary"}  # the contract, unchanged
+    assert all(o["items_placed"] == o["items"] for o in data["orders"])
 
 
 @pytest.mark.rendering  # simulate renders the empty crate inside the library

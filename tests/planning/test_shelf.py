@@ -96,3 +96,43 @@ def test_largest_shelf_item_goes_first():
     small, large = Item(0.1, 0.1, 0.05, name="s"), Item(0.3, 0.2, 0.1, name="l")
     d = decide_take(heightmap(), (small, large), SMART, PLANNING)
     assert d.action == "take" and d.slot == 1
+
+
+def test_kept_goods_wait_until_the_shelf_holds_keep_of_them():
+    keep2 = ShelfConfig(3, keep=2)
+    small, held = Item(0.1, 0.1, 0.1, name="small"), Item(0.2, 0.1, 0.1, name="held")
+    d = decide_held(heightmap(), held, (None, None, None), SMART, PLANNING, keep2)
+    assert d.action == "shelve" and d.slot == 0 and "choose from (1 of 2)" in d.reason  # it fits, and waits
+    d = decide_held(heightmap(), held, (small, None, None), SMART, PLANNING, keep2)
+    assert d.action == "shelve" and d.slot == 1
+    # keep reached: the held item goes in when no shelf item that fits is larger
+    assert decide_held(heightmap(), held, (small, small, None), SMART, PLANNING, keep2).action == "place"
+    assert decide_held(heightmap(), held, (small, small, None), SMART, PLANNING, ShelfConfig(3)).action == "place"
+
+
+def test_a_larger_kept_good_goes_in_first_and_the_held_one_waits():
+    keep2 = ShelfConfig(3, keep=2)
+    small, large = Item(0.1, 0.1, 0.1, name="small"), Item(0.3, 0.2, 0.1, name="large")
+    d = decide_held(heightmap(), small, (large, small, None), SMART, PLANNING, keep2)
+    assert d.action == "shelve" and d.slot == 2 and "slot 1's item is larger" in d.reason
+    shelf = (large, small, small)  # the held item on slot 3: more than keep on the shelf, the largest goes in
+    d = decide_take(heightmap(), shelf, SMART, PLANNING, keep=2)
+    assert d.action == "take" and d.slot == 0 and d.placement
+    assert decide_take(heightmap(), (None, small, small), SMART, PLANNING, keep=2) is None  # keep: they wait
+    d = decide_take(heightmap(), (None, small, small), SMART, PLANNING, order_ending=True, keep=2)
+    assert d.action == "take"  # the order ends: the shelf is emptied
+    # a larger shelf item that fits nowhere does not hold the held item back
+    low = np.zeros((200, 300), np.float32)
+    low[:, 60:] = 0.25  # 120 mm of floor along x = 0: a 300 x 200 mm good finds no room, a 100 x 100 one does
+    d = decide_held(heightmap(low), small, (large, small, None), SMART, PLANNING, keep2)
+    assert d.action == "place"
+
+
+def test_keep_leaves_a_slot_free_for_the_item_in_the_picker():
+    with pytest.raises(ValueError, match="keep must be below slots"):
+        ShelfConfig(2, keep=2)
+    with pytest.raises(ValueError, match="keep must be a whole number"):
+        ShelfConfig(3, keep=-1)
+    with pytest.raises(ValueError, match="keep must be a whole number"):
+        ShelfConfig(3, keep=True)
+    assert ShelfConfig(0).keep == 0 and ShelfConfig(3, keep=2).keep == 2

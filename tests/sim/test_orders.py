@@ -57,20 +57,21 @@ goods = st.tuples(st.integers(40, 300), st.integers(40, 200), st.integers(20, 28
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(items=st.lists(goods, min_size=1, max_size=24), slots=st.integers(0, 5), told=st.booleans(),
-       waste=st.sampled_from([0.0, 0.25, 1.0, math.inf]), seed=st.integers(0, 2**16))
+       waste=st.sampled_from([0.0, 0.25, 1.0, math.inf]), seed=st.integers(0, 2**16), keep=st.integers(0, 4))
 @example(items=[_good(*s) for s in [(167, 190, 124), (40, 85, 183), (83, 123, 139), (261, 52, 48), (56, 123, 177),
                                      (100, 133, 187), (127, 143, 248), (203, 105, 20), (70, 99, 253), (75, 103, 263),
                                      (285, 131, 38)]],
-         slots=2, told=False, waste=0.0, seed=3286)  # the last take comes to rest 1 mm above H_max
-@example(items=[_good(294, 126, 173)] * 13, slots=1, told=False, waste=0.25, seed=23004)  # a take, then the
+         slots=2, told=False, waste=0.0, seed=3286, keep=0)  # the last take comes to rest 1 mm above H_max
+@example(items=[_good(294, 126, 173)] * 13, slots=1, told=False, waste=0.25, seed=23004, keep=0)  # a take, then the
 # next arrival of the same good closes the crate: not a take that closed it
-def test_no_good_lost_or_packed_twice(items, slots, told, waste, seed):
-    """Random orders, shelf sizes and rules (which give different decision sequences): every good ends in
-    exactly one crate and the shelf is empty when the order closes."""
+def test_no_good_lost_or_packed_twice(items, slots, told, waste, seed, keep):
+    """Random orders, shelf sizes and rules (which give different decision sequences; ``keep`` below the
+    slots): every good ends in exactly one crate and the shelf is empty when the order closes."""
     from smartpack.planning.shelf import ShelfRule
 
     order = Order("o", tuple(items))
-    r = pack_order(order, CONFIG, "smart", shelf=ShelfConfig(slots, (0.3, 0.2)), operator=OPERATOR,
+    shelf = ShelfConfig(slots, (0.3, 0.2), keep=min(keep, max(slots - 1, 0)))
+    r = pack_order(order, CONFIG, "smart", shelf=shelf, operator=OPERATOR,
                    sensing="ideal", rng=seed, knowledge="order" if told else Knowledge(), rule=ShelfRule(waste))
     check_every_good_packed_once(order, r)
     actions = Counter(m.action for m in r.moves)
