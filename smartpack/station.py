@@ -170,11 +170,12 @@ class StationConfig:
 
 # Keys added after the first release: files written before them (older recordings) may lack them,
 # and the default applies. For goods_m that is the old behaviour (no goods known), for
-# placement_check the default tolerances and no auto-confirm, for shelf no shelf (0 slots); for
+# placement_check the default tolerances and no auto-confirm, for shelf no shelf (0 slots), for
+# shelf.keep none kept (an item waits only when it fits nowhere); for
 # de_constraint it is not (files of its day meant "penalty"): de sessions recorded before it
 # replay with differences, as smart's do since the support tolerance changed (docs/recordings.md).
 _ADDED_KEYS = {"planning.goods_m", "planning.de_constraint", "planning.order_m", "planning.rollouts", "placement_check",
-               "shelf"}
+               "shelf", "shelf.keep"}
 
 # Keys that must be strictly positive (sizes, scales, focal lengths).
 _POSITIVE = {

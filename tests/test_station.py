@@ -3,6 +3,7 @@ from pathlib import Path
 
 import pytest
 
+from smartpack.orders import ShelfConfig
 from smartpack.station import PickerConfig, StationConfig, load_config, loads_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -192,10 +193,14 @@ def test_shelf_table_is_validated_and_may_be_missing():
     old = text[: text.index("[shelf]")]  # a file written before the shelf: no shelf
     assert loads_config(old).shelf.slots == 0
     shelf = text[text.index("[shelf]"):]
+    # a [shelf] written before keep: none kept
+    assert loads_config(text.replace(shelf, "[shelf]\nslots = 3\nslot_m = [0.4, 0.3]\n")).shelf == ShelfConfig(3)
     for bad, match in (("slots = -1", "shelf: slots must be an integer 0-20, got -1"),
                        ("slots = 1.5", "shelf.slots must be an integer"),
-                       ("slot_m = [0.4, 0.0]", "shelf: slot_m must be two sides")):
+                       ("slot_m = [0.4, 0.0]", "shelf: slot_m must be two sides"),
+                       ("keep = 1", "shelf: keep must be below slots"),
+                       ("keep = -1", "shelf: keep must be a whole number")):
         with pytest.raises(ValueError, match=match):
-            good = {"slots": "slots = 0", "slot_m": "slot_m = [0.4, 0.3]"}
+            good = {"slots": "slots = 0", "slot_m": "slot_m = [0.4, 0.3]", "keep": "keep = 0"}
             good[bad.split(" =")[0]] = bad
             loads_config(text.replace(shelf, "[shelf]\n" + "\n".join(good.values()) + "\n"))
