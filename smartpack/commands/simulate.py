@@ -234,6 +234,8 @@ def _run_orders(args, config, planner: str, knowledge: str, seed: int, error_m: 
     if slots > MAX_SHELF_SLOTS:
         raise CliError(f"--shelf-slots expects at most {MAX_SHELF_SLOTS}, got {args.shelf_slots!r}")
     keep = config.shelf.keep if args.shelf_keep is None else _integer(args.shelf_keep, "--shelf-keep", 0)
+    if slots == 0 and args.shelf_keep is None:
+        keep = 0  # --shelf-slots 0: no shelf, whatever the config keeps on one
     if keep and keep >= slots:
         given = "--shelf-keep" if args.shelf_keep is not None else "the config's shelf.keep"
         raise CliError(f"{given} {keep} needs more shelf slots than that (one stays free for the item in the "

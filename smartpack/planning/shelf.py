@@ -19,7 +19,8 @@ default share is infinite: an item waits only when it fits nowhere, and goes in 
 (on the tuning assortments, finite shares took as many crates with more shelf moves).
 
 Goods kept to choose from (``ShelfConfig.keep`` = K, at most the slots less one): while fewer than K
-items are on the shelf, a held item that fits a slot waits there even when it fits the crate. Then
+items are on the shelf, a held item that fits a slot waits there even when it fits the crate (not
+the last good of a known order: nothing comes to choose against). Then
 a held item goes in only when no shelf item that fits the crate is larger; else it waits on the
 free slot and the largest shelf item that fits goes in (``decide_take`` takes one whenever more
 than K are on the shelf). So each placement is the largest that fits of up to K + 1 goods, and the
@@ -151,14 +152,16 @@ def decide_held(
         return ShelfDecision("new_crate", None, None, f"fits nowhere in this crate ({p.reason}) and {why}")
     share = waste_share(hm, held, p)
     keep = shelf_config.keep
-    if keep and can_wait:
+    last = known and not knowledge.goods  # the known order's last good: nothing comes to choose against
+    if keep and can_wait and not last:
         if len(on_shelf) < keep:
             return ShelfDecision("shelve", free[0], None,
-                                 f"kept on the shelf to choose from ({len(on_shelf) + 1} of {keep})")
-        larger = _best_take(hm, shelf, plan, planning, rng, lambda share: True)
+                                 f"kept on the shelf to choose from, {len(on_shelf) + 1} of {keep}")
+        larger = _best_take(hm, shelf, plan, planning, rng, lambda share: share <= rule.waste_share)  # decide_take's
         if larger is not None and _volume(shelf[larger[0]]) > _volume(held) + 1e-12:
+            k = larger[0]
             return ShelfDecision("shelve", free[0], None,
-                                 f"slot {larger[0] + 1}'s item is larger and fits: it goes in first")
+                                 f"the {shelf[k].name or 'item'} on slot {k + 1} is larger and fits: it goes in first")
     if share > rule.waste_share and can_wait:
         return ShelfDecision("shelve", free[0], None,
                              f"its best placement leaves {100 * share:.0f}% of its volume empty under it")

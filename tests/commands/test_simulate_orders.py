@@ -107,6 +107,18 @@ def test_orders_with_goods_kept_to_choose_from(tmp_path, capsys):
     assert all(o["items_placed"] == o["items"] for o in data["orders"])
 
 
+def test_no_shelf_slots_overrides_a_configured_keep(tmp_path, capsys):
+    from smartpack.station import StationConfig
+
+    text = StationConfig().to_toml().replace("slots = 0", "slots = 3").replace("keep = 0", "keep = 2")
+    config = write(tmp_path, text, "station.toml")
+    orders = str(write(tmp_path, HEADER + ROWS))
+    rc, out, err = run(capsys, "--orders", orders, "--config", str(config), "--shelf-slots", "0", "--json")
+    assert rc == 0 and json.loads(out)["shelf_slots"] == 0
+    rc, out, err = run(capsys, "--orders", orders, "--config", str(config), "--shelf-slots", "2")
+    assert rc == 2 and "the config's shelf.keep 2 needs more shelf slots" in err and err.count("\n") == 1
+
+
 @pytest.mark.rendering  # simulate renders the empty crate inside the library
 def test_orders_a_good_the_rendered_floor_leaves_no_room_for_is_refused_before_packing(tmp_path, capsys):
     orders = write(tmp_path, HEADER + ROWS.replace("B,box,300,200,200\n", "B,juice,100,100,298\n"))

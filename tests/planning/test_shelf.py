@@ -102,19 +102,25 @@ def test_kept_goods_wait_until_the_shelf_holds_keep_of_them():
     keep2 = ShelfConfig(3, keep=2)
     small, held = Item(0.1, 0.1, 0.1, name="small"), Item(0.2, 0.1, 0.1, name="held")
     d = decide_held(heightmap(), held, (None, None, None), SMART, PLANNING, keep2)
-    assert d.action == "shelve" and d.slot == 0 and "choose from (1 of 2)" in d.reason  # it fits, and waits
+    assert d.action == "shelve" and d.slot == 0 and "choose from, 1 of 2" in d.reason  # it fits, and waits
     d = decide_held(heightmap(), held, (small, None, None), SMART, PLANNING, keep2)
     assert d.action == "shelve" and d.slot == 1
     # keep reached: the held item goes in when no shelf item that fits is larger
     assert decide_held(heightmap(), held, (small, small, None), SMART, PLANNING, keep2).action == "place"
     assert decide_held(heightmap(), held, (small, small, None), SMART, PLANNING, ShelfConfig(3)).action == "place"
+    # the last good of a known order: nothing comes to choose against, it goes in
+    last = decide_held(heightmap(), held, (None, None, None), SMART, PLANNING, keep2, Knowledge.order(()),
+                       told_order=True)
+    assert last.action == "place"
+    more = decide_held(heightmap(), held, (None, None, None), SMART, PLANNING, keep2, Knowledge.order((small,)))
+    assert more.action == "shelve"
 
 
 def test_a_larger_kept_good_goes_in_first_and_the_held_one_waits():
     keep2 = ShelfConfig(3, keep=2)
     small, large = Item(0.1, 0.1, 0.1, name="small"), Item(0.3, 0.2, 0.1, name="large")
     d = decide_held(heightmap(), small, (large, small, None), SMART, PLANNING, keep2)
-    assert d.action == "shelve" and d.slot == 2 and "slot 1's item is larger" in d.reason
+    assert d.action == "shelve" and d.slot == 2 and "the large on slot 1 is larger" in d.reason
     shelf = (large, small, small)  # the held item on slot 3: more than keep on the shelf, the largest goes in
     d = decide_take(heightmap(), shelf, SMART, PLANNING, keep=2)
     assert d.action == "take" and d.slot == 0 and d.placement
