@@ -135,10 +135,21 @@ def decide_held(
     """
     known = told_order if told_order is not None else knowledge.kind == "order"
     on_shelf = [it for it in shelf if it is not None]
-    goods = Knowledge.order((*knowledge.goods, *on_shelf)) if known else knowledge
-    p = plan(hm, held, planning, rng=rng, goods=goods)
     free = [k for k, it in enumerate(shelf) if it is None]
     can_wait = bool(free) and fits_shelf(held, shelf_config)
+    keep = shelf_config.keep
+    last = known and not knowledge.goods  # the known order's last good: nothing comes to choose against
+    if keep and can_wait and not last:  # the held item waits whether or not it fits: no plan of its own needed
+        if len(on_shelf) < keep:
+            return ShelfDecision("shelve", free[0], None,
+                                 f"kept on the shelf to choose from, {len(on_shelf) + 1} of {keep}")
+        larger = _best_take(hm, shelf, plan, planning, rng, lambda share: share <= rule.waste_share)  # decide_take's
+        if larger is not None and _volume(shelf[larger[0]]) > _volume(held) + 1e-12:
+            k = larger[0]
+            return ShelfDecision("shelve", free[0], None,
+                                 f"the {shelf[k].name or 'item'} on slot {k + 1} is larger and fits: it goes in first")
+    goods = Knowledge.order((*knowledge.goods, *on_shelf)) if known else knowledge
+    p = plan(hm, held, planning, rng=rng, goods=goods)
     if not p:
         if can_wait:
             return ShelfDecision("shelve", free[0], None, f"fits nowhere now ({p.reason}): waits on the shelf")
@@ -151,17 +162,6 @@ def decide_held(
         why = "the shelf is full" if free == [] and shelf else "it does not fit the shelf" if shelf else "no shelf"
         return ShelfDecision("new_crate", None, None, f"fits nowhere in this crate ({p.reason}) and {why}")
     share = waste_share(hm, held, p)
-    keep = shelf_config.keep
-    last = known and not knowledge.goods  # the known order's last good: nothing comes to choose against
-    if keep and can_wait and not last:
-        if len(on_shelf) < keep:
-            return ShelfDecision("shelve", free[0], None,
-                                 f"kept on the shelf to choose from, {len(on_shelf) + 1} of {keep}")
-        larger = _best_take(hm, shelf, plan, planning, rng, lambda share: share <= rule.waste_share)  # decide_take's
-        if larger is not None and _volume(shelf[larger[0]]) > _volume(held) + 1e-12:
-            k = larger[0]
-            return ShelfDecision("shelve", free[0], None,
-                                 f"the {shelf[k].name or 'item'} on slot {k + 1} is larger and fits: it goes in first")
     if share > rule.waste_share and can_wait:
         return ShelfDecision("shelve", free[0], None,
                              f"its best placement leaves {100 * share:.0f}% of its volume empty under it")
